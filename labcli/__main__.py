@@ -1,0 +1,3 @@
+from labcli.cli.main import main
+
+main()

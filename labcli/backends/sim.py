@@ -1,0 +1,273 @@
+"""The virtual IP02: the model of :mod:`labcli.model` integrated between control ticks.
+
+Each tick the written voltage is held (zero-order hold, like the board's DAC) while the
+nonlinear equations are integrated with classical fourth-order Runge-Kutta in substeps of
+at most 1 ms. The realism of ``params.sim`` is applied around that integration:
+
+- friction on the cart: viscous, Coulomb and static (a cart at rest stays put until the
+  force on it exceeds the breakaway force; a moving cart that reverses stops first),
+- pivot damping of the pendulum,
+- the DAC's output range, an actuation delay of whole ticks,
+- encoder noise and quantisation to whole counts, exactly as the board reports them,
+- hard end stops at the ends of the track (an inelastic stop).
+
+The simulator steps ``n`` rigs at once; rig ``i`` draws its noise from its own generator
+seeded ``seeds[i]``, so a batch and the same runs made one by one agree sample for sample.
+Parameters may be per-rig arrays (Monte Carlo): every physics function broadcasts.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from labcli.model import cart_balance, pendulum_acceleration
+from labcli.params import Params
+
+PENDULUM_POSES = ("absent", "hanging", "upright")
+
+
+@dataclass(frozen=True)
+class Start:
+    """Where the virtual rig starts.
+
+    Attributes
+    ----------
+    x
+        Cart position on the track [m] (the encoder zero is taken there).
+    pendulum
+        ``absent`` (cart labs), ``hanging`` or ``upright``: the pose where the pendulum
+        encoder is zeroed.
+    theta
+        Angle away from that pose at the start [rad] (a perturbation).
+    thetadot
+        Initial angular velocity [rad/s].
+    """
+
+    x: float = 0.0
+    pendulum: str = "absent"
+    theta: float = 0.0
+    thetadot: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.pendulum not in PENDULUM_POSES:
+            raise ValueError(f"pendulum must be one of {PENDULUM_POSES}")
+
+    @property
+    def zero_angle(self) -> float:
+        """The true angle at which the pendulum encoder reads 0 [rad]."""
+        return math.pi if self.pendulum == "hanging" else 0.0
+
+
+@dataclass(frozen=True)
+class Push:
+    """A tap on the pendulum at ``time`` [s] that changes its rate by ``delta`` [rad/s]."""
+
+    time: float
+    delta: float
+
+
+_NOISE_BLOCK = 1024
+
+
+class SimBackend:
+    """``n`` virtual IP02 rigs stepped together (see the module docstring).
+
+    Parameters
+    ----------
+    params
+        Plant, rig and realism parameters (scalars, or arrays of shape ``(n,)``).
+    n
+        Number of rigs.
+    start
+        Initial state (shared by every rig).
+    seeds
+        One noise seed per rig (default ``0, 1, ..., n-1``).
+    realtime
+        Pace ticks to the wall clock instead of running as fast as possible.
+    pushes
+        Taps on the pendulum during the run.
+    hand
+        Optional ``hand(t) -> x`` [m]: the cart is moved by hand along that path with the
+        motor unpowered (encoder calibration).
+    """
+
+    name = "sim"
+
+    def __init__(
+        self,
+        params: Params,
+        n: int = 1,
+        start: Start = Start(),
+        seeds: Sequence[int] | None = None,
+        realtime: bool = False,
+        pushes: Sequence[Push] = (),
+        hand: Callable[[float], np.ndarray] | None = None,
+    ) -> None:
+        self.params = params
+        self.n = n
+        self.start = start
+        self.seeds = list(seeds) if seeds is not None else list(range(n))
+        if len(self.seeds) != n:
+            raise ValueError("one seed per rig")
+        self.realtime = realtime
+        self.pushes = sorted(pushes, key=lambda p: p.time)
+        self.hand = hand
+        sim = params.sim
+        self.pendulum = start.pendulum != "absent"
+        self.counts_dtype = "i8" if sim.encoder_quantisation else "f8"
+        # The encoder's true resolution is the physical one; the rig's sign is the wiring.
+        plant, rig = params.plant, params.rig
+        self._kx = np.sign(rig.cart_counts_per_m) * plant.nominal_counts_per_m
+        self._kt = np.sign(rig.pendulum_counts_per_rad) * plant.nominal_counts_per_rad
+        self._fc = np.broadcast_to(np.asarray(sim.cart_coulomb_friction, float), (n,))
+        self._fs = np.maximum(np.broadcast_to(np.asarray(sim.cart_static_friction), (n,)),
+                              self._fc)
+        self._friction = (self._fc > 0) | (self._fs > 0)
+        self.opened = False
+
+    # -- Backend interface -------------------------------------------------------------
+
+    def open(self, rate: float) -> None:
+        """Place the rigs at their start, zero the encoders, apply 0 V."""
+        if rate <= 0:
+            raise ValueError("rate must be positive")
+        self.dt = 1.0 / rate
+        self.substeps = max(1, math.ceil(self.dt / 1e-3 - 1e-9))
+        self.k = 0
+        s = np.zeros((self.n, 4))
+        s[:, 0] = self.start.x
+        if self.pendulum:
+            s[:, 2] = self.start.zero_angle + self.start.theta
+            s[:, 3] = self.start.thetadot
+        self.state = s
+        self._x_zero = self.start.x
+        delay = int(round(float(self.params.sim.actuation_delay) / self.dt))
+        self._queue = np.zeros((delay + 1, self.n))
+        self._qpos = 0
+        self._volts = np.zeros(self.n)
+        self._rngs = [np.random.default_rng(seed) for seed in self.seeds]
+        self._noise = np.zeros((self.n, _NOISE_BLOCK, 2))
+        self._noise_at = _NOISE_BLOCK
+        self._next_push = 0
+        self._wall0 = time.perf_counter()
+        self.opened = True
+
+    def read_counts(self) -> np.ndarray:
+        """Encoder counts of the current state, with noise and quantisation."""
+        sim = self.params.sim
+        counts = np.empty((self.n, 2))
+        counts[:, 0] = (self.state[:, 0] - self._x_zero) * self._kx
+        counts[:, 1] = (self.state[:, 2] - self.start.zero_angle) * self._kt if self.pendulum else 0
+        if np.any(np.asarray(sim.cart_noise_counts) > 0) or np.any(
+            np.asarray(sim.pendulum_noise_counts) > 0
+        ):
+            noise = self._next_noise()
+            counts[:, 0] += noise[:, 0] * sim.cart_noise_counts
+            if self.pendulum:
+                counts[:, 1] += noise[:, 1] * sim.pendulum_noise_counts
+        if sim.encoder_quantisation:
+            return np.rint(counts).astype(np.int64)
+        return counts
+
+    def write_volts(self, volts: np.ndarray) -> None:
+        """Hold ``volts`` [V] at the motor from this tick on (after the delay)."""
+        rig, sim = self.params.rig, self.params.sim
+        dac = np.asarray(volts, float) / rig.amplifier_gain
+        if sim.output_saturation:
+            dac = np.clip(dac, -rig.dac_range, rig.dac_range)
+        self._queue[self._qpos] = dac * rig.amplifier_gain
+        self._qpos = (self._qpos + 1) % len(self._queue)
+        self._volts = self._queue[self._qpos]
+
+    def advance(self) -> None:
+        """Integrate one sample period with the voltage held."""
+        t = self.k * self.dt
+        while self._next_push < len(self.pushes) and self.pushes[self._next_push].time <= t:
+            self.state[:, 3] += self.pushes[self._next_push].delta
+            self._next_push += 1
+        if self.hand is not None:
+            self.k += 1
+            x_next = np.broadcast_to(self.hand(self.k * self.dt), (self.n,))
+            self.state[:, 1] = (x_next - self.state[:, 0]) / self.dt
+            self.state[:, 0] = x_next
+        else:
+            h = self.dt / self.substeps
+            for _ in range(self.substeps):
+                self._substep(self._volts, h)
+            self.k += 1
+        if self.realtime:
+            delay = self._wall0 + self.k * self.dt - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+
+    def safe_stop(self) -> None:
+        """Remove the voltage at once (no delay: the amplifier is cut)."""
+        if self.opened:
+            self._queue[:] = 0.0
+            self._volts = np.zeros(self.n)
+
+    def close(self) -> None:
+        """Apply 0 V; the virtual rig has nothing else to release."""
+        self.safe_stop()
+
+    # -- physics ---------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        """Simulated time of the current tick [s]."""
+        return self.k * self.dt
+
+    def _next_noise(self) -> np.ndarray:
+        if self._noise_at == _NOISE_BLOCK:
+            for i, rng in enumerate(self._rngs):
+                self._noise[i] = rng.standard_normal((_NOISE_BLOCK, 2))
+            self._noise_at = 0
+        out = self._noise[:, self._noise_at]
+        self._noise_at += 1
+        return out
+
+    def _substep(self, volts: np.ndarray, h: float) -> None:
+        p, sim = self.params.plant, self.params.sim
+        bp, bv = sim.pivot_damping, sim.cart_viscous_damping
+        s = self.state
+        v = s[:, 1]
+        stuck = self._friction & (v == 0.0)
+        drive, _ = cart_balance(s, volts, p, bp, 0.0, self.pendulum)
+        hold = stuck & (np.abs(drive) <= self._fs)
+        direction = np.where(stuck, np.sign(drive), np.sign(v))
+        coulomb = -self._fc * direction
+
+        def f(st: np.ndarray) -> np.ndarray:
+            dr, mass = cart_balance(st, volts, p, bp, 0.0, self.pendulum)
+            xdd = np.where(hold, 0.0, (dr + coulomb - bv * st[:, 1]) / mass)
+            out = np.empty_like(st)
+            out[:, 0] = st[:, 1]
+            out[:, 1] = xdd
+            if self.pendulum:
+                out[:, 2] = st[:, 3]
+                out[:, 3] = pendulum_acceleration(st, xdd, p, bp)
+            else:
+                out[:, 2:] = 0.0
+            return out
+
+        k1 = f(s)
+        k2 = f(s + 0.5 * h * k1)
+        k3 = f(s + 0.5 * h * k2)
+        k4 = f(s + h * k3)
+        new = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        # A moving cart whose velocity changes sign under friction stops first.
+        reversed_ = self._friction & ~stuck & (new[:, 1] * v < 0.0)
+        new[:, 1] = np.where(reversed_ | hold, 0.0, new[:, 1])
+        if sim.end_stops:
+            limit = p.half_track
+            hit = np.abs(new[:, 0]) >= limit
+            if np.any(hit):
+                new[:, 0] = np.clip(new[:, 0], -limit, limit)
+                outward = hit & (new[:, 1] * new[:, 0] > 0)
+                new[:, 1] = np.where(outward, 0.0, new[:, 1])
+        self.state = new

@@ -1,0 +1,83 @@
+"""Runtime controllers: discrete-time, with state, stepping ``n`` rigs at once.
+
+A controller sees the :class:`Measurement` of a tick (positions from the encoders,
+velocities from the shared estimator) and the reference, and returns the commanded
+voltage. After clipping, the runner tells it the voltage actually applied, which an
+observer needs. Gains may be arrays of shape ``(n,)`` (one per rig, for sweeps).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from labcli.storage import SignalSpec
+
+
+@dataclass
+class Measurement:
+    """What the runner knows about ``n`` rigs at one tick (SI units)."""
+
+    t: float
+    x: NDArray
+    xdot: NDArray
+    theta: NDArray
+    thetadot: NDArray
+
+
+class Controller(Protocol):
+    """The interface the runner drives."""
+
+    #: extra signals the controller records each tick (e.g. observer estimates)
+    signals: tuple[SignalSpec, ...]
+
+    def reset(self, n: int, dt: float) -> None:
+        """Prepare for a run of ``n`` rigs at sample period ``dt`` [s]."""
+
+    def step(self, meas: Measurement, ref: NDArray) -> NDArray:
+        """Commanded voltage [V], shape ``(n,)``, for reference ``ref`` [m]."""
+
+    def applied(self, volts: NDArray) -> None:
+        """The voltage actually applied this tick [V] (after clipping)."""
+
+    def record(self) -> dict[str, NDArray]:
+        """Values of :attr:`signals` for this tick, each ``(n, ...)``."""
+
+    def describe(self) -> dict[str, Any]:
+        """What the controller is, for the run file."""
+
+
+class ProportionalController:
+    """``u = K (x_ref - x)`` on the cart position (Labs 3 and 4).
+
+    Parameters
+    ----------
+    K
+        Gain [V/m], a scalar or one per rig.
+    """
+
+    signals: tuple[SignalSpec, ...] = ()
+
+    def __init__(self, K: ArrayLike) -> None:
+        self.K = np.asarray(K, dtype=float)
+
+    def reset(self, n: int, dt: float) -> None:
+        """Nothing to remember between ticks."""
+
+    def step(self, meas: Measurement, ref: NDArray) -> NDArray:
+        """Proportional law on the position error."""
+        return self.K * (ref - meas.x)
+
+    def applied(self, volts: NDArray) -> None:
+        """A P controller has no state to update."""
+
+    def record(self) -> dict[str, NDArray]:
+        """No extra signals."""
+        return {}
+
+    def describe(self) -> dict[str, Any]:
+        """The law and its gain."""
+        return {"type": "proportional", "law": "u = K (x_ref - x)", "K": self.K.tolist()}

@@ -1,0 +1,23 @@
+"""The errors labcli raises on purpose, each mapped to one line and an exit status."""
+
+from __future__ import annotations
+
+
+class LabcliError(Exception):
+    """A failure the user should see as one line (exit status 1)."""
+
+    exit_code = 1
+
+
+class UsageError(LabcliError):
+    """Bad input from the user: a value, a file or a combination of options (exit 2)."""
+
+    exit_code = 2
+
+
+class ParamsError(UsageError):
+    """A parameters or lab-sheet file that is missing, malformed or inconsistent."""
+
+
+class RunFileError(LabcliError):
+    """A file that is not a labcli run, is damaged, or is of a newer format."""

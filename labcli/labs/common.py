@@ -1,0 +1,211 @@
+"""What every lab shares: run options, the result object, making a backend, and the
+run -> store -> analyse stage that follows every design."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from labcli.backends.sim import Push, SimBackend, Start
+from labcli.controllers import Controller
+from labcli.errors import LabcliError, UsageError
+from labcli.params import Params
+from labcli.runner import COMPLETE, MemorySink, RunOutcome, RunSpec, recorded_signals, run_loop
+from labcli.storage import RunPlan, RunWriter, default_run_path, open_run_file
+
+
+@dataclass
+class RunOptions:
+    """The options every lab command shares (see ``labcli <lab> --help``)."""
+
+    params: Params
+    backend: str = "sim"
+    rate: float = 1000.0
+    duration: float | None = None
+    realtime: bool = False
+    seed: int = 0
+    yes: bool = False
+    no_run: bool = False
+    out: Path | None = None
+    no_save: bool = False
+    command_line: str = ""
+    runs_folder: Path = Path("runs")
+
+
+@dataclass
+class MetricRow:
+    """One line of the predicted-against-measured table."""
+
+    key: str
+    label: str
+    unit: str
+    scale: float = 1.0  # multiply SI value by this for display (e.g. 100 for cm)
+
+
+@dataclass
+class LabResult:
+    """What a lab command computed: the CLI prints it, stores it and serialises it."""
+
+    lab: str
+    design: dict[str, Any]
+    predicted: dict[str, Any] | None
+    measured: dict[str, Any] | None = None
+    run: str | None = None
+    status: str = COMPLETE
+    reason: str | None = None
+    rows: list[MetricRow] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``--json`` document."""
+        doc = {
+            "lab": self.lab,
+            "design": self.design,
+            "predicted": self.predicted,
+            "measured": self.measured,
+            "run": self.run,
+            "status": self.status,
+            "reason": self.reason,
+        }
+        doc.update(self.extra)
+        return _jsonable(doc)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return _jsonable(value.item())
+    if isinstance(value, complex):
+        return [value.real, value.imag]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def make_backend(
+    opts: RunOptions,
+    start: Start,
+    n: int = 1,
+    pushes: Sequence[Push] = (),
+    seeds: Sequence[int] | None = None,
+    params: Params | None = None,
+    hand: Callable[[float], np.ndarray] | None = None,
+) -> Any:
+    """The backend named by ``--backend``, for ``n`` rigs."""
+    params = params or opts.params
+    if opts.backend == "sim":
+        seeds = seeds if seeds is not None else [opts.seed + i for i in range(n)]
+        return SimBackend(params, n=n, start=start, seeds=seeds, realtime=opts.realtime,
+                          pushes=pushes, hand=hand)
+    if opts.backend == "quanser":
+        from labcli.backends.quanser import QuanserBackend
+
+        if n != 1:
+            raise UsageError("--backend quanser runs one rig at a time")
+        return QuanserBackend(params, pendulum=start.pendulum != "absent")
+    raise UsageError(f"--backend {opts.backend!r}: use sim or quanser")
+
+
+def check_track(reference_peak: float, params: Params, option: str = "--step") -> None:
+    """Refuse a reference that would take the cart past the software track limit."""
+    limit = params.rig.track_limit
+    if abs(reference_peak) > limit:
+        raise UsageError(
+            f"{option}: a reference of {reference_peak:g} m would take the cart past the "
+            f"software track limit of {limit:g} m; use at most {limit:g} m, or --no-run "
+            "to only predict"
+        )
+
+
+@dataclass
+class Execution:
+    """The result of running and storing: outcome, file and the signals per run."""
+
+    outcome: RunOutcome
+    path: Path | None
+    signals: list[dict[str, np.ndarray]]
+
+
+def execute(
+    opts: RunOptions,
+    lab: str,
+    backend: Any,
+    controller: Controller,
+    reference: Callable[[float], Any],
+    spec: RunSpec,
+    meta: dict[str, Any],
+    plans: list[RunPlan],
+    analyse: Callable[[Execution], tuple[dict[str, Any], list[dict[str, Any]]]],
+    keep: Sequence[str] = ("t", "x", "theta", "u", "ref"),
+) -> tuple[Execution, dict[str, Any]]:
+    """Run a designed controller on the backend, store the run, analyse it.
+
+    ``plans`` has one entry per stored run (one per rig of the backend). ``analyse``
+    receives the execution (with the signals named in ``keep`` loaded) and returns the
+    combined metrics and the metrics per stored run; they are written to the file.
+    """
+    path: Path | None = None
+    writer: RunWriter | None = None
+    memory: MemorySink | None = None
+    extra = recorded_signals(controller.signals)
+    if not opts.no_save:
+        path = opts.out or default_run_path(lab, opts.runs_folder)
+        full_meta = {
+            "lab": lab,
+            "command_line": opts.command_line,
+            "backend": opts.backend,
+            "params": opts.params.to_dict(),
+            "controller": controller.describe(),
+            "sample_rate": spec.rate,
+            "duration": spec.duration,
+            "seed": opts.seed,
+            **meta,
+        }
+        try:
+            writer = RunWriter(path, full_meta, plans, signals=extra)
+        except OSError as exc:
+            raise LabcliError(f"cannot create the run file {path}: {exc}") from None
+        sink: Any = writer
+    else:
+        memory = MemorySink()
+        sink = memory
+    outcome = run_loop(backend, controller, reference, spec, opts.params.rig, sink)
+    signals = _load_signals(path, memory, len(plans), keep)
+    execution = Execution(outcome, path, signals)
+    try:
+        metrics, per_run = analyse(execution)
+    except Exception as exc:  # noqa: BLE001 - a failed analysis must not lose the run
+        metrics, per_run = {"analysis_error": str(exc)}, [{} for _ in plans]
+    if writer is not None:
+        runs = [(r.status, r.reason, m) for r, m in zip(outcome.rigs, per_run, strict=False)]
+        writer.finish(outcome.status, outcome.reason, metrics, runs)
+    return execution, metrics
+
+
+def _load_signals(path: Path | None, memory: MemorySink | None, n: int,
+                  keep: Sequence[str]) -> list[dict[str, np.ndarray]]:
+    if memory is not None:
+        return [memory.signals(i) for i in range(n)]
+    out = []
+    with open_run_file(path) as f:  # type: ignore[arg-type]
+        for i in range(n):
+            group = f[f"runs/{i}/signals"] if n > 1 else f["signals"]
+            out.append({name: group[name][()] for name in keep if name in group})
+    return out
+
+
+def predicted_signals(t: np.ndarray, **signals: np.ndarray) -> dict[str, np.ndarray]:
+    """The ``/predicted`` group of a run: time plus the model's signals."""
+    return {"t": t, **signals}
+

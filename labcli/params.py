@@ -1,0 +1,272 @@
+"""Plant, rig and simulator parameters: frozen dataclasses loaded from TOML.
+
+A parameters file has three tables, ``[plant]``, ``[rig]`` and ``[sim]``. Each entry is
+either a bare value or ``{ value = ..., unit = "...", source = "..." }``; when a unit is
+given it must be the unit the field is expressed in, so a value in the wrong unit is
+caught rather than silently misread.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from labcli.errors import ParamsError
+from labcli.resources import params_path
+
+
+def _unit(unit: str, doc: str) -> Any:
+    return field(metadata={"unit": unit, "doc": doc})
+
+
+@dataclass(frozen=True)
+class Plant:
+    """The physical cart, motor and pendulum (LABBOOK section 1). SI units."""
+
+    M: float = _unit("kg", "cart mass with motor")
+    r: float = _unit("m", "motor pinion radius")
+    Rm: float = _unit("ohm", "motor winding resistance")
+    Kt: float = _unit("N*m/A", "motor torque constant")
+    Km: float = _unit("V*s/rad", "back-EMF constant")
+    Kg: float = _unit("1", "gearbox ratio")
+    Jm: float = _unit("kg*m^2", "motor rotor inertia")
+    m: float = _unit("kg", "pendulum mass")
+    Lp: float = _unit("m", "pivot to pendulum centre of mass")
+    g: float = _unit("m/s^2", "gravity")
+    r_pp: float = _unit("m", "position-encoder pinion radius")
+    encoder_counts_per_rev: int = _unit("counts/rev", "encoder resolution")
+    track_length: float = _unit("m", "total cart travel")
+
+    @property
+    def rotor_mass(self) -> float:
+        """Motor rotor inertia reflected to the cart, Kg^2 Jm / r^2 [kg]."""
+        return self.Kg**2 * self.Jm / self.r**2
+
+    @property
+    def back_emf_damping(self) -> float:
+        """b = Kg^2 Kt Km / (r^2 Rm): electrical damping of the cart [N*s/m]."""
+        return self.Kg**2 * self.Kt * self.Km / (self.r**2 * self.Rm)
+
+    @property
+    def force_per_volt(self) -> float:
+        """c = Kg Kt / (r Rm): motor force on the cart per volt at standstill [N/V]."""
+        return self.Kg * self.Kt / (self.r * self.Rm)
+
+    @property
+    def a(self) -> float:
+        """a = 1 / (M + m/4 + Kg^2 Jm / r^2) of the linearised pendulum model [1/kg]."""
+        return 1.0 / (self.M + self.m / 4.0 + self.rotor_mass)
+
+    @property
+    def pendulum_inertia(self) -> float:
+        """J = (4/3) m Lp^2, the uniform rod about its pivot [kg*m^2]."""
+        return 4.0 / 3.0 * self.m * self.Lp**2
+
+    @property
+    def half_track(self) -> float:
+        """Distance from the track centre to each end stop [m]."""
+        return self.track_length / 2.0
+
+    @property
+    def nominal_counts_per_m(self) -> float:
+        """Nominal cart conversion 4096 / (2 pi r_pp) [counts/m]."""
+        return self.encoder_counts_per_rev / (2.0 * math.pi * self.r_pp)
+
+    @property
+    def nominal_counts_per_rad(self) -> float:
+        """Nominal pendulum conversion 4096 / (2 pi) [counts/rad]."""
+        return self.encoder_counts_per_rev / (2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class Rig:
+    """How the IP02 is wired to the board, and the limits every run enforces."""
+
+    board_type: str = _unit("", "HIL board type, e.g. q4 or q8_usb")
+    board_id: str = _unit("", "HIL board identifier")
+    cart_encoder_channel: int = _unit("", "encoder channel of the cart")
+    pendulum_encoder_channel: int = _unit("", "encoder channel of the pendulum")
+    motor_output_channel: int = _unit("", "analog output that drives the amplifier")
+    cart_counts_per_m: float = _unit("counts/m", "signed cart conversion")
+    pendulum_counts_per_rad: float = _unit("counts/rad", "signed pendulum conversion")
+    amplifier_gain: float = _unit("V/V", "motor volts per DAC volt")
+    vmax: float = _unit("V", "output limit at the motor")
+    dac_range: float = _unit("V", "DAC output range")
+    track_limit: float = _unit("m", "software track limit, |x| beyond it stops a run")
+    pendulum_fallen_angle: float = _unit("rad", "|theta| beyond it ends a balancing run")
+
+
+@dataclass(frozen=True)
+class Sim:
+    """Realism of the virtual IP02; all zero/false is the ideal rig."""
+
+    cart_viscous_damping: float = _unit("N*s/m", "viscous friction on the cart")
+    cart_coulomb_friction: float = _unit("N", "kinetic (Coulomb) friction on the cart")
+    cart_static_friction: float = _unit("N", "breakaway force of a cart at rest")
+    pivot_damping: float = _unit("N*m*s/rad", "viscous damping at the pendulum pivot")
+    encoder_quantisation: bool = _unit("", "report whole encoder counts")
+    cart_noise_counts: float = _unit("counts", "RMS noise on the cart encoder")
+    pendulum_noise_counts: float = _unit("counts", "RMS noise on the pendulum encoder")
+    actuation_delay: float = _unit("s", "delay between writing and applying a voltage")
+    output_saturation: bool = _unit("", "the DAC clips at the rig's dac_range")
+    end_stops: bool = _unit("", "hard stops at the ends of the track")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Everything a run needs to know about the hardware, real or virtual."""
+
+    plant: Plant
+    rig: Rig
+    sim: Sim
+    source: str = "ip02"
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """The parameters as plain JSON-ready dictionaries (SI units)."""
+        return {
+            "plant": dataclasses.asdict(self.plant),
+            "rig": dataclasses.asdict(self.rig),
+            "sim": dataclasses.asdict(self.sim),
+        }
+
+    def to_json(self) -> str:
+        """The parameters as a JSON document."""
+        return json.dumps(self.to_dict())
+
+    def replace(self, **sections: Any) -> Params:
+        """A copy with whole sections replaced, e.g. ``replace(sim=ideal_sim)``."""
+        return dataclasses.replace(self, **sections)
+
+
+_SECTIONS: dict[str, type] = {"plant": Plant, "rig": Rig, "sim": Sim}
+
+
+def _check_type(value: Any, expected: type, key: str, where: str) -> Any:
+    if expected is bool:
+        ok = isinstance(value, bool)
+    elif expected is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif expected is float:
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        value = float(value) if ok else value
+        ok = ok and math.isfinite(value)
+    else:
+        ok = isinstance(value, expected)
+    if not ok:
+        names = {bool: "true or false", int: "a whole number", float: "a finite number"}
+        raise ParamsError(
+            f"{where}: {key} must be {names.get(expected, 'a string')}, got {value!r}"
+        )
+    return value
+
+
+def _build(section: str, table: Any, where: str) -> Any:
+    cls = _SECTIONS[section]
+    if not isinstance(table, dict):
+        raise ParamsError(f"{where}: [{section}] must be a table")
+    known = {f.name: f for f in fields(cls)}
+    for key in table:
+        if key not in known:
+            raise ParamsError(
+                f"{where}: unknown key {section}.{key} (known keys: {', '.join(known)})"
+            )
+    values = {}
+    for name, spec in known.items():
+        key = f"{section}.{name}"
+        if name not in table:
+            raise ParamsError(f"{where}: missing key {key}")
+        entry = table[name]
+        if isinstance(entry, dict):
+            extra = set(entry) - {"value", "unit", "source"}
+            if "value" not in entry or extra:
+                raise ParamsError(
+                    f"{where}: {key} must be a value or {{ value, unit, source }}"
+                )
+            unit = entry.get("unit", spec.metadata["unit"])
+            if unit != spec.metadata["unit"]:
+                raise ParamsError(
+                    f"{where}: {key} is in {unit!r}, expected {spec.metadata['unit']!r}"
+                )
+            entry = entry["value"]
+        expected = {"float": float, "int": int, "bool": bool, "str": str}[spec.type]
+        values[name] = _check_type(entry, expected, key, where)
+    return cls(**values)
+
+
+def load_params(path: str | Path | None = None) -> Params:
+    """Load a parameters file; ``None`` loads the shipped ``data/params/ip02.toml``.
+
+    Parameters
+    ----------
+    path
+        A TOML file with ``[plant]``, ``[rig]`` and ``[sim]`` tables.
+
+    Raises
+    ------
+    ParamsError
+        If the file is missing or not TOML, or a key is unknown, missing or of the wrong
+        type; the message names the key and the file.
+    """
+    file = Path(path) if path is not None else params_path("ip02")
+    where = str(path) if path is not None else file.name
+    try:
+        data = tomllib.loads(file.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ParamsError(f"params file {where} does not exist") from None
+    except IsADirectoryError:
+        raise ParamsError(f"params file {where} is a folder, not a TOML file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ParamsError(f"{where} is not valid TOML: {exc}") from None
+    for key in data:
+        if key not in _SECTIONS:
+            raise ParamsError(
+                f"{where}: unknown table [{key}] (known: {', '.join(_SECTIONS)})"
+            )
+    for section in _SECTIONS:
+        if section not in data:
+            raise ParamsError(f"{where}: missing table [{section}]")
+    built = {name: _build(name, data[name], where) for name in _SECTIONS}
+    _validate(built["plant"], built["rig"], where)
+    return Params(plant=built["plant"], rig=built["rig"], sim=built["sim"], source=where)
+
+
+def _validate(plant: Plant, rig: Rig, where: str) -> None:
+    positive = ["M", "r", "Rm", "Kt", "Kg", "Lp", "g", "r_pp", "track_length"]
+    for name in positive:
+        if getattr(plant, name) <= 0:
+            raise ParamsError(f"{where}: plant.{name} must be positive")
+    for name in ("vmax", "track_limit", "pendulum_fallen_angle", "dac_range"):
+        if getattr(rig, name) <= 0:
+            raise ParamsError(f"{where}: rig.{name} must be positive")
+    if rig.cart_counts_per_m == 0 or rig.pendulum_counts_per_rad == 0:
+        raise ParamsError(f"{where}: rig counts per unit must not be zero")
+
+
+def dump_params(params: Params, sources: dict[str, str] | None = None) -> str:
+    """Write parameters back as TOML in the ``{ value, unit, source }`` form."""
+    sources = sources or {}
+    lines = ["# Written by labcli.", ""]
+    for section, cls in _SECTIONS.items():
+        lines.append(f"[{section}]")
+        obj = getattr(params, section)
+        for spec in fields(cls):
+            value = getattr(obj, spec.name)
+            text = (
+                ("true" if value else "false")
+                if isinstance(value, bool)
+                else json.dumps(value)
+                if isinstance(value, str)
+                else repr(value)
+            )
+            src = sources.get(f"{section}.{spec.name}", spec.metadata["doc"])
+            lines.append(
+                f'{spec.name} = {{ value = {text}, unit = "{spec.metadata["unit"]}", '
+                f"source = {json.dumps(src)} }}"
+            )
+        lines.append("")
+    return "\n".join(lines)

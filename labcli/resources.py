@@ -1,0 +1,28 @@
+"""Where the lab sheets and parameter files shipped with labcli are found.
+
+In a wheel they are packaged under ``labcli/_data/{labs,params}``; in a source checkout
+(an editable install) they are the repository's top-level ``labs/`` and ``data/params/``.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+
+def _folders() -> tuple[Path, Path]:
+    packaged = Path(str(resources.files("labcli"))) / "_data"
+    if packaged.is_dir():
+        return packaged / "labs", packaged / "params"
+    repo = Path(__file__).resolve().parent.parent
+    return repo / "labs", repo / "data" / "params"
+
+
+def lab_sheet_path(lab: str) -> Path:
+    """Path of the shipped lab sheet ``labs/<lab>.toml``."""
+    return _folders()[0] / f"{lab}.toml"
+
+
+def params_path(name: str = "ip02") -> Path:
+    """Path of the shipped parameters file ``data/params/<name>.toml``."""
+    return _folders()[1] / f"{name}.toml"

@@ -1,0 +1,319 @@
+"""The one run loop, shared by every backend, and its safety supervisor.
+
+Per tick, for ``n`` rigs at once (the hardware is ``n = 1``):
+
+    read counts -> convert to SI -> estimate velocities -> controller -> supervisor
+    -> clip to +/- vmax -> write -> record -> advance
+
+The supervisor writes 0 V and ends a rig's run, with the reason recorded, when the cart
+passes the software track limit, the pendulum has fallen in a balancing lab, or any
+value is not finite. Whatever happens (a normal end, a supervisor stop, an exception in
+the controller, Ctrl-C) the backend gets 0 V and is closed, and every recorded sample
+reaches the sink.
+"""
+
+from __future__ import annotations
+
+import math
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from labcli.backends.base import Backend
+from labcli.controllers import Controller, Measurement
+from labcli.estimation import DerivativeFilter
+from labcli.params import Rig
+from labcli.storage import BASE_SIGNALS, SignalSpec
+
+COMPLETE, INTERRUPTED, ABORTED = "complete", "interrupted", "aborted"
+
+VELOCITY_SIGNALS: tuple[SignalSpec, ...] = (
+    SignalSpec("xdot_est", "m/s", "cart velocity, filtered derivative of x"),
+    SignalSpec("thetadot_est", "rad/s", "pendulum rate, filtered derivative of theta"),
+)
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised by a signal handler (SIGTERM) to stop a run like Ctrl-C does."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+class Sink(Protocol):
+    """Where recorded samples go (a :class:`~labcli.storage.RunWriter` or memory)."""
+
+    def append(self, run: int, block: dict[str, NDArray]) -> None:
+        """Append samples (axis 0) to stored run ``run``."""
+
+    def flush(self) -> None:
+        """Make appended samples durable."""
+
+
+class MemorySink:
+    """Keeps every sample in memory (``--no-save`` and batch studies)."""
+
+    def __init__(self) -> None:
+        self._blocks: dict[int, dict[str, list[NDArray]]] = {}
+
+    def append(self, run: int, block: dict[str, NDArray]) -> None:
+        """Store a copy of the block."""
+        store = self._blocks.setdefault(run, {})
+        for name, values in block.items():
+            store.setdefault(name, []).append(np.array(values))
+
+    def flush(self) -> None:
+        """Nothing to do in memory."""
+
+    def signals(self, run: int) -> dict[str, NDArray]:
+        """All samples of stored run ``run``, concatenated."""
+        return {k: np.concatenate(v) for k, v in self._blocks.get(run, {}).items()}
+
+
+@dataclass
+class RunSpec:
+    """How to run: rate [Hz], duration [s] and what the supervisor watches."""
+
+    rate: float
+    duration: float
+    balancing: bool = False
+    angle_zero: str = "upright"
+    velocity_tau: float = 0.005
+    flush_interval: float = 0.25
+
+    @property
+    def samples(self) -> int:
+        """Number of ticks in the run."""
+        return int(round(self.duration * self.rate))
+
+
+@dataclass
+class RigOutcome:
+    """How one rig's run ended."""
+
+    status: str
+    reason: str | None
+    samples: int
+
+
+@dataclass
+class RunOutcome:
+    """How a run ended: overall and per rig."""
+
+    status: str
+    reason: str | None
+    rigs: list[RigOutcome] = field(default_factory=list)
+    error: str | None = None
+
+
+def counts_to_si(counts: NDArray, rig: Rig, angle_zero: str) -> tuple[NDArray, NDArray]:
+    """Convert raw counts ``(n, 2)`` to cart position [m] and pendulum angle [rad].
+
+    With ``angle_zero="hanging"`` the encoder was zeroed with the pendulum hanging, so
+    theta = pi + measured angle, wrapped to (-pi, pi].
+    """
+    x = counts[:, 0] / rig.cart_counts_per_m
+    theta = counts[:, 1] / rig.pendulum_counts_per_rad
+    if angle_zero == "hanging":
+        theta = wrap_angle(theta + math.pi)
+    return x, theta
+
+
+def wrap_angle(theta: NDArray) -> NDArray:
+    """Wrap angles to (-pi, pi] [rad]."""
+    wrapped = np.mod(np.asarray(theta) + math.pi, 2.0 * math.pi) - math.pi
+    return np.where(wrapped == -math.pi, math.pi, wrapped)
+
+
+class Supervisor:
+    """Safety checks shared by every backend; returns why each rig must stop."""
+
+    def __init__(self, rig: Rig, balancing: bool) -> None:
+        self.rig = rig
+        self.balancing = balancing
+
+    def check(self, x: NDArray, theta: NDArray, u_cmd: NDArray) -> list[str | None]:
+        """Reasons to stop, one per rig (None: carry on)."""
+        bad_x = np.abs(x) > self.rig.track_limit
+        bad_theta = np.abs(theta) > self.rig.pendulum_fallen_angle if self.balancing else None
+        finite = np.isfinite(x) & np.isfinite(theta) & np.isfinite(u_cmd)
+        if not (bad_x.any() or (bad_theta is not None and bad_theta.any()) or not finite.all()):
+            return [None] * len(x)
+        reasons: list[str | None] = []
+        for i in range(len(x)):
+            if not finite[i]:
+                names = [n for n, v in (("x", x[i]), ("theta", theta[i]), ("u_cmd", u_cmd[i]))
+                         if not math.isfinite(v)]
+                reasons.append(f"non-finite value of {', '.join(names)}")
+            elif bad_x[i]:
+                reasons.append(
+                    f"cart passed the software track limit: |x| = {abs(x[i]):.3f} m > "
+                    f"{self.rig.track_limit:.3f} m"
+                )
+            elif bad_theta is not None and bad_theta[i]:
+                reasons.append(
+                    f"pendulum fell: |theta| = {math.degrees(abs(theta[i])):.1f} deg > "
+                    f"{math.degrees(self.rig.pendulum_fallen_angle):.1f} deg"
+                )
+            else:
+                reasons.append(None)
+        return reasons
+
+
+class _Recorder:
+    """Collects samples in blocks and hands each rig's valid part to the sink."""
+
+    def __init__(self, n: int, block: int, specs: Sequence[SignalSpec], sink: Sink | None,
+                 offset: int, counts_dtype: str) -> None:
+        self.n, self.block, self.sink, self.offset = n, block, sink, offset
+        self.buffers = {
+            s.name: np.zeros((n, block, *s.shape), dtype=counts_dtype if s.name == "counts"
+                             else s.dtype)
+            for s in specs if s.name != "t"
+        }
+        self.t = np.zeros(block)
+        self.fill = 0
+        self.written = 0
+
+    def add(self, t: float, values: dict[str, NDArray]) -> bool:
+        """Store one tick; True when the block is full and must be flushed."""
+        i = self.fill
+        self.t[i] = t
+        for name, value in values.items():
+            self.buffers[name][:, i] = value
+        self.fill += 1
+        return self.fill == self.block
+
+    def flush(self, ends: Sequence[int]) -> None:
+        if self.sink is not None and self.fill:
+            for rig in range(self.n):
+                m = max(0, min(self.fill, ends[rig] - self.written))
+                if m == 0:
+                    continue
+                block = {"t": self.t[:m]}
+                block.update({k: v[rig, :m] for k, v in self.buffers.items()})
+                self.sink.append(self.offset + rig, block)
+            self.sink.flush()
+        self.written += self.fill
+        self.fill = 0
+
+
+def run_loop(
+    backend: Backend,
+    controller: Controller,
+    reference: Callable[[float], Any],
+    spec: RunSpec,
+    rig: Rig,
+    sink: Sink | None = None,
+    offset: int = 0,
+    on_tick: Callable[[int, Measurement], None] | None = None,
+) -> RunOutcome:
+    """Run ``controller`` on ``backend`` for ``spec.duration`` seconds.
+
+    Parameters
+    ----------
+    backend
+        ``n`` rigs (simulated or real), not yet opened.
+    controller
+        The runtime controller.
+    reference
+        ``reference(t)`` -> cart reference [m] (a scalar or one per rig).
+    spec
+        Rate, duration and what the supervisor watches.
+    rig
+        Conversions and limits.
+    sink
+        Where samples go; stored run of rig ``i`` is ``offset + i``.
+    on_tick
+        Called every tick with the tick index and measurement (live displays).
+
+    Returns
+    -------
+    RunOutcome
+        ``complete`` when every rig ran to the end; ``aborted`` if the supervisor stopped
+        any rig or the controller failed; ``interrupted`` on Ctrl-C or SIGTERM.
+    """
+    n = backend.n
+    dt = 1.0 / spec.rate
+    total = spec.samples
+    specs = (*BASE_SIGNALS, *VELOCITY_SIGNALS, *controller.signals)
+    block = max(1, min(total, int(round(spec.flush_interval * spec.rate))))
+    rec = _Recorder(n, block, specs, sink, offset, backend.counts_dtype)
+    velocity = DerivativeFilter(spec.velocity_tau, dt)
+    supervisor = Supervisor(rig, spec.balancing)
+    ends = [total] * n
+    reasons: list[str | None] = [None] * n
+    active = np.ones(n, dtype=bool)
+    status, reason, error = COMPLETE, None, None
+    vmax = rig.vmax
+    try:
+        backend.open(spec.rate)
+        controller.reset(n, dt)
+        for k in range(total):
+            t = k * dt
+            counts = backend.read_counts()
+            x, theta = counts_to_si(counts, rig, spec.angle_zero)
+            vel = velocity.update(np.stack([x, theta], axis=1))
+            meas = Measurement(t, x, vel[:, 0], theta, vel[:, 1])
+            ref = np.broadcast_to(np.asarray(reference(t), dtype=float), (n,))
+            u_cmd = np.broadcast_to(np.asarray(controller.step(meas, ref), float), (n,))
+            stops = supervisor.check(x, theta, u_cmd)
+            for i, why in enumerate(stops):
+                if why is not None and active[i]:
+                    active[i] = False
+                    ends[i] = k + 1
+                    reasons[i] = why
+            u = np.where(active, np.clip(np.nan_to_num(u_cmd), -vmax, vmax), 0.0)
+            backend.write_volts(u)
+            controller.applied(u)
+            values = {"x": x, "theta": theta, "u": u, "u_cmd": u_cmd, "ref": ref,
+                      "counts": counts, "xdot_est": vel[:, 0], "thetadot_est": vel[:, 1]}
+            values.update(controller.record())
+            if on_tick is not None:
+                on_tick(k, meas)
+            if rec.add(t, values):
+                rec.flush(ends)
+            if not active.any():
+                break
+            backend.advance()
+    except KeyboardInterrupt as exc:
+        status = INTERRUPTED
+        reason = exc.reason if isinstance(exc, Interrupted) else "interrupted by the user (Ctrl-C)"
+        backend.safe_stop()
+        ends = [min(e, rec.written + rec.fill) for e in ends]
+    except Exception as exc:  # noqa: BLE001 - any failure must still end with 0 V and a file
+        status = ABORTED
+        reason = f"error during the run: {type(exc).__name__}: {exc}"
+        error = traceback.format_exc()
+        backend.safe_stop()
+        ends = [min(e, rec.written + rec.fill) for e in ends]
+    finally:
+        backend.safe_stop()
+        try:
+            backend.close()
+        finally:
+            rec.flush(ends)
+    rigs = []
+    for i in range(n):
+        if status != COMPLETE:
+            rigs.append(RigOutcome(status, reasons[i] or reason, ends[i]))
+        elif reasons[i] is not None:
+            rigs.append(RigOutcome(ABORTED, reasons[i], ends[i]))
+        else:
+            rigs.append(RigOutcome(COMPLETE, None, ends[i]))
+    if status == COMPLETE and any(r.status == ABORTED for r in rigs):
+        status = ABORTED
+        first = next(r for r in rigs if r.status == ABORTED)
+        reason = first.reason if n == 1 else f"{sum(r.status == ABORTED for r in rigs)} of " \
+            f"{n} runs stopped by the supervisor (first: {first.reason})"
+    return RunOutcome(status, reason, rigs, error)
+
+
+def recorded_signals(specs: Sequence[SignalSpec]) -> tuple[SignalSpec, ...]:
+    """Every signal a run with these controller signals records, beyond the base ones."""
+    return (*VELOCITY_SIGNALS, *specs)

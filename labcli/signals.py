@@ -1,0 +1,144 @@
+"""Reference signals for the cart position: step, pulse, sine, triangle, sawtooth and
+decaying sine. Each is a small frozen object with ``values(t)`` in metres."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+@dataclass(frozen=True)
+class Step:
+    """``amplitude`` [m] from ``t = start`` [s] on (0 before)."""
+
+    amplitude: float
+    start: float = 0.0
+    kind: str = "step"
+
+    def values(self, t: ArrayLike) -> NDArray:
+        """Reference [m] at times ``t`` [s]."""
+        return np.where(np.asarray(t) >= self.start, self.amplitude, 0.0)
+
+    @property
+    def final(self) -> float:
+        """The value the reference settles to [m]."""
+        return self.amplitude
+
+    def to_dict(self) -> dict[str, Any]:
+        """Description stored with the run."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Pulse:
+    """A pulse train between 0 and ``amplitude`` [m], ``period`` [s], ``duty`` in (0, 1)."""
+
+    amplitude: float
+    period: float
+    duty: float = 0.5
+    kind: str = "pulse"
+
+    def values(self, t: ArrayLike) -> NDArray:
+        """Reference [m] at times ``t`` [s]."""
+        phase = np.mod(np.asarray(t), self.period) / self.period
+        return np.where(phase < self.duty, self.amplitude, 0.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Description stored with the run."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Sine:
+    """``amplitude sin(omega t)`` [m], ``omega`` in rad/s."""
+
+    amplitude: float
+    omega: float
+    kind: str = "sine"
+
+    def values(self, t: ArrayLike) -> NDArray:
+        """Reference [m] at times ``t`` [s]."""
+        return self.amplitude * np.sin(self.omega * np.asarray(t))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Description stored with the run."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Triangle:
+    """A symmetric triangle wave of ``amplitude`` [m] and ``frequency`` [Hz] (zero mean)."""
+
+    amplitude: float
+    frequency: float
+    kind: str = "triangle"
+
+    def values(self, t: ArrayLike) -> NDArray:
+        """Reference [m] at times ``t`` [s]."""
+        phase = np.mod(np.asarray(t) * self.frequency + 0.25, 1.0)
+        return self.amplitude * (4.0 * np.abs(phase - 0.5) - 1.0) * -1.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """Description stored with the run."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Sawtooth:
+    """A rising ramp from ``-amplitude`` to ``+amplitude`` [m] at ``frequency`` [Hz]."""
+
+    amplitude: float
+    frequency: float
+    kind: str = "sawtooth"
+
+    def values(self, t: ArrayLike) -> NDArray:
+        """Reference [m] at times ``t`` [s]."""
+        phase = np.mod(np.asarray(t) * self.frequency + 0.5, 1.0)
+        return self.amplitude * (2.0 * phase - 1.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Description stored with the run."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class ExpSine:
+    """The decaying sine ``amplitude exp(-decay t) sin(omega t)`` [m]."""
+
+    amplitude: float = 0.15
+    decay: float = 0.5
+    omega: float = 4.0
+    kind: str = "expsine"
+
+    def values(self, t: ArrayLike) -> NDArray:
+        """Reference [m] at times ``t`` [s]."""
+        t = np.asarray(t)
+        return self.amplitude * np.exp(-self.decay * t) * np.sin(self.omega * t)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Description stored with the run."""
+        return asdict(self)
+
+
+Reference = Step | Pulse | Sine | Triangle | Sawtooth | ExpSine
+
+
+def peak(reference: Reference, duration: float) -> float:
+    """Largest |reference| over ``[0, duration]`` [m], sampled at 1 ms."""
+    t = np.arange(0.0, duration + 1e-3, 1e-3)
+    return float(np.max(np.abs(reference.values(t)))) if len(t) else 0.0
+
+
+def whole_periods(reference: Reference) -> float | None:
+    """Period of a periodic reference [s], or None."""
+    if isinstance(reference, Sine):
+        return 2 * math.pi / reference.omega
+    if isinstance(reference, Triangle | Sawtooth):
+        return 1.0 / reference.frequency
+    if isinstance(reference, Pulse):
+        return reference.period
+    return None

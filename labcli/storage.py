@@ -1,0 +1,413 @@
+"""The run file, format 1: one HDF5 file per command, streamed while the run goes.
+
+Layout (see docs/run-format.md): root attributes describe the run; ``/signals`` holds
+the measured signals, ``/predicted`` the model's response on the same names, and the
+attributes of ``/metrics`` the results. A command that makes several runs stores each
+under ``/runs/<i>`` with the same layout and its combined result in ``/metrics``.
+
+Samples are appended in chunks in HDF5's single-writer/multiple-reader (SWMR) mode, which
+keeps the file consistent on disk after every flush: a reader can open it while the run
+goes, and a file whose writer was killed still opens (with ``swmr=True``, which
+:func:`open_run_file` does for you) and holds every flushed sample. After the run the file
+is reopened normally to write the status, the metrics and the final lengths.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from labcli import __version__
+from labcli.errors import RunFileError
+
+if TYPE_CHECKING:
+    import h5py
+
+FORMAT_NAME = "labcli-run"
+FORMAT_VERSION = "1.0"
+FORMAT_MAJOR = 1
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    """One recorded signal: its name, unit, meaning and per-sample shape."""
+
+    name: str
+    unit: str
+    description: str
+    shape: tuple[int, ...] = ()
+    dtype: str = "f8"
+
+
+#: Signals every run records.
+BASE_SIGNALS: tuple[SignalSpec, ...] = (
+    SignalSpec("t", "s", "time since the start of the run"),
+    SignalSpec("x", "m", "cart position, from the cart encoder"),
+    SignalSpec("theta", "rad", "pendulum angle from upright, from the pendulum encoder"),
+    SignalSpec("u", "V", "motor voltage applied (after clipping and the supervisor)"),
+    SignalSpec("u_cmd", "V", "motor voltage commanded by the controller"),
+    SignalSpec("ref", "m", "cart position reference"),
+    SignalSpec("counts", "counts", "raw encoder counts (cart, pendulum)", (2,)),
+)
+
+
+@dataclass
+class RunPlan:
+    """What one stored run will hold: a label, its settings and its prediction."""
+
+    label: str = ""
+    settings: dict[str, Any] = field(default_factory=dict)
+    predicted: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def utc_now() -> str:
+    """Current time in UTC, ISO 8601 with a Z suffix."""
+    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+def default_run_path(lab: str, folder: str | Path = "runs") -> Path:
+    """A new file name ``runs/<date>-<time>-<lab>.h5`` that does not exist yet."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
+    path = folder / f"{stamp}-{lab}.h5"
+    i = 1
+    while path.exists():
+        path = folder / f"{stamp}-{lab}-{i}.h5"
+        i += 1
+    return path
+
+
+def _json(value: Any) -> str:
+    return json.dumps(value, default=_to_jsonable)
+
+
+def _to_jsonable(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, complex):
+        return [value.real, value.imag]
+    raise TypeError(f"cannot store {type(value).__name__} in a run file")
+
+
+def _write_attrs(target: Any, values: Mapping[str, Any]) -> None:
+    """Store numbers and booleans natively, everything else JSON-encoded."""
+    for key, value in values.items():
+        if isinstance(value, bool | np.bool_):
+            target.attrs[key] = bool(value)
+        elif isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+            value, bool
+        ):
+            target.attrs[key] = value
+        else:
+            target.attrs[key] = _json(value)
+
+
+def _read_attrs(target: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in target.attrs.items():
+        if isinstance(value, bytes):
+            value = value.decode()
+        if isinstance(value, str):
+            try:
+                out[key] = json.loads(value)
+            except json.JSONDecodeError:
+                out[key] = value
+        elif isinstance(value, np.generic):
+            out[key] = value.item()
+        else:
+            out[key] = value
+    return out
+
+
+class RunWriter:
+    """Writes one run file while the runs go.
+
+    Parameters
+    ----------
+    path
+        File to create (its folder is created).
+    meta
+        Root attributes: lab, command_line, backend, params, controller, design, ...
+    plans
+        One :class:`RunPlan` per stored run; one plan is the single-run layout.
+    signals
+        Signals recorded per sample, beyond :data:`BASE_SIGNALS`.
+    chunk
+        Samples per HDF5 chunk.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        meta: Mapping[str, Any],
+        plans: list[RunPlan],
+        signals: Iterable[SignalSpec] = (),
+        chunk: int = 500,
+    ) -> None:
+        import h5py
+
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.specs = {s.name: s for s in (*BASE_SIGNALS, *signals)}
+        self.multi = len(plans) > 1
+        self.n_runs = len(plans)
+        self.lengths = [0] * self.n_runs
+        self._file = h5py.File(self.path, "w", libver="latest")
+        f = self._file
+        _write_attrs(
+            f,
+            {
+                "format": FORMAT_NAME,
+                "format_version": FORMAT_VERSION,
+                "labcli_version": __version__,
+                "created": utc_now(),
+                "status": "running",
+                "reason": "",
+                "n_runs": self.n_runs,
+                **meta,
+            },
+        )
+        f.create_group("metrics")
+        self._datasets: list[dict[str, h5py.Dataset]] = []
+        for i, plan in enumerate(plans):
+            group = f.create_group(f"runs/{i}") if self.multi else f
+            if self.multi:
+                _write_attrs(
+                    group,
+                    {"label": plan.label, "settings": plan.settings, "status": "running",
+                     "reason": ""},
+                )
+                group.create_group("metrics")
+            sig = group.create_group("signals")
+            sets = {}
+            for spec in self.specs.values():
+                ds = sig.create_dataset(
+                    spec.name,
+                    shape=(0, *spec.shape),
+                    maxshape=(None, *spec.shape),
+                    chunks=(chunk, *spec.shape),
+                    dtype=spec.dtype,
+                )
+                ds.attrs["unit"] = spec.unit
+                ds.attrs["description"] = spec.description
+                sets[spec.name] = ds
+            self._datasets.append(sets)
+            pred = group.create_group("predicted")
+            for name, values in plan.predicted.items():
+                ds = pred.create_dataset(name, data=np.asarray(values))
+                spec = self.specs.get(name)
+                ds.attrs["unit"] = spec.unit if spec else ""
+                ds.attrs["description"] = (
+                    f"model prediction: {spec.description}" if spec else "model prediction"
+                )
+        f.swmr_mode = True
+
+    def append(self, run: int, block: Mapping[str, np.ndarray]) -> None:
+        """Append samples to stored run ``run``: arrays with samples on axis 0."""
+        sets = self._datasets[run]
+        n = None
+        start = self.lengths[run]
+        for name, values in block.items():
+            ds = sets[name]
+            n = len(values)
+            ds.resize((start + n, *ds.shape[1:]))
+            ds[start : start + n] = values
+        if n is not None:
+            self.lengths[run] = start + n
+
+    def flush(self) -> None:
+        """Make every appended sample durable (readable after a crash)."""
+        self._file.flush()
+
+    def finish(
+        self,
+        status: str,
+        reason: str | None,
+        metrics: Mapping[str, Any],
+        runs: list[tuple[str, str | None, Mapping[str, Any]]] | None = None,
+        extra: Mapping[str, Any] | None = None,
+    ) -> None:
+        """Close the streaming phase and write status, reasons and metrics.
+
+        ``runs`` gives (status, reason, metrics) per stored run of a multi-run file.
+        """
+        import h5py
+
+        self._file.flush()
+        self._file.close()
+        with h5py.File(self.path, "a") as f:
+            _write_attrs(f, {"status": status, "reason": reason or "", **(extra or {})})
+            _write_attrs(f["metrics"], metrics)
+            if self.multi and runs is not None:
+                for i, (run_status, run_reason, run_metrics) in enumerate(runs):
+                    group = f[f"runs/{i}"]
+                    _write_attrs(group, {"status": run_status, "reason": run_reason or ""})
+                    _write_attrs(group["metrics"], run_metrics)
+
+    def abandon(self) -> None:
+        """Close without finishing (used only when finishing itself failed)."""
+        try:
+            self._file.close()
+        except Exception:  # noqa: BLE001 - closing a broken file must not mask the cause
+            pass
+
+
+def open_run_file(path: str | Path) -> h5py.File:
+    """Open a run file for reading, also one whose writer died mid-run.
+
+    Raises
+    ------
+    RunFileError
+        If the path does not exist, is not HDF5, or is damaged.
+    """
+    import h5py
+
+    path = Path(path)
+    if not path.exists():
+        raise RunFileError(f"{path}: no such file")
+    if path.is_dir():
+        raise RunFileError(f"{path}: is a folder, not a run file")
+    if not h5py.is_hdf5(path):
+        raise RunFileError(f"{path}: not an HDF5 file, so not a labcli run")
+    try:
+        return h5py.File(path, "r")
+    except OSError as exc:
+        message = str(exc)
+        if "already open for write" in message or "consistency flags" in message:
+            try:
+                return h5py.File(path, "r", swmr=True)
+            except OSError as exc2:
+                raise RunFileError(f"{path}: damaged run file ({_short(exc2)})") from None
+        if "truncated" in message:
+            raise RunFileError(f"{path}: truncated run file ({_short(exc)})") from None
+        raise RunFileError(f"{path}: damaged run file ({_short(exc)})") from None
+
+
+def _short(exc: Exception) -> str:
+    text = str(exc).split("(", 1)[-1].rstrip(")") if "(" in str(exc) else str(exc)
+    return text.strip()
+
+
+@dataclass
+class Run:
+    """A stored run: its metadata, signals, prediction and metrics.
+
+    Multi-run files have ``runs``: one :class:`Run` per stored run (without ``runs``).
+    """
+
+    path: Path
+    attrs: dict[str, Any]
+    signals: dict[str, np.ndarray]
+    predicted: dict[str, np.ndarray]
+    metrics: dict[str, Any]
+    units: dict[str, str]
+    runs: list[Run] = field(default_factory=list)
+
+    @property
+    def lab(self) -> str:
+        """The lab that made the run, e.g. ``step-p``."""
+        return str(self.attrs.get("lab", ""))
+
+    @property
+    def status(self) -> str:
+        """complete, interrupted, aborted, or incomplete (the writer died)."""
+        status = str(self.attrs.get("status", ""))
+        return "incomplete" if status == "running" else status
+
+    @property
+    def reason(self) -> str | None:
+        """Why the run ended early, or None."""
+        if str(self.attrs.get("status", "")) == "running":
+            return "the process ended without closing the run (killed or crashed)"
+        return self.attrs.get("reason") or None
+
+    @property
+    def duration(self) -> float:
+        """Recorded length [s] (0 for an empty run)."""
+        t = self.signals.get("t")
+        if t is None or len(t) == 0:
+            return max((r.duration for r in self.runs), default=0.0)
+        return float(t[-1] - t[0]) + 1.0 / float(self.attrs.get("sample_rate", math.inf))
+
+    def plot(self, path: str | Path | None = None) -> Any:
+        """Draw the lab's figure of this run (see :mod:`labcli.plotting`)."""
+        from labcli.plotting import plot_run
+
+        return plot_run(self, path)
+
+
+def _read_group(group: Any, path: Path, attrs: dict[str, Any], load_signals: bool) -> Run:
+    signals: dict[str, np.ndarray] = {}
+    units: dict[str, str] = {}
+    predicted: dict[str, np.ndarray] = {}
+    if "signals" in group:
+        for name, ds in group["signals"].items():
+            units[name] = str(ds.attrs.get("unit", ""))
+            if load_signals:
+                signals[name] = ds[()]
+    if "predicted" in group and load_signals:
+        predicted = {name: ds[()] for name, ds in group["predicted"].items()}
+    metrics = _read_attrs(group["metrics"]) if "metrics" in group else {}
+    return Run(path, attrs, signals, predicted, metrics, units)
+
+
+def read_run(path: str | Path, load_signals: bool = True) -> Run:
+    """Read a run file (format 1), refusing a newer major version.
+
+    Parameters
+    ----------
+    path
+        The ``.h5`` file.
+    load_signals
+        False reads only metadata and metrics (fast browsing).
+
+    Raises
+    ------
+    RunFileError
+        Not a run file, damaged, or written by a newer labcli.
+    """
+    path = Path(path)
+    f = open_run_file(path)
+    try:
+        attrs = _read_attrs(f)
+        if attrs.get("format") != FORMAT_NAME:
+            raise RunFileError(f"{path}: an HDF5 file, but not a labcli run")
+        version = str(attrs.get("format_version", ""))
+        try:
+            major = int(version.split(".")[0])
+        except ValueError:
+            raise RunFileError(f"{path}: unreadable run format version {version!r}") from None
+        if major > FORMAT_MAJOR:
+            raise RunFileError(
+                f"{path}: written in run format {version} by a newer labcli; this labcli "
+                f"{__version__} reads format {FORMAT_MAJOR}.x: upgrade labcli "
+                "(pip install -U labcli)"
+            )
+        try:
+            run = _read_group(f, path, attrs, load_signals)
+            if "runs" in f:
+                for key in sorted(f["runs"], key=int):
+                    group = f["runs"][key]
+                    sub_attrs = {**attrs, **_read_attrs(group)}
+                    run.runs.append(_read_group(group, path, sub_attrs, load_signals))
+        except (KeyError, OSError, RuntimeError) as exc:
+            raise RunFileError(f"{path}: damaged run file ({exc})") from None
+        return run
+    finally:
+        f.close()
+
+
+def file_size(path: str | Path) -> int:
+    """Size of a file in bytes."""
+    return os.stat(path).st_size
