@@ -1,0 +1,89 @@
+"""The ``labcli`` entry point: the app, its commands, and one-line errors.
+
+Errors the user can fix (a bad value, a missing file) print one line and exit 2; a
+failure while running prints one line and exits 1; nothing a user does should show a
+traceback (set LABCLI_DEBUG=1 to see one for an internal error).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from typing import Annotated
+
+import typer
+
+from labcli import __version__
+from labcli.cli import show, step_p
+
+app = typer.Typer(
+    name="labcli",
+    help=(
+        "The Quanser IP02 control labs from one command: design on the model, run on the "
+        "virtual IP02 (default) or the real rig, record the run in an HDF5 file, and print "
+        "what the model predicted beside what was measured.\n\n"
+        "Quantities take units (0.15m, 15cm, 11in, 3s, 500ms, 15deg, 2rad/s, 1Hz, 4.5%); "
+        "a bare number is SI."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"labcli {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def root(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """labcli: the IP02 labs."""
+
+
+step_p.register(app)
+show.register(app)
+
+
+def _terminate(signum: int, frame: object) -> None:
+    from labcli.runner import Interrupted
+
+    raise Interrupted(f"terminated by signal {signal.Signals(signum).name}")
+
+
+def _fail(message: str, code: int) -> None:
+    prog = "labcli"
+    sys.stderr.write(f"{prog}: error: {message}\n")
+    sys.exit(code)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the CLI with ``argv`` (default: ``sys.argv[1:]``)."""
+    from labcli.errors import LabcliError
+
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        code = app(args=argv, prog_name="labcli", standalone_mode=False)
+    except LabcliError as exc:
+        _fail(str(exc), exc.exit_code)
+    except KeyboardInterrupt:
+        sys.stderr.write("labcli: interrupted\n")
+        sys.exit(130)
+    except Exception as exc:  # noqa: BLE001 - decide below whether it is a usage error
+        if hasattr(exc, "exit_code") and hasattr(exc, "format_message"):
+            # Typer's usage errors (bad option value, missing argument, unknown option)
+            _fail(exc.format_message().replace("\n", " "), int(exc.exit_code))
+        if type(exc).__name__ == "Abort":  # Ctrl-C at a prompt
+            sys.stderr.write("labcli: aborted\n")
+            sys.exit(130)
+        if os.environ.get("LABCLI_DEBUG"):
+            raise
+        _fail(f"internal error: {type(exc).__name__}: {exc} (set LABCLI_DEBUG=1 for the "
+              "traceback, and please report it)", 1)
+    sys.exit(code if isinstance(code, int) else 0)

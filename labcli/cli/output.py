@@ -1,0 +1,83 @@
+"""Formatting lab results for people (rich tables) and for scripts (JSON)."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from typing import Any
+
+import typer
+
+EXIT_FOR_STATUS = {"complete": 0, "aborted": 1, "interrupted": 130}
+
+
+def console(stderr: bool = False) -> Any:
+    """A rich console on stdout (or stderr)."""
+    from rich.console import Console
+
+    return Console(stderr=stderr, highlight=False)
+
+
+def fmt(value: Any, unit: str = "", scale: float = 1.0) -> str:
+    """A metric for a table: four significant digits and its unit; None: not reached."""
+    if value is None:
+        return "not reached"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int | float):
+        if isinstance(value, float) and not math.isfinite(value):
+            return "-"
+        v = value * scale
+        text = f"{v:.4g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.3e}"
+        return f"{text} {unit}".rstrip()
+    return str(value)
+
+
+def print_result(result: Any, as_json: bool) -> None:
+    """Print a :class:`~labcli.labs.common.LabResult` and exit with its status."""
+    if as_json:
+        sys.stdout.write(json.dumps(result.to_json(), indent=2) + "\n")
+    else:
+        print_table(result)
+    code = EXIT_FOR_STATUS.get(result.status, 1)
+    if code:
+        raise typer.Exit(code)
+
+
+def print_table(result: Any) -> None:
+    """The predicted-against-measured table, then the run's file and status."""
+    from rich.table import Table
+
+    out = console()
+    title = f"labcli {result.lab}"
+    table = Table(title=title, title_justify="left")
+    table.add_column("metric")
+    table.add_column("predicted (model)", justify="right")
+    if result.measured is not None:
+        table.add_column(f"measured ({result.extra.get('backend', 'run')})", justify="right")
+    for row in result.rows:
+        cells = [row.label, fmt((result.predicted or {}).get(row.key), row.unit, row.scale)]
+        if result.measured is not None:
+            cells.append(fmt(result.measured.get(row.key), row.unit, row.scale))
+        table.add_row(*cells)
+    if result.rows:
+        out.print(table)
+    for note in result.notes:
+        out.print(note)
+    if result.run:
+        out.print(f"run saved to {result.run}")
+    if result.status != "complete":
+        console(stderr=True).print(f"run {result.status}: {result.reason}", markup=False)
+
+
+def print_design(items: list[tuple[str, str]]) -> None:
+    """A two-column block of design values (name, formatted value)."""
+    from rich.table import Table
+
+    table = Table(show_header=False, box=None, pad_edge=False)
+    table.add_column(style="bold")
+    table.add_column()
+    for name, value in items:
+        table.add_row(name, value)
+    console().print(table)

@@ -1,0 +1,60 @@
+"""``labcli show RUN.h5``: a run's metadata and metrics."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    """Add the command to the app."""
+
+    @app.command("show")
+    def show(
+        run: Annotated[Path, typer.Argument(metavar="RUN.h5", help="A run file.")],
+        json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    ) -> None:
+        """Print a run's metadata and metrics.
+
+        Example: labcli show runs/20261214-101500-step-p.h5
+        """
+        import json
+
+        from labcli.cli.output import console, fmt
+        from labcli.storage import read_run
+
+        r = read_run(run, load_signals=False)
+        keys = ("lab", "created", "backend", "command_line", "sample_rate", "duration",
+                "labcli_version", "format_version")
+        if json_out:
+            doc = {k: r.attrs.get(k) for k in keys}
+            doc.update(status=r.status, reason=r.reason, metrics=r.metrics, path=str(run),
+                       design=r.attrs.get("design"),
+                       runs=[{"label": s.attrs.get("label"), "status": s.status,
+                              "reason": s.reason, "metrics": s.metrics} for s in r.runs])
+            typer.echo(json.dumps(doc, indent=2))
+            return
+        from rich.table import Table
+
+        out = console()
+        meta = Table(show_header=False, box=None, title=str(run), title_justify="left")
+        meta.add_column(style="bold")
+        meta.add_column()
+        for k in keys:
+            if k in r.attrs:
+                meta.add_row(k, str(r.attrs[k]))
+        meta.add_row("status", r.status + (f" ({r.reason})" if r.reason else ""))
+        if r.units.get("t") is not None or r.runs:
+            meta.add_row("recorded", f"{len(r.runs) or 1} run(s)")
+        out.print(meta)
+        metrics = Table("metric", "value", title="metrics", title_justify="left")
+        for k, v in r.metrics.items():
+            metrics.add_row(k, fmt(v) if not isinstance(v, dict | list) else json.dumps(v))
+        out.print(metrics)
+        for i, sub in enumerate(r.runs):
+            label = sub.attrs.get("label") or f"run {i}"
+            line = ", ".join(f"{k}={fmt(v)}" for k, v in sub.metrics.items()
+                             if not isinstance(v, dict | list))
+            out.print(f"/runs/{i} {label}: {sub.status}  {line}", markup=False)
