@@ -62,8 +62,10 @@ class ProportionalDesign:
             "K": self.K,
             "law": "u = K (x_ref - x)",
             "plant_tf": {"num": [b0], "den": [1.0, float(-self.A[1, 1]), 0.0]},
-            "closed_loop_tf": {"num": [self.K * b0],
-                               "den": [1.0, float(-self.A[1, 1]), self.K * b0]},
+            "closed_loop_tf": {
+                "num": [self.K * b0],
+                "den": [1.0, float(-self.A[1, 1]), self.K * b0],
+            },
             "closed_loop_poles": complex_pairs(self.poles),
             "zeta": self.damping_ratio,
             "omega_n": self.natural_frequency,
@@ -87,8 +89,12 @@ class StepPrediction:
     metrics: StepMetrics
 
 
-def predict_step(design: ProportionalDesign, amplitude: float, rate: float | None = None,
-                 duration: float | None = None) -> tuple[StepMetrics, StepPrediction]:
+def predict_step(
+    design: ProportionalDesign,
+    amplitude: float,
+    rate: float | None = None,
+    duration: float | None = None,
+) -> tuple[StepMetrics, StepPrediction]:
     """Predicted step response of the loop.
 
     The metrics come from a 1 ms grid over a horizon long enough to settle; the returned

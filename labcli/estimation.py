@@ -54,8 +54,11 @@ class DerivativeFilter:
 
     def describe(self) -> dict[str, float | str]:
         """What the filter is, for the run file."""
-        return {"type": "filtered derivative s/(tau s + 1)", "tau": self.tau,
-                "discretisation": "Tustin"}
+        return {
+            "type": "filtered derivative s/(tau s + 1)",
+            "tau": self.tau,
+            "discretisation": "Tustin",
+        }
 
 
 def tau_for_phase_lag(lag_deg: float, omega: float) -> float:

@@ -131,9 +131,7 @@ def derivatives(
     return np.stack([state[..., 1], xddot, state[..., 3], thetaddot], axis=-1)
 
 
-def linearise(
-    plant: Plant, pendulum: bool = True, theta0: float = 0.0
-) -> tuple[NDArray, NDArray]:
+def linearise(plant: Plant, pendulum: bool = True, theta0: float = 0.0) -> tuple[NDArray, NDArray]:
     """A and B of the design model about the rest state at ``theta0`` (upright: 0).
 
     The Jacobians are taken by complex-step differentiation of :func:`derivatives`, which

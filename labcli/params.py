@@ -184,9 +184,7 @@ def _build(section: str, table: Any, where: str) -> Any:
         if isinstance(entry, dict):
             extra = set(entry) - {"value", "unit", "source"}
             if "value" not in entry or extra:
-                raise ParamsError(
-                    f"{where}: {key} must be a value or {{ value, unit, source }}"
-                )
+                raise ParamsError(f"{where}: {key} must be a value or {{ value, unit, source }}")
             unit = entry.get("unit", spec.metadata["unit"])
             if unit != spec.metadata["unit"]:
                 raise ParamsError(
@@ -224,9 +222,7 @@ def load_params(path: str | Path | None = None) -> Params:
         raise ParamsError(f"{where} is not valid TOML: {exc}") from None
     for key in data:
         if key not in _SECTIONS:
-            raise ParamsError(
-                f"{where}: unknown table [{key}] (known: {', '.join(_SECTIONS)})"
-            )
+            raise ParamsError(f"{where}: unknown table [{key}] (known: {', '.join(_SECTIONS)})")
     for section in _SECTIONS:
         if section not in data:
             raise ParamsError(f"{where}: missing table [{section}]")

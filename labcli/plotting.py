@@ -38,8 +38,13 @@ def plot_step(run: Run, ax_x: Any, ax_u: Any, label: str = "") -> None:
         amp = final - y0
         for frac in (0.1, 0.9):
             ax_x.axhline(y0 + frac * amp, color="0.7", lw=0.6, ls=":")
-        ax_x.axhspan(final - 0.02 * abs(amp), final + 0.02 * abs(amp), color="tab:green",
-                     alpha=0.12, label="2 % band")
+        ax_x.axhspan(
+            final - 0.02 * abs(amp),
+            final + 0.02 * abs(amp),
+            color="tab:green",
+            alpha=0.12,
+            label="2 % band",
+        )
     if "u" in s:
         ax_u.plot(s["t"], s["u"], color="tab:blue", lw=1)
     if "u" in p and "t" in p:
@@ -55,8 +60,9 @@ def plot_step(run: Run, ax_x: Any, ax_u: Any, label: str = "") -> None:
 def plot_run(run: Run, path: str | Path | None = None) -> Any:
     """The lab's figure of one run; saved to ``path`` when given. Returns the figure."""
     plt = _pyplot()
-    fig, (ax_x, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(8, 6),
-                                     gridspec_kw={"height_ratios": [3, 1]})
+    fig, (ax_x, ax_u) = plt.subplots(
+        2, 1, sharex=True, figsize=(8, 6), gridspec_kw={"height_ratios": [3, 1]}
+    )
     runs = run.runs or [run]
     for i, sub in enumerate(runs):
         plot_step(sub, ax_x, ax_u, label=str(sub.attrs.get("label") or (i if run.runs else "")))

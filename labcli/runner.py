@@ -31,11 +31,6 @@ from labcli.storage import BASE_SIGNALS, SignalSpec
 
 COMPLETE, INTERRUPTED, ABORTED = "complete", "interrupted", "aborted"
 
-VELOCITY_SIGNALS: tuple[SignalSpec, ...] = (
-    SignalSpec("xdot_est", "m/s", "cart velocity, filtered derivative of x"),
-    SignalSpec("thetadot_est", "rad/s", "pendulum rate, filtered derivative of theta"),
-)
-
 
 class Interrupted(KeyboardInterrupt):
     """Raised by a signal handler (SIGTERM) to stop a run like Ctrl-C does."""
@@ -147,8 +142,11 @@ class Supervisor:
         reasons: list[str | None] = []
         for i in range(len(x)):
             if not finite[i]:
-                names = [n for n, v in (("x", x[i]), ("theta", theta[i]), ("u_cmd", u_cmd[i]))
-                         if not math.isfinite(v)]
+                names = [
+                    n
+                    for n, v in (("x", x[i]), ("theta", theta[i]), ("u_cmd", u_cmd[i]))
+                    if not math.isfinite(v)
+                ]
                 reasons.append(f"non-finite value of {', '.join(names)}")
             elif bad_x[i]:
                 reasons.append(
@@ -168,13 +166,22 @@ class Supervisor:
 class _Recorder:
     """Collects samples in blocks and hands each rig's valid part to the sink."""
 
-    def __init__(self, n: int, block: int, specs: Sequence[SignalSpec], sink: Sink | None,
-                 offset: int, counts_dtype: str) -> None:
+    def __init__(
+        self,
+        n: int,
+        block: int,
+        specs: Sequence[SignalSpec],
+        sink: Sink | None,
+        offset: int,
+        counts_dtype: str,
+    ) -> None:
         self.n, self.block, self.sink, self.offset = n, block, sink, offset
         self.buffers = {
-            s.name: np.zeros((n, block, *s.shape), dtype=counts_dtype if s.name == "counts"
-                             else s.dtype)
-            for s in specs if s.name != "t"
+            s.name: np.zeros(
+                (n, block, *s.shape), dtype=counts_dtype if s.name == "counts" else s.dtype
+            )
+            for s in specs
+            if s.name != "t"
         }
         self.t = np.zeros(block)
         self.fill = 0
@@ -241,7 +248,7 @@ def run_loop(
     n = backend.n
     dt = 1.0 / spec.rate
     total = spec.samples
-    specs = (*BASE_SIGNALS, *VELOCITY_SIGNALS, *controller.signals)
+    specs = (*BASE_SIGNALS, *controller.signals)
     block = max(1, min(total, int(round(spec.flush_interval * spec.rate))))
     rec = _Recorder(n, block, specs, sink, offset, backend.counts_dtype)
     velocity = DerivativeFilter(spec.velocity_tau, dt)
@@ -271,8 +278,16 @@ def run_loop(
             u = np.where(active, np.clip(np.nan_to_num(u_cmd), -vmax, vmax), 0.0)
             backend.write_volts(u)
             controller.applied(u)
-            values = {"x": x, "theta": theta, "u": u, "u_cmd": u_cmd, "ref": ref,
-                      "counts": counts, "xdot_est": vel[:, 0], "thetadot_est": vel[:, 1]}
+            values = {
+                "x": x,
+                "theta": theta,
+                "u": u,
+                "u_cmd": u_cmd,
+                "ref": ref,
+                "counts": counts,
+                "xdot_est": vel[:, 0],
+                "thetadot_est": vel[:, 1],
+            }
             values.update(controller.record())
             if on_tick is not None:
                 on_tick(k, meas)
@@ -309,11 +324,10 @@ def run_loop(
     if status == COMPLETE and any(r.status == ABORTED for r in rigs):
         status = ABORTED
         first = next(r for r in rigs if r.status == ABORTED)
-        reason = first.reason if n == 1 else f"{sum(r.status == ABORTED for r in rigs)} of " \
+        reason = (
+            first.reason
+            if n == 1
+            else f"{sum(r.status == ABORTED for r in rigs)} of "
             f"{n} runs stopped by the supervisor (first: {first.reason})"
+        )
     return RunOutcome(status, reason, rigs, error)
-
-
-def recorded_signals(specs: Sequence[SignalSpec]) -> tuple[SignalSpec, ...]:
-    """Every signal a run with these controller signals records, beyond the base ones."""
-    return (*VELOCITY_SIGNALS, *specs)

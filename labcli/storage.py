@@ -56,6 +56,8 @@ BASE_SIGNALS: tuple[SignalSpec, ...] = (
     SignalSpec("u_cmd", "V", "motor voltage commanded by the controller"),
     SignalSpec("ref", "m", "cart position reference"),
     SignalSpec("counts", "counts", "raw encoder counts (cart, pendulum)", (2,)),
+    SignalSpec("xdot_est", "m/s", "cart velocity, filtered derivative of x"),
+    SignalSpec("thetadot_est", "rad/s", "pendulum rate, filtered derivative of theta"),
 )
 
 
@@ -185,8 +187,12 @@ class RunWriter:
             if self.multi:
                 _write_attrs(
                     group,
-                    {"label": plan.label, "settings": plan.settings, "status": "running",
-                     "reason": ""},
+                    {
+                        "label": plan.label,
+                        "settings": plan.settings,
+                        "status": "running",
+                        "reason": "",
+                    },
                 )
                 group.create_group("metrics")
             sig = group.create_group("signals")

@@ -125,8 +125,7 @@ class SimBackend:
         self._kx = np.sign(rig.cart_counts_per_m) * plant.nominal_counts_per_m
         self._kt = np.sign(rig.pendulum_counts_per_rad) * plant.nominal_counts_per_rad
         self._fc = np.broadcast_to(np.asarray(sim.cart_coulomb_friction, float), (n,))
-        self._fs = np.maximum(np.broadcast_to(np.asarray(sim.cart_static_friction), (n,)),
-                              self._fc)
+        self._fs = np.maximum(np.broadcast_to(np.asarray(sim.cart_static_friction), (n,)), self._fc)
         self._friction = (self._fc > 0) | (self._fs > 0)
         self.opened = False
 

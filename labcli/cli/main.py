@@ -41,8 +41,12 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def root(
-    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
-                                          help="Print the version and exit.")] = False,
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
 ) -> None:
     """labcli: the IP02 labs."""
 
@@ -84,6 +88,9 @@ def main(argv: list[str] | None = None) -> None:
             sys.exit(130)
         if os.environ.get("LABCLI_DEBUG"):
             raise
-        _fail(f"internal error: {type(exc).__name__}: {exc} (set LABCLI_DEBUG=1 for the "
-              "traceback, and please report it)", 1)
+        _fail(
+            f"internal error: {type(exc).__name__}: {exc} (set LABCLI_DEBUG=1 for the "
+            "traceback, and please report it)",
+            1,
+        )
     sys.exit(code if isinstance(code, int) else 0)

@@ -13,7 +13,7 @@ import shlex
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -49,7 +49,7 @@ def quantity_list(kind: units.Kind) -> Callable[[str], list[float]]:
     return parse
 
 
-class BackendName(str, Enum):
+class BackendName(StrEnum):
     """Where a lab runs."""
 
     sim = "sim"
@@ -110,30 +110,53 @@ _OUT = "Output"
 
 COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
     "backend": (
-        Annotated[BackendName, typer.Option(help="Where to run: the virtual IP02 or the "
-                                            "Quanser board.", rich_help_panel=_RUN)],
+        Annotated[
+            BackendName,
+            typer.Option(
+                help="Where to run: the virtual IP02 or the Quanser board.", rich_help_panel=_RUN
+            ),
+        ],
         BackendName.sim,
     ),
     "params": (
-        Annotated[Path | None, typer.Option(metavar="FILE", help="Parameters file replacing "
-                  "the shipped data/params/ip02.toml.", rich_help_panel=_RUN)],
+        Annotated[
+            Path | None,
+            typer.Option(
+                metavar="FILE",
+                help="Parameters file replacing the shipped data/params/ip02.toml.",
+                rich_help_panel=_RUN,
+            ),
+        ],
         None,
     ),
     "rate": (
-        Annotated[float | None, typer.Option(parser=quantity(units.FREQUENCY), metavar="HZ",
-                  help="Control-loop rate (e.g. 1kHz, 500Hz). (default: 1 kHz)",
-                  rich_help_panel=_RUN)],
+        Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.FREQUENCY),
+                metavar="HZ",
+                help="Control-loop rate (e.g. 1kHz, 500Hz). (default: 1 kHz)",
+                rich_help_panel=_RUN,
+            ),
+        ],
         None,
     ),
     "duration": (
-        Annotated[float | None, typer.Option(parser=quantity(units.TIME), metavar="TIME",
-                  help="Length of the run (e.g. 3s, 500ms). (default: from the lab sheet)",
-                  rich_help_panel=_RUN)],
+        Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.TIME),
+                metavar="TIME",
+                help="Length of the run (e.g. 3s, 500ms). (default: from the lab sheet)",
+                rich_help_panel=_RUN,
+            ),
+        ],
         None,
     ),
     "realtime": (
-        Annotated[bool, typer.Option(help="Pace the simulator to the wall clock.",
-                                     rich_help_panel=_RUN)],
+        Annotated[
+            bool, typer.Option(help="Pace the simulator to the wall clock.", rich_help_panel=_RUN)
+        ],
         False,
     ),
     "seed": (
@@ -141,33 +164,65 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
         0,
     ),
     "yes": (
-        Annotated[bool, typer.Option("--yes", "-y", help="Answer every prompt with yes "
-                                     "(scripted runs).", rich_help_panel=_RUN)],
+        Annotated[
+            bool,
+            typer.Option(
+                "--yes",
+                "-y",
+                help="Answer every prompt with yes (scripted runs).",
+                rich_help_panel=_RUN,
+            ),
+        ],
         False,
     ),
     "no_run": (
-        Annotated[bool, typer.Option("--no-run", help="Design and predict only (the pre-lab); "
-                                     "nothing runs.", rich_help_panel=_RUN)],
+        Annotated[
+            bool,
+            typer.Option(
+                "--no-run",
+                help="Design and predict only (the pre-lab); nothing runs.",
+                rich_help_panel=_RUN,
+            ),
+        ],
         False,
     ),
     "out": (
-        Annotated[Path | None, typer.Option(metavar="FILE", help="Run file to write. "
-                  "(default: runs/<date>-<time>-<lab>.h5)", rich_help_panel=_OUT)],
+        Annotated[
+            Path | None,
+            typer.Option(
+                metavar="FILE",
+                help="Run file to write. (default: runs/<date>-<time>-<lab>.h5)",
+                rich_help_panel=_OUT,
+            ),
+        ],
         None,
     ),
     "no_save": (
-        Annotated[bool, typer.Option("--no-save", help="Do not store the run.",
-                                     rich_help_panel=_OUT)],
+        Annotated[
+            bool, typer.Option("--no-save", help="Do not store the run.", rich_help_panel=_OUT)
+        ],
         False,
     ),
     "json": (
-        Annotated[bool, typer.Option("--json", help="Print one JSON document and nothing "
-                                     "else on standard output.", rich_help_panel=_OUT)],
+        Annotated[
+            bool,
+            typer.Option(
+                "--json",
+                help="Print one JSON document and nothing else on standard output.",
+                rich_help_panel=_OUT,
+            ),
+        ],
         False,
     ),
     "plot": (
-        Annotated[Path | None, typer.Option(metavar="FILE", help="Save the lab's figure "
-                  "(.png, .svg or .pdf).", rich_help_panel=_OUT)],
+        Annotated[
+            Path | None,
+            typer.Option(
+                metavar="FILE",
+                help="Save the lab's figure (.png, .svg or .pdf).",
+                rich_help_panel=_OUT,
+            ),
+        ],
         None,
     ),
 }
@@ -180,8 +235,11 @@ def lab_command(app: typer.Typer, name: str) -> Callable[[Callable[..., Any]], C
     """
 
     def decorate(func: Callable[..., Any]) -> Callable[..., Any]:
-        own = [p for p in inspect.signature(func, eval_str=True).parameters.values()
-               if p.name != "common"]
+        own = [
+            p
+            for p in inspect.signature(func, eval_str=True).parameters.values()
+            if p.name != "common"
+        ]
         shared = [
             inspect.Parameter(key, inspect.Parameter.KEYWORD_ONLY, annotation=ann, default=dflt)
             for key, (ann, dflt) in COMMON_OPTIONS.items()

@@ -26,14 +26,34 @@ def register(app: typer.Typer) -> None:
         from labcli.storage import read_run
 
         r = read_run(run, load_signals=False)
-        keys = ("lab", "created", "backend", "command_line", "sample_rate", "duration",
-                "labcli_version", "format_version")
+        keys = (
+            "lab",
+            "created",
+            "backend",
+            "command_line",
+            "sample_rate",
+            "duration",
+            "labcli_version",
+            "format_version",
+        )
         if json_out:
             doc = {k: r.attrs.get(k) for k in keys}
-            doc.update(status=r.status, reason=r.reason, metrics=r.metrics, path=str(run),
-                       design=r.attrs.get("design"),
-                       runs=[{"label": s.attrs.get("label"), "status": s.status,
-                              "reason": s.reason, "metrics": s.metrics} for s in r.runs])
+            doc.update(
+                status=r.status,
+                reason=r.reason,
+                metrics=r.metrics,
+                path=str(run),
+                design=r.attrs.get("design"),
+                runs=[
+                    {
+                        "label": s.attrs.get("label"),
+                        "status": s.status,
+                        "reason": s.reason,
+                        "metrics": s.metrics,
+                    }
+                    for s in r.runs
+                ],
+            )
             typer.echo(json.dumps(doc, indent=2))
             return
         from rich.table import Table
@@ -55,6 +75,7 @@ def register(app: typer.Typer) -> None:
         out.print(metrics)
         for i, sub in enumerate(r.runs):
             label = sub.attrs.get("label") or f"run {i}"
-            line = ", ".join(f"{k}={fmt(v)}" for k, v in sub.metrics.items()
-                             if not isinstance(v, dict | list))
+            line = ", ".join(
+                f"{k}={fmt(v)}" for k, v in sub.metrics.items() if not isinstance(v, dict | list)
+            )
             out.print(f"/runs/{i} {label}: {sub.status}  {line}", markup=False)

@@ -20,13 +20,24 @@ def register(app: typer.Typer) -> None:
     @lab_command(app, LAB)
     def step_p(
         common: Common,
-        k: Annotated[float | None, typer.Option(
-            "--k", parser=quantity(units.NUMBER), metavar="V/m",
-            help=f"Proportional gain. (default: {default(LAB, 'k')})")] = None,
-        step: Annotated[float | None, typer.Option(
-            parser=quantity(units.LENGTH), metavar="LENGTH",
-            help=f"Step of the cart reference (e.g. 0.15m, 15cm). "
-                 f"(default: {default(LAB, 'step')} m)")] = None,
+        k: Annotated[
+            float | None,
+            typer.Option(
+                "--k",
+                parser=quantity(units.NUMBER),
+                metavar="V/m",
+                help=f"Proportional gain. (default: {default(LAB, 'k')})",
+            ),
+        ] = None,
+        step: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.LENGTH),
+                metavar="LENGTH",
+                help=f"Step of the cart reference (e.g. 0.15m, 15cm). "
+                f"(default: {default(LAB, 'step')} m)",
+            ),
+        ] = None,
     ) -> None:
         """Proportional position control of the cart: u = K (x_ref - x).
 
@@ -48,13 +59,18 @@ def register(app: typer.Typer) -> None:
         result.extra["backend"] = opts.backend
         if not common.json:
             d = result.design
-            print_design([
-                ("loop", f"u = K (x_ref - x), K = {fmt(d['K'], 'V/m')}"),
-                ("closed loop", f"{d['closed_loop_tf']['num'][0]:.4g} / (s^2 + "
-                                f"{d['closed_loop_tf']['den'][1]:.4g} s + "
-                                f"{d['closed_loop_tf']['den'][2]:.4g})"),
-                ("zeta, omega_n", f"{d['zeta']:.4f}, {d['omega_n']:.4f} rad/s"),
-            ])
+            print_design(
+                [
+                    ("loop", f"u = K (x_ref - x), K = {fmt(d['K'], 'V/m')}"),
+                    (
+                        "closed loop",
+                        f"{d['closed_loop_tf']['num'][0]:.4g} / (s^2 + "
+                        f"{d['closed_loop_tf']['den'][1]:.4g} s + "
+                        f"{d['closed_loop_tf']['den'][2]:.4g})",
+                    ),
+                    ("zeta, omega_n", f"{d['zeta']:.4f}, {d['omega_n']:.4f} rad/s"),
+                ]
+            )
         if common.plot is not None and result.run:
             from labcli.plotting import plot_file
 

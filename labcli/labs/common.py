@@ -15,7 +15,7 @@ from labcli.backends.sim import Push, SimBackend, Start
 from labcli.controllers import Controller
 from labcli.errors import LabcliError, UsageError
 from labcli.params import Params
-from labcli.runner import COMPLETE, MemorySink, RunOutcome, RunSpec, recorded_signals, run_loop
+from labcli.runner import COMPLETE, MemorySink, RunOutcome, RunSpec, run_loop
 from labcli.storage import RunPlan, RunWriter, default_run_path, open_run_file
 
 
@@ -106,8 +106,9 @@ def make_backend(
     params = params or opts.params
     if opts.backend == "sim":
         seeds = seeds if seeds is not None else [opts.seed + i for i in range(n)]
-        return SimBackend(params, n=n, start=start, seeds=seeds, realtime=opts.realtime,
-                          pushes=pushes, hand=hand)
+        return SimBackend(
+            params, n=n, start=start, seeds=seeds, realtime=opts.realtime, pushes=pushes, hand=hand
+        )
     if opts.backend == "quanser":
         from labcli.backends.quanser import QuanserBackend
 
@@ -158,7 +159,6 @@ def execute(
     path: Path | None = None
     writer: RunWriter | None = None
     memory: MemorySink | None = None
-    extra = recorded_signals(controller.signals)
     if not opts.no_save:
         path = opts.out or default_run_path(lab, opts.runs_folder)
         full_meta = {
@@ -173,7 +173,7 @@ def execute(
             **meta,
         }
         try:
-            writer = RunWriter(path, full_meta, plans, signals=extra)
+            writer = RunWriter(path, full_meta, plans, signals=controller.signals)
         except OSError as exc:
             raise LabcliError(f"cannot create the run file {path}: {exc}") from None
         sink: Any = writer
@@ -193,8 +193,9 @@ def execute(
     return execution, metrics
 
 
-def _load_signals(path: Path | None, memory: MemorySink | None, n: int,
-                  keep: Sequence[str]) -> list[dict[str, np.ndarray]]:
+def _load_signals(
+    path: Path | None, memory: MemorySink | None, n: int, keep: Sequence[str]
+) -> list[dict[str, np.ndarray]]:
     if memory is not None:
         return [memory.signals(i) for i in range(n)]
     out = []
@@ -208,4 +209,3 @@ def _load_signals(path: Path | None, memory: MemorySink | None, n: int,
 def predicted_signals(t: np.ndarray, **signals: np.ndarray) -> dict[str, np.ndarray]:
     """The ``/predicted`` group of a run: time plus the model's signals."""
     return {"t": t, **signals}
-

@@ -76,8 +76,7 @@ def run_step_p(opts: RunOptions, K: float | None = None, step: float | None = No
     backend = make_backend(opts, Start(pendulum="absent"))
     reference = Step(step)
     plan = RunPlan(
-        predicted={"t": prediction.t, "x": prediction.x, "u": prediction.u,
-                   "ref": prediction.ref}
+        predicted={"t": prediction.t, "x": prediction.x, "u": prediction.u, "ref": prediction.ref}
     )
 
     def analyse(ex: Execution) -> tuple[dict, list[dict]]:
@@ -86,10 +85,14 @@ def run_step_p(opts: RunOptions, K: float | None = None, step: float | None = No
         return metrics, [metrics]
 
     spec = RunSpec(rate=opts.rate, duration=duration)
-    meta = {"design": result.design, "reference": reference.to_dict(),
-            "predicted_metrics": result.predicted}
-    ex, metrics = execute(opts, LAB, backend, ProportionalController(K), reference.values,
-                          spec, meta, [plan], analyse)
+    meta = {
+        "design": result.design,
+        "reference": reference.to_dict(),
+        "predicted_metrics": result.predicted,
+    }
+    ex, metrics = execute(
+        opts, LAB, backend, ProportionalController(K), reference.values, spec, meta, [plan], analyse
+    )
     result.measured = metrics
     result.run = str(ex.path) if ex.path else None
     result.status, result.reason = ex.outcome.status, ex.outcome.reason

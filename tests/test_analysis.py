@@ -1,0 +1,68 @@
+"""Step metrics, against python-control's step_info and against edge cases."""
+
+import control
+import numpy as np
+import pytest
+
+from labcli.analysis import step_metrics
+
+
+@pytest.mark.parametrize("K", [5.0, 16.2, 29.3, 60.0])
+def test_metrics_agree_with_python_control_within_one_sample(K):
+    sys = control.tf([1.6042 * K], [1, 7.1774, 1.6042 * K])
+    dt = 1e-3
+    t = np.arange(0, 12, dt)  # long enough that the tail mean is the final value
+    resp = control.step_response(sys, t)
+    y = resp.outputs
+    ours = step_metrics(t, y, reference=1.0)
+    ref = control.step_info(y, t, yfinal=1.0)
+    assert ours.rise_time == pytest.approx(ref["RiseTime"], abs=dt)
+    assert ours.settling_time == pytest.approx(ref["SettlingTime"], abs=dt)
+    assert ours.overshoot == pytest.approx(ref["Overshoot"], abs=0.01)
+    assert ours.peak_time == pytest.approx(ref["PeakTime"], abs=dt)
+    assert ours.peak == pytest.approx(ref["Peak"], rel=1e-6)
+    assert ours.steady_state_error == pytest.approx(0, abs=1e-6)
+
+
+def test_crossings_are_interpolated_so_metrics_do_not_jump_with_the_grid():
+    def ramp_metrics(dt):
+        t = np.arange(0, 3, dt)
+        y = np.clip(t, 0, 1)  # rises 0 -> 1 in exactly 1 s
+        return step_metrics(t, y)
+
+    for dt in (0.01, 0.007, 0.0013):
+        assert ramp_metrics(dt).rise_time == pytest.approx(0.8, abs=1e-9)
+
+
+def test_final_value_is_the_tail_mean_not_the_last_sample():
+    t = np.linspace(0, 10, 10001)
+    y = 1 - np.exp(-3 * t)
+    y[-1] = 5.0  # one wild last sample
+    m = step_metrics(t, y, reference=1.0)
+    assert m.final_value == pytest.approx(1.0, abs=5e-3)
+
+
+def test_not_reached_is_a_value_not_a_crash():
+    t = np.linspace(0, 1, 1001)
+    y = np.where(t < 0.5, 0.0, 0.5 * (t - 0.5))  # still rising at the end
+    m = step_metrics(t, y, reference=1.0)
+    assert m.settling_time is None
+    flat = step_metrics(t, np.zeros_like(t), reference=0.15)
+    assert flat.rise_time is None and flat.overshoot is None
+    assert flat.steady_state_error == pytest.approx(0.15)
+    assert step_metrics([0.0], [0.0]).rise_time is None
+
+
+def test_negative_steps_and_non_zero_start():
+    t = np.linspace(0, 5, 5001)
+    y = 0.2 - 0.1 * (1 - np.exp(-4 * t))
+    m = step_metrics(t, y, reference=0.1)
+    assert m.rise_time == pytest.approx(np.log(9) / 4, abs=1e-3)
+    assert m.overshoot == pytest.approx(0.0, abs=1e-4)
+
+
+def test_limits_are_inclusive():
+    t = np.linspace(0, 3, 3001)
+    m = step_metrics(t, np.clip(t, 0, 1))
+    assert m.meets(tr_max=m.rise_time, os_max=m.overshoot)
+    assert not m.meets(tr_max=m.rise_time - 1e-9)

@@ -1,0 +1,29 @@
+import control
+import numpy as np
+import pytest
+from scipy.signal import cont2discrete
+
+from labcli.linear import discretise, settle_horizon, simulate
+
+
+def test_discretisation_matches_scipy():
+    A = np.array([[0, 1.0], [-25.0, -7.0]])
+    B = np.array([[0.0], [25.0]])
+    Phi, Gamma = discretise(A, B, 1e-3)
+    ref = cont2discrete((A, B, np.eye(2), np.zeros((2, 1))), 1e-3, method="zoh")
+    assert np.allclose(Phi, ref[0], atol=1e-14) and np.allclose(Gamma, ref[1], atol=1e-14)
+
+
+def test_step_simulation_matches_python_control_and_batches():
+    A = np.array([[[0, 1.0], [-k, -7.0]] for k in (10.0, 30.0)])
+    B = np.array([[[0.0], [k]] for k in (10.0, 30.0)])
+    t = np.arange(0, 2, 1e-3)
+    out = simulate(A, B, np.ones((len(t), 1)), 1e-3)
+    for i, k in enumerate((10.0, 30.0)):
+        ref = control.step_response(control.tf([k], [1, 7, k]), t).outputs
+        assert np.abs(out[i, :, 0] - ref).max() < 1e-9
+
+
+def test_settle_horizon():
+    assert settle_horizon(np.array([-1.0, -10.0])) == pytest.approx(20.0)
+    assert settle_horizon(np.array([-100.0])) == 2.0

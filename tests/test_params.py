@@ -1,0 +1,95 @@
+import math
+
+import pytest
+
+from labcli.errors import ParamsError
+from labcli.params import dump_params, load_params
+from labcli.resources import params_path
+
+
+def test_shipped_parameters_hold_the_lab_book_values(params):
+    p = params.plant
+    assert (p.M, p.r, p.Rm, p.Kt, p.Km, p.Kg, p.Jm) == (
+        0.94,
+        6.36e-3,
+        2.6,
+        7.67e-3,
+        7.67e-3,
+        3.71,
+        3.9e-7,
+    )
+    assert (p.m, p.Lp, p.g, p.r_pp, p.track_length) == (0.230, 0.3302, 9.81, 0.01482975, 0.814)
+    assert p.nominal_counts_per_m == pytest.approx(43959, abs=1)
+    assert p.nominal_counts_per_rad == pytest.approx(651.9, abs=0.05)
+    rig = params.rig
+    assert rig.board_type == "q4" and rig.board_id == "0"
+    assert rig.cart_encoder_channel == 0 and rig.pendulum_encoder_channel == 1
+    assert rig.motor_output_channel == 0 and rig.amplifier_gain == 1.0
+    assert rig.cart_counts_per_m > 0 and rig.pendulum_counts_per_rad < 0  # LABBOOK wiring
+    assert rig.vmax == 6.0
+    assert rig.track_limit < p.half_track
+
+
+def test_ideal_rig_has_every_realism_term_off(ideal, params):
+    s = ideal.sim
+    assert s.cart_viscous_damping == s.cart_coulomb_friction == s.cart_static_friction == 0
+    assert s.pivot_damping == 0 and s.actuation_delay == 0
+    assert s.cart_noise_counts == s.pendulum_noise_counts == 0
+    assert not (s.encoder_quantisation or s.output_saturation or s.end_stops)
+    assert ideal.plant == params.plant and ideal.rig == params.rig
+
+
+def test_derived_values(params):
+    p = params.plant
+    assert p.a == pytest.approx(1 / (0.94 + 0.230 / 4 + 3.71**2 * 3.9e-7 / 6.36e-3**2))
+    assert p.pendulum_inertia == pytest.approx(4 / 3 * 0.23 * 0.3302**2)
+
+
+def _write(tmp_path, text):
+    f = tmp_path / "p.toml"
+    f.write_text(text)
+    return f
+
+
+def test_unknown_key_names_the_key_and_file(tmp_path):
+    text = params_path().read_text().replace("[sim]\n", "[sim]\nwind = 3.0\n")
+    f = _write(tmp_path, text)
+    with pytest.raises(ParamsError, match=r"p\.toml: unknown key sim\.wind"):
+        load_params(f)
+
+
+def test_missing_key(tmp_path):
+    lines = [ln for ln in params_path().read_text().splitlines() if not ln.startswith("Kg ")]
+    f = _write(tmp_path, "\n".join(lines))
+    with pytest.raises(ParamsError, match=r"p\.toml: missing key plant\.Kg"):
+        load_params(f)
+
+
+def test_wrong_type(tmp_path):
+    text = params_path().read_text().replace("M = { value = 0.94", 'M = { value = "heavy"')
+    with pytest.raises(ParamsError, match=r"plant\.M must be a finite number, got 'heavy'"):
+        load_params(_write(tmp_path, text))
+
+
+def test_wrong_unit_is_caught(tmp_path):
+    text = (
+        params_path()
+        .read_text()
+        .replace('value = 0.3302, unit = "m"', 'value = 33.02, unit = "cm"')
+    )
+    with pytest.raises(ParamsError, match=r"plant\.Lp is in 'cm', expected 'm'"):
+        load_params(_write(tmp_path, text))
+
+
+def test_missing_file_and_bad_toml(tmp_path):
+    with pytest.raises(ParamsError, match="does not exist"):
+        load_params(tmp_path / "nope.toml")
+    with pytest.raises(ParamsError, match="not valid TOML"):
+        load_params(_write(tmp_path, "[plant\n"))
+
+
+def test_dump_round_trips(tmp_path, params):
+    f = _write(tmp_path, dump_params(params))
+    again = load_params(f)
+    assert again.plant == params.plant and again.rig == params.rig and again.sim == params.sim
+    assert math.isclose(again.plant.Jm, 3.9e-7)

@@ -1,0 +1,215 @@
+"""The one run loop: supervisor stops, failures and interrupts end with 0 V and a file."""
+
+import numpy as np
+import pytest
+
+from labcli.backends.sim import SimBackend, Start
+from labcli.controllers import ProportionalController
+from labcli.runner import (
+    ABORTED,
+    COMPLETE,
+    INTERRUPTED,
+    Interrupted,
+    MemorySink,
+    RunSpec,
+    Supervisor,
+    counts_to_si,
+    run_loop,
+    wrap_angle,
+)
+from labcli.storage import RunPlan, RunWriter, read_run
+
+
+class Constant:
+    """A controller that commands a constant voltage, optionally failing at a tick."""
+
+    signals = ()
+
+    def __init__(self, volts, fail_at=None, exc=None):
+        self.volts, self.fail_at, self.k = volts, fail_at, 0
+        self.exc = exc if exc is not None else RuntimeError("boom")
+
+    def reset(self, n, dt):
+        self.k = 0
+
+    def step(self, meas, ref):
+        if self.fail_at is not None and self.k == self.fail_at:
+            raise self.exc
+        self.k += 1
+        return np.full(len(meas.x), self.volts)
+
+    def applied(self, volts):
+        self.last_applied = volts.copy()
+
+    def record(self):
+        return {}
+
+    def describe(self):
+        return {"type": "constant"}
+
+
+class SpyBackend(SimBackend):
+    """The simulator, remembering every voltage written and whether it was closed."""
+
+    def __init__(self, *a, **k):
+        super().__init__(*a, **k)
+        self.written, self.closed = [], False
+
+    def write_volts(self, volts):
+        self.written.append(np.array(volts))
+        super().write_volts(volts)
+
+    def close(self):
+        self.closed = True
+        super().close()
+
+
+def test_a_complete_run_records_every_tick(params):
+    sink = MemorySink()
+    backend = SpyBackend(params)
+    out = run_loop(
+        backend,
+        ProportionalController(16.2),
+        lambda t: 0.1,
+        RunSpec(rate=500, duration=1.0),
+        params.rig,
+        sink,
+    )
+    assert out.status == COMPLETE and out.rigs[0].samples == 500
+    s = sink.signals(0)
+    assert len(s["t"]) == 500 and s["t"][1] == pytest.approx(0.002)
+    assert s["u"][0] == pytest.approx(16.2 * 0.1)
+    assert backend.closed and backend._volts[0] == 0.0
+
+
+def test_output_is_clipped_to_vmax_and_commanded_value_kept(params):
+    sink = MemorySink()
+    run_loop(
+        SimBackend(params),
+        ProportionalController(100.0),
+        lambda t: 0.3,
+        RunSpec(rate=1000, duration=0.05),
+        params.rig,
+        sink,
+    )
+    s = sink.signals(0)
+    assert s["u"].max() == params.rig.vmax and s["u_cmd"][0] == pytest.approx(30.0)
+
+
+def test_supervisor_stops_at_the_track_limit_with_0_V(ideal):
+    sink = MemorySink()
+    backend = SpyBackend(ideal)
+    out = run_loop(
+        backend, Constant(6.0), lambda t: 0.0, RunSpec(rate=1000, duration=5.0), ideal.rig, sink
+    )
+    assert out.status == ABORTED
+    assert "software track limit" in out.reason and "0.370 m" in out.reason
+    s = sink.signals(0)
+    assert abs(s["x"][-1]) > ideal.rig.track_limit
+    assert s["u"][-1] == 0.0 and backend.written[-1][0] == 0.0
+    assert len(s["t"]) == out.rigs[0].samples < 5000
+
+
+def test_supervisor_stops_a_balancing_run_when_the_pendulum_falls(ideal):
+    sink = MemorySink()
+    backend = SpyBackend(ideal, start=Start(pendulum="upright", theta=0.05))
+    out = run_loop(
+        backend,
+        Constant(0.0),
+        lambda t: 0.0,
+        RunSpec(rate=1000, duration=5.0, balancing=True),
+        ideal.rig,
+        sink,
+    )
+    assert out.status == ABORTED and out.reason.startswith("pendulum fell")
+    assert backend.written[-1][0] == 0.0
+
+
+def test_non_finite_command_is_stopped(params):
+    out = run_loop(
+        SimBackend(params),
+        Constant(np.nan),
+        lambda t: 0.0,
+        RunSpec(rate=1000, duration=1.0),
+        params.rig,
+        MemorySink(),
+    )
+    assert out.status == ABORTED and "non-finite value of u_cmd" in out.reason
+
+
+def test_controller_exception_ends_with_0_V_and_a_valid_file(params, tmp_path):
+    path = tmp_path / "r.h5"
+    writer = RunWriter(path, {"lab": "test"}, [RunPlan()])
+    backend = SpyBackend(params)
+    out = run_loop(
+        backend,
+        Constant(2.0, fail_at=700),
+        lambda t: 0.0,
+        RunSpec(rate=1000, duration=2.0),
+        params.rig,
+        writer,
+    )
+    writer.finish(out.status, out.reason, {})
+    assert out.status == ABORTED and "RuntimeError: boom" in out.reason
+    assert backend._volts[0] == 0.0 and backend.closed
+    run = read_run(path)
+    assert run.status == "aborted" and len(run.signals["t"]) == 700
+
+
+@pytest.mark.parametrize("exc", [KeyboardInterrupt(), Interrupted("terminated by signal SIGTERM")])
+def test_interrupt_keeps_every_sample_up_to_it(params, exc):
+    sink = MemorySink()
+    backend = SpyBackend(params)
+    out = run_loop(
+        backend,
+        Constant(1.0, fail_at=321, exc=exc),
+        lambda t: 0.0,
+        RunSpec(rate=1000, duration=2.0),
+        params.rig,
+        sink,
+    )
+    assert out.status == INTERRUPTED
+    assert len(sink.signals(0)["t"]) == 321
+    assert backend._volts[0] == 0.0
+    assert ("SIGTERM" in out.reason) == isinstance(exc, Interrupted)
+
+
+def test_batch_of_rigs_stops_each_rig_on_its_own(ideal):
+    sink = MemorySink()
+    gains = np.array([5.0, 200.0])
+    out = run_loop(
+        SimBackend(ideal, n=2),
+        ProportionalController(gains),
+        lambda t: 0.1,
+        RunSpec(rate=1000, duration=2.0),
+        ideal.rig,
+        sink,
+    )
+    assert [r.status for r in out.rigs] == [COMPLETE, COMPLETE]
+    # a far reference makes the high-gain rig overshoot past the limit
+    out = run_loop(
+        SimBackend(ideal, n=2),
+        ProportionalController(gains),
+        lambda t: 0.369,
+        RunSpec(rate=1000, duration=2.0),
+        ideal.rig,
+        MemorySink(),
+    )
+    assert out.rigs[0].status == COMPLETE and out.rigs[1].status == ABORTED
+    assert out.status == ABORTED and "1 of 2 runs" in out.reason
+
+
+def test_counts_conversion_and_angle_wrapping(params):
+    counts = np.array([[43958.84, -651.8986 * 0.5]])
+    x, th = counts_to_si(counts, params.rig, "upright")
+    assert x[0] == pytest.approx(1.0) and th[0] == pytest.approx(0.5, rel=1e-6)
+    _, th = counts_to_si(np.array([[0.0, 0.0]]), params.rig, "hanging")
+    assert th[0] == pytest.approx(np.pi)
+    assert wrap_angle(np.array([-np.pi, 3 * np.pi / 2])).tolist() == pytest.approx(
+        [np.pi, -np.pi / 2]
+    )
+
+
+def test_supervisor_passes_a_healthy_state(params):
+    sup = Supervisor(params.rig, balancing=True)
+    assert sup.check(np.zeros(3), np.zeros(3), np.zeros(3)) == [None, None, None]
