@@ -103,7 +103,7 @@ def _to_jsonable(value: Any) -> Any:
 
 
 def _write_attrs(target: Any, values: Mapping[str, Any]) -> None:
-    """Store numbers and booleans natively, everything else JSON-encoded."""
+    """Store numbers, booleans and strings natively; None, lists and dicts as JSON."""
     for key, value in values.items():
         if isinstance(value, bool | np.bool_):
             target.attrs[key] = bool(value)
@@ -111,8 +111,20 @@ def _write_attrs(target: Any, values: Mapping[str, Any]) -> None:
             value, bool
         ):
             target.attrs[key] = value
+        elif isinstance(value, str):
+            target.attrs[key] = value
         else:
             target.attrs[key] = _json(value)
+
+
+def _decode(text: str) -> Any:
+    """Strings are stored as they are; containers and null as JSON."""
+    if text == "null" or text[:1] in "[{":
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError:
+            return text
+    return text
 
 
 def _read_attrs(target: Any) -> dict[str, Any]:
@@ -121,10 +133,7 @@ def _read_attrs(target: Any) -> dict[str, Any]:
         if isinstance(value, bytes):
             value = value.decode()
         if isinstance(value, str):
-            try:
-                out[key] = json.loads(value)
-            except json.JSONDecodeError:
-                out[key] = value
+            out[key] = _decode(value)
         elif isinstance(value, np.generic):
             out[key] = value.item()
         else:

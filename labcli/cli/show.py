@@ -23,9 +23,13 @@ def register(app: typer.Typer) -> None:
         import json
 
         from labcli.cli.output import console, fmt
+        from labcli.errors import RunFileError, UsageError
         from labcli.storage import read_run
 
-        r = read_run(run, load_signals=False)
+        try:
+            r = read_run(run, load_signals=False)
+        except RunFileError as exc:
+            raise UsageError(str(exc)) from None
         keys = (
             "lab",
             "created",

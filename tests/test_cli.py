@@ -1,0 +1,143 @@
+"""The CLI as a user meets it: outputs, JSON keys, exit codes and one-line errors."""
+
+import json
+import subprocess
+import time
+
+import pytest
+from conftest import IDEAL
+
+STEP_KEYS = {
+    "rise_time",
+    "settling_time",
+    "overshoot",
+    "peak",
+    "peak_time",
+    "final_value",
+    "steady_state_error",
+}
+
+
+def test_step_p_no_run_json_reports_the_lab_book_prediction(cli):
+    r = cli("step-p", "--k", "16.2", "--step", "0.15m", "--no-run", "--json")
+    assert r.code == 0 and r.err == ""
+    doc = r.json
+    assert {"lab", "design", "predicted", "measured", "run", "status", "reason"} <= set(doc)
+    assert doc["lab"] == "step-p" and doc["measured"] is None and doc["run"] is None
+    assert set(doc["predicted"]) == STEP_KEYS
+    assert doc["predicted"]["rise_time"] == pytest.approx(0.4195, abs=0.002)
+    assert doc["predicted"]["overshoot"] == pytest.approx(4.44, abs=0.02)
+    assert doc["status"] == "complete" and doc["reason"] is None
+
+
+def test_step_p_runs_saves_and_prints_a_table(cli, tmp_path):
+    r = cli("step-p", "--k", "16.2", "--step", "15cm", "--duration", "2s")
+    assert r.code == 0
+    assert "rise time" in r.out and "predicted (model)" in r.out and "measured (sim)" in r.out
+    saved = list((tmp_path / "runs").glob("*-step-p.h5"))
+    assert len(saved) == 1 and f"run saved to runs/{saved[0].name}" in r.out
+    shown = cli("show", str(saved[0]))
+    assert shown.code == 0 and "complete" in shown.out and "rise_time" in shown.out
+
+
+def test_json_run_names_its_file(cli, tmp_path):
+    r = cli("step-p", "--json", "--out", "a/b.h5", "--duration", "1s")
+    doc = r.json
+    assert r.code == 0 and doc["run"] == "a/b.h5" and (tmp_path / "a" / "b.h5").exists()
+    assert set(doc["measured"]) == STEP_KEYS
+
+
+def test_plot_option_writes_a_figure(cli, tmp_path):
+    r = cli("step-p", "--duration", "1s", "--plot", "fig.png")
+    assert r.code == 0 and (tmp_path / "fig.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--step", "0.5furlong"], "Invalid value for '--step': '0.5furlong' is not a length"),
+        (
+            ["--step", "1m"],
+            "--step: a reference of 1 m would take the cart past the software "
+            "track limit of 0.37 m",
+        ),
+        (["--k", "-3"], "--k: the gain must be positive (V/m), got -3"),
+        (["--k", "abc"], "Invalid value for '--k': 'abc' is not a number"),
+        (["--rate", "0"], "--rate: the loop rate must be positive (e.g. 1kHz), got 0"),
+        (["--duration", "-1s"], "--duration: the run time must be positive (e.g. 3s), got -1 s"),
+        (["--params", "nope.toml"], "params file nope.toml does not exist"),
+        (["--backend", "matlab"], "Invalid value for '--backend'"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(cli, args, message):
+    r = cli("step-p", *args)
+    assert r.code == 2, r.err
+    assert r.out == ""
+    assert r.err.count("\n") == 1 and message in r.err and "Traceback" not in r.err
+
+
+def test_params_file_with_unknown_key(cli, tmp_path):
+    from labcli.resources import params_path
+
+    (tmp_path / "bad.toml").write_text(params_path().read_text() + "\n[extra]\nx = 1\n")
+    r = cli("step-p", "--params", "bad.toml")
+    assert (
+        r.code == 2
+        and r.err == "labcli: error: bad.toml: unknown table [extra] (known: plant, rig, sim)\n"
+    )
+    (tmp_path / "bad2.toml").write_text(
+        params_path().read_text().replace("[rig]\n", "[rig]\nspeed = 2\n")
+    )
+    r = cli("step-p", "--params", "bad2.toml")
+    assert r.code == 2 and "bad2.toml: unknown key rig.speed" in r.err
+
+
+def test_show_refuses_files_that_are_not_runs(cli, tmp_path):
+    (tmp_path / "notes.txt").write_text("hello")
+    r = cli("show", "notes.txt")
+    assert (
+        r.code == 2 and r.err == "labcli: error: notes.txt: not an HDF5 file, so not a labcli run\n"
+    )
+    cli("step-p", "--out", "good.h5", "--duration", "2s")
+    data = (tmp_path / "good.h5").read_bytes()
+    (tmp_path / "cut.h5").write_bytes(data[: len(data) // 3])
+    r = cli("show", "cut.h5")
+    assert r.code == 2 and r.err.count("\n") == 1
+    assert r.err.startswith("labcli: error: cut.h5: ") and "Traceback" not in r.err
+
+
+def test_version_and_help(cli):
+    r = cli("--version")
+    assert r.code == 0 and r.out.startswith("labcli ")
+    r = cli("step-p", "--help")
+    assert r.code == 0 and "--no-run" in r.out and "--backend" in r.out
+
+
+def test_help_is_fast_and_does_not_import_heavy_libraries(labcli_exe):
+    probe = (
+        "import sys, runpy; sys.argv=['labcli','--help']\n"
+        "from labcli.cli.main import app\n"
+        "print(sorted(m for m in ('numpy','scipy','control','matplotlib','h5py') "
+        "if m in sys.modules))"
+    )
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
+    best = min(_timed([labcli_exe, "--help"]) for _ in range(3))
+    assert best < 1.0  # the figure (about 0.15 s here) is measured in benchmarks/
+
+
+def _timed(cmd):
+    start = time.perf_counter()
+    subprocess.run(cmd, capture_output=True, check=True)
+    return time.perf_counter() - start
+
+
+def test_json_is_the_only_thing_on_stdout_for_an_aborted_run(cli, tmp_path):
+    text = IDEAL.read_text().replace("value = 0.37, unit", "value = 0.05, unit")
+    (tmp_path / "short.toml").write_text(text)
+    r = cli("step-p", "--params", "short.toml", "--step", "5cm", "--k", "60", "--json")
+    doc = json.loads(r.out)
+    assert r.code == 1 and doc["status"] == "aborted"
+    assert "software track limit" in doc["reason"] and doc["run"]
