@@ -53,16 +53,102 @@ class StepMetrics:
         return True
 
 
-def _first_crossing(t: NDArray, s: NDArray, level: float, start: int = 0) -> float | None:
-    """Interpolated time when ``s`` first reaches ``level`` at or after index ``start``."""
-    above = np.flatnonzero(s[start:] >= level)
-    if len(above) == 0:
-        return None
-    i = start + int(above[0])
-    if i == 0 or s[i] == level:
-        return float(t[i])
-    frac = (level - s[i - 1]) / (s[i] - s[i - 1])
-    return float(t[i - 1] + frac * (t[i] - t[i - 1]))
+def _crossing(t: NDArray, s: NDArray, level: float) -> NDArray:
+    """Interpolated first time each row of ``s`` reaches ``level`` (NaN: never)."""
+    hit = s >= level
+    any_hit = hit.any(axis=-1)
+    i = np.argmax(hit, axis=-1)
+    rows = np.arange(s.shape[0])
+    prev = np.maximum(i - 1, 0)
+    s1, s0 = s[rows, i], s[rows, prev]
+    denom = np.where(s1 != s0, s1 - s0, 1.0)
+    frac = np.where((i > 0) & (s1 != s0), (level - s0) / denom, 1.0)
+    out = t[prev] + frac * (t[i] - t[prev])
+    out = np.where(i == 0, t[0], out)
+    return np.where(any_hit, out, np.nan)
+
+
+def step_metrics_batch(
+    t: ArrayLike,
+    y: ArrayLike,
+    reference: ArrayLike | None = None,
+    settling_band: float = 0.02,
+    tail: float = 0.10,
+    final: ArrayLike | None = None,
+) -> dict[str, NDArray]:
+    """Step metrics of many responses on one time grid at once.
+
+    Parameters
+    ----------
+    t
+        Sample times ``(steps,)`` [s]; the step is applied at ``t[0]``.
+    y
+        Responses ``(runs, steps)``, each starting at its first sample.
+    reference
+        Step targets (scalar or ``(runs,)``) for the steady-state error.
+    settling_band
+        Settling band as a fraction of the step size.
+    tail
+        Fraction of the run (by time) whose mean is the final value.
+    final
+        Known final values (e.g. a model's DC gain times the step); default: tail mean.
+
+    Returns
+    -------
+    dict
+        Arrays ``(runs,)`` under the names of :data:`STEP_METRICS`; NaN where not reached.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.atleast_2d(np.asarray(y, dtype=float))
+    runs = y.shape[0]
+    nan = np.full(runs, np.nan)
+    if y.shape[-1] < 2 or y.shape[-1] != len(t):
+        return {name: nan.copy() for name in STEP_METRICS}
+    t_rel = t - t[0]
+    start = y[:, 0]
+    if final is None:
+        in_tail = t_rel >= (1.0 - tail) * t_rel[-1]
+        final_v = y[:, in_tail].mean(axis=-1)
+    else:
+        final_v = np.broadcast_to(np.asarray(final, dtype=float), (runs,)).copy()
+    sse = nan.copy() if reference is None else np.asarray(reference, float) - final_v
+    amplitude = final_v - start
+    valid = np.isfinite(amplitude) & (np.abs(amplitude) > 1e-12)
+    size = np.where(valid, np.abs(amplitude), 1.0)
+    sign = np.where(amplitude >= 0, 1.0, -1.0)
+    s = (y - start[:, None]) * (sign / size)[:, None]  # rising from 0 toward 1
+    rise = _crossing(t_rel, s, 0.9) - _crossing(t_rel, s, 0.1)
+    rows = np.arange(runs)
+    ipeak = np.argmax(s, axis=-1)
+    peak = y[rows, ipeak]
+    peak_time = t_rel[ipeak]
+    overshoot = np.maximum(0.0, (s[rows, ipeak] - 1.0) * 100.0)
+    err = np.abs(s - 1.0)  # distance from the final value, in step sizes
+    outside = err > settling_band
+    any_out = outside.any(axis=-1)
+    last = y.shape[-1] - 1 - np.argmax(outside[:, ::-1], axis=-1)
+    nxt = np.minimum(last + 1, y.shape[-1] - 1)
+    e0, e1 = err[rows, last], err[rows, nxt]
+    frac = np.where(e0 != e1, (e0 - settling_band) / np.where(e0 != e1, e0 - e1, 1.0), 1.0)
+    settling = t_rel[last] + frac * (t_rel[nxt] - t_rel[last])
+    settling = np.where(any_out, settling, 0.0)
+    settling = np.where(last == y.shape[-1] - 1, np.nan, settling)
+    out = {
+        "rise_time": rise,
+        "settling_time": settling,
+        "overshoot": overshoot,
+        "peak": peak,
+        "peak_time": peak_time,
+        "final_value": final_v,
+        "steady_state_error": np.broadcast_to(sse, (runs,)).astype(float),
+    }
+    for name in ("rise_time", "settling_time", "overshoot", "peak", "peak_time"):
+        out[name] = np.where(valid, out[name], np.nan)
+    return out
+
+
+def _value(v: float) -> float | None:
+    return None if not np.isfinite(v) else float(v)
 
 
 def step_metrics(
@@ -71,65 +157,103 @@ def step_metrics(
     reference: float | None = None,
     settling_band: float = 0.02,
     tail: float = 0.10,
-    y0: float | None = None,
+    final: float | None = None,
 ) -> StepMetrics:
-    """Step metrics of a response that starts at ``y0`` and settles near its final value.
+    """Step metrics of one response (see :func:`step_metrics_batch`).
 
     Parameters
     ----------
     t
         Sample times [s]; the step is applied at ``t[0]``.
     y
-        Response samples (e.g. cart position [m]).
+        Response samples (e.g. cart position [m]), starting at ``y[0]``.
     reference
         The step's target; the steady-state error is ``reference - final_value``.
     settling_band
         Settling band as a fraction of the step size (default 2 %).
     tail
         Fraction of the run (by time) whose mean is the final value.
-    y0
-        Initial value (default ``y[0]``).
+    final
+        A known final value (model predictions); default: the tail mean.
 
     Returns
     -------
     StepMetrics
         Times relative to ``t[0]``; ``None`` where a metric is not reached.
     """
+    y = np.asarray(y, dtype=float)
+    if y.ndim != 1 or len(y) < 2 or len(np.asarray(t)) != len(y):
+        return StepMetrics(None, None, None, None, None, None, None)
+    batch = step_metrics_batch(t, y[None, :], reference, settling_band, tail, final)
+    values = {name: _value(batch[name][0]) for name in STEP_METRICS}
+    if reference is None:
+        values["steady_state_error"] = None
+    return StepMetrics(**values)
+
+
+@dataclass(frozen=True)
+class SineFit:
+    """Least-squares fit ``y ~ A sin(w t + phi) + c`` over whole periods."""
+
+    amplitude: float
+    phase: float  # rad
+    offset: float
+    residual: float  # RMS of the fit residual, in units of y
+    start: float  # s, start of the fitted window
+    periods: int
+
+
+def fit_sine(t: ArrayLike, y: ArrayLike, omega: float, start: float = 0.0) -> SineFit | None:
+    """Fit a sinusoid of known frequency ``omega`` [rad/s] to ``y`` after ``start`` [s].
+
+    The window is the largest whole number of periods that fits between ``start`` and the
+    end of the record (so a leftover part period does not bias the fit). None when less
+    than one period is available.
+    """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
-    if len(t) < 2 or len(t) != len(y):
-        return StepMetrics(None, None, None, None, None, None, None)
-    t_rel = t - t[0]
-    start = float(y[0]) if y0 is None else float(y0)
-    in_tail = t_rel >= (1.0 - tail) * t_rel[-1]
-    final = float(np.mean(y[in_tail]))
-    sse = None if reference is None else float(reference - final)
-    amplitude = final - start
-    if not math.isfinite(amplitude) or abs(amplitude) <= 1e-12:
-        return StepMetrics(None, None, None, None, None, final, sse)
-    sign = 1.0 if amplitude > 0 else -1.0
-    s = (y - start) * sign  # rising, from 0 toward |amplitude|
-    size = abs(amplitude)
-    t10 = _first_crossing(t_rel, s, 0.1 * size)
-    rise = None
-    if t10 is not None:
-        i10 = int(np.searchsorted(t_rel, t10))
-        t90 = _first_crossing(t_rel, s, 0.9 * size, max(i10, 0))
-        rise = None if t90 is None else t90 - t10
-    ipeak = int(np.argmax(s))
-    peak = float(y[ipeak])
-    peak_time = float(t_rel[ipeak])
-    overshoot = max(0.0, (float(s[ipeak]) - size) / size * 100.0)
-    err = np.abs(y - final)
-    band = settling_band * size
-    outside = np.flatnonzero(err > band)
-    if len(outside) == 0:
-        settling = 0.0
-    elif outside[-1] == len(y) - 1:
-        settling = None
-    else:
-        j = int(outside[-1])
-        e0, e1 = err[j], err[j + 1]
-        frac = (e0 - band) / (e0 - e1) if e0 != e1 else 1.0
-        settling = float(t_rel[j] + frac * (t_rel[j + 1] - t_rel[j]))
-    return StepMetrics(rise, settling, overshoot, peak, peak_time, final, sse)
+    period = 2 * math.pi / omega
+    span = t[-1] - start if len(t) else 0.0
+    periods = int(math.floor(span / period + 1e-9))
+    if periods < 1:
+        return None
+    window = (t >= start) & (t < start + periods * period)
+    tw, yw = t[window], y[window]
+    M = np.column_stack([np.sin(omega * tw), np.cos(omega * tw), np.ones_like(tw)])
+    (a, b, c), *_ = np.linalg.lstsq(M, yw, rcond=None)
+    residual = float(np.sqrt(np.mean((yw - M @ np.array([a, b, c])) ** 2)))
+    return SineFit(float(math.hypot(a, b)), float(math.atan2(b, a)), float(c), residual,
+                   float(start), periods)
+
+
+def frequency_response(t: ArrayLike, ref: ArrayLike, y: ArrayLike, omega: float,
+                       transient: float) -> dict[str, float] | None:
+    """Gain (a ratio) and phase [deg, negative for a lag] of ``y`` against ``ref``.
+
+    Both are fitted over the same whole periods after ``transient`` [s]; ``residual`` is
+    the RMS of the response's fit residual relative to its amplitude.
+    """
+    fr = fit_sine(t, ref, omega, transient)
+    fy = fit_sine(t, y, omega, transient)
+    if fr is None or fy is None or fr.amplitude == 0:
+        return None
+    phase = math.degrees(fy.phase - fr.phase)
+    phase = (phase + 180.0) % 360.0 - 180.0
+    return {
+        "omega": float(omega),
+        "gain": fy.amplitude / fr.amplitude,
+        "phase_deg": phase,
+        "residual": fy.residual / fy.amplitude if fy.amplitude else None,
+        "periods": fy.periods,
+    }
+
+
+def tracking_metrics(t: ArrayLike, ref: ArrayLike, y: ArrayLike,
+                     transient: float = 0.0) -> dict[str, float | None]:
+    """RMS and peak of the tracking error ``ref - y`` after ``transient`` [s] [m]."""
+    t = np.asarray(t, dtype=float)
+    err = (np.asarray(ref, float) - np.asarray(y, float))[t >= transient]
+    if len(err) == 0:
+        return {"rms_error": None, "peak_error": None}
+    return {"rms_error": float(np.sqrt(np.mean(err**2))),
+            "peak_error": float(np.max(np.abs(err)))}

@@ -81,3 +81,53 @@ class ProportionalController:
     def describe(self) -> dict[str, Any]:
         """The law and its gain."""
         return {"type": "proportional", "law": "u = K (x_ref - x)", "K": self.K.tolist()}
+
+
+class LeadController:
+    """``C(s) = Kd (s + a) / (s/p + 1)`` on the error ``e = x_ref - x`` (Lab 4's PD).
+
+    Discretised with the bilinear (Tustin) transform at the loop's sample period T:
+
+        (2/T + p) u[k] + (p - 2/T) u[k-1] = Kd p ((2/T + a) e[k] + (a - 2/T) e[k-1])
+
+    The filtering pole p keeps the derivative from amplifying encoder noise.
+    Gains may be arrays (one per rig).
+    """
+
+    signals: tuple[SignalSpec, ...] = ()
+
+    def __init__(self, Kd: ArrayLike, zero: ArrayLike, pole: ArrayLike) -> None:
+        self.Kd = np.asarray(Kd, dtype=float)
+        self.zero = np.asarray(zero, dtype=float)
+        self.pole = np.asarray(pole, dtype=float)
+
+    def reset(self, n: int, dt: float) -> None:
+        """Compute the difference-equation coefficients and clear the state."""
+        w = 2.0 / dt
+        kp = self.Kd * self.pole
+        a0 = w + self.pole
+        self._b0 = kp * (w + self.zero) / a0
+        self._b1 = kp * (self.zero - w) / a0
+        self._a1 = (self.pole - w) / a0
+        self._e = np.zeros(n)
+        self._u = np.zeros(n)
+
+    def step(self, meas: Measurement, ref: NDArray) -> NDArray:
+        """One step of the difference equation."""
+        e = ref - meas.x
+        u = self._b0 * e + self._b1 * self._e - self._a1 * self._u
+        self._e, self._u = e, u
+        return u
+
+    def applied(self, volts: NDArray) -> None:
+        """The filter runs on its own output; clipping does not feed back."""
+
+    def record(self) -> dict[str, NDArray]:
+        """No extra signals."""
+        return {}
+
+    def describe(self) -> dict[str, Any]:
+        """The law, its parameters and the discretisation."""
+        return {"type": "lead (PD with filtering pole)", "law": "C(s) = Kd (s + a)/(s/p + 1)",
+                "Kd": self.Kd.tolist(), "zero": self.zero.tolist(), "pole": self.pole.tolist(),
+                "discretisation": "Tustin (bilinear)"}

@@ -2,116 +2,254 @@
 
 Nothing here prints or touches files; the labs call these and the CLI formats them.
 The model is the design model of LABBOOK section 1 (no friction or other realism terms).
+Closed loops are :class:`Loop` objects whose matrices may carry a leading batch axis (one
+design per row), so that a sweep or a search is one call.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from labcli.analysis import StepMetrics, step_metrics
-from labcli.linear import settle_horizon, simulate
+from labcli.analysis import STEP_METRICS, StepMetrics, step_metrics_batch
+from labcli.linear import responses, settle_horizon
 from labcli.model import linearise
 from labcli.params import Plant
 
 PREDICTION_DT = 1e-3
 
 
-def complex_pairs(values: NDArray) -> list[list[float]]:
+def complex_pairs(values: ArrayLike) -> list[list[float]]:
     """Complex numbers as ``[re, im]`` pairs (JSON), sorted by real part then imaginary."""
     vals = sorted(np.asarray(values, dtype=complex), key=lambda z: (round(z.real, 9), z.imag))
     return [[float(z.real), float(z.imag)] for z in vals]
 
 
 @dataclass(frozen=True)
-class ProportionalDesign:
-    """The closed loop ``u = K (x_ref - x)`` around the cart alone."""
+class Loop:
+    """A closed loop driven by the cart reference r: ``z' = A z + B r``, outputs
+    ``[x, u] = C z + D r``. Arrays carry a leading batch axis (designs)."""
 
-    K: float
-    A: NDArray  # cart-alone model, state (x, xdot)
-    B: NDArray
-
-    @property
-    def closed_loop(self) -> tuple[NDArray, NDArray]:
-        """``(A_cl, B_cl)`` with the reference as input."""
-        C = np.array([[1.0, 0.0]])
-        return self.A - self.K * self.B @ C, self.K * self.B
+    A: NDArray  # (batch, n, n)
+    B: NDArray  # (batch, n, 1)
+    C: NDArray  # (batch, 2, n): rows x and u
+    D: NDArray  # (batch, 2)
 
     @property
     def poles(self) -> NDArray:
-        """Closed-loop poles [1/s]."""
-        return np.linalg.eigvals(self.closed_loop[0])
+        """Closed-loop poles ``(batch, n)`` [1/s]."""
+        return np.linalg.eigvals(self.A)
 
     @property
-    def natural_frequency(self) -> float:
-        """omega_n = sqrt(K b0) of the second-order loop [rad/s]."""
-        return float(np.sqrt(self.K * self.B[1, 0]))
+    def stable(self) -> NDArray:
+        """True for designs whose poles all lie in the open left half-plane."""
+        return np.all(self.poles.real < -1e-9, axis=-1)
 
-    @property
-    def damping_ratio(self) -> float:
-        """zeta = a1 / (2 omega_n)."""
-        return float(-self.A[1, 1] / (2.0 * self.natural_frequency))
+    def dc_gain(self) -> NDArray:
+        """Steady-state x per unit reference ``(batch,)`` (NaN if unstable)."""
+        out = np.full(self.A.shape[0], np.nan)
+        ok = self.stable
+        if ok.any():
+            sol = np.linalg.solve(self.A[ok], self.B[ok])
+            out[ok] = -np.einsum("bj,bj->b", self.C[ok, 0], sol[..., 0]) + self.D[ok, 0]
+        return out
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON form: gain, closed-loop transfer function, poles, zeta, omega_n."""
-        b0 = float(self.B[1, 0])
-        return {
-            "K": self.K,
-            "law": "u = K (x_ref - x)",
-            "plant_tf": {"num": [b0], "den": [1.0, float(-self.A[1, 1]), 0.0]},
-            "closed_loop_tf": {
-                "num": [self.K * b0],
-                "den": [1.0, float(-self.A[1, 1]), self.K * b0],
-            },
-            "closed_loop_poles": complex_pairs(self.poles),
-            "zeta": self.damping_ratio,
-            "omega_n": self.natural_frequency,
-        }
+    def outputs(
+        self, reference: NDArray, dt: float, lengths: NDArray | None = None
+    ) -> NDArray:
+        """``(batch, outputs, steps)``: x (and u) for a reference sampled on the grid."""
+        return responses(self.A, self.B, self.C, self.D, reference, dt, lengths)
 
 
-def design_proportional(plant: Plant, K: float) -> ProportionalDesign:
-    """The proportional position loop on the cart-alone design model."""
+def _cart_model(plant: Plant) -> tuple[float, float]:
+    """``(a1, b0)`` of the cart-alone model X/V = b0 / (s^2 + a1 s)."""
     A, B = linearise(plant, pendulum=False)
-    return ProportionalDesign(float(K), A, B)
+    return float(-A[1, 1]), float(B[1, 0])
+
+
+def proportional_loop(plant: Plant, K: ArrayLike) -> Loop:
+    """``u = K (r - x)`` around the cart alone; ``K`` [V/m] scalar or array."""
+    a1, b0 = _cart_model(plant)
+    K = np.atleast_1d(np.asarray(K, dtype=float))
+    n = len(K)
+    A = np.zeros((n, 2, 2))
+    A[:, 0, 1] = 1.0
+    A[:, 1, 0] = -b0 * K
+    A[:, 1, 1] = -a1
+    B = np.zeros((n, 2, 1))
+    B[:, 1, 0] = b0 * K
+    C = np.zeros((n, 2, 2))
+    C[:, 0, 0] = 1.0
+    C[:, 1, 0] = -K
+    D = np.zeros((n, 2))
+    D[:, 1] = K
+    return Loop(A, B, C, D)
+
+
+def pd_loop(plant: Plant, Kd: ArrayLike, zero: ArrayLike, pole: ArrayLike) -> Loop:
+    """``C(s) = Kd (s + a) / (s/p + 1)`` on the error r - x, around the cart alone.
+
+    Realised as ``w' = -p w + e``, ``u = Kd p e + Kd p (a - p) w`` with e = r - x.
+    ``Kd`` [V*s/m], ``zero`` a [1/s] and ``pole`` p [1/s] broadcast to one batch.
+    """
+    a1, b0 = _cart_model(plant)
+    Kd, a, p = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, float)) for v in
+                                     (Kd, zero, pole)))
+    n = len(Kd)
+    g_e, g_w = Kd * p, Kd * p * (a - p)
+    A = np.zeros((n, 3, 3))
+    A[:, 0, 1] = 1.0
+    A[:, 1, 0] = -b0 * g_e
+    A[:, 1, 1] = -a1
+    A[:, 1, 2] = b0 * g_w
+    A[:, 2, 0] = -1.0
+    A[:, 2, 2] = -p
+    B = np.zeros((n, 3, 1))
+    B[:, 1, 0] = b0 * g_e
+    B[:, 2, 0] = 1.0
+    C = np.zeros((n, 2, 3))
+    C[:, 0, 0] = 1.0
+    C[:, 1, 0] = -g_e
+    C[:, 1, 2] = g_w
+    D = np.zeros((n, 2))
+    D[:, 1] = g_e
+    return Loop(A, B, C, D)
+
+
+def step_sweep(loop: Loop, amplitude: float, dt: float = PREDICTION_DT) -> dict[str, NDArray]:
+    """Step metrics of every design of ``loop`` (arrays ``(batch,)``; NaN: not reached).
+
+    Each design is simulated on a 1 ms grid until it has settled (twelve time constants
+    of its slowest pole, residual below 1e-5 of the step) and then holds the model's exact
+    steady state, so all designs share one grid without all paying for the slowest.
+    """
+    poles = loop.poles
+    stable = loop.stable
+    out = {name: np.full(len(stable), np.nan) for name in STEP_METRICS}
+    if not stable.any():
+        return out
+    idx = np.flatnonzero(stable)
+    horizons = np.array([settle_horizon(poles[i], time_constants=12.0) for i in idx])
+    lengths = np.round(horizons / dt).astype(int) + 1
+    steps = int(lengths.max())
+    t = np.arange(steps) * dt
+    sub = Loop(loop.A[idx], loop.B[idx], loop.C[idx, :1], loop.D[idx, :1])
+    final = sub.dc_gain() * amplitude
+    x = sub.outputs(np.full(steps, amplitude), dt, lengths)[:, 0]
+    x = np.where(np.isnan(x), final[:, None], x)
+    metrics = step_metrics_batch(t, x, reference=amplitude, final=final)
+    for name in STEP_METRICS:
+        out[name][idx] = metrics[name]
+    return out
+
+
+def metrics_row(sweep: dict[str, NDArray], i: int) -> StepMetrics:
+    """Design ``i`` of a sweep as :class:`StepMetrics` (None where not reached)."""
+    vals = {k: (None if not np.isfinite(v[i]) else float(v[i])) for k, v in sweep.items()}
+    return StepMetrics(**vals)
 
 
 @dataclass(frozen=True)
-class StepPrediction:
-    """A model step response and its metrics."""
+class Prediction:
+    """The model's response on the run's own grid: what ``/predicted`` stores."""
 
     t: NDArray
     x: NDArray
     u: NDArray
     ref: NDArray
-    metrics: StepMetrics
+
+    def signals(self) -> dict[str, NDArray]:
+        """The ``/predicted`` datasets."""
+        return {"t": self.t, "x": self.x, "u": self.u, "ref": self.ref}
 
 
-def predict_step(
-    design: ProportionalDesign,
-    amplitude: float,
-    rate: float | None = None,
-    duration: float | None = None,
-) -> tuple[StepMetrics, StepPrediction]:
-    """Predicted step response of the loop.
-
-    The metrics come from a 1 ms grid over a horizon long enough to settle; the returned
-    signals lie on the run's own grid (``rate`` [Hz] over ``duration`` [s]) so that they
-    can be stored beside the measured ones.
-    """
-    A_cl, B_cl = design.closed_loop
-    horizon = settle_horizon(design.poles)
-    steps = int(round(horizon / PREDICTION_DT)) + 1
-    states = simulate(A_cl, B_cl, np.full((steps, 1), amplitude), PREDICTION_DT)
-    t = np.arange(steps) * PREDICTION_DT
-    metrics = step_metrics(t, states[:, 0], reference=amplitude)
-    rate = rate or 1.0 / PREDICTION_DT
-    duration = duration or horizon
+def predict(loop: Loop, reference: Any, rate: float, duration: float) -> Prediction:
+    """Response of design 0 of ``loop`` to ``reference`` on the grid ``k / rate``."""
     n = int(round(duration * rate))
-    grid = simulate(A_cl, B_cl, np.full((n, 1), amplitude), 1.0 / rate)
-    tg = np.arange(n) / rate
-    ref = np.full(n, amplitude)
-    x = grid[:, 0]
-    return metrics, StepPrediction(tg, x, design.K * (ref - x), ref, metrics)
+    t = np.arange(n) / rate
+    ref = np.asarray(reference.values(t), dtype=float) * np.ones(n)
+    first = Loop(loop.A[:1], loop.B[:1], loop.C[:1], loop.D[:1])
+    y = first.outputs(ref, 1.0 / rate)[0]
+    return Prediction(t, y[0], y[1], ref)
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """The best grid gain meeting both limits, and the gains meeting each alone."""
+
+    best: float | None
+    feasible: bool
+    bounds: dict[str, list[float] | None]
+
+
+def _interval(grid: NDArray, ok: NDArray) -> list[float] | None:
+    return [float(grid[ok].min()), float(grid[ok].max())] if ok.any() else None
+
+
+def search_grid(
+    grid: NDArray, sweep: dict[str, NDArray], tr_max: float | None, os_max: float | None
+) -> SearchResult:
+    """Largest grid value meeting rise time <= tr_max [s] and overshoot <= os_max [%].
+
+    Limits are inclusive; a metric that is not reached fails its limit.
+    """
+    grid = np.asarray(grid, dtype=float)
+    tr, os_ = sweep["rise_time"], sweep["overshoot"]
+    ok_tr = np.isfinite(tr) & (tr <= tr_max) if tr_max is not None else np.isfinite(tr)
+    ok_os = np.isfinite(os_) & (os_ <= os_max) if os_max is not None else np.isfinite(os_)
+    both = ok_tr & ok_os
+    best = float(grid[both].max()) if both.any() else None
+    return SearchResult(best, bool(both.any()),
+                        {"rise_time": _interval(grid, ok_tr), "overshoot": _interval(grid, ok_os)})
+
+
+def second_order_bounds(os_max: float | None, tr_max: float | None) -> dict[str, float | None]:
+    """zeta and omega_n implied by the limits (LABBOOK section 2).
+
+    Overshoot Mp = exp(-pi zeta / sqrt(1 - zeta^2)) gives zeta_min; the rise-time
+    approximation omega_n tr = 1.76 zeta^3 - 0.417 zeta^2 + 1.039 zeta + 1 at zeta_min
+    gives omega_n_min [rad/s]. ``os_max`` in percent, ``tr_max`` in s.
+    """
+    zeta = None
+    if os_max is not None and 0 < os_max < 100:
+        lm = math.log(os_max / 100.0)
+        zeta = -lm / math.sqrt(math.pi**2 + lm**2)
+    elif os_max is not None and os_max <= 0:
+        zeta = 1.0
+    wn = None
+    if tr_max is not None and tr_max > 0:
+        z = zeta if zeta is not None else 0.5
+        wn = (1.76 * z**3 - 0.417 * z**2 + 1.039 * z + 1.0) / tr_max
+    return {"zeta_min": zeta, "omega_n_min": wn}
+
+
+def proportional_design(plant: Plant, K: float) -> dict[str, Any]:
+    """JSON description of the proportional loop: gain, transfer functions, poles."""
+    a1, b0 = _cart_model(plant)
+    wn = math.sqrt(K * b0)
+    return {
+        "K": K,
+        "law": "u = K (x_ref - x)",
+        "plant_tf": {"num": [b0], "den": [1.0, a1, 0.0]},
+        "closed_loop_tf": {"num": [K * b0], "den": [1.0, a1, K * b0]},
+        "closed_loop_poles": complex_pairs(proportional_loop(plant, K).poles[0]),
+        "zeta": a1 / (2.0 * wn),
+        "omega_n": wn,
+    }
+
+
+def pd_design(plant: Plant, Kd: float, zero: float, pole: float) -> dict[str, Any]:
+    """JSON description of the PD loop: gains, controller, closed-loop poles."""
+    loop = pd_loop(plant, Kd, zero, pole)
+    return {
+        "Kd": Kd,
+        "zero": zero,
+        "pole": pole,
+        "Kp": Kd * zero,
+        "law": "C(s) = Kd (s + a) / (s/p + 1)",
+        "closed_loop_poles": complex_pairs(loop.poles[0]),
+    }

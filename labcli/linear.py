@@ -1,8 +1,10 @@
 """Linear-system utilities: exact discretisation and responses on a fixed grid.
 
 These replace one ``control.step_response`` call per design: the zero-order-hold
-discretisation is exact for piecewise-constant inputs (a step is one), and systems of the
-same size are stacked along a leading axis so that many designs are simulated at once.
+discretisation is exact for piecewise-constant inputs (a step is one), systems of the same
+size are stacked along a leading axis and discretised together, and each discrete system
+is run as a recursive filter (``scipy.signal.lfilter``), so that many designs cost little
+more than one.
 """
 
 from __future__ import annotations
@@ -25,12 +27,13 @@ def discretise(A: NDArray, B: NDArray, dt: float) -> tuple[NDArray, NDArray]:
     M = np.zeros((*batch, n + m, n + m))
     M[..., :n, :n] = A * dt
     M[..., :n, n:] = B * dt
-    flat = M.reshape(-1, n + m, n + m)
-    E = np.stack([expm(block) for block in flat]).reshape(M.shape)
+    E = expm(M)
     return E[..., :n, :n], E[..., :n, n:]
 
 
-def simulate(A: NDArray, B: NDArray, u: NDArray, dt: float, x0: NDArray | None = None) -> NDArray:
+def simulate(
+    A: NDArray, B: NDArray, u: NDArray, dt: float, x0: NDArray | None = None
+) -> NDArray:
     """States on the grid ``k dt`` for an input held constant over each sample.
 
     Parameters
@@ -56,8 +59,7 @@ def simulate(A: NDArray, B: NDArray, u: NDArray, dt: float, x0: NDArray | None =
     steps = u.shape[-2]
     x = np.zeros((*batch, n)) if x0 is None else np.broadcast_to(x0, (*batch, n)).astype(float)
     out = np.empty((*batch, steps, n))
-    drive = np.einsum("...ij,...kj->...ki", Gamma, u)  # Gamma u_k for every k
-    drive = np.broadcast_to(drive, (*batch, steps, n))
+    drive = np.broadcast_to(np.einsum("...ij,...kj->...ki", Gamma, u), (*batch, steps, n))
     PhiT = np.swapaxes(Phi, -1, -2)
     for k in range(steps):
         out[..., k, :] = x
@@ -65,13 +67,76 @@ def simulate(A: NDArray, B: NDArray, u: NDArray, dt: float, x0: NDArray | None =
     return out
 
 
-def settle_horizon(poles: NDArray, minimum: float = 2.0, maximum: float = 60.0) -> float:
+def responses(
+    A: NDArray,
+    B: NDArray,
+    C: NDArray,
+    D: NDArray,
+    u: NDArray,
+    dt: float,
+    lengths: NDArray | None = None,
+) -> NDArray:
+    """Outputs of a batch of single-input systems from rest, input held per sample.
+
+    Parameters
+    ----------
+    A, B, C, D
+        ``(batch, n, n)``, ``(batch, n, 1)``, ``(batch, p, n)``, ``(batch, p)``.
+    u
+        The input on the grid, ``(steps,)``, shared by the batch.
+    dt
+        Sample period [s].
+    lengths
+        Samples to compute per system (default all); later samples are left as NaN for
+        the caller to fill (e.g. with a settled value).
+
+    Returns
+    -------
+    NDArray
+        ``(batch, p, steps)``: output ``j`` of system ``i`` at ``k dt``.
+    """
+    from scipy.signal import lfilter
+
+    Phi, Gamma = discretise(A, B, dt)
+    batch = Phi.shape[0]
+    C = np.asarray(C, dtype=float)
+    D = np.asarray(D, dtype=float)
+    p = C.shape[1]
+    u = np.asarray(u, dtype=float)
+    out = np.full((batch, p, len(u)), np.nan)
+    # Each discrete system as a transfer function over det(zI - Phi), then a recursive
+    # filter: exact for an input held over each sample.
+    for i in range(batch):
+        m = len(u) if lengths is None else int(min(lengths[i], len(u)))
+        den = np.real(np.poly(Phi[i]))
+        for j in range(p):
+            num = _numerator(Phi[i], Gamma[i, :, 0], C[i, j], D[i, j], den)
+            out[i, j, :m] = lfilter(num, den, u[:m])
+    return out
+
+
+def _numerator(Phi: NDArray, g: NDArray, c: NDArray, d: float, den: NDArray) -> NDArray:
+    """Numerator of c (zI - Phi)^-1 g + d over the denominator ``den`` (Leverrier)."""
+    n = len(g)
+    num = np.zeros(n + 1)
+    num[0] = d
+    # (zI - Phi)^-1 = sum_k z^(n-1-k) N_k / det, with N_0 = I, N_k = Phi N_(k-1) + den_k I
+    N = np.eye(n)
+    for k in range(n):
+        num[k + 1] = c @ N @ g + d * den[k + 1]
+        N = Phi @ N + den[k + 1] * np.eye(n)
+    return num
+
+
+def settle_horizon(
+    poles: NDArray, minimum: float = 2.0, maximum: float = 60.0, time_constants: float = 20.0
+) -> float:
     """A horizon [s] long enough for a stable system with these poles to settle.
 
-    Twenty time constants of the slowest pole, within ``[minimum, maximum]``.
+    ``time_constants`` of the slowest pole (default 20), within ``[minimum, maximum]``.
     """
     real = -np.real(np.asarray(poles))
     real = real[real > 1e-9]
     if len(real) == 0:
         return maximum
-    return float(np.clip(20.0 / real.min(), minimum, maximum))
+    return float(np.clip(time_constants / real.min(), minimum, maximum))

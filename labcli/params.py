@@ -113,6 +113,8 @@ class Sim:
     cart_noise_counts: float = _unit("counts", "RMS noise on the cart encoder")
     pendulum_noise_counts: float = _unit("counts", "RMS noise on the pendulum encoder")
     actuation_delay: float = _unit("s", "delay between writing and applying a voltage")
+    actuator_gain: float = _unit("V/V", "true motor volts per volt commanded, over nominal")
+    amplifier_limit: float = _unit("V", "largest voltage the amplifier delivers to the motor")
     output_saturation: bool = _unit("", "the DAC clips at the rig's dac_range")
     end_stops: bool = _unit("", "hard stops at the ends of the track")
 

@@ -66,3 +66,25 @@ def test_limits_are_inclusive():
     m = step_metrics(t, np.clip(t, 0, 1))
     assert m.meets(tr_max=m.rise_time, os_max=m.overshoot)
     assert not m.meets(tr_max=m.rise_time - 1e-9)
+
+
+def test_sine_fit_recovers_gain_and_phase_over_whole_periods():
+    from labcli.analysis import frequency_response
+
+    t = np.arange(0, 10, 1e-3)
+    w = 2.0
+    ref = 0.1 * np.sin(w * t)
+    y = 0.05 * np.sin(w * t - 0.6) + 0.01 * np.exp(-3 * t) + 0.002
+    fr = frequency_response(t, ref, y, w, transient=2.0)
+    assert fr["gain"] == pytest.approx(0.5, rel=1e-3)
+    assert fr["phase_deg"] == pytest.approx(-np.degrees(0.6), abs=0.05)
+    assert fr["periods"] == int((10 - 2) / (2 * np.pi / w))
+    assert frequency_response(t[:100], ref[:100], y[:100], w, 0.0) is None
+
+
+def test_tracking_metrics():
+    from labcli.analysis import tracking_metrics
+
+    t = np.linspace(0, 1, 101)
+    m = tracking_metrics(t, np.ones(101), np.ones(101) - 0.1)
+    assert m["rms_error"] == pytest.approx(0.1) and m["peak_error"] == pytest.approx(0.1)

@@ -1,30 +1,80 @@
 """Design on the model reproduces the lab book's (model) numbers."""
 
+import control
+import numpy as np
 import pytest
 
-from labcli.design import complex_pairs, design_proportional, predict_step
+from labcli.design import (
+    complex_pairs,
+    metrics_row,
+    pd_loop,
+    predict,
+    proportional_design,
+    proportional_loop,
+    search_grid,
+    second_order_bounds,
+    step_sweep,
+)
+from labcli.signals import Step
 
 
 def test_k_16_2_predicts_the_lab_book_response(params):
-    d = design_proportional(params.plant, 16.2)
-    metrics, pred = predict_step(d, 0.15, rate=1000, duration=3)
-    assert metrics.rise_time == pytest.approx(0.4195, abs=0.002)
-    assert metrics.overshoot == pytest.approx(4.44, abs=0.02)
-    assert len(pred.t) == 3000 and pred.x[0] == 0
-    assert d.damping_ratio == pytest.approx(0.704, abs=1e-3)
+    m = metrics_row(step_sweep(proportional_loop(params.plant, 16.2), 0.15), 0)
+    assert m.rise_time == pytest.approx(0.4195, abs=0.002)
+    assert m.overshoot == pytest.approx(4.44, abs=0.02)
+    d = proportional_design(params.plant, 16.2)
+    assert d["zeta"] == pytest.approx(0.704, abs=1e-3)
+    assert d["closed_loop_tf"]["den"][1] == pytest.approx(7.177, abs=1e-3)
+
+
+def test_pd_a12_kd5_62_predicts_the_lab_book_response(params):
+    m = metrics_row(step_sweep(pd_loop(params.plant, 5.62, 12.0, 200.0), 0.15), 0)
+    assert m.rise_time == pytest.approx(0.1415, abs=0.002)
+    assert m.overshoot == pytest.approx(5.31, abs=0.05)
+
+
+def test_gain_search_finds_16_2_and_lab4_bounds(params):
+    grid = np.round(np.arange(1, 20.0001, 0.1), 6)
+    found = search_grid(grid, step_sweep(proportional_loop(params.plant, grid), 1.0), 0.5, 4.5)
+    assert found.best == 16.2 and found.feasible
+    grid = np.arange(1.0, 101.0)
+    found = search_grid(grid, step_sweep(proportional_loop(params.plant, grid), 1.0), 0.2, 5.0)
+    assert not found.feasible and found.best is None
+    assert found.bounds["rise_time"][0] == 39.0
+    b = second_order_bounds(5.0, 0.2)
+    assert b["zeta_min"] == pytest.approx(0.6901, abs=1e-4)
+    assert b["omega_n_min"] == pytest.approx(10.484, abs=1e-3)
+
+
+def test_sweep_matches_python_control_step_info_on_a_sample_of_designs(params):
+    kd = np.array([2.5, 4.0, 5.62])
+    sweep = step_sweep(pd_loop(params.plant, kd, 12.0, 200.0), 1.0)
+    for i, k in enumerate(kd):
+        loop = pd_loop(params.plant, k, 12.0, 200.0)
+        sys = control.ss(loop.A[0], loop.B[0], loop.C[0, :1], loop.D[0, :1, None])
+        t = np.arange(0, 5, 1e-3)
+        info = control.step_info(control.step_response(sys, t).outputs, t, yfinal=1.0)
+        assert sweep["rise_time"][i] == pytest.approx(info["RiseTime"], abs=1e-3)
+        assert sweep["overshoot"][i] == pytest.approx(info["Overshoot"], abs=0.01)
+        assert sweep["settling_time"][i] == pytest.approx(info["SettlingTime"], abs=1e-3)
+
+
+def test_prediction_on_the_run_grid(params):
+    pred = predict(proportional_loop(params.plant, 16.2), Step(0.15), 500.0, 2.0)
+    assert len(pred.t) == 1000 and pred.t[1] == 0.002 and pred.x[0] == 0.0
+    assert pred.u[0] == pytest.approx(16.2 * 0.15)
 
 
 def test_response_shape_does_not_depend_on_step_size(params):
-    d = design_proportional(params.plant, 29.3)
-    small, _ = predict_step(d, 0.05)
-    large, _ = predict_step(d, 0.3)
-    assert small.rise_time == pytest.approx(large.rise_time, rel=1e-9)
-    assert small.overshoot == pytest.approx(large.overshoot, rel=1e-9)
+    loop = proportional_loop(params.plant, 29.3)
+    small, large = step_sweep(loop, 0.05), step_sweep(loop, 0.3)
+    assert small["rise_time"][0] == pytest.approx(large["rise_time"][0], rel=1e-9)
+    assert small["overshoot"][0] == pytest.approx(large["overshoot"][0], rel=1e-9)
 
 
-def test_damping_falls_as_gain_grows(params):
-    zetas = [design_proportional(params.plant, k).damping_ratio for k in (5, 16.2, 40)]
-    assert zetas == sorted(zetas, reverse=True)
+def test_unstable_designs_have_no_metrics(params):
+    sweep = step_sweep(pd_loop(params.plant, np.array([-1.0, 5.0]), 12.0, 200.0), 1.0)
+    assert np.isnan(sweep["rise_time"][0]) and np.isfinite(sweep["rise_time"][1])
 
 
 def test_complex_pairs_are_sorted_json_pairs():

@@ -54,7 +54,8 @@ def test_fixed_step_integration_is_accurate_to_1e_6_m_over_10_s(ideal, pose):
 def test_static_friction_holds_a_cart_under_a_small_voltage(params):
     sim = SimBackend(params)
     sim.open(1000.0)
-    small = 0.9 * params.sim.cart_static_friction / params.plant.force_per_volt
+    gain = params.plant.force_per_volt * params.sim.actuator_gain
+    small = 0.9 * params.sim.cart_static_friction / gain
     for _ in range(1000):
         sim.write_volts(np.array([small]))
         sim.advance()
@@ -125,15 +126,22 @@ def test_end_stops_hold_the_cart_on_the_track(params):
     assert sim.state[0, 1] == 0.0
 
 
-def test_output_saturation_clips_at_the_dac_range(params, ideal):
-    clipped = SimBackend(params)
+def test_output_saturation_clips_at_the_dac_range_and_the_amplifier_limit(params, ideal):
+    dac_only = ideal.replace(sim=dataclasses.replace(ideal.sim, output_saturation=True))
+    clipped = SimBackend(dac_only)
     clipped.open(1000.0)
     clipped.write_volts(np.array([50.0]))
     assert clipped._volts[0] == params.rig.dac_range
+    real = SimBackend(params)
+    real.open(1000.0)
+    real.write_volts(np.array([3.0]))
+    assert real._volts[0] == pytest.approx(3.0 * params.sim.actuator_gain)
+    real.write_volts(np.array([-6.0]))
+    assert real._volts[0] == -params.sim.amplifier_limit
     free = SimBackend(ideal)
     free.open(1000.0)
-    free.write_volts(np.array([50.0]))
-    assert free._volts[0] == 50.0
+    free.write_volts(np.array([20.0]))
+    assert free._volts[0] == 20.0
 
 
 def test_actuation_delay_shifts_the_voltage_by_whole_ticks(ideal):

@@ -7,7 +7,8 @@ at most 1 ms. The realism of ``params.sim`` is applied around that integration:
 - friction on the cart: viscous, Coulomb and static (a cart at rest stays put until the
   force on it exceeds the breakaway force; a moving cart that reverses stops first),
 - pivot damping of the pendulum,
-- the DAC's output range, an actuation delay of whole ticks,
+- the DAC's output range, the amplifier's true gain and output limit, an actuation
+  delay of whole ticks,
 - encoder noise and quantisation to whole counts, exactly as the board reports them,
 - hard end stops at the ends of the track (an inelastic stop).
 
@@ -179,7 +180,9 @@ class SimBackend:
         dac = np.asarray(volts, float) / rig.amplifier_gain
         if sim.output_saturation:
             dac = np.clip(dac, -rig.dac_range, rig.dac_range)
-        self._queue[self._qpos] = dac * rig.amplifier_gain
+        motor = dac * (rig.amplifier_gain * sim.actuator_gain)
+        limit = sim.amplifier_limit
+        self._queue[self._qpos] = np.clip(motor, -limit, limit)
         self._qpos = (self._qpos + 1) % len(self._queue)
         self._volts = self._queue[self._qpos]
 

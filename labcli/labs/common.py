@@ -15,7 +15,15 @@ from labcli.backends.sim import Push, SimBackend, Start
 from labcli.controllers import Controller
 from labcli.errors import LabcliError, UsageError
 from labcli.params import Params
-from labcli.runner import COMPLETE, MemorySink, RunOutcome, RunSpec, run_loop
+from labcli.runner import (
+    COMPLETE,
+    INTERRUPTED,
+    MemorySink,
+    RigOutcome,
+    RunOutcome,
+    RunSpec,
+    run_loop,
+)
 from labcli.storage import RunPlan, RunWriter, default_run_path, open_run_file
 
 
@@ -138,27 +146,54 @@ class Execution:
     signals: list[dict[str, np.ndarray]]
 
 
+@dataclass
+class Job:
+    """One call of the run loop: ``backend.n`` rigs stored from run ``offset`` on."""
+
+    backend: Any
+    controller: Controller
+    reference: Callable[[float], Any]
+    spec: RunSpec
+    offset: int = 0
+    before: Callable[[], None] | None = None  # e.g. a prompt before a trial
+
+
+def run_jobs(jobs: Sequence[Job], rig: Any, sink: Any) -> RunOutcome:
+    """Run jobs one after another; stop at the first interrupted one."""
+    rigs = []
+    status, reason, error = COMPLETE, None, None
+    for job in jobs:
+        if job.before is not None:
+            job.before()
+        out = run_loop(job.backend, job.controller, job.reference, job.spec, rig, sink,
+                       offset=job.offset)
+        rigs.extend(out.rigs)
+        if out.status != COMPLETE and status == COMPLETE:
+            status, reason, error = out.status, out.reason, out.error
+        if out.status == INTERRUPTED:
+            break
+    return RunOutcome(status, reason, rigs, error)
+
+
 def execute(
     opts: RunOptions,
     lab: str,
-    backend: Any,
-    controller: Controller,
-    reference: Callable[[float], Any],
-    spec: RunSpec,
+    jobs: Sequence[Job],
     meta: dict[str, Any],
     plans: list[RunPlan],
     analyse: Callable[[Execution], tuple[dict[str, Any], list[dict[str, Any]]]],
     keep: Sequence[str] = ("t", "x", "theta", "u", "ref"),
 ) -> tuple[Execution, dict[str, Any]]:
-    """Run a designed controller on the backend, store the run, analyse it.
+    """Run designed controllers on the backend, store the runs, analyse them.
 
-    ``plans`` has one entry per stored run (one per rig of the backend). ``analyse``
-    receives the execution (with the signals named in ``keep`` loaded) and returns the
-    combined metrics and the metrics per stored run; they are written to the file.
+    ``plans`` has one entry per stored run (each rig of each job). ``analyse`` receives
+    the execution (with the signals named in ``keep`` loaded) and returns the combined
+    metrics and the metrics per stored run; both are written to the file.
     """
     path: Path | None = None
     writer: RunWriter | None = None
     memory: MemorySink | None = None
+    controller = jobs[0].controller
     if not opts.no_save:
         path = opts.out or default_run_path(lab, opts.runs_folder)
         full_meta = {
@@ -167,8 +202,8 @@ def execute(
             "backend": opts.backend,
             "params": opts.params.to_dict(),
             "controller": controller.describe(),
-            "sample_rate": spec.rate,
-            "duration": spec.duration,
+            "sample_rate": jobs[0].spec.rate,
+            "duration": jobs[0].spec.duration,
             "seed": opts.seed,
             **meta,
         }
@@ -180,13 +215,17 @@ def execute(
     else:
         memory = MemorySink()
         sink = memory
-    outcome = run_loop(backend, controller, reference, spec, opts.params.rig, sink)
+    outcome = run_jobs(jobs, opts.params.rig, sink)
+    while len(outcome.rigs) < len(plans):  # runs never started (after an interrupt)
+        outcome.rigs.append(RigOutcome(outcome.status, "not run", 0))
     signals = _load_signals(path, memory, len(plans), keep)
     execution = Execution(outcome, path, signals)
     try:
         metrics, per_run = analyse(execution)
     except Exception as exc:  # noqa: BLE001 - a failed analysis must not lose the run
-        metrics, per_run = {"analysis_error": str(exc)}, [{} for _ in plans]
+        metrics, per_run = {"analysis_error": f"{type(exc).__name__}: {exc}"}, [
+            {} for _ in plans
+        ]
     if writer is not None:
         runs = [(r.status, r.reason, m) for r, m in zip(outcome.rigs, per_run, strict=False)]
         writer.finish(outcome.status, outcome.reason, metrics, runs)
