@@ -222,12 +222,14 @@ def fit_sine(t: ArrayLike, y: ArrayLike, omega: float, start: float = 0.0) -> Si
     M = np.column_stack([np.sin(omega * tw), np.cos(omega * tw), np.ones_like(tw)])
     (a, b, c), *_ = np.linalg.lstsq(M, yw, rcond=None)
     residual = float(np.sqrt(np.mean((yw - M @ np.array([a, b, c])) ** 2)))
-    return SineFit(float(math.hypot(a, b)), float(math.atan2(b, a)), float(c), residual,
-                   float(start), periods)
+    return SineFit(
+        float(math.hypot(a, b)), float(math.atan2(b, a)), float(c), residual, float(start), periods
+    )
 
 
-def frequency_response(t: ArrayLike, ref: ArrayLike, y: ArrayLike, omega: float,
-                       transient: float) -> dict[str, float] | None:
+def frequency_response(
+    t: ArrayLike, ref: ArrayLike, y: ArrayLike, omega: float, transient: float
+) -> dict[str, float] | None:
     """Gain (a ratio) and phase [deg, negative for a lag] of ``y`` against ``ref``.
 
     Both are fitted over the same whole periods after ``transient`` [s]; ``residual`` is
@@ -248,12 +250,12 @@ def frequency_response(t: ArrayLike, ref: ArrayLike, y: ArrayLike, omega: float,
     }
 
 
-def tracking_metrics(t: ArrayLike, ref: ArrayLike, y: ArrayLike,
-                     transient: float = 0.0) -> dict[str, float | None]:
+def tracking_metrics(
+    t: ArrayLike, ref: ArrayLike, y: ArrayLike, transient: float = 0.0
+) -> dict[str, float | None]:
     """RMS and peak of the tracking error ``ref - y`` after ``transient`` [s] [m]."""
     t = np.asarray(t, dtype=float)
     err = (np.asarray(ref, float) - np.asarray(y, float))[t >= transient]
     if len(err) == 0:
         return {"rms_error": None, "peak_error": None}
-    return {"rms_error": float(np.sqrt(np.mean(err**2))),
-            "peak_error": float(np.max(np.abs(err)))}
+    return {"rms_error": float(np.sqrt(np.mean(err**2))), "peak_error": float(np.max(np.abs(err)))}

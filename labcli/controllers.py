@@ -50,6 +50,30 @@ class Controller(Protocol):
         """What the controller is, for the run file."""
 
 
+class ZeroController:
+    """Commands 0 V: the motor stays unpowered (encoder calibration, hardware checks)."""
+
+    signals: tuple[SignalSpec, ...] = ()
+
+    def reset(self, n: int, dt: float) -> None:
+        """Nothing to prepare."""
+
+    def step(self, meas: Measurement, ref: NDArray) -> NDArray:
+        """Always 0 V."""
+        return np.zeros_like(meas.x)
+
+    def applied(self, volts: NDArray) -> None:
+        """Nothing to update."""
+
+    def record(self) -> dict[str, NDArray]:
+        """No extra signals."""
+        return {}
+
+    def describe(self) -> dict[str, Any]:
+        """The motor is off."""
+        return {"type": "none", "law": "u = 0 (motor unpowered)"}
+
+
 class ProportionalController:
     """``u = K (x_ref - x)`` on the cart position (Labs 3 and 4).
 
@@ -128,6 +152,11 @@ class LeadController:
 
     def describe(self) -> dict[str, Any]:
         """The law, its parameters and the discretisation."""
-        return {"type": "lead (PD with filtering pole)", "law": "C(s) = Kd (s + a)/(s/p + 1)",
-                "Kd": self.Kd.tolist(), "zero": self.zero.tolist(), "pole": self.pole.tolist(),
-                "discretisation": "Tustin (bilinear)"}
+        return {
+            "type": "lead (PD with filtering pole)",
+            "law": "C(s) = Kd (s + a)/(s/p + 1)",
+            "Kd": self.Kd.tolist(),
+            "zero": self.zero.tolist(),
+            "pole": self.pole.tolist(),
+            "discretisation": "Tustin (bilinear)",
+        }

@@ -58,9 +58,7 @@ class Loop:
             out[ok] = -np.einsum("bj,bj->b", self.C[ok, 0], sol[..., 0]) + self.D[ok, 0]
         return out
 
-    def outputs(
-        self, reference: NDArray, dt: float, lengths: NDArray | None = None
-    ) -> NDArray:
+    def outputs(self, reference: NDArray, dt: float, lengths: NDArray | None = None) -> NDArray:
         """``(batch, outputs, steps)``: x (and u) for a reference sampled on the grid."""
         return responses(self.A, self.B, self.C, self.D, reference, dt, lengths)
 
@@ -97,8 +95,7 @@ def pd_loop(plant: Plant, Kd: ArrayLike, zero: ArrayLike, pole: ArrayLike) -> Lo
     ``Kd`` [V*s/m], ``zero`` a [1/s] and ``pole`` p [1/s] broadcast to one batch.
     """
     a1, b0 = _cart_model(plant)
-    Kd, a, p = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, float)) for v in
-                                     (Kd, zero, pole)))
+    Kd, a, p = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, float)) for v in (Kd, zero, pole)))
     n = len(Kd)
     g_e, g_w = Kd * p, Kd * p * (a - p)
     A = np.zeros((n, 3, 3))
@@ -184,6 +181,7 @@ class SearchResult:
     best: float | None
     feasible: bool
     bounds: dict[str, list[float] | None]
+    both: list[float] | None = None  # the interval of grid values meeting both limits
 
 
 def _interval(grid: NDArray, ok: NDArray) -> list[float] | None:
@@ -203,8 +201,12 @@ def search_grid(
     ok_os = np.isfinite(os_) & (os_ <= os_max) if os_max is not None else np.isfinite(os_)
     both = ok_tr & ok_os
     best = float(grid[both].max()) if both.any() else None
-    return SearchResult(best, bool(both.any()),
-                        {"rise_time": _interval(grid, ok_tr), "overshoot": _interval(grid, ok_os)})
+    return SearchResult(
+        best,
+        bool(both.any()),
+        {"rise_time": _interval(grid, ok_tr), "overshoot": _interval(grid, ok_os)},
+        _interval(grid, both),
+    )
 
 
 def second_order_bounds(os_max: float | None, tr_max: float | None) -> dict[str, float | None]:

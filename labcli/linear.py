@@ -31,9 +31,7 @@ def discretise(A: NDArray, B: NDArray, dt: float) -> tuple[NDArray, NDArray]:
     return E[..., :n, :n], E[..., :n, n:]
 
 
-def simulate(
-    A: NDArray, B: NDArray, u: NDArray, dt: float, x0: NDArray | None = None
-) -> NDArray:
+def simulate(A: NDArray, B: NDArray, u: NDArray, dt: float, x0: NDArray | None = None) -> NDArray:
     """States on the grid ``k dt`` for an input held constant over each sample.
 
     Parameters

@@ -80,3 +80,60 @@ def plot_file(run_path: str | Path, out: str | Path) -> Path:
 
     plot_run(read_run(run_path), out)
     return Path(out)
+
+
+def root_locus(
+    poles: Any,
+    gains: Any,
+    path: str | Path,
+    zeta_min: float | None = None,
+    omega_n_min: float | None = None,
+    title: str = "root locus",
+    marked: Any = None,
+) -> Path:
+    """Closed-loop poles over a gain grid, with the region the limits allow shaded.
+
+    ``poles`` is ``(gains, order)``; the allowed region is zeta >= zeta_min (a sector
+    about the negative real axis) and omega_n >= omega_n_min (outside a circle).
+    ``marked`` are the poles of the chosen design.
+    """
+    import numpy as np
+
+    plt = _pyplot()
+    poles = np.asarray(poles)
+    fig, ax = plt.subplots(figsize=(7, 6))
+    reach = max(float(np.abs(poles[np.isfinite(poles)]).max(initial=1.0)) * 0.6, 5.0)
+    if omega_n_min is not None:
+        reach = max(reach, 1.6 * omega_n_min)
+    xs = np.linspace(-reach, 0, 400)
+    ys = np.linspace(-reach, reach, 400)
+    X, Y = np.meshgrid(xs, ys)
+    S = X + 1j * Y
+    allowed = np.ones_like(X, dtype=bool)
+    if zeta_min is not None:
+        allowed &= -X >= zeta_min * np.abs(S)
+    if omega_n_min is not None:
+        allowed &= np.abs(S) >= omega_n_min
+    ax.contourf(X, Y, allowed.astype(float), levels=[0.5, 1.5], colors=["tab:green"], alpha=0.15)
+    ax.plot([], [], color="tab:green", alpha=0.3, lw=8, label="allowed by the limits")
+    order = poles.shape[1]
+    for j in range(order):
+        ax.plot(poles[:, j].real, poles[:, j].imag, ".", ms=2, color=f"C{j}")
+    ax.plot(poles[0].real, poles[0].imag, "x", color="k", label=f"gain {gains[0]:g}")
+    ax.plot(poles[-1].real, poles[-1].imag, "s", mfc="none", color="k", label=f"gain {gains[-1]:g}")
+    if marked is not None:
+        m = np.asarray(marked)
+        ax.plot(m.real, m.imag, "o", ms=9, mfc="none", color="tab:red", label="design")
+    ax.axhline(0, color="0.5", lw=0.5)
+    ax.axvline(0, color="0.5", lw=0.5)
+    ax.set_xlim(-reach, reach * 0.1)
+    ax.set_ylim(-reach, reach)
+    ax.set_xlabel("Re s [1/s]")
+    ax.set_ylabel("Im s [1/s]")
+    ax.set_title(title)
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

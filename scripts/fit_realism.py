@@ -36,8 +36,13 @@ STEP = 0.15
 DURATION = 3.0
 SWEEP = np.arange(20.0, 71.0, 2.0)
 GAINS = np.concatenate([[16.2, 29.3], SWEEP])
-FIT_KEYS = ("actuator_gain", "amplifier_limit", "cart_viscous_damping",
-            "cart_coulomb_friction", "cart_static_friction")
+FIT_KEYS = (
+    "actuator_gain",
+    "amplifier_limit",
+    "cart_viscous_damping",
+    "cart_coulomb_friction",
+    "cart_static_friction",
+)
 
 
 def simulate(base, candidates: list[dict[str, float]], seed: int = 0) -> list[dict]:
@@ -49,8 +54,14 @@ def simulate(base, candidates: list[dict[str, float]], seed: int = 0) -> list[di
     sink = MemorySink()
     backend = SimBackend(params, n=n, start=Start(), seeds=[seed] * n)
     gains = np.tile(GAINS, len(candidates))
-    run_loop(backend, ProportionalController(gains), lambda t: STEP,
-             RunSpec(rate=1000.0, duration=DURATION), params.rig, sink)
+    run_loop(
+        backend,
+        ProportionalController(gains),
+        lambda t: STEP,
+        RunSpec(rate=1000.0, duration=DURATION),
+        params.rig,
+        sink,
+    )
     out = []
     for i in range(len(candidates)):
         rows = [sink.signals(i * n_g + j) for j in range(n_g)]
@@ -71,11 +82,15 @@ def summarise(m: dict[str, np.ndarray]) -> dict:
     slope = np.polyfit(SWEEP, abs_sse, 1)[0]
     half = len(SWEEP) // 2
     return {
-        "tr16": tr[0], "os16": os_[0], "sse16": sse[0], "os29": os_[1],
+        "tr16": tr[0],
+        "os16": os_[0],
+        "sse16": sse[0],
+        "os29": os_[1],
         "k_tr": float(meets_tr.min()) if len(meets_tr) else None,
         "k_os": float(meets_os.max()) if len(meets_os) else None,
         "sse_slope": float(slope),
-        "sse_low": float(abs_sse[:half].mean()), "sse_high": float(abs_sse[half:].mean()),
+        "sse_low": float(abs_sse[:half].mean()),
+        "sse_high": float(abs_sse[half:].mean()),
     }
 
 
@@ -84,9 +99,12 @@ def cost(s: dict) -> float:
     if s["k_tr"] is None or s["k_os"] is None or not np.isfinite(s["tr16"]):
         return 1e9
     return float(
-        ((s["tr16"] - 0.4028) / 0.02) ** 2 + ((s["os16"] - 0.0) / 0.5) ** 2
-        + ((s["sse16"] - 0.0079) / 0.002) ** 2 + ((s["os29"] - 3.05) / 1.0) ** 2
-        + ((s["k_tr"] - 54) / 6) ** 2 + ((s["k_os"] - 34) / 3) ** 2
+        ((s["tr16"] - 0.4028) / 0.02) ** 2
+        + ((s["os16"] - 0.0) / 0.5) ** 2
+        + ((s["sse16"] - 0.0079) / 0.002) ** 2
+        + ((s["os29"] - 3.05) / 1.0) ** 2
+        + ((s["k_tr"] - 54) / 6) ** 2
+        + ((s["k_os"] - 34) / 3) ** 2
         + (0 if s["sse_slope"] < 0 and s["sse_high"] < s["sse_low"] else 10)
     )
 
@@ -100,8 +118,7 @@ def meets(s: dict) -> dict[str, bool]:
         "K=29.3 overshoot in [1, 6] %": 1.0 <= s["os29"] <= 6.0,
         "smallest K with tr <= 0.2 s in [38, 65]": s["k_tr"] is not None and 38 <= s["k_tr"] <= 65,
         "largest K with Mp <= 5 % in [26, 40]": s["k_os"] is not None and 26 <= s["k_os"] <= 40,
-        "sse falls as K grows (on average)": s["sse_slope"] < 0
-        and s["sse_high"] < s["sse_low"],
+        "sse falls as K grows (on average)": s["sse_slope"] < 0 and s["sse_high"] < s["sse_low"],
     }
 
 
@@ -109,13 +126,19 @@ def report(values: dict[str, float], s: dict) -> bool:
     print("realism values:")
     for key in FIT_KEYS:
         print(f"  {key:24s} {values[key]:.4g}")
-    print(f"\n  K=16.2: tr {s['tr16']:.4f} s (rig 0.4028), overshoot {s['os16']:.3f} % (rig 0.024),"
-          f" sse {s['sse16']:.4f} m (rig 0.0079)")
+    print(
+        f"\n  K=16.2: tr {s['tr16']:.4f} s (rig 0.4028), overshoot {s['os16']:.3f} % (rig 0.024),"
+        f" sse {s['sse16']:.4f} m (rig 0.0079)"
+    )
     print(f"  K=29.3: overshoot {s['os29']:.2f} % (rig 3.05)")
-    print(f"  sweep 20:70:2: smallest K with tr <= 0.2 s = {s['k_tr']} (rig 54), largest K with"
-          f" Mp <= 5 % = {s['k_os']} (rig 34)")
-    print(f"  |sse| slope over K = {s['sse_slope']:.2e} m per V/m; mean |sse| for K 20-44 "
-          f"{s['sse_low']:.4f} m, for K 46-70 {s['sse_high']:.4f} m\n")
+    print(
+        f"  sweep 20:70:2: smallest K with tr <= 0.2 s = {s['k_tr']} (rig 54), largest K with"
+        f" Mp <= 5 % = {s['k_os']} (rig 34)"
+    )
+    print(
+        f"  |sse| slope over K = {s['sse_slope']:.2e} m per V/m; mean |sse| for K 20-44 "
+        f"{s['sse_low']:.4f} m, for K 46-70 {s['sse_high']:.4f} m\n"
+    )
     ok = meets(s)
     for name, good in ok.items():
         print(f"  [{'x' if good else ' '}] {name}")
@@ -136,15 +159,24 @@ def fit(base) -> dict[str, float]:
         cands = [dict(zip(FIT_KEYS, v, strict=True)) for v in itertools.product(*grid.values())]
         for c in cands:  # breakaway is at least the kinetic friction
             static = c["cart_static_friction"]
-            c["cart_static_friction"] = max(static or 0.0, c["cart_coulomb_friction"] * (
-                1.2 if static is None else 1.0))
+            c["cart_static_friction"] = max(
+                static or 0.0, c["cart_coulomb_friction"] * (1.2 if static is None else 1.0)
+            )
         results = simulate(base, cands)
         scored = sorted(zip((cost(r) for r in results), range(len(cands)), strict=True))
         best = cands[scored[0][1]]
-        print(f"stage {stage}: {len(cands)} candidates, best cost {scored[0][0]:.3g}: "
-              + ", ".join(f"{k}={v:.4g}" for k, v in best.items()), file=sys.stderr)
-        step = {"actuator_gain": 0.05 / 2**stage, "amplifier_limit": 0.5 / 2**stage, "cart_viscous_damping": 0.5 / 2**stage,
-                "cart_coulomb_friction": 0.05 / 2**stage, "cart_static_friction": 0.05 / 2**stage}
+        print(
+            f"stage {stage}: {len(cands)} candidates, best cost {scored[0][0]:.3g}: "
+            + ", ".join(f"{k}={v:.4g}" for k, v in best.items()),
+            file=sys.stderr,
+        )
+        step = {
+            "actuator_gain": 0.05 / 2**stage,
+            "amplifier_limit": 0.5 / 2**stage,
+            "cart_viscous_damping": 0.5 / 2**stage,
+            "cart_coulomb_friction": 0.05 / 2**stage,
+            "cart_static_friction": 0.05 / 2**stage,
+        }
         grid = {k: [max(0.0, best[k] + d * step[k]) for d in (-1, 0, 1)] for k in FIT_KEYS}
     return best
 

@@ -14,9 +14,20 @@ from labcli.storage import read_run
 
 def _start(labcli_exe, path, *extra):
     return subprocess.Popen(
-        [labcli_exe, "step-p", "--realtime", "--duration", "30s", "--out", str(path), "--json",
-         *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            labcli_exe,
+            "step-p",
+            "--realtime",
+            "--duration",
+            "30s",
+            "--out",
+            str(path),
+            "--json",
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
 
 
@@ -36,12 +47,16 @@ def _wait_for_samples(path, seconds, proc, timeout=30.0):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("sig", "code", "words"), [
-    (signal.SIGINT, 130, "interrupted by the user (Ctrl-C)"),
-    (signal.SIGTERM, 130, "terminated by signal SIGTERM"),
-])
-def test_interrupt_ends_the_run_as_interrupted_with_every_sample(labcli_exe, tmp_path, sig,
-                                                                  code, words):
+@pytest.mark.parametrize(
+    ("sig", "code", "words"),
+    [
+        (signal.SIGINT, 130, "interrupted by the user (Ctrl-C)"),
+        (signal.SIGTERM, 130, "terminated by signal SIGTERM"),
+    ],
+)
+def test_interrupt_ends_the_run_as_interrupted_with_every_sample(
+    labcli_exe, tmp_path, sig, code, words
+):
     path = tmp_path / "run.h5"
     proc = _start(labcli_exe, path)
     wall0, t0 = _wait_for_samples(path, 1.0, proc)

@@ -93,8 +93,9 @@ class SimBackend:
     pushes
         Taps on the pendulum during the run.
     hand
-        Optional ``hand(t) -> x`` [m]: the cart is moved by hand along that path with the
-        motor unpowered (encoder calibration).
+        Optional ``hand(t)``: a person moves the cart (``hand_channel="cart"``, position
+        [m]) or turns the pendulum from its zero pose (``"pendulum"``, angle [rad]) along
+        that path, the motor unpowered (encoder calibration).
     """
 
     name = "sim"
@@ -108,6 +109,7 @@ class SimBackend:
         realtime: bool = False,
         pushes: Sequence[Push] = (),
         hand: Callable[[float], np.ndarray] | None = None,
+        hand_channel: str = "cart",
     ) -> None:
         self.params = params
         self.n = n
@@ -118,6 +120,7 @@ class SimBackend:
         self.realtime = realtime
         self.pushes = sorted(pushes, key=lambda p: p.time)
         self.hand = hand
+        self.hand_channel = hand_channel
         sim = params.sim
         self.pendulum = start.pendulum != "absent"
         self.counts_dtype = "i8" if sim.encoder_quantisation else "f8"
@@ -194,9 +197,12 @@ class SimBackend:
             self._next_push += 1
         if self.hand is not None:
             self.k += 1
-            x_next = np.broadcast_to(self.hand(self.k * self.dt), (self.n,))
-            self.state[:, 1] = (x_next - self.state[:, 0]) / self.dt
-            self.state[:, 0] = x_next
+            target = np.broadcast_to(self.hand(self.k * self.dt), (self.n,))
+            pos, vel = (0, 1) if self.hand_channel == "cart" else (2, 3)
+            if pos == 2:
+                target = target + self.start.zero_angle
+            self.state[:, vel] = (target - self.state[:, pos]) / self.dt
+            self.state[:, pos] = target
         else:
             h = self.dt / self.substeps
             for _ in range(self.substeps):

@@ -15,7 +15,7 @@ from typing import Annotated
 import typer
 
 from labcli import __version__
-from labcli.cli import show, step_p
+from labcli.cli import calibrate_encoder, show, step_p, tune_pd
 
 app = typer.Typer(
     name="labcli",
@@ -51,7 +51,9 @@ def root(
     """labcli: the IP02 labs."""
 
 
+calibrate_encoder.register(app)
 step_p.register(app)
+tune_pd.register(app)
 show.register(app)
 
 

@@ -49,6 +49,26 @@ def quantity_list(kind: units.Kind) -> Callable[[str], list[float]]:
     return parse
 
 
+def percent() -> Callable[[str], float]:
+    """A Typer parser for a percentage (``4.5%`` -> 4.5); a bare number is a ratio
+    (``0.045`` -> 4.5), and a bare number above 1 is refused as ambiguous."""
+
+    def parse(text: str) -> float:
+        try:
+            value = units.parse_quantity(text, units.RATIO)
+        except UsageError as exc:
+            raise typer.BadParameter(str(exc)) from None
+        if "%" not in text and abs(value) > 1:
+            raise typer.BadParameter(
+                f"{text!r} is ambiguous: write {text}% for a percentage (a bare number is a "
+                f"ratio, e.g. 0.045 for 4.5%)"
+            )
+        return value * 100.0
+
+    parse.__name__ = "percentage"
+    return parse
+
+
 class BackendName(StrEnum):
     """Where a lab runs."""
 

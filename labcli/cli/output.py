@@ -29,7 +29,14 @@ def fmt(value: Any, unit: str = "", scale: float = 1.0) -> str:
         if isinstance(value, float) and not math.isfinite(value):
             return "-"
         v = value * scale
-        text = f"{v:.4g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.3e}"
+        if abs(v) < 1e-9:
+            v = 0.0
+        if abs(v) >= 1e4:
+            text = f"{v:.1f}"
+        elif abs(v) >= 1e-3 or v == 0:
+            text = f"{v:.4g}"
+        else:
+            text = f"{v:.3e}"
         return f"{text} {unit}".rstrip()
     return str(value)
 

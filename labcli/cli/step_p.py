@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from labcli import units
-from labcli.cli.options import Common, lab_command, quantity
-from labcli.cli.output import fmt, print_design, print_result
+from labcli.cli.options import Common, lab_command, percent, quantity, quantity_list
+from labcli.cli.output import console, fmt, print_design, print_result
 from labcli.sheets import default
 
 LAB = "step-p"
+_DESIGN = "Design (Labs 3 and 4)"
 
 
 def register(app: typer.Typer) -> None:
@@ -38,6 +40,67 @@ def register(app: typer.Typer) -> None:
                 f"(default: {default(LAB, 'step')} m)",
             ),
         ] = None,
+        search: Annotated[
+            bool,
+            typer.Option(
+                "--search",
+                help="Find the largest gain on --k-range meeting --os-max and "
+                "--tr-max on the model, then run it.",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = False,
+        os_max: Annotated[
+            float | None,
+            typer.Option(
+                parser=percent(),
+                metavar="PERCENT",
+                help="Overshoot limit (e.g. 4.5%). (default with --search: the Lab 3 spec, 4.5%)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        tr_max: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.TIME),
+                metavar="TIME",
+                help="Rise-time limit (e.g. 0.5s). (default with --search: the Lab 3 spec, 0.5 s)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        k_range: Annotated[
+            list[float] | None,
+            typer.Option(
+                parser=quantity_list(units.NUMBER),
+                metavar="START:STOP:STEP",
+                help="Gain grid of the search. (default: 1:20:0.1)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        sweep: Annotated[
+            list[float] | None,
+            typer.Option(
+                parser=quantity_list(units.NUMBER),
+                metavar="GAINS",
+                help="Predict a list (10,20,30) or range (20:70:2) of gains.",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        run_sweep: Annotated[
+            bool,
+            typer.Option(
+                "--run-sweep",
+                help="Also run every gain of --sweep on the backend (one file).",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = False,
+        rlocus: Annotated[
+            Path | None,
+            typer.Option(
+                metavar="FILE.png",
+                help="Save the root locus with the region the limits allow shaded.",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
     ) -> None:
         """Proportional position control of the cart: u = K (x_ref - x).
 
@@ -48,31 +111,137 @@ def register(app: typer.Typer) -> None:
 
           labcli step-p --k 16.2 --step 0.15m --duration 3s
 
-          labcli step-p --k 29.3 --json
+          labcli step-p --search --os-max 4.5% --tr-max 0.5s      (Lab 3's gain search)
 
-          labcli step-p --no-run      (the pre-lab: prediction only)
+          labcli step-p --search --os-max 5% --tr-max 0.2s --k-range 1:100:1 --no-run
+
+          labcli step-p --sweep 20:70:2 --run-sweep --json
+
+          labcli step-p --no-run --rlocus locus.png      (the pre-lab: prediction only)
         """
         from labcli.labs.step_p import run_step_p
 
+        k_range_ = _flat(k_range)
+        sweep_ = _flat(sweep)
         opts = common.run_options()
-        result = run_step_p(opts, K=k, step=step)
+        result = run_step_p(
+            opts,
+            K=k,
+            step=step,
+            search=search,
+            os_max=os_max,
+            tr_max=tr_max,
+            k_range=k_range_,
+            sweep=sweep_,
+            run_sweep=run_sweep,
+        )
         result.extra["backend"] = opts.backend
+        if rlocus is not None:
+            _rlocus(opts, result, rlocus, k_range_ or sweep_)
         if not common.json:
-            d = result.design
-            print_design(
-                [
-                    ("loop", f"u = K (x_ref - x), K = {fmt(d['K'], 'V/m')}"),
-                    (
-                        "closed loop",
-                        f"{d['closed_loop_tf']['num'][0]:.4g} / (s^2 + "
-                        f"{d['closed_loop_tf']['den'][1]:.4g} s + "
-                        f"{d['closed_loop_tf']['den'][2]:.4g})",
-                    ),
-                    ("zeta, omega_n", f"{d['zeta']:.4f}, {d['omega_n']:.4f} rad/s"),
-                ]
-            )
+            _print_design(result)
         if common.plot is not None and result.run:
             from labcli.plotting import plot_file
 
             plot_file(result.run, common.plot)
         print_result(result, common.json)
+
+
+def _flat(values: list | None) -> list[float] | None:
+    """Typer hands a parsed list option as a list of lists."""
+    if values is None:
+        return None
+    out: list[float] = []
+    for v in values:
+        out.extend(v if isinstance(v, list) else [v])
+    return out
+
+
+def _rlocus(opts, result, path: Path, grid: list[float] | None) -> None:
+    import numpy as np
+
+    from labcli.design import proportional_loop
+    from labcli.plotting import root_locus
+
+    gains = np.linspace(0.0, max(grid or [100.0]) * 1.2, 600)
+    loop = proportional_loop(opts.params.plant, gains)
+    d = result.design
+    marked = None
+    if d.get("K"):
+        marked = proportional_loop(opts.params.plant, d["K"]).poles[0]
+    root_locus(
+        loop.poles,
+        gains,
+        path,
+        d.get("zeta_min"),
+        d.get("omega_n_min"),
+        title="step-p: root locus of 1.604 K / (s (s + 7.177))",
+        marked=marked,
+    )
+    result.notes.append(f"root locus saved to {path}")
+
+
+def _print_design(result) -> None:
+    d = result.design
+    items = []
+    if "search" in d:
+        s = d["search"]
+        items.append(
+            (
+                "search",
+                f"K on {s['k_range'][0]:g}..{s['k_range'][1]:g} "
+                f"({s['k_range'][2]} gains), Mp <= {fmt(s['os_max'], '%')}, "
+                f"tr <= {fmt(s['tr_max'], 's')}",
+            )
+        )
+        for key, label in (
+            ("rise_time", "tr limit met for K in"),
+            ("overshoot", "Mp limit met for K in"),
+        ):
+            b = d["bounds"][key]
+            items.append((label, "none" if b is None else f"[{b[0]:g}, {b[1]:g}]"))
+    if d.get("zeta_min") is not None or d.get("omega_n_min") is not None:
+        items.append(
+            (
+                "second-order bounds",
+                f"zeta >= {fmt(d.get('zeta_min'))}, omega_n >= "
+                f"{fmt(d.get('omega_n_min'), 'rad/s')}",
+            )
+        )
+    if d.get("K") is not None:
+        items.append(("loop", f"u = K (x_ref - x), K = {fmt(d['K'], 'V/m')}"))
+        tf = d["closed_loop_tf"]
+        items.append(
+            (
+                "closed loop",
+                f"{tf['num'][0]:.4g} / (s^2 + {tf['den'][1]:.4g} s + {tf['den'][2]:.4g})",
+            )
+        )
+        items.append(("zeta, omega_n", f"{d['zeta']:.4f}, {d['omega_n']:.4f} rad/s"))
+    print_design(items)
+    if "sweep" in result.extra:
+        _print_sweep(result.extra["sweep"])
+
+
+def _print_sweep(entries) -> None:
+    from rich.table import Table
+
+    ran = any(e["measured"] for e in entries)
+    table = Table(title="gain sweep (0.15 m step unless --step)", title_justify="left")
+    for col in ("K [V/m]", "tr model", "Mp model"):
+        table.add_column(col, justify="right")
+    if ran:
+        for col in ("tr run", "Mp run", "sse run"):
+            table.add_column(col, justify="right")
+    for e in entries:
+        p = e["predicted"]
+        row = [f"{e['K']:g}", fmt(p["rise_time"], "s"), fmt(p["overshoot"], "%")]
+        if ran:
+            m = e["measured"] or {}
+            row += [
+                fmt(m.get("rise_time"), "s"),
+                fmt(m.get("overshoot"), "%"),
+                fmt(m.get("steady_state_error"), "m"),
+            ]
+        table.add_row(*row)
+    console().print(table)

@@ -109,13 +109,21 @@ def make_backend(
     seeds: Sequence[int] | None = None,
     params: Params | None = None,
     hand: Callable[[float], np.ndarray] | None = None,
+    hand_channel: str = "cart",
 ) -> Any:
     """The backend named by ``--backend``, for ``n`` rigs."""
     params = params or opts.params
     if opts.backend == "sim":
         seeds = seeds if seeds is not None else [opts.seed + i for i in range(n)]
         return SimBackend(
-            params, n=n, start=start, seeds=seeds, realtime=opts.realtime, pushes=pushes, hand=hand
+            params,
+            n=n,
+            start=start,
+            seeds=seeds,
+            realtime=opts.realtime,
+            pushes=pushes,
+            hand=hand,
+            hand_channel=hand_channel,
         )
     if opts.backend == "quanser":
         from labcli.backends.quanser import QuanserBackend
@@ -165,8 +173,9 @@ def run_jobs(jobs: Sequence[Job], rig: Any, sink: Any) -> RunOutcome:
     for job in jobs:
         if job.before is not None:
             job.before()
-        out = run_loop(job.backend, job.controller, job.reference, job.spec, rig, sink,
-                       offset=job.offset)
+        out = run_loop(
+            job.backend, job.controller, job.reference, job.spec, rig, sink, offset=job.offset
+        )
         rigs.extend(out.rigs)
         if out.status != COMPLETE and status == COMPLETE:
             status, reason, error = out.status, out.reason, out.error
@@ -223,9 +232,7 @@ def execute(
     try:
         metrics, per_run = analyse(execution)
     except Exception as exc:  # noqa: BLE001 - a failed analysis must not lose the run
-        metrics, per_run = {"analysis_error": f"{type(exc).__name__}: {exc}"}, [
-            {} for _ in plans
-        ]
+        metrics, per_run = {"analysis_error": f"{type(exc).__name__}: {exc}"}, [{} for _ in plans]
     if writer is not None:
         runs = [(r.status, r.reason, m) for r, m in zip(outcome.rigs, per_run, strict=False)]
         writer.finish(outcome.status, outcome.reason, metrics, runs)

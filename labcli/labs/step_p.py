@@ -117,15 +117,21 @@ def run_step_p(
     design: dict[str, Any] = {}
     notes = []
     if search:
-        grid = np.asarray(k_range if k_range is not None else
-                          np.round(np.arange(1.0, 20.0 + 1e-9, 0.1), 6))
+        grid = np.asarray(
+            k_range if k_range is not None else np.round(np.arange(1.0, 20.0 + 1e-9, 0.1), 6)
+        )
         for k in (grid.min(), grid.max()):
             check_gain(float(k), "--k-range")
-        found = search_grid(grid, step_sweep(proportional_loop(plant, grid), step), tr_max,
-                            os_max)
-        design.update(search={"k_range": [float(grid[0]), float(grid[-1]), len(grid)],
-                              "os_max": os_max, "tr_max": tr_max},
-                      feasible=found.feasible, bounds=found.bounds)
+        found = search_grid(grid, step_sweep(proportional_loop(plant, grid), step), tr_max, os_max)
+        design.update(
+            search={
+                "k_range": [float(grid[0]), float(grid[-1]), len(grid)],
+                "os_max": os_max,
+                "tr_max": tr_max,
+            },
+            feasible=found.feasible,
+            bounds=found.bounds,
+        )
         if not found.feasible:
             design.update(K=None, **second_order_bounds(os_max, tr_max))
             result = LabResult(LAB, design, None, rows=[])
@@ -153,12 +159,20 @@ def run_step_p(
         metrics = step_metrics(s["t"], s["x"], reference=step).to_dict()
         return metrics, [metrics]
 
-    job = Job(make_backend(opts, Start(pendulum="absent")), ProportionalController(K),
-              reference.values, RunSpec(rate=opts.rate, duration=duration))
-    meta = {"design": design, "reference": reference.to_dict(),
-            "predicted_metrics": result.predicted}
-    ex, metrics = execute(opts, LAB, [job], meta, [RunPlan(predicted=prediction.signals())],
-                          analyse)
+    job = Job(
+        make_backend(opts, Start(pendulum="absent")),
+        ProportionalController(K),
+        reference.values,
+        RunSpec(rate=opts.rate, duration=duration),
+    )
+    meta = {
+        "design": design,
+        "reference": reference.to_dict(),
+        "predicted_metrics": result.predicted,
+    }
+    ex, metrics = execute(
+        opts, LAB, [job], meta, [RunPlan(predicted=prediction.signals())], analyse
+    )
     result.measured = metrics
     result.run = str(ex.path) if ex.path else None
     result.status, result.reason = ex.outcome.status, ex.outcome.reason
@@ -167,8 +181,9 @@ def run_step_p(
 
 def _no_gain_note(bounds: dict, os_max: float | None, tr_max: float | None) -> str:
     tr, os_ = bounds["rise_time"], bounds["overshoot"]
-    parts = [f"no proportional gain on the grid meets both tr <= {tr_max:g} s and "
-             f"Mp <= {os_max:g} %"]
+    parts = [
+        f"no proportional gain on the grid meets both tr <= {tr_max:g} s and Mp <= {os_max:g} %"
+    ]
     if tr is not None:
         parts.append(f"rise time met for K in [{tr[0]:g}, {tr[1]:g}]")
     if os_ is not None:
@@ -176,8 +191,15 @@ def _no_gain_note(bounds: dict, os_max: float | None, tr_max: float | None) -> s
     return "; ".join(parts) + ": nothing was run."
 
 
-def _sweep(opts: RunOptions, gains: list[float], step: float, duration: float,
-           run_sweep: bool, os_max: float | None, tr_max: float | None) -> LabResult:
+def _sweep(
+    opts: RunOptions,
+    gains: list[float],
+    step: float,
+    duration: float,
+    run_sweep: bool,
+    os_max: float | None,
+    tr_max: float | None,
+) -> LabResult:
     """Predict (and optionally run) a list of gains."""
     for k in gains:
         check_gain(k, "--sweep")
@@ -185,8 +207,10 @@ def _sweep(opts: RunOptions, gains: list[float], step: float, duration: float,
     K = np.asarray(gains, dtype=float)
     loop = proportional_loop(plant, K)
     sweep = step_sweep(loop, step)
-    entries = [{"K": float(k), "predicted": metrics_row(sweep, i).to_dict(), "measured": None}
-               for i, k in enumerate(K)]
+    entries = [
+        {"K": float(k), "predicted": metrics_row(sweep, i).to_dict(), "measured": None}
+        for i, k in enumerate(K)
+    ]
     design = {"law": "u = K (x_ref - x)", "sweep": K.tolist(), "step": step}
     if os_max is not None or tr_max is not None:
         design.update(second_order_bounds(os_max, tr_max))
@@ -200,31 +224,49 @@ def _sweep(opts: RunOptions, gains: list[float], step: float, duration: float,
     plans = []
     for i, k in enumerate(K):
         pred = predict(proportional_loop(plant, k), reference, opts.rate, duration)
-        plans.append(RunPlan(label=f"K={k:g}", settings={"K": float(k)},
-                             predicted=pred.signals()))
+        plans.append(RunPlan(label=f"K={k:g}", settings={"K": float(k)}, predicted=pred.signals()))
     if opts.backend == "sim":  # one batch of rigs: every gain at once
-        jobs = [Job(make_backend(opts, Start(pendulum="absent"), n=len(K),
-                                 seeds=[opts.seed] * len(K)),
-                    ProportionalController(K), reference.values, spec)]
+        jobs = [
+            Job(
+                make_backend(opts, Start(pendulum="absent"), n=len(K), seeds=[opts.seed] * len(K)),
+                ProportionalController(K),
+                reference.values,
+                spec,
+            )
+        ]
     else:
-        jobs = [Job(make_backend(opts, Start(pendulum="absent")), ProportionalController(k),
-                    reference.values, spec, offset=i) for i, k in enumerate(K)]
+        jobs = [
+            Job(
+                make_backend(opts, Start(pendulum="absent")),
+                ProportionalController(k),
+                reference.values,
+                spec,
+                offset=i,
+            )
+            for i, k in enumerate(K)
+        ]
 
     per: list[dict[str, Any]] = []
 
     def analyse(ex: Execution) -> tuple[dict, list[dict]]:
-        per.extend(step_metrics(s["t"], s["x"], reference=step).to_dict()
-                   if len(s.get("t", [])) else {} for s in ex.signals)
+        per.extend(
+            step_metrics(s["t"], s["x"], reference=step).to_dict() if len(s.get("t", [])) else {}
+            for s in ex.signals
+        )
         combined: dict[str, Any] = {"K": K.tolist()}
         if tr_max is not None or os_max is not None:
-            measured = {name: np.array([m.get(name) if m.get(name) is not None else np.nan
-                                        for m in per], dtype=float)
-                        for name in ("rise_time", "overshoot")}
+            measured = {
+                name: np.array(
+                    [m.get(name) if m.get(name) is not None else np.nan for m in per], dtype=float
+                )
+                for name in ("rise_time", "overshoot")
+            }
             combined["bounds"] = search_grid(K, measured, tr_max, os_max).bounds
         return combined, per
 
-    ex, metrics = execute(opts, LAB, jobs, {"design": design, "reference": reference.to_dict()},
-                          plans, analyse)
+    ex, metrics = execute(
+        opts, LAB, jobs, {"design": design, "reference": reference.to_dict()}, plans, analyse
+    )
     for entry, run, outcome in zip(entries, per, ex.outcome.rigs, strict=False):
         entry["measured"] = run or None
         entry["status"] = outcome.status
@@ -232,4 +274,3 @@ def _sweep(opts: RunOptions, gains: list[float], step: float, duration: float,
     result.run = str(ex.path) if ex.path else None
     result.status, result.reason = ex.outcome.status, ex.outcome.reason
     return result
-

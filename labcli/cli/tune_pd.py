@@ -1,0 +1,288 @@
+"""``labcli tune-pd``: PD (lead) position control and other references (Lab 4)."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Annotated
+
+import typer
+
+from labcli import units
+from labcli.cli.options import Common, lab_command, percent, quantity, quantity_list
+from labcli.cli.output import fmt, print_design, print_result
+from labcli.errors import UsageError
+from labcli.sheets import default
+
+LAB = "tune-pd"
+_DESIGN = "Design (Lab 4)"
+_INPUT = "Reference signal"
+
+
+class InputKind(StrEnum):
+    """Reference signals of Lab 4."""
+
+    step = "step"
+    pulse = "pulse"
+    sine = "sine"
+    triangle = "triangle"
+    sawtooth = "sawtooth"
+    expsine = "expsine"
+
+
+def parse_zeros(text: str | None) -> list[tuple[str, float]] | None:
+    """``"12,15,25"`` -> [("12", 12.0), ...]: each zero keeps its text as given."""
+    if text is None:
+        return None
+    out = []
+    for item in (s.strip() for s in text.split(",") if s.strip()):
+        try:
+            value = units.parse_quantity(item, units.NUMBER)
+        except UsageError:
+            raise UsageError(f"--zero: {item!r} is not a number (e.g. 12 or 12,15,25)") from None
+        out.append((item, value))
+    if not out:
+        raise UsageError("--zero: give one zero or a list, e.g. 12 or 12,15,25")
+    return out
+
+
+def register(app: typer.Typer) -> None:
+    """Add the command to the app."""
+
+    @lab_command(app, LAB)
+    def tune_pd(
+        common: Common,
+        kd: Annotated[
+            float | None,
+            typer.Option(
+                "--kd",
+                parser=quantity(units.NUMBER),
+                metavar="V*s/m",
+                help=f"Derivative gain Kd. (default: {default(LAB, 'kd')})",
+            ),
+        ] = None,
+        zero: Annotated[
+            str | None,
+            typer.Option(
+                "--zero",
+                metavar="A",
+                help=f"Zero of the controller at s = -a (1/s); with "
+                f"--search a list, e.g. 12,15,25. (default: {default(LAB, 'zero'):g})",
+            ),
+        ] = None,
+        pole: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.NUMBER),
+                metavar="P",
+                help=f"Filtering pole p (1/s). (default: {default(LAB, 'pole'):g})",
+            ),
+        ] = None,
+        step: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.LENGTH),
+                metavar="LENGTH",
+                help="Step of the reference (same as --input step --amp).",
+            ),
+        ] = None,
+        input_kind: Annotated[
+            InputKind, typer.Option("--input", help="Reference signal.", rich_help_panel=_INPUT)
+        ] = InputKind.step,
+        amp: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.LENGTH),
+                metavar="LENGTH",
+                help="Amplitude (defaults: step 0.15m, pulse 0.075m, sine 0.1m, triangle and "
+                "sawtooth 0.05m, expsine 0.15m).",
+                rich_help_panel=_INPUT,
+            ),
+        ] = None,
+        freq: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.FREQUENCY),
+                metavar="HZ",
+                help="Frequency (defaults: sine 1Hz, triangle and sawtooth 0.5Hz; expsine 4rad/s).",
+                rich_help_panel=_INPUT,
+            ),
+        ] = None,
+        period: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.TIME),
+                metavar="TIME",
+                help="Period of the pulse train. (default: 3s)",
+                rich_help_panel=_INPUT,
+            ),
+        ] = None,
+        duty: Annotated[
+            float | None,
+            typer.Option(
+                parser=percent(),
+                metavar="PERCENT",
+                help="Duty cycle of the pulse train. (default: 50%)",
+                rich_help_panel=_INPUT,
+            ),
+        ] = None,
+        search: Annotated[
+            bool,
+            typer.Option(
+                "--search",
+                help="For each --zero, the interval of Kd meeting --tr-max and "
+                "--os-max on the model (design only).",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = False,
+        kd_range: Annotated[
+            list[float] | None,
+            typer.Option(
+                parser=quantity_list(units.NUMBER),
+                metavar="START:STOP:STEP",
+                help="Kd grid of the search. (default: 2:6:0.01)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        os_max: Annotated[
+            float | None,
+            typer.Option(
+                parser=percent(),
+                metavar="PERCENT",
+                help="Overshoot limit. (default with --search: 5%)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        tr_max: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.TIME),
+                metavar="TIME",
+                help="Rise-time limit. (default with --search: 0.2s)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        rlocus: Annotated[
+            str | None,
+            typer.Option(
+                metavar="FILE.png",
+                help="Save the root locus over Kd for the zero, with the "
+                "region the limits allow shaded.",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+    ) -> None:
+        """PD position control of the cart: C(s) = Kd (s + a) / (s/p + 1).
+
+        Runs in discrete time at the loop rate (Tustin). A step gives the step metrics;
+        the other references give the RMS and peak tracking error, and the sine the gain
+        and phase from a least-squares sinusoid fit, predicted and measured.
+
+        Examples:
+
+          labcli tune-pd --kd 5.62 --zero 12 --no-run     (the model's 0.1415 s, 5.31 %)
+
+          labcli tune-pd --search --tr-max 0.2s --os-max 5% --zero 12,15,25
+
+          labcli tune-pd --kd 4.7 --zero 25 --input sine --amp 0.1m --freq 1Hz
+
+          labcli tune-pd --input pulse --duty 50% --period 3s
+        """
+        from labcli.labs.tune_pd import run_tune_pd
+
+        zeros = parse_zeros(zero)
+        if duty is not None:
+            duty = duty / 100.0
+        if step is not None:
+            if input_kind is not InputKind.step:
+                raise UsageError("--step goes with --input step; use --amp for other inputs")
+            amp = step
+        if zeros is not None and len(zeros) > 1 and not search:
+            raise UsageError("--zero: a list of zeros goes with --search; give one zero to run")
+        grid = None
+        if kd_range is not None:
+            grid = [v for part in kd_range for v in (part if isinstance(part, list) else [part])]
+        opts = common.run_options()
+        result = run_tune_pd(
+            opts,
+            Kd=kd,
+            zero=zeros[0][1] if zeros and not search else None,
+            pole=pole,
+            input_kind=input_kind.value,
+            amp=amp,
+            freq=freq,
+            period=period,
+            duty=duty,
+            search=search,
+            zeros=zeros,
+            kd_grid=grid,
+            os_max=os_max,
+            tr_max=tr_max,
+        )
+        result.extra["backend"] = opts.backend
+        if rlocus is not None:
+            _rlocus(opts, result, rlocus, zeros)
+        if not common.json:
+            d = result.design
+            if search:
+                s = d["search"]
+                print_design(
+                    [
+                        (
+                            "search",
+                            f"Kd on {s['kd_range'][0]:g}..{s['kd_range'][1]:g} "
+                            f"({s['kd_range'][2]} gains), p = {d['pole']:g}, Mp <= "
+                            f"{fmt(s['os_max'], '%')}, tr <= {fmt(s['tr_max'], 's')}",
+                        )
+                    ]
+                )
+            else:
+                print_design(
+                    [
+                        (
+                            "controller",
+                            f"C(s) = {d['Kd']:g} (s + {d['zero']:g}) / "
+                            f"(s/{d['pole']:g} + 1), Kp = {d['Kp']:.4g} V/m",
+                        ),
+                        (
+                            "closed-loop poles",
+                            ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in d["closed_loop_poles"]),
+                        ),
+                        ("input", d["input"]["kind"]),
+                        ("discretisation", d["discretisation"]),
+                    ]
+                )
+        if common.plot is not None and result.run:
+            from labcli.plotting import plot_file
+
+            plot_file(result.run, common.plot)
+        print_result(result, common.json)
+
+
+def _rlocus(opts, result, path: str, zeros) -> None:
+    import numpy as np
+
+    from labcli.design import pd_loop, second_order_bounds
+    from labcli.plotting import root_locus
+    from labcli.sheets import load_sheet
+
+    d = result.design
+    a = zeros[0][1] if zeros else d.get("zero", default(LAB, "zero"))
+    pole = d.get("pole", default(LAB, "pole"))
+    gains = np.linspace(0.0, 15.0, 800)
+    loop = pd_loop(opts.params.plant, gains, a, pole)
+    spec = load_sheet(LAB)["specifications"]["lab4"]
+    bounds = second_order_bounds(
+        d.get("search", {}).get("os_max", spec["os_max"]),
+        d.get("search", {}).get("tr_max", spec["tr_max"]),
+    )
+    marked = pd_loop(opts.params.plant, d["Kd"], a, pole).poles[0] if "Kd" in d else None
+    root_locus(
+        loop.poles,
+        gains,
+        path,
+        bounds["zeta_min"],
+        bounds["omega_n_min"],
+        title=f"tune-pd: root locus over Kd, zero at -{a:g}, pole at -{pole:g}",
+        marked=marked,
+    )
+    result.notes.append(f"root locus saved to {path}")

@@ -1,0 +1,197 @@
+"""Lab 3 part A: calibrate an encoder by moving the cart (or turning the pendulum) by hand.
+
+Each trial zeroes the encoders and records while a person moves the cart a known distance
+(or turns the pendulum a known angle) and holds it; the count is |last - first| of that
+channel. The result is counts per metre, per centimetre and per revolution of the
+position pinion (counts per radian and per revolution for the pendulum) and the error
+against the nominal 4096 counts/rev. On the simulator a simulated hand moves along a
+smooth path, off by a small seeded human error in the distance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from labcli.backends.sim import Start
+from labcli.controllers import ZeroController
+from labcli.errors import UsageError
+from labcli.labs.common import (
+    Execution,
+    Job,
+    LabResult,
+    MetricRow,
+    RunOptions,
+    execute,
+    make_backend,
+)
+from labcli.runner import RunSpec
+from labcli.sheets import load_sheet
+from labcli.storage import RunPlan
+
+LAB = "calibrate-encoder"
+
+CART_ROWS = [
+    MetricRow("counts_per_m", "counts per metre", "counts/m"),
+    MetricRow("counts_per_cm", "counts per centimetre", "counts/cm"),
+    MetricRow("counts_per_rev", "counts per revolution", "counts/rev"),
+    MetricRow("error_percent", "error against 4096 counts/rev", "%"),
+]
+PENDULUM_ROWS = [
+    MetricRow("counts_per_rad", "counts per radian", "counts/rad"),
+    MetricRow("counts_per_rev", "counts per revolution", "counts/rev"),
+    MetricRow("error_percent", "error against 4096 counts/rev", "%"),
+]
+
+
+def minimum_jerk(distance: float, start: float, move: float) -> Callable[[float], float]:
+    """A person's smooth move: 0 before ``start`` [s], ``distance`` after ``start+move``."""
+
+    def path(t: float) -> float:
+        s = min(max((t - start) / move, 0.0), 1.0)
+        return distance * (10 * s**3 - 15 * s**4 + 6 * s**5)
+
+    return path
+
+
+def _conversions(counts: float, amount: float, channel: str, plant: Any) -> dict[str, float]:
+    """Counts per unit from a count over a known distance [m] or angle [rad]."""
+    nominal = plant.encoder_counts_per_rev
+    if channel == "cart":
+        per_m = counts / amount
+        per_rev = per_m * 2 * math.pi * plant.r_pp
+        return {
+            "counts": counts,
+            "counts_per_m": per_m,
+            "counts_per_cm": per_m / 100.0,
+            "counts_per_rev": per_rev,
+            "error_percent": (per_rev - nominal) / nominal * 100,
+        }
+    per_rad = counts / amount
+    per_rev = per_rad * 2 * math.pi
+    return {
+        "counts": counts,
+        "counts_per_rad": per_rad,
+        "counts_per_rev": per_rev,
+        "error_percent": (per_rev - nominal) / nominal * 100,
+    }
+
+
+def run_calibrate(
+    opts: RunOptions,
+    length: float | None = None,
+    angle: float | None = None,
+    trials: int | None = None,
+    channel: str = "cart",
+    prompt: Callable[[int, str], None] | None = None,
+) -> LabResult:
+    """Calibrate the cart (``length`` [m]) or pendulum (``angle`` [rad]) encoder.
+
+    ``prompt(trial, instruction)`` is called before each trial on hardware (the CLI asks
+    the person to move the cart, unless --yes).
+    """
+    sheet = load_sheet(LAB)
+    d, hand = sheet["defaults"], sheet["hand"]
+    trials = d["trials"] if trials is None else trials
+    if trials < 1:
+        raise UsageError(f"--trials: at least one trial is needed, got {trials}")
+    if channel not in ("cart", "pendulum"):
+        raise UsageError(f"--channel: use cart or pendulum, got {channel!r}")
+    plant, rig = opts.params.plant, opts.params.rig
+    if channel == "cart":
+        amount = d["length"] if length is None else length
+        if not amount > 0:
+            raise UsageError(f"--length: the distance moved must be positive, got {amount:g} m")
+        if amount > rig.track_limit:
+            raise UsageError(
+                f"--length: {amount:g} m is more than the cart may travel from "
+                f"the centre ({rig.track_limit:g} m, the software track limit)"
+            )
+        nominal_counts = amount * plant.nominal_counts_per_m
+        what = f"move the cart {amount * 100:.4g} cm toward +x, then hold it still"
+    else:
+        amount = d["angle"] if angle is None else angle
+        if not amount > 0:
+            raise UsageError(
+                f"--angle: the angle turned must be positive, got {math.degrees(amount):g} deg"
+            )
+        nominal_counts = amount * plant.nominal_counts_per_rad
+        what = f"turn the pendulum {math.degrees(amount):.4g} deg toward +theta, then hold it"
+    duration = opts.duration if opts.duration is not None else d["duration"]
+    predicted = _conversions(nominal_counts, amount, channel, plant)
+    del predicted["counts"]
+    design = {
+        "channel": channel,
+        "length" if channel == "cart" else "angle": amount,
+        "trials": trials,
+        "duration": duration,
+        "instruction": what,
+        "nominal": predicted,
+    }
+    rows = CART_ROWS if channel == "cart" else PENDULUM_ROWS
+    result = LabResult(LAB, design, predicted, rows=rows)
+    if opts.no_run:
+        return result
+    if hand["start"] + hand["move"] >= duration:
+        raise UsageError(
+            f"--duration: {duration:g} s is too short to move and hold "
+            f"(at least {hand['start'] + hand['move'] + 0.5:g} s)"
+        )
+    rng = np.random.default_rng(opts.seed)
+    start = Start(pendulum="absent" if channel == "cart" else "hanging")
+    jobs, plans = [], []
+    for i in range(trials):
+        moved = amount * (1.0 + hand["error"] * rng.standard_normal())
+        path = minimum_jerk(moved, hand["start"], hand["move"])
+        backend = make_backend(opts, start, seeds=[opts.seed + i], hand=path, hand_channel=channel)
+        before = (lambda i=i: prompt(i + 1, what)) if prompt is not None else None
+        jobs.append(
+            Job(
+                backend,
+                ZeroController(),
+                lambda t: 0.0,
+                RunSpec(rate=opts.rate, duration=duration),
+                offset=i,
+                before=before,
+            )
+        )
+        plans.append(RunPlan(label=f"trial {i + 1}", settings={"trial": i + 1}))
+    col = 0 if channel == "cart" else 1
+    per_trial: list[dict[str, float]] = []
+
+    def analyse(ex: Execution) -> tuple[dict, list[dict]]:
+        for s in ex.signals:
+            c = s["counts"][:, col]
+            delta = float(c[-1] - c[0]) if len(c) else 0.0
+            trial = _conversions(abs(delta), amount, channel, plant)
+            trial["direction"] = 1 if delta >= 0 else -1  # counts up or down as moved
+            per_trial.append(trial)
+        done = [t for t in per_trial if t["counts"] > 0]
+        if not done:
+            return {"error": "no counts recorded"}, per_trial
+        mean = _conversions(float(np.mean([t["counts"] for t in done])), amount, channel, plant)
+        mean["direction"] = 1 if sum(t["direction"] for t in done) >= 0 else -1
+        mean["trials"] = [dict(t) for t in per_trial]
+        return mean, per_trial
+
+    meta = {"design": design}
+    ex, metrics = execute(opts, LAB, jobs, meta, plans, analyse, keep=("t", "counts"))
+    result.measured = metrics
+    result.run = str(ex.path) if ex.path else None
+    result.status, result.reason = ex.outcome.status, ex.outcome.reason
+    return result
+
+
+def calibrated_params(opts: RunOptions, result: LabResult) -> Any:
+    """Parameters with the measured conversion; its sign is the direction the encoder
+    counted while the cart moved toward +x (or the pendulum turned toward +theta)."""
+    m, rig = result.measured, opts.params.rig
+    if result.design["channel"] == "cart":
+        value = m["direction"] * m["counts_per_m"]
+        return opts.params.replace(rig=dataclasses.replace(rig, cart_counts_per_m=value))
+    value = m["direction"] * m["counts_per_rad"]
+    return opts.params.replace(rig=dataclasses.replace(rig, pendulum_counts_per_rad=value))

@@ -1,0 +1,268 @@
+"""Lab 4: PD (lead) position control of the cart and the other reference signals.
+
+C(s) = Kd (s + a) / (s/p + 1) on the position error, run in discrete time (Tustin) at the
+loop rate. The design work: for each controller zero, the interval of Kd meeting the
+rise-time and overshoot limits on the model. The runs: a step (step metrics) or a pulse
+train, sine, triangle, sawtooth or decaying sine (tracking metrics; gain and phase for the
+sine), predicted and measured.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from labcli.analysis import frequency_response, step_metrics, tracking_metrics
+from labcli.backends.sim import Start
+from labcli.controllers import LeadController
+from labcli.design import (
+    Loop,
+    metrics_row,
+    pd_design,
+    pd_loop,
+    predict,
+    search_grid,
+    second_order_bounds,
+    step_sweep,
+)
+from labcli.errors import UsageError
+from labcli.labs.common import (
+    Execution,
+    Job,
+    LabResult,
+    MetricRow,
+    RunOptions,
+    check_track,
+    execute,
+    make_backend,
+)
+from labcli.labs.step_p import STEP_ROWS, check_limits
+from labcli.runner import RunSpec
+from labcli.sheets import load_sheet
+from labcli.signals import ExpSine, Pulse, Reference, Sawtooth, Sine, Step, Triangle, peak
+from labcli.storage import RunPlan
+
+LAB = "tune-pd"
+INPUTS = ("step", "pulse", "sine", "triangle", "sawtooth", "expsine")
+
+TRACKING_ROWS = [
+    MetricRow("rms_error", "RMS tracking error", "m"),
+    MetricRow("peak_error", "peak tracking error", "m"),
+]
+SINE_ROWS = [
+    MetricRow("gain", "gain x / ref", ""),
+    MetricRow("phase_deg", "phase x - ref", "deg"),
+]
+
+
+def check_pd(Kd: float, zero: float, pole: float) -> None:
+    """Kd, the zero a and the pole p must be positive."""
+    if not Kd > 0:
+        raise UsageError(f"--kd: the derivative gain must be positive (V*s/m), got {Kd:g}")
+    if not zero > 0:
+        raise UsageError(f"--zero: the zero a (at s = -a) must be positive (1/s), got {zero:g}")
+    if not pole > 0:
+        raise UsageError(f"--pole: the filtering pole p must be positive (1/s), got {pole:g}")
+
+
+def make_reference(
+    kind: str,
+    amp: float | None = None,
+    freq: float | None = None,
+    period: float | None = None,
+    duty: float | None = None,
+) -> Reference:
+    """The reference ``kind`` with the sheet's defaults for what is not given.
+
+    ``amp`` [m], ``freq`` [Hz], ``period`` [s], ``duty`` a fraction in (0, 1).
+    """
+    if kind not in INPUTS:
+        raise UsageError(f"--input: {kind!r} is not one of {', '.join(INPUTS)}")
+    d = load_sheet(LAB)["inputs"][kind]
+    amp = d["amp"] if amp is None else amp
+    if amp == 0:
+        raise UsageError("--amp: the amplitude must not be zero")
+    if freq is not None and not freq > 0:
+        raise UsageError(f"--freq: the frequency must be positive, got {freq:g} Hz")
+    if period is not None and not period > 0:
+        raise UsageError(f"--period: the period must be positive, got {period:g} s")
+    if duty is not None and not 0 < duty < 1:
+        raise UsageError(
+            f"--duty: the duty cycle lies strictly between 0 and 100 %, got {duty * 100:g} %"
+        )
+    if kind == "step":
+        return Step(amp)
+    if kind == "pulse":
+        return Pulse(
+            amp, d["period"] if period is None else period, d["duty"] if duty is None else duty
+        )
+    if kind == "sine":
+        return Sine(amp, 2 * math.pi * (d["freq"] if freq is None else freq))
+    if kind == "triangle":
+        return Triangle(amp, d["freq"] if freq is None else freq)
+    if kind == "sawtooth":
+        return Sawtooth(amp, d["freq"] if freq is None else freq)
+    omega = d["omega"] if freq is None else 2 * math.pi * freq
+    return ExpSine(amp, d["decay"], omega)
+
+
+def _frequency_response_model(loop: Loop, omega: float) -> dict[str, float]:
+    """Gain and phase [deg] of x against r of the model at ``omega`` [rad/s]."""
+    A, B, C, D = loop.A[0], loop.B[0], loop.C[0, 0], loop.D[0, 0]
+    h = C @ np.linalg.solve(1j * omega * np.eye(len(A)) - A, B[:, 0]) + D
+    return {"omega": omega, "gain": float(abs(h)), "phase_deg": float(np.degrees(np.angle(h)))}
+
+
+def _tracking(
+    reference: Reference, t: np.ndarray, ref: np.ndarray, x: np.ndarray, transient: float
+) -> dict[str, Any]:
+    out: dict[str, Any] = tracking_metrics(t, ref, x)
+    if isinstance(reference, Sine):
+        fr = frequency_response(t, ref, x, reference.omega, transient)
+        out.update(fr or {"gain": None, "phase_deg": None, "residual": None})
+    return out
+
+
+def search_pd(
+    opts: RunOptions,
+    zeros: list[tuple[str, float]],
+    kd_grid: np.ndarray,
+    pole: float,
+    os_max: float,
+    tr_max: float,
+    step: float,
+) -> LabResult:
+    """For each zero, the interval of Kd meeting both limits on the model."""
+    kd_range: dict[str, list[float] | None] = {}
+    best: dict[str, float | None] = {}
+    for text, a in zeros:
+        check_pd(float(kd_grid.min()), a, pole)
+        sweep = step_sweep(pd_loop(opts.params.plant, kd_grid, a, pole), step)
+        found = search_grid(kd_grid, sweep, tr_max, os_max)
+        kd_range[text] = found.both
+        best[text] = found.best
+    design = {
+        "law": "C(s) = Kd (s + a) / (s/p + 1)",
+        "pole": pole,
+        "search": {
+            "kd_range": [float(kd_grid[0]), float(kd_grid[-1]), len(kd_grid)],
+            "os_max": os_max,
+            "tr_max": tr_max,
+            "zeros": [a for _, a in zeros],
+        },
+        "kd_range": kd_range,
+        "kd_best": best,
+        "feasible": any(v is not None for v in kd_range.values()),
+        **second_order_bounds(os_max, tr_max),
+    }
+    result = LabResult(LAB, design, None, rows=[])
+    for text, interval in kd_range.items():
+        result.notes.append(
+            f"zero a = {text}: "
+            + (
+                "no Kd on the grid meets both limits"
+                if interval is None
+                else f"Kd in [{interval[0]:g}, {interval[1]:g}] meets "
+                f"tr <= {tr_max:g} s and Mp <= {os_max:g} %"
+            )
+        )
+    return result
+
+
+def run_tune_pd(
+    opts: RunOptions,
+    Kd: float | None = None,
+    zero: float | None = None,
+    pole: float | None = None,
+    input_kind: str = "step",
+    amp: float | None = None,
+    freq: float | None = None,
+    period: float | None = None,
+    duty: float | None = None,
+    search: bool = False,
+    zeros: list[tuple[str, float]] | None = None,
+    kd_grid: list[float] | None = None,
+    os_max: float | None = None,
+    tr_max: float | None = None,
+) -> LabResult:
+    """Design, predict, run and compare the PD loop on one reference signal.
+
+    Parameters
+    ----------
+    Kd, zero, pole
+        Controller gain [V*s/m], zero a [1/s] and filtering pole p [1/s].
+    input_kind
+        One of :data:`INPUTS`; ``amp`` [m], ``freq`` [Hz], ``period`` [s] and ``duty``
+        (a fraction) shape it.
+    search
+        Instead: for each of ``zeros`` (text as given, value), the interval of ``kd_grid``
+        meeting ``os_max`` [%] and ``tr_max`` [s] on the model.
+    """
+    sheet = load_sheet(LAB)
+    d = sheet["defaults"]
+    pole = d["pole"] if pole is None else pole
+    if search:
+        spec = sheet["specifications"]["lab4"]
+        os_max = spec["os_max"] if os_max is None else os_max
+        tr_max = spec["tr_max"] if tr_max is None else tr_max
+        check_limits(os_max, tr_max)
+        zeros = zeros or [(f"{z:g}", z) for z in d["search_zeros"]]
+        start, stop, step_ = d["kd_range"]
+        grid = np.asarray(
+            kd_grid if kd_grid is not None else np.round(np.arange(start, stop + 1e-9, step_), 6)
+        )
+        if len(grid) == 0 or grid.min() <= 0:
+            raise UsageError("--kd-range: the gains must be positive, e.g. 2:6:0.01")
+        return search_pd(opts, zeros, grid, pole, os_max, tr_max, amp or d["step"])
+    Kd = d["kd"] if Kd is None else Kd
+    zero = d["zero"] if zero is None else zero
+    check_pd(Kd, zero, pole)
+    reference = make_reference(input_kind, amp, freq, period, duty)
+    duration = (
+        opts.duration if opts.duration is not None else sheet["inputs"][input_kind]["duration"]
+    )
+    transient = min(d["transient"], duration / 3)
+    loop = pd_loop(opts.params.plant, Kd, zero, pole)
+    design = pd_design(opts.params.plant, Kd, zero, pole)
+    design.update(input=reference.to_dict(), discretisation="Tustin (bilinear) at the loop rate")
+    prediction = predict(loop, reference, opts.rate, duration)
+    if isinstance(reference, Step):
+        predicted = metrics_row(step_sweep(loop, reference.amplitude), 0).to_dict()
+        rows = STEP_ROWS
+    else:
+        predicted = tracking_metrics(prediction.t, prediction.ref, prediction.x)
+        rows = list(TRACKING_ROWS)
+        if isinstance(reference, Sine):
+            predicted.update(_frequency_response_model(loop, reference.omega))
+            rows += SINE_ROWS
+    if os_max is not None or tr_max is not None:
+        design.update(second_order_bounds(os_max, tr_max))
+    result = LabResult(LAB, design, predicted, rows=rows)
+    if opts.no_run:
+        return result
+    check_track(peak(reference, duration), opts.params, "--amp")
+
+    def analyse(ex: Execution) -> tuple[dict, list[dict]]:
+        s = ex.signals[0]
+        if isinstance(reference, Step):
+            m = step_metrics(s["t"], s["x"], reference=reference.amplitude).to_dict()
+        else:
+            m = _tracking(reference, s["t"], s["ref"], s["x"], transient)
+        return m, [m]
+
+    job = Job(
+        make_backend(opts, Start(pendulum="absent")),
+        LeadController(Kd, zero, pole),
+        reference.values,
+        RunSpec(rate=opts.rate, duration=duration),
+    )
+    meta = {"design": design, "reference": reference.to_dict(), "predicted_metrics": predicted}
+    ex, metrics = execute(
+        opts, LAB, [job], meta, [RunPlan(predicted=prediction.signals())], analyse
+    )
+    result.measured = metrics
+    result.run = str(ex.path) if ex.path else None
+    result.status, result.reason = ex.outcome.status, ex.outcome.reason
+    return result
