@@ -222,7 +222,7 @@ def _sweep(
     reference = Step(step)
     spec = RunSpec(rate=opts.rate, duration=duration)
     plans = []
-    for i, k in enumerate(K):
+    for k in K:
         pred = predict(proportional_loop(plant, k), reference, opts.rate, duration)
         plans.append(RunPlan(label=f"K={k:g}", settings={"K": float(k)}, predicted=pred.signals()))
     if opts.backend == "sim":  # one batch of rigs: every gain at once
