@@ -141,3 +141,97 @@ def test_json_is_the_only_thing_on_stdout_for_an_aborted_run(cli, tmp_path):
     doc = json.loads(r.out)
     assert r.code == 1 and doc["status"] == "aborted"
     assert "software track limit" in doc["reason"] and doc["run"]
+
+
+def test_step_p_search_finds_16_2(cli):
+    r = cli(
+        "step-p",
+        "--search",
+        "--os-max",
+        "4.5%",
+        "--tr-max",
+        "0.5s",
+        "--step",
+        "1m",
+        "--no-run",
+        "--json",
+    )
+    assert r.code == 0 and r.json["design"]["K"] == 16.2
+
+
+def test_step_p_search_with_no_feasible_gain(cli):
+    r = cli(
+        "step-p",
+        "--search",
+        "--os-max",
+        "5%",
+        "--tr-max",
+        "0.2s",
+        "--k-range",
+        "1:100:1",
+        "--no-run",
+        "--json",
+    )
+    d = r.json["design"]
+    assert r.code == 0 and d["K"] is None and d["feasible"] is False
+    assert d["bounds"]["rise_time"][0] == 39
+    assert d["zeta_min"] == pytest.approx(0.6901, abs=1e-3)
+    assert d["omega_n_min"] == pytest.approx(10.484, abs=1e-3)
+    plain = cli("step-p", "--search", "--os-max", "5%", "--tr-max", "0.2s", "--k-range", "1:100:1")
+    assert plain.code == 0 and "no proportional gain on the grid meets both" in plain.out
+
+
+def test_step_p_sweep_json_and_rlocus(cli, tmp_path):
+    r = cli("step-p", "--sweep", "10,20,30,40,50", "--json", "--rlocus", "rl.png")
+    sweep = r.json["sweep"]
+    assert r.code == 0 and [e["K"] for e in sweep] == [10, 20, 30, 40, 50]
+    assert all(e["measured"] is None for e in sweep)
+    assert (tmp_path / "rl.png").stat().st_size > 10_000
+
+
+def test_tune_pd_prediction_and_search(cli):
+    r = cli("tune-pd", "--kd", "5.62", "--zero", "12", "--no-run", "--json")
+    assert r.json["predicted"]["rise_time"] == pytest.approx(0.1415, abs=0.002)
+    assert r.json["predicted"]["overshoot"] == pytest.approx(5.31, abs=0.05)
+    r = cli(
+        "tune-pd", "--search", "--tr-max", "0.2s", "--os-max", "5%", "--zero", "12,15,25", "--json"
+    )
+    assert r.code == 0 and set(r.json["design"]["kd_range"]) == {"12", "15", "25"}
+
+
+def test_calibrate_encoder_json(cli, tmp_path):
+    r = cli("calibrate-encoder", "--length", "11in", "--json", "--save-params", "rig.toml")
+    m = r.json["measured"]
+    assert r.code == 0 and {
+        "counts_per_m",
+        "counts_per_cm",
+        "counts_per_rev",
+        "error_percent",
+        "trials",
+    } <= set(m)
+    assert len(m["trials"]) == 2 and (tmp_path / "rig.toml").exists()
+    again = cli("step-p", "--params", "rig.toml", "--no-run")
+    assert again.code == 0
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["calibrate-encoder", "--length", "11xyz"], "Invalid value for '--length': '11xyz'"),
+        (["calibrate-encoder", "--length", "0in"], "--length: the distance moved must be positive"),
+        (["calibrate-encoder", "--trials", "0"], "--trials: at least one trial is needed, got 0"),
+        (["step-p", "--search", "--k-range", "5:1:0.1"], "'5:1:0.1': the start must not exceed"),
+        (["tune-pd", "--zero", "-3"], "--zero: the zero a (at s = -a) must be positive"),
+        (["tune-pd", "--pole", "0"], "--pole: the filtering pole p must be positive"),
+        (["tune-pd", "--input", "square"], "Invalid value for '--input': 'square' is not one of"),
+        (
+            ["tune-pd", "--input", "pulse", "--duty", "150%"],
+            "--duty: the duty cycle lies strictly between 0 and 100 %, got 150 %",
+        ),
+        (["step-p", "--search", "--os-max", "5"], "'5' is ambiguous: write 5% for a percentage"),
+    ],
+)
+def test_lab_3_and_4_bad_input_is_one_line_and_exit_2(cli, args, message):
+    r = cli(*args)
+    assert r.code == 2, (r.out, r.err)
+    assert r.err.count("\n") == 1 and message in r.err and "Traceback" not in r.err

@@ -36,3 +36,49 @@ def test_realistic_rig_leaves_a_steady_state_error(params, tmp_path):
     result = run_step_p(RunOptions(params=params, no_save=True), K=16.2, step=0.15)
     assert result.run is None
     assert result.measured["steady_state_error"] > 0.001  # friction stops the cart short
+
+
+def test_search_and_then_run_with_the_found_gain(params):
+    r = run_step_p(RunOptions(params=params, no_save=True), search=True, os_max=4.5, tr_max=0.5)
+    assert r.design["K"] == 16.2 and r.design["feasible"]
+    assert r.design["bounds"] == {"rise_time": [13.7, 20.0], "overshoot": [1.0, 16.2]}
+    assert r.measured is not None and r.status == "complete"
+
+
+def test_infeasible_search_runs_nothing(params, tmp_path):
+    r = run_step_p(
+        RunOptions(params=params, out=tmp_path / "x.h5"),
+        search=True,
+        os_max=5.0,
+        tr_max=0.2,
+        k_range=list(np.arange(1.0, 101.0)),
+    )
+    assert r.design["K"] is None and r.design["feasible"] is False
+    assert r.design["bounds"]["rise_time"][0] == 39.0
+    assert r.design["zeta_min"] == pytest.approx(0.6901, abs=1e-3)
+    assert r.design["omega_n_min"] == pytest.approx(10.484, abs=1e-3)
+    assert r.measured is None and not (tmp_path / "x.h5").exists()
+
+
+def test_run_sweep_is_one_batch_equal_to_single_runs(params, tmp_path):
+    path = tmp_path / "sweep.h5"
+    r = run_step_p(RunOptions(params=params, out=path), sweep=[20.0, 30.0, 40.0], run_sweep=True)
+    entries = r.extra["sweep"]
+    assert [e["K"] for e in entries] == [20.0, 30.0, 40.0]
+    assert all(e["measured"] and e["predicted"] for e in entries)
+    run = read_run(path)
+    assert [s.attrs["settings"]["K"] for s in run.runs] == [20.0, 30.0, 40.0]
+    single = run_step_p(RunOptions(params=params, out=tmp_path / "k30.h5"), K=30.0)
+    assert (
+        np.abs(read_run(tmp_path / "k30.h5").signals["x"] - run.runs[1].signals["x"]).max() < 1e-9
+    )
+    assert single.measured["rise_time"] == pytest.approx(entries[1]["measured"]["rise_time"])
+
+
+def test_sweep_without_run_is_prediction_only(params):
+    r = run_step_p(RunOptions(params=params, no_save=True), sweep=[10.0, 50.0])
+    assert [e["measured"] for e in r.extra["sweep"]] == [None, None]
+    assert (
+        r.extra["sweep"][1]["predicted"]["overshoot"]
+        > r.extra["sweep"][0]["predicted"]["overshoot"]
+    )

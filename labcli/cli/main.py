@@ -84,7 +84,8 @@ def main(argv: list[str] | None = None) -> None:
     except Exception as exc:  # noqa: BLE001 - decide below whether it is a usage error
         if hasattr(exc, "exit_code") and hasattr(exc, "format_message"):
             # Typer's usage errors (bad option value, missing argument, unknown option)
-            _fail(exc.format_message().replace("\n", " "), int(exc.exit_code))
+            message = exc.format_message().replace("\n", " ").replace("Value error, ", "")
+            _fail(message, int(exc.exit_code))
         if type(exc).__name__ == "Abort":  # Ctrl-C at a prompt
             sys.stderr.write("labcli: aborted\n")
             sys.exit(130)

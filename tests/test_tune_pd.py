@@ -1,0 +1,83 @@
+"""Lab 4 on the model and the simulator: PD design, Kd search, every reference signal."""
+
+import numpy as np
+import pytest
+from conftest import IDEAL
+
+from labcli.errors import UsageError
+from labcli.labs.common import RunOptions
+from labcli.labs.tune_pd import INPUTS, make_reference, run_tune_pd
+from labcli.params import load_params
+from labcli.storage import read_run
+
+
+def test_lab_book_prediction(params):
+    r = run_tune_pd(RunOptions(params=params, no_run=True), Kd=5.62, zero=12.0)
+    assert r.predicted["rise_time"] == pytest.approx(0.1415, abs=0.002)
+    assert r.predicted["overshoot"] == pytest.approx(5.31, abs=0.05)
+    assert r.design["Kp"] == pytest.approx(5.62 * 12)
+
+
+def test_search_reports_an_interval_or_none_per_zero(params):
+    zeros = [("12", 12.0), ("15", 15.0), ("25", 25.0)]
+    r = run_tune_pd(
+        RunOptions(params=params, no_run=True), search=True, zeros=zeros, os_max=5.0, tr_max=0.2
+    )
+    kd = r.design["kd_range"]
+    assert set(kd) == {"12", "15", "25"}
+    low, high = kd["12"]
+    assert 2 <= low < high < 5.62  # 5.62 overshoots by 5.31 %
+    assert r.design["feasible"]
+    assert all(v is None or v[0] <= v[1] for v in kd.values())
+
+
+@pytest.mark.parametrize("kind", INPUTS)
+def test_every_reference_runs_on_the_simulator_and_is_saved(params, tmp_path, kind):
+    path = tmp_path / f"{kind}.h5"
+    r = run_tune_pd(RunOptions(params=params, out=path), input_kind=kind)
+    assert r.status == "complete" and r.measured
+    run = read_run(path)
+    assert run.attrs["reference"]["kind"] == kind
+    assert len(run.signals["ref"]) == len(run.predicted["x"])
+    key = "rise_time" if kind == "step" else "rms_error"
+    assert r.measured[key] is not None and r.predicted[key] is not None
+
+
+def test_sine_gain_and_phase_measured_beside_the_model(params):
+    r = run_tune_pd(RunOptions(params=params, no_save=True), input_kind="sine")
+    p, m = r.predicted, r.measured
+    assert m["gain"] == pytest.approx(p["gain"], rel=0.1)
+    assert m["phase_deg"] == pytest.approx(p["phase_deg"], abs=8)
+    assert m["residual"] < 0.05 and m["periods"] >= 4
+
+
+def test_discrete_controller_on_the_ideal_rig_tracks_the_continuous_model():
+    # a small step keeps the derivative kick below 6 V, so the loop stays linear
+    ideal = load_params(IDEAL)
+    r = run_tune_pd(RunOptions(params=ideal, no_save=True), Kd=5.62, zero=12.0, amp=0.005)
+    assert r.measured["rise_time"] == pytest.approx(r.predicted["rise_time"], abs=0.003)
+    assert r.measured["overshoot"] == pytest.approx(r.predicted["overshoot"], abs=0.3)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"zero": -3.0}, "--zero: the zero a (at s = -a) must be positive (1/s), got -3"),
+        ({"pole": 0.0}, "--pole: the filtering pole p must be positive (1/s), got 0"),
+        ({"Kd": -1.0}, "--kd: the derivative gain must be positive"),
+    ],
+)
+def test_bad_controller(params, kwargs, message):
+    with pytest.raises(UsageError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        run_tune_pd(RunOptions(params=params, no_run=True), **kwargs)
+
+
+def test_reference_defaults_and_duty_check():
+    p = make_reference("pulse")
+    assert (p.amplitude, p.period, p.duty) == (0.075, 3.0, 0.5)
+    s = make_reference("sine")
+    assert s.amplitude == 0.1 and s.omega == pytest.approx(2 * np.pi)
+    with pytest.raises(
+        UsageError, match="--duty: the duty cycle lies strictly between 0 and 100 %, got 150 %"
+    ):
+        make_reference("pulse", duty=1.5)
