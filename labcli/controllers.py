@@ -160,3 +160,109 @@ class LeadController:
             "pole": self.pole.tolist(),
             "discretisation": "Tustin (bilinear)",
         }
+
+
+STATE_NAMES = ("x", "xdot", "theta", "thetadot")
+
+
+class LuenbergerObserver:
+    """x_hat' = A x_hat + B u + L (y - C x_hat), discretised exactly at the loop period
+    with u and y held over each sample (zero-order hold): x_hat[k+1] = Phi x_hat[k] +
+    Gamma [u[k]; y[k]]. The estimate used at tick k is therefore built from the samples
+    up to k-1, one period behind, which at 1 kHz costs far less than it adds in noise.
+    """
+
+    def __init__(self, A: NDArray, B: NDArray, C: NDArray, L: NDArray) -> None:
+        self.A, self.B, self.C, self.L = A, B, C, L
+
+    def reset(self, n: int, dt: float) -> None:
+        """Discretise for period ``dt`` and clear the estimates."""
+        from labcli.linear import discretise
+
+        inputs = np.hstack([self.B, self.L])
+        self._Phi, self._Gamma = discretise(self.A - self.L @ self.C, inputs, dt)
+        self.x_hat = np.zeros((n, self.A.shape[0]))
+        self.started = False
+
+    def start_at(self, x_hat: NDArray) -> None:
+        """Continue from the given estimates ``(n, 4)`` (e.g. a mode switch)."""
+        self.x_hat = np.array(x_hat, dtype=float)
+        self.started = True
+
+    def update(self, u: NDArray, y: NDArray) -> None:
+        """Advance one period with the applied input ``(n,)`` and measurement ``(n, 2)``."""
+        drive = np.column_stack([u, y])
+        self.x_hat = self.x_hat @ self._Phi.T + drive @ self._Gamma.T
+
+
+class StateFeedbackController:
+    """``u = K (r - x_s)`` with r = (x_ref, 0, 0, 0) (Labs 6a to 6c).
+
+    The state x_s is either the measured positions with the runner's filtered-derivative
+    velocities (``observer=None``) or a Luenberger observer's estimate. The observer
+    starts from the first measurement (positions, zero velocities).
+    """
+
+    def __init__(self, K: ArrayLike, observer: LuenbergerObserver | None = None) -> None:
+        self.K = np.atleast_2d(np.asarray(K, dtype=float))
+        self.observer = observer
+        self.signals = (
+            (
+                SignalSpec(
+                    "x_hat",
+                    "SI",
+                    "observer estimate of (x [m], xdot [m/s], theta [rad], thetadot [rad/s])",
+                    (4,),
+                ),
+            )
+            if observer is not None
+            else ()
+        )
+
+    def reset(self, n: int, dt: float) -> None:
+        """Prepare the observer, if any."""
+        if self.observer is not None:
+            self.observer.reset(n, dt)
+        self._used = np.zeros((n, 4))
+
+    def state(self, meas: Measurement) -> NDArray:
+        """The state the law acts on, ``(n, 4)``."""
+        if self.observer is None:
+            return np.column_stack([meas.x, meas.xdot, meas.theta, meas.thetadot])
+        if not self.observer.started:
+            n = len(meas.x)
+            first = np.zeros((n, 4))
+            first[:, 0], first[:, 2] = meas.x, meas.theta
+            self.observer.start_at(first)
+        return self.observer.x_hat
+
+    def step(self, meas: Measurement, ref: NDArray) -> NDArray:
+        """The law on the chosen state."""
+        xs = self.state(meas)
+        self._used = xs
+        self._y = np.column_stack([meas.x, meas.theta])
+        err = -xs
+        err[:, 0] = err[:, 0] + ref
+        return np.sum(self.K * err, axis=1)
+
+    def applied(self, volts: NDArray) -> None:
+        """Feed the applied voltage and this tick's measurement to the observer."""
+        if self.observer is not None:
+            self.observer.update(volts, self._y)
+
+    def record(self) -> dict[str, NDArray]:
+        """The estimate the law used this tick."""
+        return {"x_hat": self._used} if self.observer is not None else {}
+
+    def describe(self) -> dict[str, Any]:
+        """The law, K and the state source."""
+        out: dict[str, Any] = {
+            "type": "state feedback",
+            "law": "u = K (r - x)",
+            "K": self.K.tolist(),
+            "state": "observer" if self.observer else "derivative",
+        }
+        if self.observer is not None:
+            out["L"] = self.observer.L.tolist()
+            out["observer"] = "Luenberger, ZOH-discretised, started at the first measurement"
+        return out

@@ -63,12 +63,18 @@ def print_table(result: Any) -> None:
     table.add_column("predicted (model)", justify="right")
     if result.measured is not None:
         table.add_column(f"measured ({result.extra.get('backend', 'run')})", justify="right")
+
+    def cell(values: dict | None, row: Any) -> str:
+        if not values or row.key not in values:
+            return "-"  # not part of this experiment
+        return fmt(values[row.key], row.unit, row.scale)
+
     for row in result.rows:
-        cells = [row.label, fmt((result.predicted or {}).get(row.key), row.unit, row.scale)]
+        cells = [row.label, cell(result.predicted, row)]
         if result.measured is not None:
-            cells.append(fmt(result.measured.get(row.key), row.unit, row.scale))
+            cells.append(cell(result.measured, row))
         table.add_row(*cells)
-    if result.rows:
+    if result.rows and (result.predicted or result.measured):
         out.print(table)
     for note in result.notes:
         out.print(note)

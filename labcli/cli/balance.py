@@ -1,0 +1,443 @@
+"""``labcli place-poles``, ``labcli observer`` and ``labcli lqr``: the balancing labs
+(6a to 6c)."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Annotated, Any
+
+import typer
+
+from labcli import units
+from labcli.cli.options import Common, lab_command, quantity, quantity_list
+from labcli.cli.output import console, fmt, print_design, print_result
+
+_DESIGN = "Design"
+_RUN = "Experiment"
+
+
+class Velocity(StrEnum):
+    """Where the velocities of the state come from."""
+
+    derivative = "derivative"
+    observer = "observer"
+
+
+class RefKind(StrEnum):
+    """Reference of the cart during a balancing run."""
+
+    none = "none"
+    sine = "sine"
+
+
+def _pairs(poles: list[list[float]]) -> str:
+    return ", ".join(f"{re:.4g}{im:+.4g}j" if im else f"{re:.4g}" for re, im in poles)
+
+
+def _vector(values: list[float]) -> str:
+    return "[" + ", ".join(f"{v:.4f}" for v in values) + "]"
+
+
+def _prompter(common: Common) -> Any:
+    if common.backend.value == "sim" or common.yes:
+        return None
+
+    def prompt(i: int, what: str) -> None:
+        typer.prompt(
+            f"Run {i + 1}: {what}, then press Enter", default="", show_default=False, err=True
+        )
+
+    return prompt
+
+
+def _flat(values: list | None) -> list[float] | None:
+    if values is None:
+        return None
+    return [v for part in values for v in (part if isinstance(part, list) else [part])]
+
+
+def _print_frequency(result: Any) -> None:
+    from rich.table import Table
+
+    pred = (result.predicted or {}).get("frequency_response") or []
+    meas = (result.measured or {}).get("frequency_response") or []
+    table = Table(title="frequency response, r1 -> x", title_justify="left")
+    for col in ("omega", "gain model", "phase model"):
+        table.add_column(col, justify="right")
+    if meas:
+        for col in ("gain run", "phase run", "fit residual"):
+            table.add_column(col, justify="right")
+    for i, p in enumerate(pred):
+        row = [fmt(p["omega"], "rad/s"), fmt(p["gain"]), fmt(p["phase_deg"], "deg")]
+        if meas:
+            m = meas[i] if i < len(meas) else {}
+            row += [fmt(m.get("gain")), fmt(m.get("phase_deg"), "deg"), fmt(m.get("residual"))]
+        table.add_row(*row)
+    console().print(table)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the three commands to the app."""
+
+    @lab_command(app, "place-poles")
+    def place_poles(
+        common: Common,
+        poles: Annotated[
+            str | None,
+            typer.Option(
+                metavar="P1,P2,P3,P4",
+                help="Closed-loop poles, complex ones in conjugate pairs; "
+                "write --poles=... since they start with a minus. (default: -1.9+10j,-1.9-10j,"
+                "-1.6+1.3j,-1.6-1.3j)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        allow_unstable: Annotated[
+            bool,
+            typer.Option(
+                "--allow-unstable",
+                help="Accept poles in the right half-plane.",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = False,
+        theta0: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.ANGLE),
+                metavar="ANGLE",
+                help="Angle the pendulum is released at (simulator). (default: 2deg)",
+                rich_help_panel=_RUN,
+            ),
+        ] = None,
+        push: Annotated[
+            list[float] | None,
+            typer.Option(
+                parser=quantity_list(units.TIME),
+                metavar="TIMES",
+                help="Tap the pendulum at "
+                "these times, e.g. 3s,6s (simulator; on the rig, push by hand).",
+                rich_help_panel=_RUN,
+            ),
+        ] = None,
+        push_size: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.ANGULAR_FREQUENCY),
+                metavar="RATE",
+                help="Change of the pendulum's rate a tap gives. (default: 0.5rad/s)",
+                rich_help_panel=_RUN,
+            ),
+        ] = None,
+        ref: Annotated[
+            RefKind,
+            typer.Option(
+                help="Cart reference: none (balance at 0) or sine (one run per --omega).",
+                rich_help_panel=_RUN,
+            ),
+        ] = RefKind.none,
+        amp: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.LENGTH),
+                metavar="LENGTH",
+                help="Sine amplitude. (default: 0.1m)",
+                rich_help_panel=_RUN,
+            ),
+        ] = None,
+        omega: Annotated[
+            list[float] | None,
+            typer.Option(
+                parser=quantity_list(units.ANGULAR_FREQUENCY),
+                metavar="LIST",
+                help="Sine frequencies, e.g. 1,2,5rad/s. (default: 1,2,5 rad/s)",
+                rich_help_panel=_RUN,
+            ),
+        ] = None,
+        velocity: Annotated[
+            Velocity | None,
+            typer.Option(
+                help="Velocity source: filtered derivatives or the observer. (default: derivative)",
+                rich_help_panel=_RUN,
+            ),
+        ] = None,
+    ) -> None:
+        """Full-state feedback by pole placement on the balancing pendulum (Lab 6a).
+
+        K by Ackermann places eig(A - B K); u = K (r - x). The run balances from upright
+        (the encoders are zeroed upright), with taps if asked, or tracks a sine reference
+        of the cart at each frequency and compares measured gain and phase of x with the
+        model's frequency response.
+
+        Examples:
+
+          labcli place-poles --no-run --json
+
+          labcli place-poles --poles=-1.9+10j,-1.9-10j,-1.6+3j,-1.6-3j --push 3s,6s
+
+          labcli place-poles --ref sine --amp 0.1m --omega 1,2,5
+        """
+        from labcli.labs.place_poles import run_place_poles
+
+        opts = common.run_options()
+        result = run_place_poles(
+            opts,
+            poles=poles,
+            allow_unstable=allow_unstable,
+            theta0=theta0,
+            push=_flat(push),
+            push_size=push_size,
+            ref=ref.value,
+            amp=amp,
+            omegas=_flat(omega),
+            velocity=velocity.value if velocity else None,
+            prompt=_prompter(common),
+        )
+        result.extra["backend"] = opts.backend
+        if not common.json:
+            d = result.design
+            print_design(
+                [
+                    ("open-loop poles", _pairs(d["open_loop_poles"])),
+                    ("ranks", f"controllability {d['ctrb_rank']}, observability {d['obsv_rank']}"),
+                    ("K (Ackermann)", _vector(d["K"])),
+                    ("closed-loop poles", _pairs(d["closed_loop_poles"])),
+                    ("velocities", d["velocity"]),
+                ]
+            )
+            if ref is RefKind.sine:
+                _print_frequency(result)
+        print_result(result, common.json)
+
+    @lab_command(app, "observer")
+    def observer(
+        common: Common,
+        poles: Annotated[
+            str | None,
+            typer.Option(
+                metavar="P1,P2,P3,P4",
+                help="Observer poles, eig(A - L C); write --poles=... "
+                "(default: -10+15j,-10-15j,-12+17j,-12-17j)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        k_poles: Annotated[
+            str | None,
+            typer.Option(
+                metavar="P1,P2,P3,P4",
+                help="Poles of the state feedback K during the run. (default: place-poles' poles)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        allow_unstable: Annotated[
+            bool,
+            typer.Option(
+                "--allow-unstable",
+                help="Accept poles in the right half-plane.",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = False,
+        theta0: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.ANGLE),
+                metavar="ANGLE",
+                help="Angle the pendulum is released at (simulator). (default: 2deg)",
+                rich_help_panel=_RUN,
+            ),
+        ] = None,
+    ) -> None:
+        """A Luenberger observer for the balancing pendulum (Lab 6b).
+
+        L places eig(A - L C); with two outputs L is not unique and the method used is
+        reported. The prediction gives the estimation error from x(0) = (0.1 m, 0, 5 deg,
+        0) with x_hat(0) = 0; the run balances on the observer's estimates and compares
+        their noise with the numerical-derivative velocities.
+
+        Examples:
+
+          labcli observer --no-run
+
+          labcli observer --poles=-10+15j,-10-15j,-12+17j,-12-17j --json
+        """
+        from labcli.labs.observer import run_observer
+
+        opts = common.run_options()
+        result = run_observer(
+            opts,
+            poles=poles,
+            k_poles=k_poles,
+            allow_unstable=allow_unstable,
+            theta0=theta0,
+            prompt=_prompter(common),
+        )
+        result.extra["backend"] = opts.backend
+        if not common.json:
+            d = result.design
+            rows = [
+                ("ranks", f"controllability {d['ctrb_rank']}, observability {d['obsv_rank']}"),
+                ("method", d["method"]),
+            ]
+            rows += [("L" if i == 0 else "", _vector(r)) for i, r in enumerate(d["L"])]
+            rows += [
+                ("observer poles", _pairs(d["observer_poles"])),
+                ("K (Ackermann)", _vector(d["K"])),
+            ]
+            print_design(rows)
+        print_result(result, common.json)
+
+    @lab_command(app, "lqr")
+    def lqr(
+        common: Common,
+        q1: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.NUMBER),
+                help="Weight of x (over xs^2). (default: 1)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        q2: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.NUMBER),
+                help="Weight of xdot (over vs^2). (default: 0)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        q3: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.NUMBER),
+                help="Weight of theta (over ts^2). (default: 1)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        q4: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.NUMBER),
+                help="Weight of thetadot (over ws^2). (default: 0)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        r: Annotated[
+            float | None,
+            typer.Option(
+                "--r",
+                parser=quantity(units.NUMBER),
+                help="Weight of u (over us^2). (default: 1)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        xs: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.LENGTH),
+                metavar="LENGTH",
+                help="Scale of x. (default: 0.3m)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        vs: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.NUMBER),
+                metavar="M/S",
+                help="Scale of xdot. (default: 1 m/s)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        ts: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.ANGLE),
+                metavar="ANGLE",
+                help="Scale of theta. (default: 0.05rad)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        ws: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.ANGULAR_FREQUENCY),
+                metavar="RAD/S",
+                help="Scale of thetadot. (default: 1 rad/s)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        us: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.VOLTAGE),
+                metavar="VOLTS",
+                help="Scale of u. (default: 8V)",
+                rich_help_panel=_DESIGN,
+            ),
+        ] = None,
+        step: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.LENGTH),
+                metavar="LENGTH",
+                help="Step of the cart reference during the run. (default: 0.3m)",
+                rich_help_panel=_RUN,
+            ),
+        ] = None,
+        theta0: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.ANGLE),
+                metavar="ANGLE",
+                help="Angle the pendulum is released at (simulator). (default: 2deg)",
+                rich_help_panel=_RUN,
+            ),
+        ] = None,
+    ) -> None:
+        """The linear-quadratic regulator on the balancing pendulum (Lab 6c).
+
+        Q = diag(q1/xs^2, q2/vs^2, q3/ts^2, q4/ws^2), R = r/us^2. The prediction starts
+        the linear model at x(0) = (0.3 m, 0, 0.05 rad, 0), state known, no saturation;
+        the run balances on an observer, then steps the cart reference with the 6 V
+        limit.
+
+        Examples:
+
+          labcli lqr --q1 1 --q3 1 --r 1 --no-run
+
+          labcli lqr --q1 10
+
+          labcli lqr --r 10 --step 0.2m --json
+        """
+        from labcli.labs.lqr import run_lqr
+
+        opts = common.run_options()
+        weights = {
+            "q1": q1,
+            "q2": q2,
+            "q3": q3,
+            "q4": q4,
+            "r": r,
+            "xs": xs,
+            "vs": vs,
+            "ts": ts,
+            "ws": ws,
+            "us": us,
+        }
+        result = run_lqr(opts, weights, step=step, theta0=theta0, prompt=_prompter(common))
+        result.extra["backend"] = opts.backend
+        if not common.json:
+            d = result.design
+            w = d["weights"]
+            print_design(
+                [
+                    ("Q", _vector([d["Q"][i][i] for i in range(4)]) + " (diagonal)"),
+                    ("R", f"{d['R'][0][0]:.6g}"),
+                    (
+                        "weights",
+                        f"q = {w['q1']:g}, {w['q2']:g}, {w['q3']:g}, {w['q4']:g}; r = {w['r']:g}",
+                    ),
+                    ("K", _vector(d["K"])),
+                    ("closed-loop poles", _pairs(d["closed_loop_poles"])),
+                ]
+            )
+        print_result(result, common.json)
