@@ -235,3 +235,49 @@ def test_lab_3_and_4_bad_input_is_one_line_and_exit_2(cli, args, message):
     r = cli(*args)
     assert r.code == 2, (r.out, r.err)
     assert r.err.count("\n") == 1 and message in r.err and "Traceback" not in r.err
+
+
+def test_place_poles_no_run_json(cli):
+    r = cli("place-poles", "--no-run", "--json")
+    d = r.json["design"]
+    assert r.code == 0 and d["K"] == pytest.approx(
+        [-12.9796, -14.7230, -47.8456, -6.5363], abs=0.002
+    )
+    assert all(len(p) == 2 for p in d["open_loop_poles"] + d["closed_loop_poles"])
+    r = cli("place-poles", "--poles=-3,-3,-3,-3", "--no-run", "--json")
+    assert r.code == 0  # repeated poles work for Ackermann
+
+
+def test_observer_and_lqr_json(cli):
+    r = cli("observer", "--no-run", "--json")
+    assert r.json["design"]["ctrb_rank"] == 4 and r.json["design"]["obsv_rank"] == 4
+    assert r.json["predicted"]["convergence_time"] < 1
+    r = cli("lqr", "--q1", "1", "--q3", "1", "--r", "1", "--no-run", "--json")
+    assert {"x_max", "theta_max", "u_max"} <= set(r.json["predicted"])
+    assert len(r.json["design"]["closed_loop_poles"]) == 4
+
+
+def test_place_poles_sine_json_lists_frequency_response(cli):
+    r = cli("place-poles", "--ref", "sine", "--omega", "2,5", "--json", "--no-save")
+    fr = r.json["measured"]["frequency_response"]
+    assert r.code == 0 and [f["omega"] for f in fr] == [2.0, 5.0]
+    assert set(r.json["predicted"]["frequency_response"][0]) >= {"omega", "gain", "phase_deg"}
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["place-poles", "--poles=-1+2j,-1+2j,-3,-4"], "has no conjugate"),
+        (["place-poles", "--poles=-1,-2,-3"], "3 poles given, the model has 4 states; give 4"),
+        (["place-poles", "--poles=1,-2,-3,-4"], "pass --allow-unstable"),
+        (["place-poles", "--poles=-1,-2,abc,-4"], "'abc' is not a complex number"),
+        (["place-poles", "--ref", "sine", "--omega", "0"], "--omega: a frequency must be positive"),
+        (["observer", "--poles=-1,-2,-3"], "3 poles given"),
+        (["lqr", "--q1", "-1"], "--q1: a state weight must be zero or positive, got -1"),
+        (["lqr", "--r", "0"], "--r: the input weight must be positive, got 0"),
+    ],
+)
+def test_lab_6_bad_input_is_one_line_and_exit_2(cli, args, message):
+    r = cli(*args)
+    assert r.code == 2, (r.out, r.err)
+    assert r.err.count("\n") == 1 and message in r.err and "Traceback" not in r.err
