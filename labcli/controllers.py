@@ -266,3 +266,145 @@ class StateFeedbackController:
             out["L"] = self.observer.L.tolist()
             out["observer"] = "Luenberger, ZOH-discretised, started at the first measurement"
         return out
+
+
+PUMP, BALANCE = 0, 1
+
+
+class SwingUpController:
+    """Swing the pendulum up from hanging, catch it and balance it (Lab 6d).
+
+    A mode supervisor per rig: pump energy while the wrapped angle is outside the catch
+    threshold; inside it (with the energy to reach upright), switch to the LQR on a Luenberger observer started from the
+    current state (positions, filtered-derivative velocities); fall back to pumping if the
+    angle leaves the release angle (hysteresis between the two). The catch holds the cart
+    where it was caught and brings it back to the reference along a ramp of
+    ``return_time`` seconds, rather than dragging it back at once, which could carry it
+    into the end of the track.
+
+    Energy E = 1/2 J thetadot^2 + m g Lp (cos theta - 1) is 0 upright at rest and
+    dE/dt = -m Lp xddot thetadot cos theta, so pushing the cart with the sign of
+    -thetadot cos theta adds energy. Two pumping laws:
+
+    - ``course``: V = +Vmax if thetadot cos theta <= 0 (0 counts as negative, the kick
+      that starts a pendulum at rest), -Vmax if > 0, 0 once E >= 0 (the lab book's law).
+    - ``track``: command a cart *acceleration* instead of a voltage,
+      a = sat(k_E (E_ref - E), a_max) * (-sign(thetadot cos theta)) - k_x x - k_v xdot,
+      turned into volts through the cart's motor model V = (M_eff a + b xdot) / c. The
+      pump is bounded (a_max) and fades as E nears E_ref (a little above upright's 0, for
+      the losses); it also fades when it would push the cart outward near the ends
+      (to zero at |x| = x_soft), and as the pump fades the cart is braked (its damping
+      rises by k_brake), so that the catch does not begin with the cart running toward
+      an end. The centring term is a slow spring-damper (about 1.4
+      rad/s, well below the pendulum's 4.7 rad/s swing), which pulls the cart's mean
+      position back to the centre without cancelling the pumping.
+    """
+
+    def __init__(
+        self,
+        plant: Any,
+        K: NDArray,
+        observer: LuenbergerObserver,
+        law: str,
+        vmax: float,
+        threshold: float,
+        release: float,
+        pump: dict[str, float],
+    ) -> None:
+        if law not in ("track", "course"):
+            raise ValueError("law must be track or course")
+        self.plant, self.K, self.observer, self.law = plant, np.atleast_2d(K), observer, law
+        self.vmax, self.threshold, self.release = vmax, threshold, release
+        self.pump = dict(pump)
+        self.signals = (
+            SignalSpec("mode", "", "controller mode: 0 pumping energy, 1 balancing (LQR)"),
+            SignalSpec("energy", "J", "pendulum energy, 0 upright at rest"),
+            SignalSpec(
+                "x_hat",
+                "SI",
+                "observer estimate (x, xdot, theta, thetadot); valid while balancing",
+                (4,),
+            ),
+        )
+
+    def reset(self, n: int, dt: float) -> None:
+        """All rigs start pumping."""
+        self.observer.reset(n, dt)
+        self.mode = np.full(n, PUMP)
+        self.switches = np.zeros(n, dtype=int)
+        self._energy = np.zeros(n)
+        self._y = np.zeros((n, 2))
+        self._x_catch = np.zeros(n)
+        self._t_catch = np.zeros(n)
+
+    def _pump(self, meas: Measurement, energy: NDArray) -> NDArray:
+        s = meas.thetadot * np.cos(meas.theta)
+        push = np.where(s <= 0.0, 1.0, -1.0)  # the sign that adds energy; 0 kicks forward
+        if self.law == "course":
+            return np.where(energy >= 0.0, 0.0, push * self.vmax)
+        p, plant = self.pump, self.plant
+        drive = np.clip(p["k_energy"] * (p["energy_ref"] - energy), -p["a_max"], p["a_max"])
+        a = drive * push
+        # near the ends, stop pushing outward: the pump fades to 0 at |x| = x_soft
+        outward = np.maximum(meas.x * np.sign(a), 0.0)
+        a = a * np.clip(1.0 - outward / p["x_soft"], 0.0, 1.0)
+        # as the pump fades near the target energy, brake the cart so that the catch
+        # does not start with the cart running toward an end
+        k_v = p["k_v"] + p["k_brake"] * (1.0 - np.abs(drive) / p["a_max"])
+        a = a - p["k_x"] * meas.x - k_v * meas.xdot
+        return (a / plant.a + plant.back_emf_damping * meas.xdot) / plant.force_per_volt
+
+    def step(self, meas: Measurement, ref: NDArray) -> NDArray:
+        """Supervise the mode, then pump or balance."""
+        from labcli.model import pendulum_energy
+
+        energy = pendulum_energy(meas.theta, meas.thetadot, self.plant)
+        # Catch inside the threshold once the pendulum has the energy to reach upright
+        # (E >= catch_energy; both terms of E scale with m, so a wrong mass does not move
+        # this boundary), or once it is close to upright anyway: a pendulum arriving too
+        # slowly would stall short of the top and the LQR would chase it with the cart,
+        # off the end of the track.
+        near = np.abs(meas.theta) <= self.threshold
+        able = (energy >= self.pump["catch_energy"]) | (np.abs(meas.theta) <= self.threshold / 3)
+        catch = (self.mode == PUMP) & near & able
+        drop = (self.mode == BALANCE) & (np.abs(meas.theta) > self.release)
+        if catch.any():
+            start = np.column_stack([meas.x, meas.xdot, meas.theta, meas.thetadot])
+            self.observer.x_hat[catch] = start[catch]
+            self._x_catch = np.where(catch, meas.x, self._x_catch)
+            self._t_catch = np.where(catch, meas.t, self._t_catch)
+        self.mode = np.where(catch, BALANCE, np.where(drop, PUMP, self.mode))
+        self.switches += catch | drop
+        x_hat = self.observer.x_hat
+        # hold the cart where it was caught, then bring it back to the reference
+        fade = np.clip(1.0 - (meas.t - self._t_catch) / self.pump["return_time"], 0.0, 1.0)
+        err = -x_hat
+        err[:, 0] += ref + self._x_catch * fade
+        u_balance = np.sum(self.K * err, axis=1)
+        u = np.where(self.mode == BALANCE, u_balance, self._pump(meas, energy))
+        self._energy = energy
+        self._used = x_hat.copy()
+        self._y = np.column_stack([meas.x, meas.theta])
+        return u
+
+    def applied(self, volts: NDArray) -> None:
+        """Keep the observer running on what was applied."""
+        self.observer.update(volts, self._y)
+
+    def record(self) -> dict[str, NDArray]:
+        """Mode, energy and the estimate used."""
+        return {"mode": self.mode.astype(float), "energy": self._energy, "x_hat": self._used}
+
+    def describe(self) -> dict[str, Any]:
+        """Laws, thresholds, gains."""
+        return {
+            "type": "swing-up",
+            "law": self.law,
+            "vmax": self.vmax,
+            "threshold": self.threshold,
+            "release": self.release,
+            "K": self.K.tolist(),
+            "L": self.observer.L.tolist(),
+            "pump": self.pump,
+            "modes": {"0": "pump", "1": "balance (LQR on the observer)"},
+        }

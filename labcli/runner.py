@@ -106,17 +106,24 @@ class RunOutcome:
     error: str | None = None
 
 
-def counts_to_si(counts: NDArray, rig: Rig, angle_zero: str) -> tuple[NDArray, NDArray]:
+def counts_to_si(counts: NDArray, rig: Rig, angle_zero: str) -> tuple[NDArray, NDArray, NDArray]:
     """Convert raw counts ``(n, 2)`` to cart position [m] and pendulum angle [rad].
 
     With ``angle_zero="hanging"`` the encoder was zeroed with the pendulum hanging, so
     theta = pi + measured angle, wrapped to (-pi, pi].
+
+    Returns
+    -------
+    x, theta, theta_continuous
+        The last is the angle before wrapping, which velocities are taken from (the
+        wrapped angle jumps by 2 pi each time the pendulum passes hanging).
     """
     x = counts[:, 0] / rig.cart_counts_per_m
-    theta = counts[:, 1] / rig.pendulum_counts_per_rad
+    continuous = counts[:, 1] / rig.pendulum_counts_per_rad
     if angle_zero == "hanging":
-        theta = wrap_angle(theta + math.pi)
-    return x, theta
+        continuous = continuous + math.pi
+        return x, wrap_angle(continuous), continuous
+    return x, continuous, continuous
 
 
 def wrap_angle(theta: NDArray) -> NDArray:
@@ -264,8 +271,8 @@ def run_loop(
         for k in range(total):
             t = k * dt
             counts = backend.read_counts()
-            x, theta = counts_to_si(counts, rig, spec.angle_zero)
-            vel = velocity.update(np.stack([x, theta], axis=1))
+            x, theta, theta_c = counts_to_si(counts, rig, spec.angle_zero)
+            vel = velocity.update(np.stack([x, theta_c], axis=1))
             meas = Measurement(t, x, vel[:, 0], theta, vel[:, 1])
             ref = np.broadcast_to(np.asarray(reference(t), dtype=float), (n,))
             u_cmd = np.broadcast_to(np.asarray(controller.step(meas, ref), float), (n,))

@@ -156,6 +156,8 @@ class RunWriter:
         Signals recorded per sample, beyond :data:`BASE_SIGNALS`.
     chunk
         Samples per HDF5 chunk.
+    store_signals
+        False stores no per-sample signals (only predictions, metrics and metadata).
     """
 
     def __init__(
@@ -165,6 +167,7 @@ class RunWriter:
         plans: list[RunPlan],
         signals: Iterable[SignalSpec] = (),
         chunk: int = 500,
+        store_signals: bool = True,
     ) -> None:
         import h5py
 
@@ -186,6 +189,7 @@ class RunWriter:
                 "status": "running",
                 "reason": "",
                 "n_runs": self.n_runs,
+                "signals_stored": store_signals,
                 **meta,
             },
         )
@@ -206,7 +210,7 @@ class RunWriter:
                 group.create_group("metrics")
             sig = group.create_group("signals")
             sets = {}
-            for spec in self.specs.values():
+            for spec in self.specs.values() if store_signals else ():
                 ds = sig.create_dataset(
                     spec.name,
                     shape=(0, *spec.shape),

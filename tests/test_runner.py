@@ -201,10 +201,15 @@ def test_batch_of_rigs_stops_each_rig_on_its_own(ideal):
 
 def test_counts_conversion_and_angle_wrapping(params):
     counts = np.array([[43958.84, -651.8986 * 0.5]])
-    x, th = counts_to_si(counts, params.rig, "upright")
+    x, th, _ = counts_to_si(counts, params.rig, "upright")
     assert x[0] == pytest.approx(1.0) and th[0] == pytest.approx(0.5, rel=1e-6)
-    _, th = counts_to_si(np.array([[0.0, 0.0]]), params.rig, "hanging")
+    _, th, cont = counts_to_si(
+        np.array([[0.0, 0.0], [0.0, -651.8986 * 0.1]]), params.rig, "hanging"
+    )
     assert th[0] == pytest.approx(np.pi)
+    # 0.1 rad past hanging: wrapped to -pi + 0.1, but continuous for differentiation
+    assert th[1] == pytest.approx(-np.pi + 0.1, rel=1e-6)
+    assert cont[1] == pytest.approx(np.pi + 0.1, rel=1e-6)
     assert wrap_angle(np.array([-np.pi, 3 * np.pi / 2])).tolist() == pytest.approx(
         [np.pi, -np.pi / 2]
     )

@@ -15,7 +15,7 @@ from typing import Annotated
 import typer
 
 from labcli import __version__
-from labcli.cli import balance, calibrate_encoder, show, step_p, tune_pd
+from labcli.cli import balance, calibrate_encoder, show, step_p, swingup, tune_pd
 
 app = typer.Typer(
     name="labcli",
@@ -55,6 +55,7 @@ calibrate_encoder.register(app)
 step_p.register(app)
 tune_pd.register(app)
 balance.register(app)
+swingup.register(app)
 show.register(app)
 
 

@@ -192,12 +192,15 @@ def execute(
     plans: list[RunPlan],
     analyse: Callable[[Execution], tuple[dict[str, Any], list[dict[str, Any]]]],
     keep: Sequence[str] = ("t", "x", "theta", "u", "ref"),
+    store_signals: bool = True,
 ) -> tuple[Execution, dict[str, Any]]:
     """Run designed controllers on the backend, store the runs, analyse them.
 
     ``plans`` has one entry per stored run (each rig of each job). ``analyse`` receives
     the execution (with the signals named in ``keep`` loaded) and returns the combined
-    metrics and the metrics per stored run; both are written to the file.
+    metrics and the metrics per stored run; both are written to the file. With
+    ``store_signals=False`` the file holds the metrics of each run but no signals (large
+    batch studies); the signals are analysed from memory.
     """
     path: Path | None = None
     writer: RunWriter | None = None
@@ -217,10 +220,15 @@ def execute(
             **meta,
         }
         try:
-            writer = RunWriter(path, full_meta, plans, signals=controller.signals)
+            writer = RunWriter(
+                path, full_meta, plans, signals=controller.signals, store_signals=store_signals
+            )
         except OSError as exc:
             raise LabcliError(f"cannot create the run file {path}: {exc}") from None
         sink: Any = writer
+        if not store_signals:
+            memory = MemorySink()
+            sink = memory
     else:
         memory = MemorySink()
         sink = memory
