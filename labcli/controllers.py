@@ -275,12 +275,12 @@ class SwingUpController:
     """Swing the pendulum up from hanging, catch it and balance it (Lab 6d).
 
     A mode supervisor per rig: pump energy while the wrapped angle is outside the catch
-    threshold; inside it (with the energy to reach upright), switch to the LQR on a Luenberger observer started from the
-    current state (positions, filtered-derivative velocities); fall back to pumping if the
-    angle leaves the release angle (hysteresis between the two). The catch holds the cart
-    where it was caught and brings it back to the reference along a ramp of
-    ``return_time`` seconds, rather than dragging it back at once, which could carry it
-    into the end of the track.
+    threshold; inside it (with the energy to reach upright), switch to the LQR on a
+    Luenberger observer started from the current state (positions, filtered-derivative
+    velocities); fall back to pumping if the angle leaves the release angle (hysteresis
+    between the two). The catch holds the cart where it was caught and brings it back to the
+    reference along a ramp of ``return_time`` seconds, rather than dragging it back at once,
+    which could carry it into the end of the track.
 
     Energy E = 1/2 J thetadot^2 + m g Lp (cos theta - 1) is 0 upright at rest and
     dE/dt = -m Lp xddot thetadot cos theta, so pushing the cart with the sign of

@@ -281,3 +281,20 @@ def test_lab_6_bad_input_is_one_line_and_exit_2(cli, args, message):
     r = cli(*args)
     assert r.code == 2, (r.out, r.err)
     assert r.err.count("\n") == 1 and message in r.err and "Traceback" not in r.err
+
+
+def test_swingup_course_law_aborts_in_one_line_with_json(cli):
+    r = cli("swingup", "--law", "course", "--params", str(IDEAL), "--json")
+    doc = json.loads(r.out)
+    assert r.code == 1 and doc["status"] == "aborted"
+    assert "software track limit" in doc["reason"] and doc["run"]
+    plain = cli("swingup", "--law", "course", "--params", str(IDEAL), "--no-save")
+    assert plain.code == 1 and plain.err.count("\n") == 1
+    assert plain.err.startswith("run aborted: cart passed the software track limit")
+
+
+def test_swingup_no_run_shows_the_filter(cli):
+    r = cli("swingup", "--no-run", "--json")
+    assert r.code == 0 and r.json["design"]["velocity_filter"]["c"] == pytest.approx(
+        0.01605, abs=1e-5
+    )

@@ -1,0 +1,119 @@
+"""Runtime controllers: the discrete laws behave as designed."""
+
+import math
+
+import numpy as np
+import pytest
+
+from labcli.controllers import (
+    BALANCE,
+    PUMP,
+    LeadController,
+    LuenbergerObserver,
+    Measurement,
+    ProportionalController,
+    StateFeedbackController,
+    SwingUpController,
+    ZeroController,
+)
+from labcli.model import linearise, output_matrix
+from labcli.state_feedback import observer_gain
+
+
+def meas(x=0.0, xdot=0.0, theta=0.0, thetadot=0.0, t=0.0):
+    a = lambda v: np.atleast_1d(np.asarray(v, float))  # noqa: E731
+    return Measurement(t, a(x), a(xdot), a(theta), a(thetadot))
+
+
+def test_proportional_and_zero():
+    p = ProportionalController(np.array([10.0, 20.0]))
+    assert p.step(meas(x=[0.0, 0.05]), np.array([0.1, 0.1])).tolist() == pytest.approx([1, 1])
+    assert ZeroController().step(meas(x=[1.0]), np.zeros(1)).tolist() == [0.0]
+
+
+def test_lead_controller_dc_gain_is_kd_times_a():
+    c = LeadController(5.62, 12.0, 200.0)
+    c.reset(1, 1e-3)
+    for _ in range(5000):
+        u = c.step(meas(x=0.0), np.array([0.01]))
+    assert u[0] == pytest.approx(5.62 * 12.0 * 0.01, rel=1e-6)
+
+
+def test_observer_converges_to_a_true_linear_trajectory(params):
+    A, B = linearise(params.plant)
+    C = output_matrix()
+    L, _ = observer_gain(A, C, [-10 + 15j, -10 - 15j, -12 + 17j, -12 - 17j])
+    obs = LuenbergerObserver(A, B, C, L)
+    dt = 1e-3
+    obs.reset(1, dt)
+    from labcli.linear import discretise
+    from labcli.state_feedback import LqrWeights, lqr
+
+    w = LqrWeights()
+    K = lqr(A, B, w.Q, w.R)
+    Phi, Gam = discretise(A, B, dt)
+    x = np.array([0.05, 0.0, 0.02, 0.0])
+    for k in range(3000):  # a bounded trajectory: LQR plus a sine on the input
+        u = float(-(K @ x)[0]) + 0.5 * math.sin(3 * k * dt)
+        obs.update(np.array([u]), (C @ x)[None, :])
+        x = Phi @ x + Gam[:, 0] * u
+    scale = np.array([0.01, 0.1, 0.01, 0.1])  # the trajectory's size per state
+    assert np.all(np.abs(obs.x_hat[0] - x) < 0.02 * scale)
+
+
+def test_state_feedback_uses_the_reference_on_x_only():
+    c = StateFeedbackController([[-1.0, -2.0, -3.0, -4.0]])
+    c.reset(1, 1e-3)
+    u = c.step(meas(x=0.1, xdot=0.2, theta=0.3, thetadot=0.4), np.array([0.5]))
+    assert u[0] == pytest.approx(-1 * 0.4 + 2 * 0.2 + 3 * 0.3 + 4 * 0.4)
+
+
+def _swing(params, law):
+    A, B = linearise(params.plant)
+    C = output_matrix()
+    L, _ = observer_gain(A, C, [-10 + 15j, -10 - 15j, -12 + 17j, -12 - 17j])
+    pump = {
+        "a_max": 2.5,
+        "k_energy": 40.0,
+        "energy_ref": 0.2,
+        "k_x": 2.0,
+        "k_v": 1.0,
+        "k_brake": 4.0,
+        "x_soft": 0.3,
+        "catch_energy": 0.05,
+        "return_time": 3.0,
+    }
+    c = SwingUpController(
+        params.plant,
+        np.zeros((1, 4)),
+        LuenbergerObserver(A, B, C, L),
+        law,
+        6.0,
+        math.radians(15),
+        math.radians(30),
+        pump,
+    )
+    c.reset(1, 1e-3)
+    return c
+
+
+def test_course_law_kicks_from_rest_and_pumps_with_the_right_sign(params):
+    c = _swing(params, "course")
+    assert c.step(meas(theta=math.pi), np.zeros(1))[0] == 6.0  # at rest: the kick is +Vmax
+    # hanging (cos < 0) and swinging with thetadot > 0: thetadot cos theta < 0 -> +Vmax
+    assert c.step(meas(theta=math.pi - 0.2, thetadot=1.0), np.zeros(1))[0] == 6.0
+    assert c.step(meas(theta=math.pi - 0.2, thetadot=-1.0), np.zeros(1))[0] == -6.0
+    assert c.step(meas(theta=2.0, thetadot=10.0), np.zeros(1))[0] == 0.0  # E >= 0
+
+
+def test_mode_switches_with_hysteresis(params):
+    c = _swing(params, "track")
+    fast = meas(theta=0.2, thetadot=-3.0)  # inside 15 deg with energy to spare
+    c.step(fast, np.zeros(1))
+    assert c.mode[0] == BALANCE and c.switches[0] == 1
+    c.step(meas(theta=0.4), np.zeros(1))  # 23 deg: still inside the release angle
+    assert c.mode[0] == BALANCE
+    c.step(meas(theta=0.6), np.zeros(1))  # 34 deg: fell out
+    assert c.mode[0] == PUMP and c.switches[0] == 2
+    c.step(meas(theta=0.2, thetadot=-0.1), np.zeros(1))  # too slow to reach the top
+    assert c.mode[0] == PUMP

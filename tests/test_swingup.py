@@ -1,0 +1,72 @@
+"""Lab 6d on the virtual rig: the swing-up, the catch, the track, Monte Carlo."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import IDEAL
+
+from labcli.labs.common import RunOptions
+from labcli.labs.swingup import run_swingup
+from labcli.params import load_params
+from labcli.storage import read_run
+
+
+def test_default_swingup_catches_and_balances_on_the_track(params, tmp_path):
+    path = tmp_path / "swing.h5"
+    r = run_swingup(RunOptions(params=params, out=path))
+    m = r.measured
+    assert r.status == "complete" and m["balanced"] is True
+    assert m["catch_time"] is not None and m["catch_time"] <= 10.0
+    assert max(abs(m["x_min"]), abs(m["x_max"])) <= 0.35
+    assert m["u_max"] <= 6.0 and m["rms_theta"] < 0.02
+    run = read_run(path)
+    s = run.signals
+    assert s["theta"][0] == pytest.approx(math.pi)  # zeroed hanging: theta = pi + measured
+    assert s["energy"][0] == pytest.approx(-2 * 0.23 * 9.81 * 0.3302, rel=1e-3)
+    assert set(np.unique(s["mode"])) == {0.0, 1.0} and abs(s["energy"][-1]) < 0.05
+    assert run.units["energy"] == "J" and abs(s["x"]).max() <= 0.35
+    assert r.design["velocity_filter"]["c"] == pytest.approx(
+        math.tan(math.radians(5)) / math.sqrt(9.81 / 0.3302)
+    )
+
+
+@pytest.mark.parametrize(("thetadot0", "side"), [(2.0, 1.0), (-2.0, -1.0)])
+def test_catch_works_from_both_swing_directions(params, tmp_path, thetadot0, side):
+    path = tmp_path / "dir.h5"
+    r = run_swingup(RunOptions(params=params, out=path), thetadot0=thetadot0)
+    s = read_run(path).signals
+    caught = int(np.argmax(s["mode"] > 0))
+    assert np.sign(s["theta"][caught]) == side
+    assert r.measured["balanced"]
+
+
+def test_knocked_down_pendulum_is_swung_up_again(params):
+    r = run_swingup(
+        RunOptions(params=params, no_save=True, duration=30.0), push=[13.0], push_size=3.0
+    )
+    m = r.measured
+    assert m["switches"] >= 3  # catch, fall out, catch again
+    assert m["last_catch_time"] > 13.0 and m["balanced"] and r.status == "complete"
+
+
+def test_course_law_on_the_ideal_rig_is_stopped_at_the_track_limit(tmp_path):
+    path = tmp_path / "course.h5"
+    r = run_swingup(RunOptions(params=load_params(IDEAL), out=path), law="course")
+    assert r.status == "aborted" and "software track limit" in r.reason
+    run = read_run(path)
+    assert run.status == "aborted" and "software track limit" in run.reason
+    assert run.signals["u"][-1] == 0.0 and abs(run.signals["x"][-1]) > 0.37
+
+
+def test_monte_carlo_50_runs_succeed_at_least_45_times(params, tmp_path):
+    path = tmp_path / "mc.h5"
+    r = run_swingup(RunOptions(params=params, out=path), monte_carlo=50, perturb=0.1)
+    m = r.measured
+    assert m["runs"] == 50 and m["successes"] >= 45
+    assert m["success_rate"] == pytest.approx(m["successes"] / 50)
+    assert m["catch_time_min"] <= m["catch_time_median"] <= m["catch_time_max"]
+    run = read_run(path)
+    assert len(run.runs) == 50 and run.attrs["signals_stored"] is False
+    assert "signals" not in run.runs[0].signals or not run.runs[0].signals
+    assert sum(bool(s.metrics["balanced"]) for s in run.runs) == m["successes"]
