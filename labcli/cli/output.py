@@ -60,7 +60,8 @@ def print_table(result: Any) -> None:
     title = f"labcli {result.lab}"
     table = Table(title=title, title_justify="left")
     table.add_column("metric")
-    table.add_column("predicted (model)", justify="right")
+    if result.predicted is not None:
+        table.add_column("predicted (model)", justify="right")
     if result.measured is not None:
         table.add_column(f"measured ({result.extra.get('backend', 'run')})", justify="right")
 
@@ -70,7 +71,9 @@ def print_table(result: Any) -> None:
         return fmt(values[row.key], row.unit, row.scale)
 
     for row in result.rows:
-        cells = [row.label, cell(result.predicted, row)]
+        cells = [row.label]
+        if result.predicted is not None:
+            cells.append(cell(result.predicted, row))
         if result.measured is not None:
             cells.append(cell(result.measured, row))
         table.add_row(*cells)
