@@ -15,6 +15,7 @@ reaches the sink.
 from __future__ import annotations
 
 import math
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -30,6 +31,15 @@ from labcli.params import Rig
 from labcli.storage import BASE_SIGNALS, SignalSpec
 
 COMPLETE, INTERRUPTED, ABORTED = "complete", "interrupted", "aborted"
+
+
+class RunAborted(Exception):  # noqa: N818 - it is the run that aborts, not an error type
+    """Raised by a backend to end a run as ``aborted`` with exactly ``reason``
+    (e.g. ``watchdog expired``)."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
 
 
 class Interrupted(KeyboardInterrupt):
@@ -268,9 +278,11 @@ def run_loop(
     try:
         backend.open(spec.rate)
         controller.reset(n, dt)
+        clock = time.perf_counter
         for k in range(total):
             t = k * dt
             counts = backend.read_counts()
+            sampled = clock()
             x, theta, theta_c = counts_to_si(counts, rig, spec.angle_zero)
             vel = velocity.update(np.stack([x, theta_c], axis=1))
             meas = Measurement(t, x, vel[:, 0], theta, vel[:, 1])
@@ -284,6 +296,7 @@ def run_loop(
                     reasons[i] = why
             u = np.where(active, np.clip(np.nan_to_num(u_cmd), -vmax, vmax), 0.0)
             backend.write_volts(u)
+            compute = clock() - sampled
             controller.applied(u)
             values = {
                 "x": x,
@@ -306,6 +319,10 @@ def run_loop(
     except KeyboardInterrupt as exc:
         status = INTERRUPTED
         reason = exc.reason if isinstance(exc, Interrupted) else "interrupted by the user (Ctrl-C)"
+        backend.safe_stop()
+        ends = [min(e, rec.written + rec.fill) for e in ends]
+    except RunAborted as exc:
+        status, reason = ABORTED, exc.reason
         backend.safe_stop()
         ends = [min(e, rec.written + rec.fill) for e in ends]
     except Exception as exc:  # noqa: BLE001 - any failure must still end with 0 V and a file

@@ -58,6 +58,7 @@ BASE_SIGNALS: tuple[SignalSpec, ...] = (
     SignalSpec("counts", "counts", "raw encoder counts (cart, pendulum)", (2,)),
     SignalSpec("xdot_est", "m/s", "cart velocity, filtered derivative of x"),
     SignalSpec("thetadot_est", "rad/s", "pendulum rate, filtered derivative of theta"),
+    SignalSpec("compute_time", "s", "time from reading the sample to writing the output"),
 )
 
 

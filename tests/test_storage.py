@@ -34,6 +34,7 @@ def _block(n, start=0.0):
         "counts": np.zeros((n, 2)),
         "xdot_est": t,
         "thetadot_est": t,
+        "compute_time": 0 * t,
     }
 
 

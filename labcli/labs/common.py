@@ -164,6 +164,7 @@ class Job:
     spec: RunSpec
     offset: int = 0
     before: Callable[[], None] | None = None  # e.g. a prompt before a trial
+    on_tick: Callable[[int, Any], None] | None = None  # e.g. a live display
 
 
 def run_jobs(jobs: Sequence[Job], rig: Any, sink: Any) -> RunOutcome:
