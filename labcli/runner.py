@@ -275,8 +275,8 @@ def run_loop(
     active = np.ones(n, dtype=bool)
     status, reason, error = COMPLETE, None, None
     vmax = rig.vmax
+    backend.open(spec.rate)  # a device that fails to open raises here: nothing has run
     try:
-        backend.open(spec.rate)
         controller.reset(n, dt)
         clock = time.perf_counter
         for k in range(total):
@@ -307,6 +307,7 @@ def run_loop(
                 "counts": counts,
                 "xdot_est": vel[:, 0],
                 "thetadot_est": vel[:, 1],
+                "compute_time": compute,
             }
             values.update(controller.record())
             if on_tick is not None:

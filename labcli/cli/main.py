@@ -15,7 +15,7 @@ from typing import Annotated
 import typer
 
 from labcli import __version__
-from labcli.cli import balance, calibrate_encoder, show, step_p, swingup, tune_pd
+from labcli.cli import balance, calibrate_encoder, hardware, show, step_p, swingup, tune_pd
 
 app = typer.Typer(
     name="labcli",
@@ -57,6 +57,7 @@ tune_pd.register(app)
 balance.register(app)
 swingup.register(app)
 show.register(app)
+hardware.register(app)
 
 
 def _terminate(signum: int, frame: object) -> None:

@@ -92,6 +92,8 @@ class Common:
     no_save: bool
     json: bool
     plot: Path | None
+    board: str | None = None
+    board_id: str | None = None
 
     def run_options(self, default_rate: float = 1000.0) -> Any:
         """Validate and turn into the library's :class:`~labcli.labs.common.RunOptions`."""
@@ -122,6 +124,8 @@ class Common:
             out=self.out,
             no_save=self.no_save,
             command_line=shlex.join(["labcli", *sys.argv[1:]]),
+            board=self.board,
+            board_id=self.board_id,
         )
 
 
@@ -205,6 +209,29 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
             ),
         ],
         False,
+    ),
+    "board": (
+        Annotated[
+            str | None,
+            typer.Option(
+                metavar="TYPE",
+                help="HIL board type for "
+                "--backend quanser, e.g. q4, q8_usb. (default: from the rig parameters)",
+                rich_help_panel=_RUN,
+            ),
+        ],
+        None,
+    ),
+    "board_id": (
+        Annotated[
+            str | None,
+            typer.Option(
+                metavar="ID",
+                help="HIL board identifier. (default: from the rig parameters, 0)",
+                rich_help_panel=_RUN,
+            ),
+        ],
+        None,
     ),
     "out": (
         Annotated[

@@ -81,10 +81,19 @@ def print_table(result: Any) -> None:
         out.print(table)
     for note in result.notes:
         out.print(note)
+    timing = result.extra.get("timing")
+    if timing and timing.get("compute_p50") is not None:
+        out.print(
+            f"tick timing: compute p50 {timing['compute_p50'] * 1e6:.0f} us, p99 "
+            f"{timing['compute_p99'] * 1e6:.0f} us, max {timing['compute_max'] * 1e6:.0f}"
+            f" us; {timing['late_ticks']} late tick(s)"
+        )
     if result.run:
         out.print(f"run saved to {result.run}")
     if result.status != "complete":
-        console(stderr=True).print(f"run {result.status}: {result.reason}", markup=False)
+        console(stderr=True).print(
+            f"run {result.status}: {result.reason}", markup=False, soft_wrap=True
+        )
 
 
 def print_design(items: list[tuple[str, str]]) -> None:

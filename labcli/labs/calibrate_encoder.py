@@ -88,11 +88,13 @@ def run_calibrate(
     trials: int | None = None,
     channel: str = "cart",
     prompt: Callable[[int, str], None] | None = None,
+    live: Callable[[int, Any], None] | None = None,
 ) -> LabResult:
     """Calibrate the cart (``length`` [m]) or pendulum (``angle`` [rad]) encoder.
 
     ``prompt(trial, instruction)`` is called before each trial on hardware (the CLI asks
-    the person to move the cart, unless --yes).
+    the person to move the cart, unless --yes); ``live(tick, measurement)`` every tick
+    (the CLI shows the live count).
     """
     sheet = load_sheet(LAB)
     d, hand = sheet["defaults"], sheet["hand"]
@@ -136,7 +138,7 @@ def run_calibrate(
     result = LabResult(LAB, design, predicted, rows=rows)
     if opts.no_run:
         return result
-    if hand["start"] + hand["move"] >= duration:
+    if opts.backend == "sim" and hand["start"] + hand["move"] >= duration:
         raise UsageError(
             f"--duration: {duration:g} s is too short to move and hold "
             f"(at least {hand['start'] + hand['move'] + 0.5:g} s)"
@@ -180,9 +182,7 @@ def run_calibrate(
 
     meta = {"design": design}
     ex, metrics = execute(opts, LAB, jobs, meta, plans, analyse, keep=("t", "counts"))
-    result.measured = metrics
-    result.run = str(ex.path) if ex.path else None
-    result.status, result.reason = ex.outcome.status, ex.outcome.reason
+    result.record(ex, metrics)
     return result
 
 

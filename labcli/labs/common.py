@@ -43,6 +43,8 @@ class RunOptions:
     no_save: bool = False
     command_line: str = ""
     runs_folder: Path = Path("runs")
+    board: str | None = None
+    board_id: str | None = None
 
 
 @dataclass
@@ -69,6 +71,14 @@ class LabResult:
     rows: list[MetricRow] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+
+    def record(self, ex: Execution, metrics: dict[str, Any]) -> None:
+        """Take what a run measured, where it was stored, how it ended (and its timing)."""
+        self.measured = metrics
+        self.run = str(ex.path) if ex.path else None
+        self.status, self.reason = ex.outcome.status, ex.outcome.reason
+        if ex.timing is not None:
+            self.extra["timing"] = ex.timing
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` document."""
@@ -130,7 +140,12 @@ def make_backend(
 
         if n != 1:
             raise UsageError("--backend quanser runs one rig at a time")
-        return QuanserBackend(params, pendulum=start.pendulum != "absent")
+        return QuanserBackend(
+            params,
+            pendulum=start.pendulum != "absent",
+            board_type=opts.board,
+            board_id=opts.board_id,
+        )
     raise UsageError(f"--backend {opts.backend!r}: use sim or quanser")
 
 
@@ -152,6 +167,7 @@ class Execution:
     outcome: RunOutcome
     path: Path | None
     signals: list[dict[str, np.ndarray]]
+    timing: dict[str, Any] | None = None  # tick timing on hardware
 
 
 @dataclass
@@ -233,18 +249,42 @@ def execute(
     else:
         memory = MemorySink()
         sink = memory
-    outcome = run_jobs(jobs, opts.params.rig, sink)
+    try:
+        outcome = run_jobs(jobs, opts.params.rig, sink)
+    except LabcliError:
+        # the backend could not start (no board, no SDK): no run happened, keep no file
+        if writer is not None:
+            writer.abandon()
+            path.unlink(missing_ok=True)  # type: ignore[union-attr]
+        raise
     while len(outcome.rigs) < len(plans):  # runs never started (after an interrupt)
         outcome.rigs.append(RigOutcome(outcome.status, "not run", 0))
+    hardware = [job.backend for job in jobs if hasattr(job.backend, "late_ticks")]
+    keep = (*keep, "compute_time") if hardware else keep
     signals = _load_signals(path, memory, len(plans), keep)
     execution = Execution(outcome, path, signals)
+    timing = None
+    if hardware:
+        from labcli.backends.quanser import tick_statistics
+
+        times = [s["compute_time"] for s in signals if "compute_time" in s]
+        timing = tick_statistics(np.concatenate(times) if times else np.zeros(0), jobs[0].spec.rate)
+        timing["late_ticks"] = sum(b.late_ticks for b in hardware)
+        timing["warnings"] = [w for b in hardware for w in b.warnings]
+    execution.timing = timing
     try:
         metrics, per_run = analyse(execution)
     except Exception as exc:  # noqa: BLE001 - a failed analysis must not lose the run
         metrics, per_run = {"analysis_error": f"{type(exc).__name__}: {exc}"}, [{} for _ in plans]
     if writer is not None:
         runs = [(r.status, r.reason, m) for r, m in zip(outcome.rigs, per_run, strict=False)]
-        writer.finish(outcome.status, outcome.reason, metrics, runs)
+        writer.finish(
+            outcome.status,
+            outcome.reason,
+            metrics,
+            runs,
+            extra={"timing": timing} if timing else None,
+        )
     return execution, metrics
 
 

@@ -129,7 +129,5 @@ def run_lqr(
         analyse,
         keep=("t", "x", "theta", "u", "u_cmd", "ref", "x_hat"),
     )
-    result.measured = metrics
-    result.run = str(ex.path) if ex.path else None
-    result.status, result.reason = ex.outcome.status, ex.outcome.reason
+    result.record(ex, metrics)
     return result

@@ -168,7 +168,5 @@ def run_place_poles(
     ex, metrics = execute(
         opts, LAB, jobs, meta, plans, analyse, keep=("t", "x", "theta", "u", "u_cmd", "ref")
     )
-    result.measured = metrics
-    result.run = str(ex.path) if ex.path else None
-    result.status, result.reason = ex.outcome.status, ex.outcome.reason
+    result.record(ex, metrics)
     return result

@@ -173,9 +173,7 @@ def run_step_p(
     ex, metrics = execute(
         opts, LAB, [job], meta, [RunPlan(predicted=prediction.signals())], analyse
     )
-    result.measured = metrics
-    result.run = str(ex.path) if ex.path else None
-    result.status, result.reason = ex.outcome.status, ex.outcome.reason
+    result.record(ex, metrics)
     return result
 
 
@@ -270,7 +268,5 @@ def _sweep(
     for entry, run, outcome in zip(entries, per, ex.outcome.rigs, strict=False):
         entry["measured"] = run or None
         entry["status"] = outcome.status
-    result.measured = metrics
-    result.run = str(ex.path) if ex.path else None
-    result.status, result.reason = ex.outcome.status, ex.outcome.reason
+    result.record(ex, metrics)
     return result

@@ -273,13 +273,9 @@ def run_swingup(
         keep=("t", "x", "theta", "u", "mode"),
         store_signals=keep_signals or not monte_carlo,
     )
-    result.measured = metrics
-    result.run = str(ex.path) if ex.path else None
-    if monte_carlo:
+    result.record(ex, metrics)
+    if monte_carlo and result.status != "interrupted":
         # a batch study is complete when it ran to its end; single rigs stopping early
         # (off the track) are its failures, counted in the success rate
-        result.status = "interrupted" if ex.outcome.status == "interrupted" else "complete"
-        result.reason = ex.outcome.reason if result.status != "complete" else None
-    else:
-        result.status, result.reason = ex.outcome.status, ex.outcome.reason
+        result.status, result.reason = "complete", None
     return result

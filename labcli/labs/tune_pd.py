@@ -262,7 +262,5 @@ def run_tune_pd(
     ex, metrics = execute(
         opts, LAB, [job], meta, [RunPlan(predicted=prediction.signals())], analyse
     )
-    result.measured = metrics
-    result.run = str(ex.path) if ex.path else None
-    result.status, result.reason = ex.outcome.status, ex.outcome.reason
+    result.record(ex, metrics)
     return result

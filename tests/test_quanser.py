@@ -1,0 +1,264 @@
+"""The Quanser HIL backend, proven against the stand-in ``quanser.hardware`` in
+tests/quanser_standin (the real SDK is not available to the tests)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import IDEAL
+
+from labcli.backends.quanser import QuanserBackend, tick_statistics
+from labcli.controllers import ProportionalController
+from labcli.errors import LabcliError
+from labcli.resources import params_path
+from labcli.runner import RunSpec, run_loop
+from labcli.storage import RunPlan, RunWriter, read_run
+
+STANDIN = Path(__file__).resolve().parent / "quanser_standin"
+
+
+@pytest.fixture
+def standin(monkeypatch, tmp_path):
+    """Put the stand-in on the path; return a function that configures it."""
+    monkeypatch.syspath_prepend(str(STANDIN))
+    for name in [m for m in sys.modules if m == "quanser" or m.startswith("quanser.")]:
+        monkeypatch.delitem(sys.modules, name)
+    log = tmp_path / "hil.json"
+
+    def configure(**cfg):
+        cfg.setdefault("log", str(log))
+        monkeypatch.setenv("QUANSER_STANDIN", json.dumps(cfg))
+        return log
+
+    configure()
+    return configure
+
+
+def _log(path):
+    return json.loads(Path(path).read_text())
+
+
+LABS = [
+    ("absent", ["step-p", "--duration", "2s"]),
+    ("absent", ["tune-pd", "--duration", "2s"]),
+    ("absent", ["calibrate-encoder", "--trials", "1", "--duration", "2s"]),
+    ("upright", ["place-poles", "--duration", "2s"]),
+    ("upright", ["observer", "--duration", "2s"]),
+    ("upright", ["lqr", "--duration", "3s"]),
+    ("hanging", ["swingup", "--duration", "2s"]),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("pose", "args"), LABS, ids=[a[0] for _, a in LABS])
+def test_every_lab_runs_on_the_standin_and_writes_the_same_kind_of_file(
+    cli, standin, tmp_path, pose, args
+):
+    log = standin(
+        pose=pose,
+        hand={"channel": "cart", "distance": 0.2794} if args[0] == "calibrate-encoder" else None,
+    )
+    r = cli(*args, "--backend", "quanser", "--yes", "--json", "--out", "hw.h5")
+    assert r.code == 0, r.err
+    doc = r.json
+    assert doc["status"] == "complete" and doc["run"] == "hw.h5"
+    assert {"compute_p50", "compute_p99", "compute_max", "late_ticks"} <= set(doc["timing"])
+    run = read_run(tmp_path / "hw.h5")
+    assert run.attrs["backend"] == "quanser" and run.status == "complete"
+    first = run.runs[0] if run.runs else run
+    assert {"t", "x", "theta", "u", "u_cmd", "ref", "counts", "compute_time"} <= set(first.signals)
+    report = _log(log)
+    assert report["violations"] == [] and report["zeroed"] and report["last_volts"] == 0.0
+    assert report["reloads"] > 0
+
+
+def test_a_stalled_loop_lets_the_watchdog_expire(cli, standin, tmp_path):
+    log = standin(stall_at=300, stall_seconds=0.3)
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--out", "w.h5", "--duration", "2s"
+    )
+    doc = r.json
+    assert r.code == 1 and doc["status"] == "aborted" and doc["reason"] == "watchdog expired"
+    run = read_run(tmp_path / "w.h5")
+    assert run.status == "aborted" and run.reason == "watchdog expired"
+    assert 290 < len(run.signals["t"]) < 320
+    report = _log(log)
+    assert report["expired"] and report["last_volts"] == 0.0 and report["violations"] == []
+
+
+def test_an_exception_in_the_controller_still_ends_with_0_V_and_a_valid_file(
+    standin, params, tmp_path
+):
+    log = standin()
+
+    class Failing(ProportionalController):
+        def step(self, meas, ref):
+            if meas.t >= 0.2:
+                raise ZeroDivisionError("gain blew up")
+            return super().step(meas, ref)
+
+    path = tmp_path / "e.h5"
+    writer = RunWriter(path, {"lab": "step-p"}, [RunPlan()])
+    backend = QuanserBackend(params)
+    out = run_loop(backend, Failing(50.0), lambda t: 0.1, RunSpec(1000.0, 1.0), params.rig, writer)
+    writer.finish(out.status, out.reason, {})
+    assert out.status == "aborted" and "ZeroDivisionError: gain blew up" in out.reason
+    run = read_run(path)
+    assert run.status == "aborted" and len(run.signals["t"]) == 200
+    report = _log(log)
+    assert report["last_volts"] == 0.0 and report["violations"] == []
+    assert backend.card is None  # closed
+
+
+def test_ctrl_c_ends_with_0_V_and_an_interrupted_file(standin, labcli_exe, tmp_path):
+    log = standin()
+    env = {**os.environ, "PYTHONPATH": str(STANDIN)}
+    proc = subprocess.Popen(
+        [
+            labcli_exe,
+            "step-p",
+            "--backend",
+            "quanser",
+            "--yes",
+            "--json",
+            "--duration",
+            "30s",
+            "--out",
+            str(tmp_path / "c.h5"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    time.sleep(2.5)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 130, err
+    assert json.loads(out)["status"] == "interrupted"
+    assert read_run(tmp_path / "c.h5").status == "interrupted"
+    report = _log(log)
+    assert report["last_volts"] == 0.0 and report["violations"] == []
+
+
+def test_a_hil_error_at_open_is_one_line_with_quansers_message(cli, standin, tmp_path):
+    standin(fail_open=-1)
+    r = cli("step-p", "--backend", "quanser", "--yes")
+    assert r.code == 1 and r.out == ""
+    assert r.err == (
+        "labcli: error: cannot open the q4 board 0: the board could not be found: "
+        "no such card type or identifier (HIL error -1)\n"
+    )
+    assert not list(tmp_path.glob("runs/*.h5"))
+
+
+def test_board_options_override_the_rig(cli, standin, tmp_path):
+    log = standin()
+    r = cli(
+        "step-p",
+        "--backend",
+        "quanser",
+        "--yes",
+        "--board",
+        "q8_usb",
+        "--board-id",
+        "1",
+        "--duration",
+        "1s",
+        "--no-save",
+    )
+    assert r.code == 0 and _log(log)["card"] == ["q8_usb", "1"]
+
+
+def test_the_track_limit_stops_the_motor(cli, standin, tmp_path):
+    short = tmp_path / "short.toml"
+    short.write_text(params_path().read_text().replace("value = 0.37, unit", "value = 0.05, unit"))
+    log = standin(params=str(short))
+    r = cli(
+        "step-p",
+        "--backend",
+        "quanser",
+        "--yes",
+        "--json",
+        "--params",
+        str(short),
+        "--step",
+        "0.05m",
+        "--k",
+        "100",
+        "--duration",
+        "3s",
+        "--no-save",
+    )
+    assert r.code == 1 and "software track limit" in r.json["reason"]
+    assert _log(log)["last_volts"] == 0.0
+
+
+def test_a_fallen_pendulum_stops_the_motor(cli, standin, tmp_path):
+    touchy = tmp_path / "touchy.toml"
+    touchy.write_text(IDEAL.read_text().replace("value = 0.4363, unit", "value = 0.01, unit"))
+    log = standin(pose="upright", theta0=0.05, params=str(touchy))
+    r = cli(
+        "place-poles",
+        "--backend",
+        "quanser",
+        "--yes",
+        "--json",
+        "--params",
+        str(touchy),
+        "--duration",
+        "2s",
+        "--no-save",
+    )
+    assert r.code == 1 and r.json["reason"].startswith("pendulum fell")
+    assert _log(log)["last_volts"] == 0.0
+
+
+def test_a_buffer_overrun_ends_the_run_cleanly(cli, standin):
+    log = standin(overrun_at=100)
+    r = cli("step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "1s")
+    assert r.code == 1 and "fell behind" in r.json["reason"]
+    assert _log(log)["last_volts"] == 0.0
+
+
+def test_a_board_without_expiration_states_warns_and_runs(cli, standin):
+    standin(no_expiration_state=True)
+    r = cli("step-p", "--backend", "quanser", "--yes", "--no-save", "--duration", "1s")
+    assert r.code == 0 and "cannot set a watchdog expiration state" in r.err
+
+
+def test_without_the_sdk_one_line_says_what_to_install(cli, monkeypatch):
+    monkeypatch.setitem(sys.modules, "quanser", None)
+    monkeypatch.setitem(sys.modules, "quanser.hardware", None)
+    r = cli("step-p", "--backend", "quanser", "--yes")
+    assert r.code == 1 and r.err.count("\n") == 1
+    assert "needs Quanser's HIL SDK for Python (module quanser.hardware)" in r.err
+
+
+def test_hardware_check_reports_counting_encoders_without_driving(cli, standin):
+    log = standin(hand={"channel": "pendulum", "distance": 1.0}, pose="hanging")
+    r = cli("hardware", "check", "--yes", "--json", "--duration", "2s")
+    enc = {e["name"]: e for e in r.json["encoders"]}
+    assert r.code == 0 and not enc["cart"]["counting"]
+    assert enc["pendulum"]["counting"] and enc["pendulum"]["direction"] == "down"  # LABBOOK
+    assert _log(log)["max_abs_volts"] == 0.0
+
+
+def test_tick_statistics():
+    stats = tick_statistics(np.array([1e-4] * 98 + [5e-4, 2e-3]), 1000.0)
+    assert stats["compute_p50"] == pytest.approx(1e-4) and stats["compute_max"] == 2e-3
+    assert stats["over_period"] == 1
+
+
+def test_constructing_the_backend_touches_no_hardware(params, monkeypatch):
+    monkeypatch.setitem(sys.modules, "quanser", None)
+    monkeypatch.setitem(sys.modules, "quanser.hardware", None)
+    backend = QuanserBackend(params)  # no import, no open
+    with pytest.raises(LabcliError, match="needs Quanser's HIL SDK"):
+        backend.open(1000.0)
