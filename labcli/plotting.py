@@ -57,21 +57,144 @@ def plot_step(run: Run, ax_x: Any, ax_u: Any, label: str = "") -> None:
     ax_u.grid(alpha=0.3)
 
 
-def plot_run(run: Run, path: str | Path | None = None) -> Any:
-    """The lab's figure of one run; saved to ``path`` when given. Returns the figure."""
+def _label(run: Run, i: int, many: bool) -> str:
+    name = Path(run.path).stem
+    return f"{name}" if many else ""
+
+
+def _sine_axes(runs: list[Run], axes: Any) -> None:
+    """Reference, response and the fitted sinusoids (tune-pd sine, place-poles sine)."""
+    import numpy as np
+
+    from labcli.analysis import fit_sine
+
+    ax_x, ax_u = axes
+    for sub in runs:
+        s = sub.signals
+        omega = (sub.attrs.get("settings") or {}).get("omega") or (
+            sub.attrs.get("reference") or {}
+        ).get("omega")
+        ax_x.plot(s["t"], s["ref"], "k--", lw=0.8)
+        (line,) = ax_x.plot(s["t"], s["x"], lw=1.1, label=f"x ({sub.attrs.get('label') or 'run'})")
+        if omega:
+            transient = min(4.0, float(s["t"][-1]) / 3)
+            for sig, style in (("x", "-"), ("ref", ":")):
+                fit = fit_sine(s["t"], s[sig], float(omega), transient)
+                if fit is not None:
+                    tt = s["t"][s["t"] >= transient]
+                    ax_x.plot(
+                        tt,
+                        fit.amplitude * np.sin(float(omega) * tt + fit.phase) + fit.offset,
+                        style,
+                        color=line.get_color(),
+                        lw=2,
+                        alpha=0.35,
+                    )
+        ax_u.plot(s["t"], s["u"], lw=0.8, color=line.get_color())
+    ax_x.set_ylabel("x, ref [m]  (fits shaded)")
+    ax_u.set_ylabel("u [V]")
+
+
+def _balance_axes(runs: list[Run], axes: Any, observer: bool) -> None:
+    """Cart, angle and voltage; with the observer, estimates against the measured states
+    and the numerical derivatives."""
+    ax = axes
+    for sub in runs:
+        s = sub.signals
+        lab = sub.attrs.get("label") or Path(sub.path).stem
+        ax[0].plot(s["t"], s["x"], lw=1, label=f"x {lab}")
+        ax[1].plot(s["t"], s["theta"], lw=1, label=f"theta {lab}")
+        if observer and "x_hat" in s:
+            ax[0].plot(s["t"], s["x_hat"][:, 0], "--", lw=0.8, label="x_hat")
+            ax[1].plot(s["t"], s["x_hat"][:, 2], "--", lw=0.8, label="theta_hat")
+            ax[2].plot(s["t"], s["thetadot_est"], lw=0.6, alpha=0.6, label="derivative")
+            ax[2].plot(s["t"], s["x_hat"][:, 3], lw=1.0, label="observer")
+            ax[2].set_ylabel("thetadot [rad/s]")
+        else:
+            ax[2].plot(s["t"], s["u"], lw=0.8)
+            ax[2].set_ylabel("u [V]")
+    ax[0].set_ylabel("x [m]")
+    ax[1].set_ylabel("theta [rad]")
+    for a in ax:
+        if a.get_legend_handles_labels()[0]:
+            a.legend(loc="upper right", fontsize=7)
+
+
+def _swingup_axes(runs: list[Run], axes: Any) -> None:
+    """Angle, energy, mode and voltage."""
+    for sub in runs:
+        s = sub.signals
+        axes[0].plot(s["t"], s["theta"], lw=1)
+        axes[1].plot(s["t"], s["energy"], lw=1)
+        axes[2].step(s["t"], s["mode"], where="post", lw=1)
+        axes[3].plot(s["t"], s["u"], lw=0.6)
+    for a, name in zip(
+        axes, ("theta [rad]", "energy [J]", "mode (1 balance)", "u [V]"), strict=True
+    ):
+        a.set_ylabel(name)
+
+
+def _calibration_axes(runs: list[Run], axes: Any) -> None:
+    for sub in runs:
+        for trial in sub.runs or [sub]:
+            s = trial.signals
+            axes[0].plot(s["t"], s["counts"][:, 0], lw=1, label=f"cart {trial.attrs.get('label')}")
+            axes[1].plot(
+                s["t"], s["counts"][:, 1], lw=1, label=f"pendulum {trial.attrs.get('label')}"
+            )
+    axes[0].set_ylabel("cart counts")
+    axes[1].set_ylabel("pendulum counts")
+    axes[0].legend(fontsize=7)
+
+
+def plot_runs(runs: list[Run], path: str | Path | None = None) -> Any:
+    """Each lab's own figure; several runs (or stored runs) are overlaid. Returns it."""
     plt = _pyplot()
-    fig, (ax_x, ax_u) = plt.subplots(
-        2, 1, sharex=True, figsize=(8, 6), gridspec_kw={"height_ratios": [3, 1]}
-    )
-    runs = run.runs or [run]
-    for i, sub in enumerate(runs):
-        plot_step(sub, ax_x, ax_u, label=str(sub.attrs.get("label") or (i if run.runs else "")))
-    ax_x.set_title(f"{run.lab}: {Path(run.path).name} ({run.status})")
+    lab = runs[0].lab
+    subs = [sub for run in runs for sub in (run.runs or [run])]
+    kind = subs[0].attrs.get("reference") or {}
+    kind = kind.get("kind") if isinstance(kind, dict) else None
+    sine = any((sub.attrs.get("settings") or {}).get("omega") for sub in subs) or kind == "sine"
+    if lab == "swingup":
+        fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 8))
+        _swingup_axes(subs, axes)
+    elif lab == "calibrate-encoder":
+        fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
+        _calibration_axes(runs, axes)
+    elif sine:
+        fig, axes = plt.subplots(
+            2, 1, sharex=True, figsize=(8, 6), gridspec_kw={"height_ratios": [3, 1]}
+        )
+        _sine_axes(subs, axes)
+    elif lab in ("place-poles", "observer", "lqr"):
+        fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
+        _balance_axes(subs, axes, observer=lab == "observer")
+    else:
+        fig, axes = plt.subplots(
+            2, 1, sharex=True, figsize=(8, 6), gridspec_kw={"height_ratios": [3, 1]}
+        )
+        for i, sub in enumerate(subs):
+            plot_step(
+                sub,
+                axes[0],
+                axes[1],
+                label=str(sub.attrs.get("label") or _label(sub, i, len(subs) > 1)),
+            )
+    for a in fig.axes:
+        a.grid(alpha=0.3)
+    fig.axes[-1].set_xlabel("t [s]")
+    names = ", ".join(Path(r.path).name for r in runs[:3]) + (" ..." if len(runs) > 3 else "")
+    fig.axes[0].set_title(f"{lab}: {names}")
     fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=110)
         plt.close(fig)
     return fig
+
+
+def plot_run(run: Run, path: str | Path | None = None) -> Any:
+    """The lab's figure of one run; saved to ``path`` when given. Returns the figure."""
+    return plot_runs([run], path)
 
 
 def plot_file(run_path: str | Path, out: str | Path) -> Path:

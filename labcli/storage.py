@@ -360,6 +360,15 @@ class Run:
             return max((r.duration for r in self.runs), default=0.0)
         return float(t[-1] - t[0]) + 1.0 / float(self.attrs.get("sample_rate", math.inf))
 
+    def to_pandas(self) -> Any:
+        """The signals as a pandas DataFrame indexed by time (needs pandas: the
+        ``labcli[pandas]`` extra); vector signals become one column per component."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise RunFileError("Run.to_pandas needs pandas: pip install 'labcli[pandas]'") from None
+        return pd.DataFrame(flat_columns(self.signals)).set_index("t")
+
     def plot(self, path: str | Path | None = None) -> Any:
         """Draw the lab's figure of this run (see :mod:`labcli.plotting`)."""
         from labcli.plotting import plot_run
@@ -367,22 +376,25 @@ class Run:
         return plot_run(self, path)
 
 
-def _read_group(group: Any, path: Path, attrs: dict[str, Any], load_signals: bool) -> Run:
+def _read_group(
+    group: Any, path: Path, attrs: dict[str, Any], load_signals: bool | Iterable[str]
+) -> Run:
     signals: dict[str, np.ndarray] = {}
     units: dict[str, str] = {}
     predicted: dict[str, np.ndarray] = {}
+    wanted = None if isinstance(load_signals, bool) else set(load_signals)
     if "signals" in group:
         for name, ds in group["signals"].items():
             units[name] = str(ds.attrs.get("unit", ""))
-            if load_signals:
+            if load_signals is True or (wanted is not None and name in wanted):
                 signals[name] = ds[()]
-    if "predicted" in group and load_signals:
+    if "predicted" in group and load_signals is True:
         predicted = {name: ds[()] for name, ds in group["predicted"].items()}
     metrics = _read_attrs(group["metrics"]) if "metrics" in group else {}
     return Run(path, attrs, signals, predicted, metrics, units)
 
 
-def read_run(path: str | Path, load_signals: bool = True) -> Run:
+def read_run(path: str | Path, load_signals: bool | Iterable[str] = True) -> Run:
     """Read a run file (format 1), refusing a newer major version.
 
     Parameters
@@ -390,7 +402,8 @@ def read_run(path: str | Path, load_signals: bool = True) -> Run:
     path
         The ``.h5`` file.
     load_signals
-        False reads only metadata and metrics (fast browsing).
+        True reads everything; False only metadata and metrics (fast browsing); a list
+        of names reads only those signals (fast reanalysis).
 
     Raises
     ------
@@ -426,6 +439,19 @@ def read_run(path: str | Path, load_signals: bool = True) -> Run:
         return run
     finally:
         f.close()
+
+
+def flat_columns(signals: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Signals as 1-D columns: ``counts`` becomes ``counts_0``, ``counts_1``, ..."""
+    out: dict[str, np.ndarray] = {}
+    for name, values in signals.items():
+        values = np.asarray(values)
+        if values.ndim == 1:
+            out[name] = values
+        else:
+            for j in range(values.shape[1]):
+                out[f"{name}_{j}"] = values[:, j]
+    return out
 
 
 def file_size(path: str | Path) -> int:

@@ -15,7 +15,16 @@ from typing import Annotated
 import typer
 
 from labcli import __version__
-from labcli.cli import balance, calibrate_encoder, hardware, show, step_p, swingup, tune_pd
+from labcli.cli import (
+    balance,
+    calibrate_encoder,
+    hardware,
+    saved,
+    show,
+    step_p,
+    swingup,
+    tune_pd,
+)
 
 app = typer.Typer(
     name="labcli",
@@ -57,6 +66,7 @@ tune_pd.register(app)
 balance.register(app)
 swingup.register(app)
 show.register(app)
+saved.register(app)
 hardware.register(app)
 
 

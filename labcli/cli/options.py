@@ -27,6 +27,8 @@ def quantity(kind: units.Kind) -> Callable[[str], float]:
     """A Typer parser for a quantity of ``kind`` (``--step 15cm`` -> 0.15)."""
 
     def parse(text: str) -> float:
+        if isinstance(text, int | float):  # a default, already SI
+            return float(text)
         try:
             return units.parse_quantity(text, kind)
         except UsageError as exc:
@@ -54,6 +56,8 @@ def percent() -> Callable[[str], float]:
     (``0.045`` -> 4.5), and a bare number above 1 is refused as ambiguous."""
 
     def parse(text: str) -> float:
+        if isinstance(text, int | float):  # a default, already in percent
+            return float(text)
         try:
             value = units.parse_quantity(text, units.RATIO)
         except UsageError as exc:

@@ -16,6 +16,7 @@ from labcli.controllers import Controller
 from labcli.errors import LabcliError, UsageError
 from labcli.params import Params
 from labcli.runner import (
+    ABORTED,
     COMPLETE,
     INTERRUPTED,
     MemorySink,
@@ -210,6 +211,7 @@ def execute(
     analyse: Callable[[Execution], tuple[dict[str, Any], list[dict[str, Any]]]],
     keep: Sequence[str] = ("t", "x", "theta", "u", "ref"),
     store_signals: bool = True,
+    study: bool = False,
 ) -> tuple[Execution, dict[str, Any]]:
     """Run designed controllers on the backend, store the runs, analyse them.
 
@@ -217,7 +219,9 @@ def execute(
     the execution (with the signals named in ``keep`` loaded) and returns the combined
     metrics and the metrics per stored run; both are written to the file. With
     ``store_signals=False`` the file holds the metrics of each run but no signals (large
-    batch studies); the signals are analysed from memory.
+    batch studies); the signals are analysed from memory. A ``study`` (Monte Carlo) is
+    complete when it ran to its end: its rigs that stopped early are results, recorded per
+    run, not a failure of the whole.
     """
     path: Path | None = None
     writer: RunWriter | None = None
@@ -259,6 +263,8 @@ def execute(
         raise
     while len(outcome.rigs) < len(plans):  # runs never started (after an interrupt)
         outcome.rigs.append(RigOutcome(outcome.status, "not run", 0))
+    if study and outcome.status == ABORTED:
+        outcome.status, outcome.reason = COMPLETE, None
     hardware = [job.backend for job in jobs if hasattr(job.backend, "late_ticks")]
     keep = (*keep, "compute_time") if hardware else keep
     signals = _load_signals(path, memory, len(plans), keep)

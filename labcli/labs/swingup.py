@@ -272,10 +272,7 @@ def run_swingup(
         analyse,
         keep=("t", "x", "theta", "u", "mode"),
         store_signals=keep_signals or not monte_carlo,
+        study=bool(monte_carlo),
     )
     result.record(ex, metrics)
-    if monte_carlo and result.status != "interrupted":
-        # a batch study is complete when it ran to its end; single rigs stopping early
-        # (off the track) are its failures, counted in the success rate
-        result.status, result.reason = "complete", None
     return result

@@ -1,0 +1,462 @@
+"""Commands on saved runs: ``analyze``, ``runs``, ``plot``, ``export``, ``import``,
+``report``."""
+
+from __future__ import annotations
+
+import glob
+import json
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from labcli import units
+from labcli.cli.options import percent, quantity
+from labcli.errors import LabcliError, UsageError
+
+LABS = ("step-p", "tune-pd", "calibrate-encoder", "place-poles", "observer", "lqr", "swingup")
+
+
+def expand_paths(paths: list[str]) -> list[Path]:
+    """Files, folders (searched recursively for .h5) and globs, in a stable order."""
+    out: list[Path] = []
+    for text in paths:
+        p = Path(text)
+        if any(ch in text for ch in "*?["):
+            matches = sorted(glob.glob(text, recursive=True))
+            if not matches:
+                raise UsageError(f"{text}: the pattern matches no file")
+            out.extend(Path(m) for m in matches if not Path(m).is_dir())
+        elif p.is_dir():
+            found = sorted(p.rglob("*.h5"))
+            if not found:
+                raise UsageError(f"{text}: no run files (*.h5) in this folder")
+            out.extend(found)
+        elif p.exists():
+            out.append(p)
+        else:
+            raise UsageError(f"{text}: no such file or folder")
+    seen: set[Path] = set()
+    return [p for p in out if not (p in seen or seen.add(p))]
+
+
+def _work(args: tuple[str, Any, bool]) -> list[Any]:
+    from labcli.reanalysis import analyse_file
+
+    path, limits, per_run = args
+    return analyse_file(path, limits, per_run)
+
+
+def _scalar_items(metrics: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in metrics.items() if v is None or isinstance(v, int | float | str)}
+
+
+def register(app: typer.Typer) -> None:
+    """Add the saved-run commands to the app."""
+
+    @app.command("analyze")
+    def analyze(
+        paths: Annotated[
+            list[str],
+            typer.Argument(
+                metavar="PATH...", help="Run files, folders (searched recursively) or globs."
+            ),
+        ],
+        os_max: Annotated[
+            float | None,
+            typer.Option(
+                parser=percent(),
+                metavar="PERCENT",
+                help="Overshoot limit; adds a pass/fail column.",
+            ),
+        ] = None,
+        tr_max: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.TIME),
+                metavar="TIME",
+                help="Rise-time limit; adds a pass/fail column.",
+            ),
+        ] = None,
+        settling_band: Annotated[
+            float, typer.Option(parser=percent(), metavar="PERCENT", help="Settling band.")
+        ] = 2.0,
+        per_run: Annotated[
+            bool, typer.Option("--per-run", help="One row per stored run of multi-run files.")
+        ] = False,
+        csv: Annotated[
+            Path | None,
+            typer.Option(metavar="FILE", help="Also write the rows of good files as CSV."),
+        ] = None,
+        json_out: Annotated[
+            bool, typer.Option("--json", help="Print a JSON list, one object per row.")
+        ] = False,
+        jobs: Annotated[int, typer.Option(metavar="N", help="Parallel processes.")] = 1,
+    ) -> None:
+        """Re-analyse saved runs: each lab's metrics recomputed from the stored signals.
+
+        A file that is not a run, is truncated or is of a newer format is listed with its
+        reason while the others are still analysed; the exit status is 1 if any failed.
+
+        Examples:
+
+          labcli analyze runs/
+
+          labcli analyze 'runs/**/*step-p*.h5' --os-max 5% --tr-max 0.2s --csv lab4.csv
+
+          labcli analyze runs/ --jobs 2 --json
+        """
+        from labcli.reanalysis import Limits, finite, headline
+
+        if jobs < 1:
+            raise UsageError(f"--jobs: at least one process, got {jobs}")
+        if not 0 < settling_band < 100:
+            raise UsageError(f"--settling-band: a band in (0, 100) %, got {settling_band:g} %")
+        files = expand_paths(paths)
+        limits = Limits(os_max, tr_max, settling_band / 100.0)
+        tasks = [(str(f), limits, per_run) for f in files]
+        rows = _run_tasks(tasks, jobs, show=len(files) > 5 and not json_out)
+        bad = [r for r in rows if r.error]
+        if json_out:
+            typer.echo(json.dumps([_clean(r.to_json(), finite) for r in rows], indent=2))
+        else:
+            _print_rows(rows, limits, headline)
+        if csv is not None:
+            _write_csv(csv, [r for r in rows if not r.error], finite)
+        failed_files = len({r.path for r in bad})
+        summary = f"analysed {len(files) - failed_files} file(s), {failed_files} failed"
+        typer.echo(summary, err=json_out)
+        if bad:
+            raise typer.Exit(1)
+
+    @app.command("runs")
+    def runs(
+        folder: Annotated[Path, typer.Argument(help="Folder of runs.")] = Path("runs"),
+        lab: Annotated[str | None, typer.Option(help="Only this lab.")] = None,
+        since: Annotated[
+            str | None,
+            typer.Option(metavar="DATE", help="Only runs made on or after this date (YYYY-MM-DD)."),
+        ] = None,
+        json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    ) -> None:
+        """List saved runs: date, lab, backend, main settings, status, headline metric.
+
+        Example: labcli runs runs/ --lab step-p --since 2026-12-01
+        """
+        from labcli.reanalysis import headline
+        from labcli.storage import read_run
+
+        if lab is not None and lab not in LABS:
+            raise UsageError(f"--lab: {lab!r} is not a lab; use one of {', '.join(LABS)}")
+        cutoff = None
+        if since is not None:
+            try:
+                cutoff = datetime.fromisoformat(since).replace(tzinfo=UTC)
+            except ValueError:
+                raise UsageError(f"--since: {since!r} is not a date; write YYYY-MM-DD") from None
+        if not folder.is_dir():
+            raise UsageError(f"{folder}: no such folder")
+        items = []
+        for f in sorted(folder.rglob("*.h5")):
+            try:
+                r = read_run(f, load_signals=False)
+            except LabcliError as exc:
+                items.append({"path": str(f), "error": str(exc)})
+                continue
+            created = str(r.attrs.get("created", ""))
+            if lab and r.lab != lab:
+                continue
+            if (
+                cutoff
+                and created
+                and datetime.fromisoformat(created.replace("Z", "+00:00")) < cutoff
+            ):
+                continue
+            key = headline(r.lab, r.metrics)
+            items.append(
+                {
+                    "path": str(f),
+                    "created": created,
+                    "lab": r.lab,
+                    "backend": r.attrs.get("backend"),
+                    "settings": _settings(r),
+                    "status": r.status,
+                    "headline": key,
+                    "value": r.metrics.get(key) if key else None,
+                }
+            )
+        if json_out:
+            typer.echo(json.dumps(items, indent=2))
+            return
+        from rich.table import Table
+
+        from labcli.cli.output import console, fmt
+
+        table = Table(
+            "date (UTC)",
+            "lab",
+            "backend",
+            "settings",
+            "status",
+            "headline",
+            "file",
+            title=f"runs in {folder}",
+            title_justify="left",
+        )
+        for it in items:
+            if "error" in it:
+                table.add_row("-", "-", "-", "-", "unreadable", it["error"], it["path"])
+                continue
+            table.add_row(
+                it["created"][:16].replace("T", " "),
+                it["lab"],
+                str(it["backend"]),
+                it["settings"],
+                it["status"],
+                f"{it['headline']} {fmt(it['value'])}" if it["headline"] else "-",
+                Path(it["path"]).name,
+            )
+        console().print(table)
+
+    @app.command("plot")
+    def plot(
+        runs: Annotated[list[Path], typer.Argument(metavar="RUN...", help="Run files.")],
+        out: Annotated[
+            Path | None,
+            typer.Option("-o", "--out", metavar="FILE", help="Figure file (.png, .svg or .pdf)."),
+        ] = None,
+    ) -> None:
+        """Draw each lab's figure of a run; several runs are overlaid.
+
+        Without -o the figure is saved next to the (first) run as RUN.png.
+
+        Example: labcli plot runs/a.h5 runs/b.h5 -o compare.png
+        """
+        from labcli.plotting import plot_runs
+        from labcli.storage import read_run
+
+        if out is not None and out.suffix.lower() not in (".png", ".svg", ".pdf"):
+            raise UsageError(
+                f"-o: {out.suffix or out.name!r} is not a figure format; use .png, .svg or .pdf"
+            )
+        loaded = [_read(r, read_run) for r in runs]
+        target = out or runs[0].with_suffix(".png")
+        plot_runs(loaded, target)
+        typer.echo(f"figure saved to {target}")
+
+    @app.command("export")
+    def export(
+        run: Annotated[Path, typer.Argument(metavar="RUN", help="A run file.")],
+        csv: Annotated[
+            Path | None,
+            typer.Option(
+                metavar="FOLDER",
+                help="Write CSV files (one per stored run) with a header of names and units.",
+            ),
+        ] = None,
+        mat: Annotated[
+            Path | None,
+            typer.Option(
+                metavar="FILE",
+                help="Write a MATLAB .mat file: one variable per signal, plus the metadata.",
+            ),
+        ] = None,
+    ) -> None:
+        """Export a run for MATLAB, a spreadsheet or pandas.
+
+        Examples:
+
+          labcli export runs/a.h5 --csv exported/
+
+          labcli export runs/a.h5 --mat a.mat
+        """
+        from labcli.exchange import export_csv, export_mat
+        from labcli.storage import read_run
+
+        if csv is None and mat is None:
+            raise UsageError("give --csv FOLDER or --mat FILE (or both)")
+        r = _read(run, read_run)
+        if csv is not None:
+            for f in export_csv(r, csv):
+                typer.echo(f"wrote {f}")
+        if mat is not None:
+            typer.echo(f"wrote {export_mat(r, mat)}")
+
+    @app.command("import")
+    def import_(
+        file: Annotated[
+            Path,
+            typer.Argument(
+                metavar="FILE", help="A CSV or MATLAB .mat file with time and signal columns."
+            ),
+        ],
+        lab: Annotated[str, typer.Option(help="The lab the recording belongs to.")],
+        columns: Annotated[
+            str | None,
+            typer.Option(
+                metavar="NAMES",
+                help="Names of the file's columns in order, e.g. t,x,ref (default: the header).",
+            ),
+        ] = None,
+        out: Annotated[
+            Path | None,
+            typer.Option(metavar="RUN.h5", help="Run file to write. (default: next to FILE)"),
+        ] = None,
+    ) -> None:
+        """Bring a response recorded elsewhere in as a format-1 run.
+
+        Columns are named by the CSV header (a unit in brackets, "t [s]", is allowed) or by
+        --columns; a time column t is required, x (cart position, m) and ref are used
+        by the step analysis.
+
+        Example: labcli import old/k16.csv --lab step-p --columns t,x,ref
+        """
+        from labcli.exchange import import_file
+
+        if lab not in LABS:
+            raise UsageError(f"--lab: {lab!r} is not a lab; use one of {', '.join(LABS)}")
+        target = out or file.with_suffix(".h5")
+        path, metrics = import_file(file, lab, columns.split(",") if columns else None, target)
+        typer.echo(f"imported {file} as {path}")
+        from labcli.cli.output import fmt
+
+        for k, v in metrics.items():
+            if isinstance(v, int | float) or v is None:
+                typer.echo(f"  {k}: {fmt(v)}")
+
+    @app.command("report")
+    def report(
+        paths: Annotated[
+            list[str], typer.Argument(metavar="PATH...", help="Runs, folders or globs.")
+        ],
+        out: Annotated[
+            Path, typer.Option("-o", "--out", metavar="FILE.html", help="The report to write.")
+        ] = Path("report.html"),
+    ) -> None:
+        """Write a lab report: one self-contained HTML file with, per lab, the design, the
+        predicted-against-measured tables and the figures, in the order the runs were
+        made.
+
+        Example: labcli report runs/ -o report.html
+        """
+        from labcli.report import write_report
+
+        files = expand_paths(paths)
+        path, skipped = write_report(files, out)
+        for name, why in skipped:
+            typer.echo(f"skipped {name}: {why}", err=True)
+        typer.echo(f"report of {len(files) - len(skipped)} run(s) saved to {path}")
+
+
+def _read(path: Path, read_run: Any) -> Any:
+    from labcli.errors import RunFileError
+
+    try:
+        return read_run(path)
+    except RunFileError as exc:
+        raise LabcliError(str(exc)) from None
+
+
+def _settings(run: Any) -> str:
+    d = run.attrs.get("design") or {}
+    keys = [
+        k
+        for k in ("K", "Kd", "zero", "step", "channel", "velocity")
+        if k in d and not isinstance(d[k], list | dict)
+    ]
+    if run.lab == "swingup":
+        keys = ["law"]
+    if "weights" in d:
+        w = d["weights"]
+        return f"q1={w['q1']:g} q3={w['q3']:g} r={w['r']:g}"
+    if "requested_poles" in d and not keys:
+        return "poles " + ",".join(f"{re:g}{im:+g}j" for re, im in d["requested_poles"])
+    return " ".join(
+        f"{k}={d[k]:g}" if isinstance(d[k], int | float) else f"{k}={d[k]}" for k in keys
+    )
+
+
+def _run_tasks(tasks: list[tuple], jobs: int, show: bool) -> list[Any]:
+    from rich.progress import Progress
+
+    results: list[list[Any]] = [[] for _ in tasks]
+    with Progress(disable=not show, transient=True, console=_stderr_console()) as progress:
+        bar = progress.add_task("analysing", total=len(tasks))
+        if jobs == 1:
+            for i, task in enumerate(tasks):
+                results[i] = _work(task)
+                progress.advance(bar)
+        else:
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                chunk = max(1, len(tasks) // (jobs * 8))
+                for i, rows in enumerate(pool.map(_work, tasks, chunksize=chunk)):
+                    results[i] = rows
+                    progress.advance(bar)
+    return [row for rows in results for row in rows]
+
+
+def _stderr_console() -> Any:
+    from labcli.cli.output import console
+
+    return console(stderr=True)
+
+
+def _clean(doc: Any, finite: Any) -> Any:
+    if isinstance(doc, dict):
+        return {k: _clean(v, finite) for k, v in doc.items()}
+    if isinstance(doc, list):
+        return [_clean(v, finite) for v in doc]
+    return finite(doc)
+
+
+def _print_rows(rows: list[Any], limits: Any, headline: Any) -> None:
+    from rich.table import Table
+
+    from labcli.cli.output import console, fmt
+
+    table = Table("file", "lab", "status", "headline", title="analysis", title_justify="left")
+    if limits.judged:
+        table.add_column("pass")
+    table.add_column("error")
+    for r in rows:
+        key = headline(r.lab, r.metrics) if r.lab else None
+        name = Path(r.path).name + (f" /runs/{r.run}" if r.run is not None else "")
+        cells = [
+            name,
+            r.lab,
+            r.status,
+            f"{key} {fmt(r.metrics.get(key))}" if key and not r.error else "-",
+        ]
+        if limits.judged:
+            cells.append("-" if r.passed is None else ("pass" if r.passed else "FAIL"))
+        cells.append(r.error or "")
+        table.add_row(*cells)
+    console().print(table)
+
+
+def _write_csv(path: Path, rows: list[Any], finite: Any) -> None:
+    import csv as csvlib
+
+    keys: list[str] = []
+    for r in rows:
+        for k in _scalar_items(r.metrics):
+            if k not in keys:
+                keys.append(k)
+    with open(path, "w", newline="") as f:
+        w = csvlib.writer(f)
+        w.writerow(["path", "run", "lab", "status", "pass", *keys])
+        for r in rows:
+            m = _scalar_items(r.metrics)
+            w.writerow(
+                [
+                    r.path,
+                    "" if r.run is None else r.run,
+                    r.lab,
+                    r.status,
+                    "" if r.passed is None else r.passed,
+                    *("" if finite(m.get(k)) is None else m.get(k) for k in keys),
+                ]
+            )
