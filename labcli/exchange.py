@@ -25,7 +25,9 @@ def export_csv(run: Run, folder: str | Path) -> list[Path]:
     out = []
     subs = run.runs or [run]
     for i, sub in enumerate(subs):
-        cols = flat_columns(sub.signals)
+        order = [s.name for s in BASE_SIGNALS if s.name in sub.signals]
+        order += sorted(n for n in sub.signals if n not in order)
+        cols = flat_columns({n: sub.signals[n] for n in order})
         if not cols:
             continue
         names = list(cols)

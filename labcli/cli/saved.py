@@ -420,7 +420,6 @@ def _print_rows(rows: list[Any], limits: Any, headline: Any) -> None:
     table = Table("file", "lab", "status", "headline", title="analysis", title_justify="left")
     if limits.judged:
         table.add_column("pass")
-    table.add_column("error")
     for r in rows:
         key = headline(r.lab, r.metrics) if r.lab else None
         name = Path(r.path).name + (f" /runs/{r.run}" if r.run is not None else "")
@@ -432,9 +431,12 @@ def _print_rows(rows: list[Any], limits: Any, headline: Any) -> None:
         ]
         if limits.judged:
             cells.append("-" if r.passed is None else ("pass" if r.passed else "FAIL"))
-        cells.append(r.error or "")
         table.add_row(*cells)
-    console().print(table)
+    out = console()
+    out.print(table)
+    for r in rows:
+        if r.error:  # each failed file on its own line, whole
+            out.print(f"{r.path}: {r.error}", markup=False, soft_wrap=True)
 
 
 def _write_csv(path: Path, rows: list[Any], finite: Any) -> None:

@@ -1,0 +1,36 @@
+"""Reanalysis of stored runs, file by file."""
+
+import numpy as np
+import pytest
+
+from labcli.labs.common import RunOptions
+from labcli.labs.step_p import run_step_p
+from labcli.reanalysis import Limits, analyse_file, headline
+
+
+def test_step_run_reanalysed_equals_the_lab_and_limits_judge(params, tmp_path):
+    path = tmp_path / "s.h5"
+    r = run_step_p(RunOptions(params=params, out=path), K=16.2, step=0.15)
+    (row,) = analyse_file(path, Limits(os_max=1.0, tr_max=0.5))
+    assert row.error is None and row.lab == "step-p" and row.passed is True
+    assert row.metrics["rise_time"] == pytest.approx(r.measured["rise_time"], rel=1e-12)
+    (row,) = analyse_file(path, Limits(tr_max=0.3))
+    assert row.passed is False
+    (wide,) = analyse_file(path, Limits(settling_band=0.1))
+    assert wide.metrics["settling_time"] < row.metrics["settling_time"]
+
+
+def test_unreadable_files_are_rows_with_reasons(tmp_path):
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 100)
+    (row,) = analyse_file(bad)
+    assert row.error and row.status == "unreadable"
+    (row,) = analyse_file(tmp_path / "missing.h5")
+    assert "no such file" in row.error
+
+
+def test_headline_falls_back_to_what_a_run_has():
+    assert headline("tune-pd", {"rise_time": 0.1}) == "rise_time"
+    assert headline("tune-pd", {"gain": 1.0, "rms_error": 0.1}) == "gain"
+    assert headline("nope") is None
+    assert np.isnan(float("nan"))

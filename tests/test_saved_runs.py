@@ -1,0 +1,230 @@
+"""Saved runs as a user meets them: analyze, runs, plot, export, import, report."""
+
+import csv
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from scipy.io import loadmat
+
+from labcli.analysis import step_metrics
+from labcli.storage import read_run
+
+LAB_RUNS = [
+    ["step-p", "--duration", "1.5s"],
+    ["tune-pd", "--duration", "1.5s"],
+    ["tune-pd", "--input", "sine", "--duration", "3s"],
+    ["calibrate-encoder", "--trials", "2", "--duration", "4s"],
+    ["place-poles", "--duration", "1.5s"],
+    ["observer", "--duration", "1.5s"],
+    ["lqr", "--duration", "3s"],
+    ["swingup", "--duration", "9s"],
+]
+
+
+@pytest.fixture(scope="module")
+def lab_runs(tmp_path_factory):
+    """One real simulator run of every lab (made once for this module)."""
+    from labcli.cli.main import main
+
+    folder = tmp_path_factory.mktemp("labruns")
+    paths = []
+    for i, args in enumerate(LAB_RUNS):
+        out = folder / f"{i:02d}-{args[0]}.h5"
+        try:
+            main([*args, "--out", str(out), "--json"])
+        except SystemExit as exc:
+            assert exc.code == 0, args
+        paths.append(out)
+    return paths
+
+
+def test_analyze_200_mixed_runs_with_two_broken_files(cli, lab_runs, tmp_path, capsys):
+    folder = tmp_path / "semester"
+    folder.mkdir()
+    for i in range(198):
+        shutil.copy(lab_runs[i % len(lab_runs)], folder / f"run{i:03d}.h5")
+    (folder / "notes.h5").write_text("not a run")
+    good = (folder / "run000.h5").read_bytes()
+    (folder / "cut.h5").write_bytes(good[: len(good) // 3])
+    r = cli("analyze", str(folder), "--csv", "rows.csv", "--jobs", "2")
+    assert r.code == 1
+    lines = r.out.splitlines()
+    assert f"{folder / 'notes.h5'}: not an HDF5 file, so not a labcli run" in lines
+    assert any(line.startswith(f"{folder / 'cut.h5'}: ") for line in lines)
+    assert r.out.strip().splitlines()[-1] == "analysed 198 file(s), 2 failed"
+    with open(tmp_path / "rows.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 198 and {row["lab"] for row in rows} >= {"step-p", "swingup", "lqr"}
+
+
+def test_analyze_json_matches_the_lab_commands_metrics(cli, lab_runs):
+    r = cli("analyze", *map(str, lab_runs), "--json")
+    assert r.code == 0
+    rows = r.json
+    assert [row["lab"] for row in rows] == [a[0] for a in LAB_RUNS]
+    assert all(set(row) >= {"path", "lab", "status", "metrics", "error"} for row in rows)
+    for row, path in zip(rows, lab_runs, strict=True):
+        stored = read_run(path, load_signals=False).metrics
+        for key in ("rise_time", "overshoot", "counts_per_rev", "theta_max", "catch_time"):
+            if stored.get(key) is not None:
+                assert row["metrics"][key] == pytest.approx(stored[key], rel=1e-9), key
+
+
+def test_analyze_limits_and_per_run(cli, tmp_path):
+    cli("step-p", "--sweep", "20,40", "--run-sweep", "--duration", "1.5s", "--out", "s.h5")
+    r = cli("analyze", "s.h5", "--per-run", "--tr-max", "0.3s", "--json")
+    rows = r.json
+    assert [row["run"] for row in rows] == [0, 1]
+    assert [row["pass"] for row in rows] == [False, True]  # K=20 rises in 0.35 s, K=40 in 0.21
+    r = cli("analyze", "s.h5", "--settling-band", "5%", "--json")
+    assert len(r.json) == 1 and r.json[0]["metrics"]["runs"] == 2
+
+
+def test_runs_lists_and_filters(cli, lab_runs):
+    folder = lab_runs[0].parent
+    r = cli("runs", str(folder), "--json")
+    assert r.code == 0 and len(r.json) == len(lab_runs)
+    assert {it["lab"] for it in r.json} == {a[0] for a in LAB_RUNS}
+    r = cli("runs", str(folder), "--lab", "swingup", "--json")
+    assert [it["lab"] for it in r.json] == ["swingup"] and r.json[0]["headline"] == "catch_time"
+    r = cli("runs", str(folder), "--since", "2999-01-01", "--json")
+    assert r.json == []
+
+
+@pytest.mark.parametrize("index", range(len(LAB_RUNS)))
+def test_every_labs_figure(cli, lab_runs, tmp_path, index):
+    out = tmp_path / f"fig{index}.png"
+    r = cli("plot", str(lab_runs[index]), "-o", str(out))
+    assert r.code == 0 and out.stat().st_size > 20_000
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plot_overlays_and_default_location(cli, lab_runs, tmp_path):
+    a = tmp_path / "a.h5"
+    shutil.copy(lab_runs[0], a)
+    r = cli("plot", str(a), str(lab_runs[1]), "-o", "both.svg")
+    assert r.code == 0 and (tmp_path / "both.svg").stat().st_size > 10_000
+    r = cli("plot", str(a))
+    assert r.code == 0 and f"figure saved to {tmp_path / 'a.png'}" in r.out
+
+
+def test_mat_export_loads_with_scipy(cli, lab_runs, tmp_path):
+    r = cli("export", str(lab_runs[0]), "--mat", "run.mat")
+    assert r.code == 0
+    m = loadmat(tmp_path / "run.mat")
+    run = read_run(lab_runs[0])
+    assert np.allclose(m["x"].ravel(), run.signals["x"])
+    assert np.allclose(m["t"].ravel(), run.signals["t"])
+    assert m["counts"].shape == (len(run.signals["t"]), 2)
+    assert m["meta"]["lab"][0, 0][0] == "step-p"
+    multi = cli("export", str(lab_runs[3]), "--mat", "cal.mat")
+    assert multi.code == 0 and "run0_counts" in loadmat(tmp_path / "cal.mat")
+
+
+def test_csv_export_round_trips_through_import(cli, lab_runs, tmp_path):
+    r = cli("export", str(lab_runs[0]), "--csv", "out")
+    (csvfile,) = (tmp_path / "out").glob("*.csv")
+    header = csvfile.read_text().splitlines()[0]
+    assert header.startswith("t [s],x [m],theta [rad]")
+    r = cli("import", str(csvfile), "--lab", "step-p", "--out", "back.h5")
+    assert r.code == 0
+    back = read_run(tmp_path / "back.h5")
+    orig = read_run(lab_runs[0])
+    assert np.allclose(back.signals["x"], orig.signals["x"], rtol=1e-9)
+    for key in ("rise_time", "overshoot", "settling_time", "final_value"):
+        assert back.metrics[key] == pytest.approx(orig.metrics[key], rel=1e-6)
+
+
+def test_imported_response_gives_the_same_metrics_as_the_lab_command(cli, tmp_path):
+    t = np.arange(0, 3, 1e-3)
+    x = 0.15 * (1 - np.exp(-4 * t) * (np.cos(5 * t) + 0.8 * np.sin(5 * t)))
+    np.savetxt(tmp_path / "rig.csv", np.column_stack([t, x, np.full_like(t, 0.15)]), delimiter=",")
+    r = cli("import", "rig.csv", "--lab", "step-p", "--columns", "t,x,ref", "--out", "rig.h5")
+    assert r.code == 0 and "imported rig.csv as rig.h5" in r.out
+    ours = step_metrics(t, x, reference=0.15).to_dict()
+    stored = read_run(tmp_path / "rig.h5").metrics
+    for key, value in ours.items():
+        assert stored[key] == pytest.approx(value, rel=1e-9), key
+    analysed = cli("analyze", "rig.h5", "--json").json[0]["metrics"]
+    assert analysed["rise_time"] == pytest.approx(ours["rise_time"], rel=1e-9)
+
+
+def test_import_from_mat(cli, tmp_path):
+    from scipy.io import savemat
+
+    t = np.arange(0, 2, 1e-3)
+    savemat(tmp_path / "old.mat", {"time": t, "pos": 0.1 * (1 - np.exp(-5 * t))})
+    r = cli("import", "old.mat", "--lab", "step-p", "--columns", "time,pos")
+    assert r.code == 1 and "no time column t" in r.err
+
+
+def test_report_is_self_contained_and_renders_its_figures(cli, lab_runs, tmp_path):
+    r = cli("report", *map(str, lab_runs), "-o", "report.html")
+    assert r.code == 0
+    page = (tmp_path / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == len(lab_runs)
+    assert 'src="http' not in page and "Lab 6d: swing-up" in page
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("chromium is not installed (.ci/run installs Debian's chromium)")
+    shot = tmp_path / "shot.png"
+    subprocess.run(
+        [
+            chromium,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            f"--user-data-dir={tmp_path / 'profile'}",
+            "--window-size=1200,2400",
+            f"--screenshot={shot}",
+            (tmp_path / "report.html").as_uri(),
+        ],
+        capture_output=True,
+        timeout=120,
+        check=True,
+    )
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(shot)[..., :3]
+    # the figures' lines are matplotlib's tab:blue and tab:orange; count such pixels
+    blue = np.all(np.abs(img - np.array([31, 119, 180]) / 255) < 0.08, axis=-1).sum()
+    orange = np.all(np.abs(img - np.array([255, 127, 14]) / 255) < 0.08, axis=-1).sum()
+    assert blue > 500 and orange > 500, (blue, orange)
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "message"),
+    [
+        (["analyze", "empty"], 2, "empty: no run files (*.h5) in this folder"),
+        (["analyze", "nothing-*.h5"], 2, "nothing-*.h5: the pattern matches no file"),
+        (["analyze", "x.h5", "--jobs", "0"], 2, "--jobs: at least one process, got 0"),
+        (["runs", ".", "--lab", "lab9"], 2, "--lab: 'lab9' is not a lab"),
+        (["import", "no-time.csv", "--lab", "step-p"], 1, "no-time.csv: no time column t"),
+        (["import", "no-time.csv", "--lab", "lab9"], 2, "--lab: 'lab9' is not a lab"),
+        (["plot", "notes.h5"], 1, "notes.h5: not an HDF5 file"),
+        (["export", "x.h5"], 2, "give --csv FOLDER or --mat FILE"),
+    ],
+)
+def test_bad_input_on_saved_runs(cli, tmp_path, args, code, message):
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "x.h5").write_text("x")
+    (tmp_path / "notes.h5").write_text("notes")
+    (tmp_path / "no-time.csv").write_text("pos,ref\n0.1,0.15\n0.2,0.15\n")
+    r = cli(*args)
+    assert r.code == code, (r.out, r.err)
+    assert r.err.count("\n") == 1 and message in r.err and "Traceback" not in r.err
+
+
+def test_to_pandas(lab_runs):
+    pd = pytest.importorskip("pandas")
+    df = read_run(lab_runs[0]).to_pandas()
+    assert isinstance(df, pd.DataFrame) and "counts_1" in df.columns and df.index.name == "t"
+    json.dumps(list(df.columns))
