@@ -181,6 +181,7 @@ class LuenbergerObserver:
 
         inputs = np.hstack([self.B, self.L])
         self._Phi, self._Gamma = discretise(self.A - self.L @ self.C, inputs, dt)
+        self._PhiT = np.ascontiguousarray(self._Phi.T)
         self.x_hat = np.zeros((n, self.A.shape[0]))
         self.started = False
 
@@ -191,8 +192,13 @@ class LuenbergerObserver:
 
     def update(self, u: NDArray, y: NDArray) -> None:
         """Advance one period with the applied input ``(n,)`` and measurement ``(n, 2)``."""
-        drive = np.column_stack([u, y])
-        self.x_hat = self.x_hat @ self._Phi.T + drive @ self._Gamma.T
+        g = self._Gamma
+        self.x_hat = (
+            self.x_hat @ self._PhiT
+            + u[:, None] * g[:, 0]
+            + y[:, 0:1] * g[:, 1]
+            + y[:, 1:2] * g[:, 2]
+        )
 
 
 class StateFeedbackController:
@@ -240,10 +246,13 @@ class StateFeedbackController:
         """The law on the chosen state."""
         xs = self.state(meas)
         self._used = xs
-        self._y = np.column_stack([meas.x, meas.theta])
-        err = -xs
-        err[:, 0] = err[:, 0] + ref
-        return np.sum(self.K * err, axis=1)
+        self._y = np.empty((len(meas.x), 2))
+        self._y[:, 0], self._y[:, 1] = meas.x, meas.theta
+        return (
+            self.K[:, 0] * ref - xs @ self.K[0]
+            if self.K.shape[0] == 1
+            else np.sum(self.K * np.column_stack([ref - xs[:, 0], -xs[:, 1:]]), axis=1)
+        )
 
     def applied(self, volts: NDArray) -> None:
         """Feed the applied voltage and this tick's measurement to the observer."""

@@ -52,6 +52,20 @@ class DerivativeFilter:
         self._out = out
         return out
 
+    def update_pair(self, a: NDArray, b: NDArray) -> tuple[NDArray, NDArray]:
+        """Two signals of ``n`` rigs at once (cart and pendulum), without stacking them:
+        the same filter as :meth:`update` on two independent states."""
+        if self._prev is None:
+            self._prev = [np.array(a, dtype=float), np.array(b, dtype=float)]
+            self._out = [np.zeros_like(self._prev[0]), np.zeros_like(self._prev[1])]
+            return self._out[0].copy(), self._out[1].copy()
+        pa, pb = self._prev
+        oa = self._b * (a - pa) - self._a * self._out[0]
+        ob = self._b * (b - pb) - self._a * self._out[1]
+        self._prev = [a, b]
+        self._out = [oa, ob]
+        return oa, ob
+
     def describe(self) -> dict[str, float | str]:
         """What the filter is, for the run file."""
         return {

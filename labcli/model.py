@@ -32,6 +32,35 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike, NDArray
 
 
+def cart_terms(xdot, theta, thetadot, volts, M, m, Lp, g, rotor, b, c, Bp, tau, pendulum):  # noqa: ANN001, ANN201, PLR0913
+    """The equations themselves, in plain arithmetic on scalars or arrays.
+
+    ``(mass) xddot = drive + F_cart``: returns ``(drive, mass)``. Written once here and
+    used by :func:`cart_balance` (numpy, batches, complex step) and compiled as it is
+    for the simulator's kernel, so there is one source of physics.
+    """
+    drive = c * volts - b * xdot
+    if not pendulum:
+        return drive, M + rotor + 0.0 * drive
+    sin = np.sin(theta)
+    cos = np.cos(theta)
+    drive = (
+        drive
+        + m * Lp * thetadot**2 * sin
+        - 0.75 * m * g * sin * cos
+        + 0.75 * cos * (Bp * thetadot - tau) / Lp
+    )
+    mass = M + m + rotor - 0.75 * m * cos**2
+    return drive, mass
+
+
+def pendulum_terms(theta, thetadot, xddot, m, Lp, g, Bp, tau):  # noqa: ANN001, ANN201
+    """Angular acceleration of the rod given the cart's, in plain arithmetic [rad/s^2]."""
+    return 0.75 / Lp * (g * np.sin(theta) - np.cos(theta) * xddot) + 0.75 * (
+        tau - Bp * thetadot
+    ) / (m * Lp**2)
+
+
 def cart_balance(
     state: NDArray,
     volts: ArrayLike,
@@ -64,20 +93,22 @@ def cart_balance(
         mass in kg.
     """
     p = plant
-    xdot = state[..., 1]
-    drive = p.force_per_volt * np.asarray(volts) - p.back_emf_damping * xdot
-    if not pendulum:
-        return drive, np.full_like(drive, p.M + p.rotor_mass)
-    theta, thetadot = state[..., 2], state[..., 3]
-    sin, cos = np.sin(theta), np.cos(theta)
-    drive = (
-        drive
-        + p.m * p.Lp * thetadot**2 * sin
-        - 0.75 * p.m * p.g * sin * cos
-        + 0.75 * cos * (pivot_damping * thetadot - np.asarray(pivot_torque)) / p.Lp
+    return cart_terms(
+        state[..., 1],
+        state[..., 2],
+        state[..., 3],
+        np.asarray(volts),
+        p.M,
+        p.m,
+        p.Lp,
+        p.g,
+        p.rotor_mass,
+        p.back_emf_damping,
+        p.force_per_volt,
+        pivot_damping,
+        np.asarray(pivot_torque),
+        pendulum,
     )
-    mass = p.M + p.m + p.rotor_mass - 0.75 * p.m * cos**2
-    return drive, mass
 
 
 def pendulum_acceleration(
@@ -89,10 +120,9 @@ def pendulum_acceleration(
 ) -> NDArray:
     """Angular acceleration of the rod given the cart's acceleration [rad/s^2]."""
     p = plant
-    theta, thetadot = state[..., 2], state[..., 3]
-    return 0.75 / p.Lp * (p.g * np.sin(theta) - np.cos(theta) * xddot) + 0.75 * (
-        np.asarray(pivot_torque) - pivot_damping * thetadot
-    ) / (p.m * p.Lp**2)
+    return pendulum_terms(
+        state[..., 2], state[..., 3], xddot, p.m, p.Lp, p.g, pivot_damping, np.asarray(pivot_torque)
+    )
 
 
 def accelerations(

@@ -149,13 +149,20 @@ class Supervisor:
         self.rig = rig
         self.balancing = balancing
 
-    def check(self, x: NDArray, theta: NDArray, u_cmd: NDArray) -> list[str | None]:
-        """Reasons to stop, one per rig (None: carry on)."""
-        bad_x = np.abs(x) > self.rig.track_limit
-        bad_theta = np.abs(theta) > self.rig.pendulum_fallen_angle if self.balancing else None
-        finite = np.isfinite(x) & np.isfinite(theta) & np.isfinite(u_cmd)
-        if not (bad_x.any() or (bad_theta is not None and bad_theta.any()) or not finite.all()):
-            return [None] * len(x)
+    def check(self, x: NDArray, theta: NDArray, u_cmd: NDArray) -> list[str | None] | None:
+        """Reasons to stop, one per rig; None when every rig may carry on (the fast path)."""
+        limit = self.rig.track_limit
+        bad_x = np.abs(x) > limit
+        finite = np.isfinite(u_cmd)
+        if self.balancing:
+            bad_theta = np.abs(theta) > self.rig.pendulum_fallen_angle
+            if not (bad_x.any() or bad_theta.any()) and finite.all() and np.isfinite(x).all():
+                return None
+        else:
+            bad_theta = None
+            if not bad_x.any() and finite.all() and np.isfinite(x).all():
+                return None
+        finite = finite & np.isfinite(x) & np.isfinite(theta)
         reasons: list[str | None] = []
         for i in range(len(x)):
             if not finite[i]:
@@ -284,17 +291,23 @@ def run_loop(
             counts = backend.read_counts()
             sampled = clock()
             x, theta, theta_c = counts_to_si(counts, rig, spec.angle_zero)
-            vel = velocity.update(np.stack([x, theta_c], axis=1))
-            meas = Measurement(t, x, vel[:, 0], theta, vel[:, 1])
-            ref = np.broadcast_to(np.asarray(reference(t), dtype=float), (n,))
-            u_cmd = np.broadcast_to(np.asarray(controller.step(meas, ref), float), (n,))
+            xdot, thetadot = velocity.update_pair(x, theta_c)
+            meas = Measurement(t, x, xdot, theta, thetadot)
+            ref = np.asarray(reference(t), dtype=float)
+            if ref.shape != (n,):
+                ref = np.full(n, ref)
+            u_cmd = np.asarray(controller.step(meas, ref), dtype=float)
+            if u_cmd.shape != (n,):
+                u_cmd = np.full(n, u_cmd)
             stops = supervisor.check(x, theta, u_cmd)
-            for i, why in enumerate(stops):
-                if why is not None and active[i]:
-                    active[i] = False
-                    ends[i] = k + 1
-                    reasons[i] = why
-            u = np.where(active, np.clip(np.nan_to_num(u_cmd), -vmax, vmax), 0.0)
+            if stops is not None:
+                for i, why in enumerate(stops):
+                    if why is not None and active[i]:
+                        active[i] = False
+                        ends[i] = k + 1
+                        reasons[i] = why
+            # a non-finite command always stops its rig, so where() never passes a NaN
+            u = np.where(active, np.clip(u_cmd, -vmax, vmax), 0.0)
             backend.write_volts(u)
             compute = clock() - sampled
             controller.applied(u)
@@ -305,8 +318,8 @@ def run_loop(
                 "u_cmd": u_cmd,
                 "ref": ref,
                 "counts": counts,
-                "xdot_est": vel[:, 0],
-                "thetadot_est": vel[:, 1],
+                "xdot_est": xdot,
+                "thetadot_est": thetadot,
                 "compute_time": compute,
             }
             values.update(controller.record())

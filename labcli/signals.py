@@ -21,6 +21,8 @@ class Step:
 
     def values(self, t: ArrayLike) -> NDArray:
         """Reference [m] at times ``t`` [s]."""
+        if isinstance(t, float | int):  # the run loop asks one time per tick
+            return self.amplitude if t >= self.start else 0.0
         return np.where(np.asarray(t) >= self.start, self.amplitude, 0.0)
 
     @property

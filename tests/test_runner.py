@@ -217,4 +217,4 @@ def test_counts_conversion_and_angle_wrapping(params):
 
 def test_supervisor_passes_a_healthy_state(params):
     sup = Supervisor(params.rig, balancing=True)
-    assert sup.check(np.zeros(3), np.zeros(3), np.zeros(3)) == [None, None, None]
+    assert sup.check(np.zeros(3), np.zeros(3), np.zeros(3)) is None  # the fast path

@@ -2,7 +2,8 @@
 
 Each tick the written voltage is held (zero-order hold, like the board's DAC) while the
 nonlinear equations are integrated with classical fourth-order Runge-Kutta in substeps of
-at most 1 ms. The realism of ``params.sim`` is applied around that integration:
+at most 1 ms (:mod:`labcli.backends.sim_kernel`, compiled). The realism of ``params.sim``
+is applied around that integration:
 
 - friction on the cart: viscous, Coulomb and static (a cart at rest stays put until the
   force on it exceeds the breakaway force; a moving cart that reverses stops first),
@@ -26,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from labcli.model import cart_balance, pendulum_acceleration
+from labcli.backends.sim_kernel import advance, load, pack
 from labcli.params import Params
 
 PENDULUM_POSES = ("absent", "hanging", "upright")
@@ -128,9 +129,7 @@ class SimBackend:
         plant, rig = params.plant, params.rig
         self._kx = np.sign(rig.cart_counts_per_m) * plant.nominal_counts_per_m
         self._kt = np.sign(rig.pendulum_counts_per_rad) * plant.nominal_counts_per_rad
-        self._fc = np.broadcast_to(np.asarray(sim.cart_coulomb_friction, float), (n,))
-        self._fs = np.maximum(np.broadcast_to(np.asarray(sim.cart_static_friction), (n,)), self._fc)
-        self._friction = (self._fc > 0) | (self._fs > 0)
+        self._P = pack(plant, sim, n)
         self.opened = False
 
     # -- Backend interface -------------------------------------------------------------
@@ -139,6 +138,7 @@ class SimBackend:
         """Place the rigs at their start, zero the encoders, apply 0 V."""
         if rate <= 0:
             raise ValueError("rate must be positive")
+        load()  # compile the integrator now, not inside the first tick
         self.dt = 1.0 / rate
         self.substeps = max(1, math.ceil(self.dt / 1e-3 - 1e-9))
         self.k = 0
@@ -204,9 +204,16 @@ class SimBackend:
             self.state[:, vel] = (target - self.state[:, pos]) / self.dt
             self.state[:, pos] = target
         else:
-            h = self.dt / self.substeps
-            for _ in range(self.substeps):
-                self._substep(self._volts, h)
+            advance(
+                self.state,
+                self._volts,
+                self.dt / self.substeps,
+                self.substeps,
+                self._P,
+                self.pendulum,
+                bool(self.params.sim.end_stops),
+                float(self.params.plant.half_track),
+            )
             self.k += 1
         if self.realtime:
             delay = self._wall0 + self.k * self.dt - time.perf_counter()
@@ -238,44 +245,3 @@ class SimBackend:
         out = self._noise[:, self._noise_at]
         self._noise_at += 1
         return out
-
-    def _substep(self, volts: np.ndarray, h: float) -> None:
-        p, sim = self.params.plant, self.params.sim
-        bp, bv = sim.pivot_damping, sim.cart_viscous_damping
-        s = self.state
-        v = s[:, 1]
-        stuck = self._friction & (v == 0.0)
-        drive, _ = cart_balance(s, volts, p, bp, 0.0, self.pendulum)
-        hold = stuck & (np.abs(drive) <= self._fs)
-        direction = np.where(stuck, np.sign(drive), np.sign(v))
-        coulomb = -self._fc * direction
-
-        def f(st: np.ndarray) -> np.ndarray:
-            dr, mass = cart_balance(st, volts, p, bp, 0.0, self.pendulum)
-            xdd = np.where(hold, 0.0, (dr + coulomb - bv * st[:, 1]) / mass)
-            out = np.empty_like(st)
-            out[:, 0] = st[:, 1]
-            out[:, 1] = xdd
-            if self.pendulum:
-                out[:, 2] = st[:, 3]
-                out[:, 3] = pendulum_acceleration(st, xdd, p, bp)
-            else:
-                out[:, 2:] = 0.0
-            return out
-
-        k1 = f(s)
-        k2 = f(s + 0.5 * h * k1)
-        k3 = f(s + 0.5 * h * k2)
-        k4 = f(s + h * k3)
-        new = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        # A moving cart whose velocity changes sign under friction stops first.
-        reversed_ = self._friction & ~stuck & (new[:, 1] * v < 0.0)
-        new[:, 1] = np.where(reversed_ | hold, 0.0, new[:, 1])
-        if sim.end_stops:
-            limit = p.half_track
-            hit = np.abs(new[:, 0]) >= limit
-            if np.any(hit):
-                new[:, 0] = np.clip(new[:, 0], -limit, limit)
-                outward = hit & (new[:, 1] * new[:, 0] > 0)
-                new[:, 1] = np.where(outward, 0.0, new[:, 1])
-        self.state = new

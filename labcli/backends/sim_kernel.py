@@ -1,0 +1,144 @@
+"""The virtual IP02's integrator: RK4 substeps with cart friction, end stops, per rig.
+
+One function, :func:`advance`, is the only integrator of the simulator. It calls the
+physics of :mod:`labcli.model` (``cart_terms``, ``pendulum_terms``) and is compiled
+together with them by numba when numba is installed (``cache=True``, so only the first run
+on a machine pays for compiling); without numba the same Python runs, slowly. Each rig is
+integrated on its own, so a batch of rigs and the same rigs one by one agree exactly.
+
+Friction (Karnopp): a cart at rest stays at rest while the force on it is within the
+static friction; otherwise Coulomb friction opposes its motion (or, at rest, the force),
+held over the substep, plus viscous friction; a moving cart whose velocity would change
+sign stops first.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from labcli.model import cart_terms, pendulum_terms
+
+
+def _advance(state, volts, h, substeps, P, pendulum, end_stops, half_track):  # noqa: ANN001, ANN202
+    """Integrate ``substeps`` steps of ``h`` seconds for every rig, in place.
+
+    ``P`` is ``(n, 11)``: M, m, Lp, g, rotor, b, c, Bp, Fc, Fs, Bv per rig.
+    """
+    n = state.shape[0]
+    k = np.empty((4, 4))
+    for i in range(n):
+        M, m, Lp, g, rotor, b, c, Bp, Fc, Fs, Bv = (
+            P[i, 0],
+            P[i, 1],
+            P[i, 2],
+            P[i, 3],
+            P[i, 4],
+            P[i, 5],
+            P[i, 6],
+            P[i, 7],
+            P[i, 8],
+            P[i, 9],
+            P[i, 10],
+        )
+        V = volts[i]
+        friction = Fc > 0.0 or Fs > 0.0
+        s = state[i].copy()
+        for _ in range(substeps):
+            v = s[1]
+            stuck = friction and v == 0.0
+            drive, mass = cart_terms(
+                s[1], s[2], s[3], V, M, m, Lp, g, rotor, b, c, Bp, 0.0, pendulum
+            )
+            hold = stuck and abs(drive) <= Fs
+            direction = np.sign(drive) if stuck else np.sign(v)
+            coulomb = -Fc * direction
+            for stage in range(4):
+                if stage == 0:
+                    st = s.copy()
+                elif stage < 3:
+                    st = s + 0.5 * h * k[stage - 1]
+                else:
+                    st = s + h * k[2]
+                dr, ms = cart_terms(
+                    st[1], st[2], st[3], V, M, m, Lp, g, rotor, b, c, Bp, 0.0, pendulum
+                )
+                xdd = 0.0 if hold else (dr + coulomb - Bv * st[1]) / ms
+                k[stage, 0] = st[1]
+                k[stage, 1] = xdd
+                if pendulum:
+                    k[stage, 2] = st[3]
+                    k[stage, 3] = pendulum_terms(st[2], st[3], xdd, m, Lp, g, Bp, 0.0)
+                else:
+                    k[stage, 2] = 0.0
+                    k[stage, 3] = 0.0
+            new = s + (h / 6.0) * (k[0] + 2.0 * k[1] + 2.0 * k[2] + k[3])
+            if hold or (friction and not stuck and new[1] * v < 0.0):
+                new[1] = 0.0
+            if end_stops and abs(new[0]) >= half_track:
+                new[0] = half_track if new[0] > 0 else -half_track
+                if new[1] * new[0] > 0:
+                    new[1] = 0.0
+            s = new
+        state[i] = s
+
+
+def _compile():  # noqa: ANN202
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is a dependency; this is a fallback
+        return _advance, False
+    jit = numba.njit(cache=True)
+    import labcli.backends.sim_kernel as me
+
+    me.cart_terms = jit(cart_terms)
+    me.pendulum_terms = jit(pendulum_terms)
+    return jit(_advance), True
+
+
+_compiled = None
+
+
+def advance(
+    state: np.ndarray,
+    volts: np.ndarray,
+    h: float,
+    substeps: int,
+    P: np.ndarray,
+    pendulum: bool,
+    end_stops: bool,
+    half_track: float,
+) -> None:
+    """Integrate every rig ``substeps`` steps of ``h`` seconds with the voltage held."""
+    global _compiled
+    if _compiled is None:
+        _compiled = _compile()[0]
+    _compiled(
+        state,
+        np.ascontiguousarray(volts, dtype=np.float64),
+        float(h),
+        int(substeps),
+        P,
+        bool(pendulum),
+        bool(end_stops),
+        float(half_track),
+    )
+
+
+def pack(plant: object, sim: object, n: int) -> np.ndarray:
+    """The kernel's parameter table ``(n, 11)`` from (possibly per-rig) parameters."""
+    cols = [
+        plant.M,
+        plant.m,
+        plant.Lp,
+        plant.g,
+        plant.rotor_mass,
+        plant.back_emf_damping,
+        plant.force_per_volt,
+        sim.pivot_damping,
+        sim.cart_coulomb_friction,
+        np.maximum(sim.cart_static_friction, sim.cart_coulomb_friction),
+        sim.cart_viscous_damping,
+    ]
+    return np.ascontiguousarray(
+        np.column_stack([np.broadcast_to(np.asarray(c, float), (n,)) for c in cols])
+    )
