@@ -98,6 +98,13 @@ def _compile():  # noqa: ANN202
 _compiled = None
 
 
+def load() -> None:
+    """Compile (or load from numba's cache) the kernel now, before a run's first tick."""
+    global _compiled
+    if _compiled is None:
+        _compiled = _compile()[0]
+
+
 def advance(
     state: np.ndarray,
     volts: np.ndarray,
@@ -109,9 +116,8 @@ def advance(
     half_track: float,
 ) -> None:
     """Integrate every rig ``substeps`` steps of ``h`` seconds with the voltage held."""
-    global _compiled
     if _compiled is None:
-        _compiled = _compile()[0]
+        load()
     _compiled(
         state,
         np.ascontiguousarray(volts, dtype=np.float64),
