@@ -102,7 +102,12 @@ def load() -> None:
     """Compile (or load from numba's cache) the kernel now, before a run's first tick."""
     global _compiled
     if _compiled is None:
-        _compiled = _compile()[0]
+        kernel = _compile()[0]
+        # numba compiles on the first call: make it here, on a dummy rig, for both models
+        P = np.ones((1, 11))
+        for pendulum in (False, True):
+            kernel(np.zeros((1, 4)), np.zeros(1), 1e-3, 1, P, pendulum, False, 1.0)
+        _compiled = kernel
 
 
 def advance(
