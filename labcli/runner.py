@@ -188,7 +188,12 @@ class Supervisor:
 
 
 class _Recorder:
-    """Collects samples in blocks and hands each rig's valid part to the sink."""
+    """Collects samples in blocks and hands each rig's valid part to the sink.
+
+    With ``spread`` (a loop paced in real time) a full block is not written in one tick:
+    its datasets are queued and written one or a few per tick, so that no tick is held up
+    by a whole block's disk writes; the queue is empty again well before the next block.
+    """
 
     def __init__(
         self,
@@ -198,18 +203,27 @@ class _Recorder:
         sink: Sink | None,
         offset: int,
         counts_dtype: str,
+        spread: bool = False,
     ) -> None:
         self.n, self.block, self.sink, self.offset = n, block, sink, offset
-        self.buffers = {
-            s.name: np.zeros(
-                (n, block, *s.shape), dtype=counts_dtype if s.name == "counts" else s.dtype
-            )
-            for s in specs
-            if s.name != "t"
-        }
+        self.specs = [s for s in specs if s.name != "t"]
+        self.buffers = self._new_buffers(counts_dtype)
+        self.counts_dtype = counts_dtype
         self.t = np.zeros(block)
         self.fill = 0
         self.written = 0
+        self.spread = spread and sink is not None
+        self.pending: list[tuple[int, dict[str, NDArray]]] = []
+        self.per_tick = 1
+
+    def _new_buffers(self, counts_dtype: str) -> dict[str, NDArray]:
+        return {
+            s.name: np.zeros(
+                (self.n, self.block, *s.shape),
+                dtype=counts_dtype if s.name == "counts" else s.dtype,
+            )
+            for s in self.specs
+        }
 
     def add(self, t: float, values: dict[str, NDArray]) -> bool:
         """Store one tick; True when the block is full and must be flushed."""
@@ -220,18 +234,32 @@ class _Recorder:
         self.fill += 1
         return self.fill == self.block
 
-    def flush(self, ends: Sequence[int]) -> None:
+    def flush(self, ends: Sequence[int], final: bool = False) -> None:
+        """Hand the block to the sink (queued when spreading, unless ``final``)."""
         if self.sink is not None and self.fill:
             for rig in range(self.n):
                 m = max(0, min(self.fill, ends[rig] - self.written))
                 if m == 0:
                     continue
-                block = {"t": self.t[:m]}
-                block.update({k: v[rig, :m] for k, v in self.buffers.items()})
-                self.sink.append(self.offset + rig, block)
-            self.sink.flush()
+                self.pending.append((self.offset + rig, {"t": self.t[:m].copy()}))
+                for name, values in self.buffers.items():
+                    self.pending.append((self.offset + rig, {name: values[rig, :m].copy()}))
+            self.per_tick = max(1, -(-len(self.pending) // max(1, self.block // 4)))
         self.written += self.fill
         self.fill = 0
+        if final or not self.spread:
+            self.drain(len(self.pending))
+
+    def drain(self, count: int | None = None) -> None:
+        """Write up to ``count`` queued pieces (default: this tick's share)."""
+        if not self.pending or self.sink is None:
+            return
+        count = self.per_tick if count is None else count
+        for _ in range(min(count, len(self.pending))):
+            run, piece = self.pending.pop(0)
+            self.sink.append(run, piece)
+        if not self.pending:
+            self.sink.flush()
 
 
 def run_loop(
@@ -274,7 +302,8 @@ def run_loop(
     total = spec.samples
     specs = (*BASE_SIGNALS, *controller.signals)
     block = max(1, min(total, int(round(spec.flush_interval * spec.rate))))
-    rec = _Recorder(n, block, specs, sink, offset, backend.counts_dtype)
+    paced = backend.name != "sim" or bool(getattr(backend, "realtime", False))
+    rec = _Recorder(n, block, specs, sink, offset, backend.counts_dtype, spread=paced)
     velocity = DerivativeFilter(spec.velocity_tau, dt)
     supervisor = Supervisor(rig, spec.balancing)
     ends = [total] * n
@@ -327,6 +356,8 @@ def run_loop(
                 on_tick(k, meas)
             if rec.add(t, values):
                 rec.flush(ends)
+            else:
+                rec.drain()
             if not active.any():
                 break
             backend.advance()
@@ -350,7 +381,7 @@ def run_loop(
         try:
             backend.close()
         finally:
-            rec.flush(ends)
+            rec.flush(ends, final=True)
     rigs = []
     for i in range(n):
         if status != COMPLETE:

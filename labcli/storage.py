@@ -236,15 +236,12 @@ class RunWriter:
     def append(self, run: int, block: Mapping[str, np.ndarray]) -> None:
         """Append samples to stored run ``run``: arrays with samples on axis 0."""
         sets = self._datasets[run]
-        n = None
-        start = self.lengths[run]
         for name, values in block.items():
             ds = sets[name]
-            n = len(values)
+            start, n = ds.shape[0], len(values)  # each dataset grows on its own
             ds.resize((start + n, *ds.shape[1:]))
             ds[start : start + n] = values
-        if n is not None:
-            self.lengths[run] = start + n
+            self.lengths[run] = max(self.lengths[run], start + n)
 
     def flush(self) -> None:
         """Make every appended sample durable (readable after a crash)."""

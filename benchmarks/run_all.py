@@ -1,0 +1,238 @@
+"""labcli's performance figures, each beside the obvious python-control way of doing the
+same work, in the same process and on the same inputs, with the answers checked.
+
+    python benchmarks/run_all.py            # every figure (a few minutes)
+    python benchmarks/run_all.py --quick    # skip the 10-minute memory run
+
+Prints one block per figure with the measured value, its target, and the ratio against
+python-control where there is one. Timings are medians of repeated runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+BIN = Path(sys.executable).parent
+LABCLI = str(BIN / "labcli")
+
+
+def median_time(fn, repeat: int = 5) -> float:
+    """Median wall time of ``fn()`` over ``repeat`` calls [s]."""
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def line(name: str, value: str, target: str, ok: bool | None = None) -> None:
+    mark = "" if ok is None else ("  met" if ok else "  NOT MET")
+    print(f"  {name:58s} {value:>14s}   target {target}{mark}")
+
+
+def bench_sweep() -> None:
+    """401 PD designs with full step metrics: labcli's batch against step_response+step_info."""
+    import control
+
+    from labcli.design import pd_loop, step_sweep
+    from labcli.params import load_params
+
+    plant = load_params().plant
+    kd = np.round(np.arange(2.0, 6.0 + 1e-9, 0.01), 6)
+    step_sweep(pd_loop(plant, kd[:3], 12.0, 200.0), 0.15)  # warm imports
+
+    def ours():
+        return step_sweep(pd_loop(plant, kd, 12.0, 200.0), 0.15)
+
+    t = np.arange(0, 2.0 + 1e-9, 1e-3)
+
+    def theirs():
+        out = []
+        for k in kd:
+            loop = pd_loop(plant, k, 12.0, 200.0)
+            sys_ = control.ss(loop.A[0], loop.B[0], loop.C[0, :1], loop.D[0, :1, None])
+            y = control.step_response(sys_, t).outputs * 0.15
+            out.append(control.step_info(y, t, yfinal=0.15))
+        return out
+
+    t_ours = median_time(ours, 5)
+    t_theirs = median_time(theirs, 1)
+    a, b = ours(), theirs()
+    d_tr = max(abs(a["rise_time"][i] - b[i]["RiseTime"]) for i in range(len(kd)))
+    d_os = max(abs(a["overshoot"][i] - b[i]["Overshoot"]) for i in range(len(kd)))
+    print("model sweep: tune-pd Kd 2.00..6.00 step 0.01 (401 designs), full step metrics")
+    line("labcli (exact ZOH + vectorised filtering)", f"{t_ours * 1e3:.1f} ms", "<= 200 ms",
+         t_ours <= 0.2)
+    line("python-control step_response + step_info, 2 s at 1 ms", f"{t_theirs * 1e3:.0f} ms",
+         "-")
+    line("ratio", f"{t_theirs / t_ours:.0f}x", ">= 40x", t_theirs / t_ours >= 40)
+    line("agreement: max |tr| difference (one sample = 1 ms)", f"{d_tr * 1e3:.3f} ms",
+         "<= 1 ms", d_tr <= 1e-3)
+    line("agreement: max |overshoot| difference", f"{d_os:.4f} %", "<= 0.05 %", d_os <= 0.05)
+
+
+def _lqr_rig(params, n: int = 1, seeds=None):
+    from labcli.backends.sim import SimBackend, Start
+    from labcli.labs import balance
+    from labcli.labs.lqr import design_lqr, weights_from
+
+    K, _ = design_lqr(params.plant, weights_from({}))
+    poles = balance.poles_from(None, ["-10+15j", "-10-15j", "-12+17j", "-12-17j"], "x")
+    ctl = balance.controller(params.plant, K, "observer", poles)
+    backend = SimBackend(params, n=n, start=Start(pendulum="upright", theta=0.05),
+                         seeds=seeds)
+    return backend, ctl, K
+
+
+def bench_simulation() -> None:
+    """One 10 s run at 1 kHz (LQR, observer, realism); 1000 as one batch; python-control."""
+    import control
+
+    from labcli.model import derivatives
+    from labcli.params import load_params
+    from labcli.runner import MemorySink, RunSpec, run_loop
+
+    params = load_params()
+    spec = RunSpec(rate=1000.0, duration=10.0, balancing=True)
+
+    def one():
+        backend, ctl, _ = _lqr_rig(params)
+        return run_loop(backend, ctl, lambda t: 0.0, spec, params.rig, MemorySink())
+
+    one()
+    t_one = median_time(one, 5)
+
+    def batch():
+        backend, ctl, _ = _lqr_rig(params, n=1000, seeds=list(range(1000)))
+        return run_loop(backend, ctl, lambda t: 0.0, spec, params.rig, None)
+
+    t_batch = median_time(batch, 1)
+
+    # python-control: the same plant (the model's nonlinear equations) and LQR, continuous
+    ideal = load_params(HERE.parent / "data" / "params" / "ip02-ideal.toml")
+    _, _, K = _lqr_rig(ideal)
+    plant = ideal.plant
+
+    def rhs(t, x, u, p):
+        return derivatives(np.asarray(x), -(K @ np.asarray(x))[0], plant)
+
+    sys_ = control.nlsys(rhs, None, inputs=0, outputs=4, states=4, name="ip02")
+    tt = np.arange(0, 10.0, 1e-3)
+    x0 = [0.0, 0.0, 0.05, 0.0]
+
+    def theirs():
+        return control.input_output_response(sys_, tt, 0, x0)
+
+    t_theirs = median_time(theirs, 3)
+    # agreement on the ideal rig: labcli's discrete loop (observer) against the continuous one
+    backend, ctl, _ = _lqr_rig(ideal)
+    sink = MemorySink()
+    run_loop(backend, ctl, lambda t: 0.0, spec, ideal.rig, sink)
+    ours_x = sink.signals(0)["theta"]
+    theirs_x = theirs().states[2]
+    diff = float(np.abs(ours_x - theirs_x).max())
+    print("closed-loop simulation: 10 s at 1 kHz, LQR on an observer, default realism")
+    line("labcli, one run (N = 1)", f"{t_one * 1e3:.0f} ms", "<= 500 ms", t_one <= 0.5)
+    line("labcli, 1000 runs as one batch (total)", f"{t_batch:.2f} s", "<= 5 s", t_batch <= 5)
+    line("labcli, per run in the batch", f"{t_batch / 1000 * 1e3:.2f} ms", "-")
+    line("python-control input_output_response, one run (ideal)", f"{t_theirs * 1e3:.0f} ms",
+         "-")
+    ratio = t_theirs / (t_batch / 1000)
+    line("ratio per run (batch against python-control)", f"{ratio:.0f}x", ">= 30x", ratio >= 30)
+    line("ratio per run (N = 1 against python-control)", f"{t_theirs / t_one:.1f}x", "-")
+    line("agreement on the ideal rig: max |theta| difference", f"{diff * 1e3:.2f} mrad",
+         "<= 2 mrad", diff <= 2e-3)
+
+
+def _wall(cmd: list[str], cwd: str | None = None, repeat: int = 3) -> float:
+    def run():
+        subprocess.run(cmd, cwd=cwd, check=False, capture_output=True)
+
+    run()
+    return median_time(run, repeat)
+
+
+def bench_commands() -> None:
+    """End-to-end commands as a user types them."""
+    work = tempfile.mkdtemp()
+    t_help = _wall([LABCLI, "--help"], work, 5)
+    t_search = _wall([LABCLI, "tune-pd", "--search", "--tr-max", "0.2s", "--os-max", "5%",
+                      "--zero", "12", "--no-run"], work)
+    t_lqr = _wall([LABCLI, "lqr", "--q1", "10", "--no-save"], work)
+    t_mc = _wall([LABCLI, "swingup", "--monte-carlo", "50", "--no-save"], work, 1)
+    print("commands, end to end (wall time, median)")
+    line("labcli --help", f"{t_help * 1e3:.0f} ms", "<= 500 ms", t_help <= 0.5)
+    line("labcli tune-pd --search ... --no-run (401 designs)", f"{t_search:.2f} s", "<= 1.5 s",
+         t_search <= 1.5)
+    line("labcli lqr --q1 10 --no-save (design + 10 s run)", f"{t_lqr:.2f} s", "<= 3 s",
+         t_lqr <= 3)
+    line("labcli swingup --monte-carlo 50 (20 s runs)", f"{t_mc:.2f} s", "<= 10 s", t_mc <= 10)
+    shutil.rmtree(work, ignore_errors=True)
+
+
+def bench_reanalysis() -> None:
+    """1000 saved 10 s runs at 1 kHz, labcli analyze --jobs 2."""
+    work = Path(tempfile.mkdtemp())
+    subprocess.run([LABCLI, "step-p", "--duration", "10s", "--out", str(work / "seed.h5")],
+                   check=True, capture_output=True)
+    folder = work / "runs"
+    folder.mkdir()
+    for i in range(1000):
+        shutil.copy(work / "seed.h5", folder / f"run{i:04d}.h5")
+    t = _wall([LABCLI, "analyze", str(folder), "--jobs", "2", "--csv", str(work / "a.csv")],
+              repeat=3)
+    print("reanalysis: 1000 saved 10 s runs at 1 kHz (step-p), labcli analyze --jobs 2")
+    line("labcli analyze --jobs 2", f"{t:.2f} s", "<= 5 s", t <= 5)
+    shutil.rmtree(work, ignore_errors=True)
+
+
+def _peak_rss(cmd: list[str]) -> float:
+    probe = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], "
+             "capture_output=True); print(resource.getrusage(resource.RUSAGE_CHILDREN)"
+             ".ru_maxrss)")
+    out = subprocess.run([sys.executable, "-c", probe, *cmd], capture_output=True, text=True)
+    return float(out.stdout.strip()) / 1024.0  # MB (Linux reports kB)
+
+
+def bench_memory() -> None:
+    """Peak memory of a 10-minute simulator run against a 10 s one."""
+    work = tempfile.mkdtemp()
+    short = _peak_rss([LABCLI, "step-p", "--duration", "10s", "--out", f"{work}/s.h5"])
+    long = _peak_rss([LABCLI, "step-p", "--duration", "600s", "--out", f"{work}/l.h5"])
+    print("memory: peak RSS of a step-p run on the simulator, saved to a file")
+    line("10 s run", f"{short:.0f} MB", "-")
+    line("10 minute run", f"{long:.0f} MB", "-")
+    line("growth", f"{long - short:.0f} MB", "<= 50 MB", long - short <= 50)
+    shutil.rmtree(work, ignore_errors=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="skip the 10-minute memory run")
+    args = parser.parse_args()
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
+          f"{platform.python_version()}, numpy {np.__version__}; "
+          f"{time.strftime('%Y-%m-%d')}\n")
+    for bench in (bench_sweep, bench_simulation, bench_commands, bench_reanalysis):
+        bench()
+        print()
+    if not args.quick:
+        bench_memory()
+
+
+if __name__ == "__main__":
+    main()
