@@ -74,13 +74,20 @@ def bench_sweep() -> None:
     d_tr = max(abs(a["rise_time"][i] - b[i]["RiseTime"]) for i in range(len(kd)))
     d_os = max(abs(a["overshoot"][i] - b[i]["Overshoot"]) for i in range(len(kd)))
     print("model sweep: tune-pd Kd 2.00..6.00 step 0.01 (401 designs), full step metrics")
-    line("labcli (exact ZOH + vectorised filtering)", f"{t_ours * 1e3:.1f} ms", "<= 200 ms",
-         t_ours <= 0.2)
-    line("python-control step_response + step_info, 2 s at 1 ms", f"{t_theirs * 1e3:.0f} ms",
-         "-")
+    line(
+        "labcli (exact ZOH + vectorised filtering)",
+        f"{t_ours * 1e3:.1f} ms",
+        "<= 200 ms",
+        t_ours <= 0.2,
+    )
+    line("python-control step_response + step_info, 2 s at 1 ms", f"{t_theirs * 1e3:.0f} ms", "-")
     line("ratio", f"{t_theirs / t_ours:.0f}x", ">= 40x", t_theirs / t_ours >= 40)
-    line("agreement: max |tr| difference (one sample = 1 ms)", f"{d_tr * 1e3:.3f} ms",
-         "<= 1 ms", d_tr <= 1e-3)
+    line(
+        "agreement: max |tr| difference (one sample = 1 ms)",
+        f"{d_tr * 1e3:.3f} ms",
+        "<= 1 ms",
+        d_tr <= 1e-3,
+    )
     line("agreement: max |overshoot| difference", f"{d_os:.4f} %", "<= 0.05 %", d_os <= 0.05)
 
 
@@ -92,8 +99,7 @@ def _lqr_rig(params, n: int = 1, seeds=None):
     K, _ = design_lqr(params.plant, weights_from({}))
     poles = balance.poles_from(None, ["-10+15j", "-10-15j", "-12+17j", "-12-17j"], "x")
     ctl = balance.controller(params.plant, K, "observer", poles)
-    backend = SimBackend(params, n=n, start=Start(pendulum="upright", theta=0.05),
-                         seeds=seeds)
+    backend = SimBackend(params, n=n, start=Start(pendulum="upright", theta=0.05), seeds=seeds)
     return backend, ctl, K
 
 
@@ -148,13 +154,16 @@ def bench_simulation() -> None:
     line("labcli, one run (N = 1)", f"{t_one * 1e3:.0f} ms", "<= 500 ms", t_one <= 0.5)
     line("labcli, 1000 runs as one batch (total)", f"{t_batch:.2f} s", "<= 5 s", t_batch <= 5)
     line("labcli, per run in the batch", f"{t_batch / 1000 * 1e3:.2f} ms", "-")
-    line("python-control input_output_response, one run (ideal)", f"{t_theirs * 1e3:.0f} ms",
-         "-")
+    line("python-control input_output_response, one run (ideal)", f"{t_theirs * 1e3:.0f} ms", "-")
     ratio = t_theirs / (t_batch / 1000)
     line("ratio per run (batch against python-control)", f"{ratio:.0f}x", ">= 30x", ratio >= 30)
     line("ratio per run (N = 1 against python-control)", f"{t_theirs / t_one:.1f}x", "-")
-    line("agreement on the ideal rig: max |theta| difference", f"{diff * 1e3:.2f} mrad",
-         "<= 2 mrad", diff <= 2e-3)
+    line(
+        "agreement on the ideal rig: max |theta| difference",
+        f"{diff * 1e3:.2f} mrad",
+        "<= 2 mrad",
+        diff <= 2e-3,
+    )
 
 
 def _wall(cmd: list[str], cwd: str | None = None, repeat: int = 3) -> float:
@@ -169,16 +178,32 @@ def bench_commands() -> None:
     """End-to-end commands as a user types them."""
     work = tempfile.mkdtemp()
     t_help = _wall([LABCLI, "--help"], work, 5)
-    t_search = _wall([LABCLI, "tune-pd", "--search", "--tr-max", "0.2s", "--os-max", "5%",
-                      "--zero", "12", "--no-run"], work)
+    t_search = _wall(
+        [
+            LABCLI,
+            "tune-pd",
+            "--search",
+            "--tr-max",
+            "0.2s",
+            "--os-max",
+            "5%",
+            "--zero",
+            "12",
+            "--no-run",
+        ],
+        work,
+    )
     t_lqr = _wall([LABCLI, "lqr", "--q1", "10", "--no-save"], work)
     t_mc = _wall([LABCLI, "swingup", "--monte-carlo", "50", "--no-save"], work, 1)
     print("commands, end to end (wall time, median)")
     line("labcli --help", f"{t_help * 1e3:.0f} ms", "<= 500 ms", t_help <= 0.5)
-    line("labcli tune-pd --search ... --no-run (401 designs)", f"{t_search:.2f} s", "<= 1.5 s",
-         t_search <= 1.5)
-    line("labcli lqr --q1 10 --no-save (design + 10 s run)", f"{t_lqr:.2f} s", "<= 3 s",
-         t_lqr <= 3)
+    line(
+        "labcli tune-pd --search ... --no-run (401 designs)",
+        f"{t_search:.2f} s",
+        "<= 1.5 s",
+        t_search <= 1.5,
+    )
+    line("labcli lqr --q1 10 --no-save (design + 10 s run)", f"{t_lqr:.2f} s", "<= 3 s", t_lqr <= 3)
     line("labcli swingup --monte-carlo 50 (20 s runs)", f"{t_mc:.2f} s", "<= 10 s", t_mc <= 10)
     shutil.rmtree(work, ignore_errors=True)
 
@@ -186,23 +211,29 @@ def bench_commands() -> None:
 def bench_reanalysis() -> None:
     """1000 saved 10 s runs at 1 kHz, labcli analyze --jobs 2."""
     work = Path(tempfile.mkdtemp())
-    subprocess.run([LABCLI, "step-p", "--duration", "10s", "--out", str(work / "seed.h5")],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [LABCLI, "step-p", "--duration", "10s", "--out", str(work / "seed.h5")],
+        check=True,
+        capture_output=True,
+    )
     folder = work / "runs"
     folder.mkdir()
     for i in range(1000):
         shutil.copy(work / "seed.h5", folder / f"run{i:04d}.h5")
-    t = _wall([LABCLI, "analyze", str(folder), "--jobs", "2", "--csv", str(work / "a.csv")],
-              repeat=3)
+    t = _wall(
+        [LABCLI, "analyze", str(folder), "--jobs", "2", "--csv", str(work / "a.csv")], repeat=3
+    )
     print("reanalysis: 1000 saved 10 s runs at 1 kHz (step-p), labcli analyze --jobs 2")
     line("labcli analyze --jobs 2", f"{t:.2f} s", "<= 5 s", t <= 5)
     shutil.rmtree(work, ignore_errors=True)
 
 
 def _peak_rss(cmd: list[str]) -> float:
-    probe = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], "
-             "capture_output=True); print(resource.getrusage(resource.RUSAGE_CHILDREN)"
-             ".ru_maxrss)")
+    probe = (
+        "import resource, subprocess, sys; subprocess.run(sys.argv[1:], "
+        "capture_output=True); print(resource.getrusage(resource.RUSAGE_CHILDREN)"
+        ".ru_maxrss)"
+    )
     out = subprocess.run([sys.executable, "-c", probe, *cmd], capture_output=True, text=True)
     return float(out.stdout.strip()) / 1024.0  # MB (Linux reports kB)
 
@@ -224,9 +255,11 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="skip the 10-minute memory run")
     args = parser.parse_args()
     os.environ.setdefault("MPLBACKEND", "Agg")
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
-          f"{platform.python_version()}, numpy {np.__version__}; "
-          f"{time.strftime('%Y-%m-%d')}\n")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}, numpy {np.__version__}; "
+        f"{time.strftime('%Y-%m-%d')}\n"
+    )
     for bench in (bench_sweep, bench_simulation, bench_commands, bench_reanalysis):
         bench()
         print()

@@ -14,6 +14,7 @@ reaches the sink.
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 import traceback
@@ -312,6 +313,13 @@ def run_loop(
     status, reason, error = COMPLETE, None, None
     vmax = rig.vmax
     backend.open(spec.rate)  # a device that fails to open raises here: nothing has run
+    # A paced loop runs with the cyclic garbage collector off: each tick's arrays are freed
+    # by reference counting, and a collection pausing the loop for milliseconds would
+    # delay the motor's voltage. It is switched back on when the run ends.
+    gc_was_on = gc.isenabled()
+    if paced:
+        gc.collect()
+        gc.disable()
     try:
         controller.reset(n, dt)
         clock = time.perf_counter
@@ -382,6 +390,8 @@ def run_loop(
             backend.close()
         finally:
             rec.flush(ends, final=True)
+            if gc_was_on:
+                gc.enable()
     rigs = []
     for i in range(n):
         if status != COMPLETE:
