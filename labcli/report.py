@@ -9,11 +9,11 @@ from __future__ import annotations
 import base64
 import html
 import io
-import math
 from pathlib import Path
 from typing import Any
 
 from labcli.errors import LabcliError
+from labcli.formatting import fmt
 from labcli.storage import Run, read_run
 
 TITLES = {
@@ -39,15 +39,7 @@ img.figure { max-width: 100%; border: 1px solid #ddd; }
 
 
 def _num(value: Any) -> str:
-    if value is None:
-        return "not reached"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int | float):
-        if isinstance(value, float) and not math.isfinite(value):
-            return "-"
-        return f"{value:.1f}" if abs(value) >= 1e4 else f"{value:.4g}"
-    return html.escape(str(value))
+    return html.escape(fmt(value))
 
 
 def _figure(run: Run) -> str:

@@ -152,17 +152,18 @@ class Supervisor:
 
     def check(self, x: NDArray, theta: NDArray, u_cmd: NDArray) -> list[str | None] | None:
         """Reasons to stop, one per rig; None when every rig may carry on (the fast path)."""
-        limit = self.rig.track_limit
-        bad_x = np.abs(x) > limit
-        finite = np.isfinite(u_cmd)
+        # one reduction for the common case: |x| and u within bounds (NaN fails both tests)
+        worst_x = np.max(np.abs(x))
+        worst_u = np.max(np.abs(u_cmd))
+        worst_theta = np.max(np.abs(theta))
+        ok = worst_x <= self.rig.track_limit and worst_u < np.inf and worst_theta < np.inf
         if self.balancing:
-            bad_theta = np.abs(theta) > self.rig.pendulum_fallen_angle
-            if not (bad_x.any() or bad_theta.any()) and finite.all() and np.isfinite(x).all():
-                return None
-        else:
-            bad_theta = None
-            if not bad_x.any() and finite.all() and np.isfinite(x).all():
-                return None
+            ok = ok and worst_theta <= self.rig.pendulum_fallen_angle
+        if ok:
+            return None
+        bad_x = np.abs(x) > self.rig.track_limit
+        bad_theta = np.abs(theta) > self.rig.pendulum_fallen_angle if self.balancing else None
+        finite = np.isfinite(u_cmd)
         finite = finite & np.isfinite(x) & np.isfinite(theta)
         reasons: list[str | None] = []
         for i in range(len(x)):
@@ -218,9 +219,10 @@ class _Recorder:
         self.per_tick = 1
 
     def _new_buffers(self, counts_dtype: str) -> dict[str, NDArray]:
+        # sample-major, so that each tick writes contiguous rows
         return {
             s.name: np.zeros(
-                (self.n, self.block, *s.shape),
+                (self.block, self.n, *s.shape),
                 dtype=counts_dtype if s.name == "counts" else s.dtype,
             )
             for s in self.specs
@@ -230,8 +232,9 @@ class _Recorder:
         """Store one tick; True when the block is full and must be flushed."""
         i = self.fill
         self.t[i] = t
-        for name, value in values.items():
-            self.buffers[name][:, i] = value
+        if self.sink is not None:  # nothing to keep when no one will read it
+            for name, value in values.items():
+                self.buffers[name][i] = value
         self.fill += 1
         return self.fill == self.block
 
@@ -244,7 +247,7 @@ class _Recorder:
                     continue
                 self.pending.append((self.offset + rig, {"t": self.t[:m].copy()}))
                 for name, values in self.buffers.items():
-                    self.pending.append((self.offset + rig, {name: values[rig, :m].copy()}))
+                    self.pending.append((self.offset + rig, {name: values[:m, rig].copy()}))
             self.per_tick = max(1, -(-len(self.pending) // max(1, self.block // 4)))
         self.written += self.fill
         self.fill = 0

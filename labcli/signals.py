@@ -11,8 +11,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 
+class _Described:
+    """The stored description of a reference: its fields, kind included."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Description stored with the run."""
+        return asdict(self)  # type: ignore[call-overload]
+
+
 @dataclass(frozen=True)
-class Step:
+class Step(_Described):
     """``amplitude`` [m] from ``t = start`` [s] on (0 before)."""
 
     amplitude: float
@@ -30,13 +38,9 @@ class Step:
         """The value the reference settles to [m]."""
         return self.amplitude
 
-    def to_dict(self) -> dict[str, Any]:
-        """Description stored with the run."""
-        return asdict(self)
-
 
 @dataclass(frozen=True)
-class Pulse:
+class Pulse(_Described):
     """A pulse train between 0 and ``amplitude`` [m], ``period`` [s], ``duty`` in (0, 1)."""
 
     amplitude: float
@@ -49,13 +53,9 @@ class Pulse:
         phase = np.mod(np.asarray(t), self.period) / self.period
         return np.where(phase < self.duty, self.amplitude, 0.0)
 
-    def to_dict(self) -> dict[str, Any]:
-        """Description stored with the run."""
-        return asdict(self)
-
 
 @dataclass(frozen=True)
-class Sine:
+class Sine(_Described):
     """``amplitude sin(omega t)`` [m], ``omega`` in rad/s."""
 
     amplitude: float
@@ -66,13 +66,9 @@ class Sine:
         """Reference [m] at times ``t`` [s]."""
         return self.amplitude * np.sin(self.omega * np.asarray(t))
 
-    def to_dict(self) -> dict[str, Any]:
-        """Description stored with the run."""
-        return asdict(self)
-
 
 @dataclass(frozen=True)
-class Triangle:
+class Triangle(_Described):
     """A symmetric triangle wave of ``amplitude`` [m] and ``frequency`` [Hz] (zero mean)."""
 
     amplitude: float
@@ -84,13 +80,9 @@ class Triangle:
         phase = np.mod(np.asarray(t) * self.frequency + 0.25, 1.0)
         return self.amplitude * (4.0 * np.abs(phase - 0.5) - 1.0) * -1.0
 
-    def to_dict(self) -> dict[str, Any]:
-        """Description stored with the run."""
-        return asdict(self)
-
 
 @dataclass(frozen=True)
-class Sawtooth:
+class Sawtooth(_Described):
     """A rising ramp from ``-amplitude`` to ``+amplitude`` [m] at ``frequency`` [Hz]."""
 
     amplitude: float
@@ -102,13 +94,9 @@ class Sawtooth:
         phase = np.mod(np.asarray(t) * self.frequency + 0.5, 1.0)
         return self.amplitude * (2.0 * phase - 1.0)
 
-    def to_dict(self) -> dict[str, Any]:
-        """Description stored with the run."""
-        return asdict(self)
-
 
 @dataclass(frozen=True)
-class ExpSine:
+class ExpSine(_Described):
     """The decaying sine ``amplitude exp(-decay t) sin(omega t)`` [m]."""
 
     amplitude: float = 0.15
@@ -120,10 +108,6 @@ class ExpSine:
         """Reference [m] at times ``t`` [s]."""
         t = np.asarray(t)
         return self.amplitude * np.exp(-self.decay * t) * np.sin(self.omega * t)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Description stored with the run."""
-        return asdict(self)
 
 
 Reference = Step | Pulse | Sine | Triangle | Sawtooth | ExpSine

@@ -130,6 +130,15 @@ class SimBackend:
         self._kx = np.sign(rig.cart_counts_per_m) * plant.nominal_counts_per_m
         self._kt = np.sign(rig.pendulum_counts_per_rad) * plant.nominal_counts_per_rad
         self._P = pack(plant, sim, n)
+        self._noisy = bool(
+            np.any(np.asarray(sim.cart_noise_counts) > 0)
+            or np.any(np.asarray(sim.pendulum_noise_counts) > 0)
+        )
+        self._quantise = bool(sim.encoder_quantisation)
+        self._to_dac = 1.0 / rig.amplifier_gain
+        self._dac_range = rig.dac_range if sim.output_saturation else None
+        self._to_motor = rig.amplifier_gain * np.asarray(sim.actuator_gain, float)
+        self._amp_limit = np.asarray(sim.amplifier_limit, float)
         self.opened = False
 
     # -- Backend interface -------------------------------------------------------------
@@ -166,26 +175,22 @@ class SimBackend:
         counts = np.empty((self.n, 2))
         counts[:, 0] = (self.state[:, 0] - self._x_zero) * self._kx
         counts[:, 1] = (self.state[:, 2] - self.start.zero_angle) * self._kt if self.pendulum else 0
-        if np.any(np.asarray(sim.cart_noise_counts) > 0) or np.any(
-            np.asarray(sim.pendulum_noise_counts) > 0
-        ):
+        if self._noisy:
             noise = self._next_noise()
             counts[:, 0] += noise[:, 0] * sim.cart_noise_counts
             if self.pendulum:
                 counts[:, 1] += noise[:, 1] * sim.pendulum_noise_counts
-        if sim.encoder_quantisation:
-            return np.rint(counts).astype(np.int64)
+        if self._quantise:
+            return np.rint(counts, out=counts).astype(np.int64)
         return counts
 
     def write_volts(self, volts: np.ndarray) -> None:
         """Hold ``volts`` [V] at the motor from this tick on (after the delay)."""
-        rig, sim = self.params.rig, self.params.sim
-        dac = np.asarray(volts, float) / rig.amplifier_gain
-        if sim.output_saturation:
-            dac = np.clip(dac, -rig.dac_range, rig.dac_range)
-        motor = dac * (rig.amplifier_gain * sim.actuator_gain)
-        limit = sim.amplifier_limit
-        self._queue[self._qpos] = np.clip(motor, -limit, limit)
+        dac = np.asarray(volts, float) * self._to_dac
+        if self._dac_range is not None:
+            dac = np.minimum(np.maximum(dac, -self._dac_range), self._dac_range)
+        motor = dac * self._to_motor
+        self._queue[self._qpos] = np.minimum(np.maximum(motor, -self._amp_limit), self._amp_limit)
         self._qpos = (self._qpos + 1) % len(self._queue)
         self._volts = self._queue[self._qpos]
 

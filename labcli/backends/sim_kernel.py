@@ -19,67 +19,105 @@ import numpy as np
 from labcli.model import cart_terms, pendulum_terms
 
 
+def _derivs(x, v, th, w, V, M, m, Lp, g, rotor, b, c, Bp, coulomb, Bv, hold, pendulum):  # noqa: ANN001, ANN202
+    """(xdot, xddot, thetadot, thetaddot) of one rig for a held voltage and friction."""
+    dr, ms = cart_terms(v, th, w, V, M, m, Lp, g, rotor, b, c, Bp, 0.0, pendulum)
+    xdd = 0.0 if hold else (dr + coulomb - Bv * v) / ms
+    if pendulum:
+        return v, xdd, w, pendulum_terms(th, w, xdd, m, Lp, g, Bp, 0.0)
+    return v, xdd, 0.0, 0.0
+
+
 def _advance(state, volts, h, substeps, P, pendulum, end_stops, half_track):  # noqa: ANN001, ANN202
     """Integrate ``substeps`` steps of ``h`` seconds for every rig, in place.
 
     ``P`` is ``(n, 11)``: M, m, Lp, g, rotor, b, c, Bp, Fc, Fs, Bv per rig.
     """
     n = state.shape[0]
-    k = np.empty((4, 4))
     for i in range(n):
-        M, m, Lp, g, rotor, b, c, Bp, Fc, Fs, Bv = (
-            P[i, 0],
-            P[i, 1],
-            P[i, 2],
-            P[i, 3],
-            P[i, 4],
-            P[i, 5],
-            P[i, 6],
-            P[i, 7],
-            P[i, 8],
-            P[i, 9],
-            P[i, 10],
-        )
+        M, m, Lp, g, rotor = P[i, 0], P[i, 1], P[i, 2], P[i, 3], P[i, 4]
+        b, c, Bp, Fc, Fs, Bv = P[i, 5], P[i, 6], P[i, 7], P[i, 8], P[i, 9], P[i, 10]
         V = volts[i]
         friction = Fc > 0.0 or Fs > 0.0
-        s = state[i].copy()
+        x, v, th, w = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
         for _ in range(substeps):
-            v = s[1]
             stuck = friction and v == 0.0
-            drive, mass = cart_terms(
-                s[1], s[2], s[3], V, M, m, Lp, g, rotor, b, c, Bp, 0.0, pendulum
-            )
+            drive, _mass = cart_terms(v, th, w, V, M, m, Lp, g, rotor, b, c, Bp, 0.0, pendulum)
             hold = stuck and abs(drive) <= Fs
             direction = np.sign(drive) if stuck else np.sign(v)
-            coulomb = -Fc * direction
-            for stage in range(4):
-                if stage == 0:
-                    st = s.copy()
-                elif stage < 3:
-                    st = s + 0.5 * h * k[stage - 1]
-                else:
-                    st = s + h * k[2]
-                dr, ms = cart_terms(
-                    st[1], st[2], st[3], V, M, m, Lp, g, rotor, b, c, Bp, 0.0, pendulum
-                )
-                xdd = 0.0 if hold else (dr + coulomb - Bv * st[1]) / ms
-                k[stage, 0] = st[1]
-                k[stage, 1] = xdd
-                if pendulum:
-                    k[stage, 2] = st[3]
-                    k[stage, 3] = pendulum_terms(st[2], st[3], xdd, m, Lp, g, Bp, 0.0)
-                else:
-                    k[stage, 2] = 0.0
-                    k[stage, 3] = 0.0
-            new = s + (h / 6.0) * (k[0] + 2.0 * k[1] + 2.0 * k[2] + k[3])
-            if hold or (friction and not stuck and new[1] * v < 0.0):
-                new[1] = 0.0
-            if end_stops and abs(new[0]) >= half_track:
-                new[0] = half_track if new[0] > 0 else -half_track
-                if new[1] * new[0] > 0:
-                    new[1] = 0.0
-            s = new
-        state[i] = s
+            cf = -Fc * direction
+            a1, a2, a3, a4 = _derivs(
+                x, v, th, w, V, M, m, Lp, g, rotor, b, c, Bp, cf, Bv, hold, pendulum
+            )
+            b1, b2, b3, b4 = _derivs(
+                x + 0.5 * h * a1,
+                v + 0.5 * h * a2,
+                th + 0.5 * h * a3,
+                w + 0.5 * h * a4,
+                V,
+                M,
+                m,
+                Lp,
+                g,
+                rotor,
+                b,
+                c,
+                Bp,
+                cf,
+                Bv,
+                hold,
+                pendulum,
+            )
+            c1, c2, c3, c4 = _derivs(
+                x + 0.5 * h * b1,
+                v + 0.5 * h * b2,
+                th + 0.5 * h * b3,
+                w + 0.5 * h * b4,
+                V,
+                M,
+                m,
+                Lp,
+                g,
+                rotor,
+                b,
+                c,
+                Bp,
+                cf,
+                Bv,
+                hold,
+                pendulum,
+            )
+            d1, d2, d3, d4 = _derivs(
+                x + h * c1,
+                v + h * c2,
+                th + h * c3,
+                w + h * c4,
+                V,
+                M,
+                m,
+                Lp,
+                g,
+                rotor,
+                b,
+                c,
+                Bp,
+                cf,
+                Bv,
+                hold,
+                pendulum,
+            )
+            x_new = x + (h / 6.0) * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+            v_new = v + (h / 6.0) * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+            th = th + (h / 6.0) * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+            w = w + (h / 6.0) * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+            if hold or (friction and not stuck and v_new * v < 0.0):
+                v_new = 0.0
+            if end_stops and abs(x_new) >= half_track:
+                x_new = half_track if x_new > 0 else -half_track
+                if v_new * x_new > 0:
+                    v_new = 0.0
+            x, v = x_new, v_new
+        state[i, 0], state[i, 1], state[i, 2], state[i, 3] = x, v, th, w
 
 
 def _compile():  # noqa: ANN202
@@ -92,6 +130,7 @@ def _compile():  # noqa: ANN202
 
     me.cart_terms = jit(cart_terms)
     me.pendulum_terms = jit(pendulum_terms)
+    me._derivs = jit(_derivs)
     return jit(_advance), True
 
 

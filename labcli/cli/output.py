@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
-import math
 import sys
 from typing import Any
 
 import typer
+
+from labcli.formatting import fmt  # noqa: F401 - re-exported for the CLI modules
 
 EXIT_FOR_STATUS = {"complete": 0, "aborted": 1, "interrupted": 130}
 
@@ -17,28 +18,6 @@ def console(stderr: bool = False) -> Any:
     from rich.console import Console
 
     return Console(stderr=stderr, highlight=False)
-
-
-def fmt(value: Any, unit: str = "", scale: float = 1.0) -> str:
-    """A metric for a table: four significant digits and its unit; None: not reached."""
-    if value is None:
-        return "not reached"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int | float):
-        if isinstance(value, float) and not math.isfinite(value):
-            return "-"
-        v = value * scale
-        if abs(v) < 1e-9:
-            v = 0.0
-        if abs(v) >= 1e4:
-            text = f"{v:.1f}"
-        elif abs(v) >= 1e-3 or v == 0:
-            text = f"{v:.4g}"
-        else:
-            text = f"{v:.3e}"
-        return f"{text} {unit}".rstrip()
-    return str(value)
 
 
 def print_result(result: Any, as_json: bool) -> None:

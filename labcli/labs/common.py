@@ -246,6 +246,8 @@ def execute(
             )
         except OSError as exc:
             raise LabcliError(f"cannot create the run file {path}: {exc}") from None
+        for plan in plans:
+            plan.predicted = {}  # written to the file: no need to hold it through the run
         sink: Any = writer
         if not store_signals:
             memory = MemorySink()

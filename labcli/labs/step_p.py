@@ -170,9 +170,9 @@ def run_step_p(
         "reference": reference.to_dict(),
         "predicted_metrics": result.predicted,
     }
-    ex, metrics = execute(
-        opts, LAB, [job], meta, [RunPlan(predicted=prediction.signals())], analyse
-    )
+    plan = RunPlan(predicted=prediction.signals())
+    del prediction  # the plan holds it until it is written
+    ex, metrics = execute(opts, LAB, [job], meta, [plan], analyse, keep=("t", "x"))
     result.record(ex, metrics)
     return result
 

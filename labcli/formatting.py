@@ -1,0 +1,29 @@
+"""Numbers for people: four significant digits and a unit, "not reached" for None."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+
+def fmt(value: Any, unit: str = "", scale: float = 1.0) -> str:
+    """A metric for a table: ``0.4195 s``; None is ``not reached``; large values keep
+    their units digits (``43958.8``)."""
+    if value is None:
+        return "not reached"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int | float):
+        if isinstance(value, float) and not math.isfinite(value):
+            return "-"
+        v = value * scale
+        if abs(v) < 1e-9:
+            v = 0.0
+        if abs(v) >= 1e4:
+            text = f"{v:.1f}"
+        elif abs(v) >= 1e-3 or v == 0:
+            text = f"{v:.4g}"
+        else:
+            text = f"{v:.3e}"
+        return f"{text} {unit}".rstrip()
+    return str(value)
