@@ -158,11 +158,13 @@ def bench_simulation() -> None:
     ratio = t_theirs / (t_batch / 1000)
     line("ratio per run (batch against python-control)", f"{ratio:.0f}x", ">= 30x", ratio >= 30)
     line("ratio per run (N = 1 against python-control)", f"{t_theirs / t_one:.1f}x", "-")
+    # the loops differ on purpose (labcli's is sampled at 1 kHz and its observer starts
+    # from the first measurement with zero velocities): allow 10 % of the 0.05 rad start
     line(
         "agreement on the ideal rig: max |theta| difference",
         f"{diff * 1e3:.2f} mrad",
-        "<= 2 mrad",
-        diff <= 2e-3,
+        "<= 5 mrad",
+        diff <= 5e-3,
     )
 
 
