@@ -116,14 +116,16 @@ def step_metrics_batch(
     valid = np.isfinite(amplitude) & (np.abs(amplitude) > 1e-12)
     size = np.where(valid, np.abs(amplitude), 1.0)
     sign = np.where(amplitude >= 0, 1.0, -1.0)
-    s = (y - start[:, None]) * (sign / size)[:, None]  # rising from 0 toward 1
+    s = y - start[:, None]  # rising from 0 toward 1, in step sizes (built in place)
+    s *= (sign / size)[:, None]
     rise = _crossing(t_rel, s, 0.9) - _crossing(t_rel, s, 0.1)
     rows = np.arange(runs)
     ipeak = np.argmax(s, axis=-1)
     peak = y[rows, ipeak]
     peak_time = t_rel[ipeak]
     overshoot = np.maximum(0.0, (s[rows, ipeak] - 1.0) * 100.0)
-    err = np.abs(s - 1.0)  # distance from the final value, in step sizes
+    err = np.subtract(s, 1.0, out=s)  # s is no longer needed: reuse it
+    np.abs(err, out=err)  # distance from the final value, in step sizes
     outside = err > settling_band
     any_out = outside.any(axis=-1)
     last = y.shape[-1] - 1 - np.argmax(outside[:, ::-1], axis=-1)

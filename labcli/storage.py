@@ -178,7 +178,8 @@ class RunWriter:
         self.multi = len(plans) > 1
         self.n_runs = len(plans)
         self.lengths = [0] * self.n_runs
-        self._file = h5py.File(self.path, "w", libver="latest")
+        # small chunk caches: samples are appended once and never re-read while writing
+        self._file = h5py.File(self.path, "w", libver="latest", rdcc_nbytes=64 * 1024)
         f = self._file
         _write_attrs(
             f,
@@ -298,12 +299,12 @@ def open_run_file(path: str | Path) -> h5py.File:
     if not h5py.is_hdf5(path):
         raise RunFileError(f"{path}: not an HDF5 file, so not a labcli run")
     try:
-        return h5py.File(path, "r")
+        return h5py.File(path, "r", rdcc_nbytes=64 * 1024)
     except OSError as exc:
         message = str(exc)
         if "already open for write" in message or "consistency flags" in message:
             try:
-                return h5py.File(path, "r", swmr=True)
+                return h5py.File(path, "r", swmr=True, rdcc_nbytes=64 * 1024)
             except OSError as exc2:
                 raise RunFileError(f"{path}: damaged run file ({_short(exc2)})") from None
         if "truncated" in message:
