@@ -9,7 +9,7 @@ from typing import Annotated, Any
 import typer
 
 from labcli import units
-from labcli.cli.options import Common, lab_command, quantity, quantity_list
+from labcli.cli.options import Common, flat, lab_command, quantity, quantity_list, weight_option
 from labcli.cli.output import console, fmt, print_design, print_result
 
 _DESIGN = "Design"
@@ -48,12 +48,6 @@ def _prompter(common: Common) -> Any:
         )
 
     return prompt
-
-
-def _flat(values: list | None) -> list[float] | None:
-    if values is None:
-        return None
-    return [v for part in values for v in (part if isinstance(part, list) else [part])]
 
 
 def _print_frequency(result: Any) -> None:
@@ -184,11 +178,11 @@ def register(app: typer.Typer) -> None:
             poles=poles,
             allow_unstable=allow_unstable,
             theta0=theta0,
-            push=_flat(push),
+            push=flat(push),
             push_size=push_size,
             ref=ref.value,
             amp=amp,
-            omegas=_flat(omega),
+            omegas=flat(omega),
             velocity=velocity.value if velocity else None,
             prompt=_prompter(common),
         )
@@ -288,47 +282,11 @@ def register(app: typer.Typer) -> None:
     @lab_command(app, "lqr")
     def lqr(
         common: Common,
-        q1: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.NUMBER),
-                help="Weight of x (over xs^2). (default: 1)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        q2: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.NUMBER),
-                help="Weight of xdot (over vs^2). (default: 0)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        q3: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.NUMBER),
-                help="Weight of theta (over ts^2). (default: 1)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        q4: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.NUMBER),
-                help="Weight of thetadot (over ws^2). (default: 0)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        r: Annotated[
-            float | None,
-            typer.Option(
-                "--r",
-                parser=quantity(units.NUMBER),
-                help="Weight of u (over us^2). (default: 1)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
+        q1: weight_option("q1", "x (over xs^2)", 1, _DESIGN) = None,
+        q2: weight_option("q2", "xdot (over vs^2)", 0, _DESIGN) = None,
+        q3: weight_option("q3", "theta (over ts^2)", 1, _DESIGN) = None,
+        q4: weight_option("q4", "thetadot (over ws^2)", 0, _DESIGN) = None,
+        r: weight_option("r", "u (over us^2)", 1, _DESIGN) = None,
         xs: Annotated[
             float | None,
             typer.Option(

@@ -73,6 +73,57 @@ def percent() -> Callable[[str], float]:
     return parse
 
 
+def flat(values: list | None) -> list[float] | None:
+    """A list option parsed as ranges (Typer hands a list of lists) made flat."""
+    if values is None:
+        return None
+    out: list[float] = []
+    for v in values:
+        out.extend(v if isinstance(v, list) else [v])
+    return out
+
+
+def os_max_option(note: str, panel: str | None = None) -> Any:
+    """The ``--os-max`` overshoot limit, with a note on its default or its effect."""
+    return Annotated[
+        float | None,
+        typer.Option(
+            "--os-max",
+            parser=percent(),
+            metavar="PERCENT",
+            help=f"Overshoot limit (e.g. 4.5%). {note}",
+            rich_help_panel=panel,
+        ),
+    ]
+
+
+def tr_max_option(note: str, panel: str | None = None) -> Any:
+    """The ``--tr-max`` rise-time limit, with a note on its default or its effect."""
+    return Annotated[
+        float | None,
+        typer.Option(
+            "--tr-max",
+            parser=quantity(units.TIME),
+            metavar="TIME",
+            help=f"Rise-time limit (e.g. 0.5s). {note}",
+            rich_help_panel=panel,
+        ),
+    ]
+
+
+def weight_option(name: str, what: str, default: float, panel: str | None = None) -> Any:
+    """An LQR weight option, e.g. ``--q1``."""
+    return Annotated[
+        float | None,
+        typer.Option(
+            f"--{name}",
+            parser=quantity(units.NUMBER),
+            help=f"Weight of {what}. (default: {default:g})",
+            rich_help_panel=panel,
+        ),
+    ]
+
+
 class BackendName(StrEnum):
     """Where a lab runs."""
 

@@ -11,8 +11,7 @@ from typing import Annotated, Any
 
 import typer
 
-from labcli import units
-from labcli.cli.options import percent, quantity
+from labcli.cli.options import os_max_option, percent, tr_max_option
 from labcli.errors import LabcliError, UsageError
 
 LABS = ("step-p", "tune-pd", "calibrate-encoder", "place-poles", "observer", "lqr", "swingup")
@@ -63,22 +62,8 @@ def register(app: typer.Typer) -> None:
                 metavar="PATH...", help="Run files, folders (searched recursively) or globs."
             ),
         ],
-        os_max: Annotated[
-            float | None,
-            typer.Option(
-                parser=percent(),
-                metavar="PERCENT",
-                help="Overshoot limit; adds a pass/fail column.",
-            ),
-        ] = None,
-        tr_max: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.TIME),
-                metavar="TIME",
-                help="Rise-time limit; adds a pass/fail column.",
-            ),
-        ] = None,
+        os_max: os_max_option("Adds a pass/fail column.") = None,
+        tr_max: tr_max_option("Adds a pass/fail column.") = None,
         settling_band: Annotated[
             float, typer.Option(parser=percent(), metavar="PERCENT", help="Settling band.")
         ] = 2.0,

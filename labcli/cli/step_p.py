@@ -8,7 +8,15 @@ from typing import Annotated
 import typer
 
 from labcli import units
-from labcli.cli.options import Common, lab_command, percent, quantity, quantity_list
+from labcli.cli.options import (
+    Common,
+    flat,
+    lab_command,
+    os_max_option,
+    quantity,
+    quantity_list,
+    tr_max_option,
+)
 from labcli.cli.output import console, fmt, print_design, print_result
 from labcli.sheets import default
 
@@ -49,24 +57,8 @@ def register(app: typer.Typer) -> None:
                 rich_help_panel=_DESIGN,
             ),
         ] = False,
-        os_max: Annotated[
-            float | None,
-            typer.Option(
-                parser=percent(),
-                metavar="PERCENT",
-                help="Overshoot limit (e.g. 4.5%). (default with --search: the Lab 3 spec, 4.5%)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        tr_max: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.TIME),
-                metavar="TIME",
-                help="Rise-time limit (e.g. 0.5s). (default with --search: the Lab 3 spec, 0.5 s)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
+        os_max: os_max_option("(default with --search: the Lab 3 spec, 4.5%)", _DESIGN) = None,
+        tr_max: tr_max_option("(default with --search: the Lab 3 spec, 0.5 s)", _DESIGN) = None,
         k_range: Annotated[
             list[float] | None,
             typer.Option(
@@ -113,7 +105,7 @@ def register(app: typer.Typer) -> None:
 
           labcli step-p --search --os-max 4.5% --tr-max 0.5s      (Lab 3's gain search)
 
-          labcli step-p --search --os-max 5% --tr-max 0.2s --k-range 1:100:1 --no-run
+          labcli step-p --search --os-max 5% --tr-max 0.2s --k-range 1:80:1 --no-run
 
           labcli step-p --sweep 20:70:2 --run-sweep --json
 
@@ -121,8 +113,8 @@ def register(app: typer.Typer) -> None:
         """
         from labcli.labs.step_p import run_step_p
 
-        k_range_ = _flat(k_range)
-        sweep_ = _flat(sweep)
+        k_range_ = flat(k_range)
+        sweep_ = flat(sweep)
         opts = common.run_options()
         result = run_step_p(
             opts,
@@ -145,16 +137,6 @@ def register(app: typer.Typer) -> None:
 
             plot_file(result.run, common.plot)
         print_result(result, common.json)
-
-
-def _flat(values: list | None) -> list[float] | None:
-    """Typer hands a parsed list option as a list of lists."""
-    if values is None:
-        return None
-    out: list[float] = []
-    for v in values:
-        out.extend(v if isinstance(v, list) else [v])
-    return out
 
 
 def _rlocus(opts, result, path: Path, grid: list[float] | None) -> None:

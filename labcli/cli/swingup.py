@@ -8,7 +8,15 @@ from typing import Annotated
 import typer
 
 from labcli import units
-from labcli.cli.options import Common, lab_command, percent, quantity, quantity_list
+from labcli.cli.options import (
+    Common,
+    flat,
+    lab_command,
+    percent,
+    quantity,
+    quantity_list,
+    weight_option,
+)
 from labcli.cli.output import fmt, print_design, print_result
 
 LAB = "swingup"
@@ -55,31 +63,9 @@ def register(app: typer.Typer) -> None:
                 rich_help_panel=_DESIGN,
             ),
         ] = Law.track,
-        q1: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.NUMBER),
-                help="LQR weight of x for the catch. (default: 3)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        q3: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.NUMBER),
-                help="LQR weight of theta for the catch. (default: 3)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        r: Annotated[
-            float | None,
-            typer.Option(
-                "--r",
-                parser=quantity(units.NUMBER),
-                help="LQR weight of u for the catch. (default: 1)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
+        q1: weight_option("q1", "x in the catch's LQR", 3, _DESIGN) = None,
+        q3: weight_option("q3", "theta in the catch's LQR", 3, _DESIGN) = None,
+        r: weight_option("r", "u in the catch's LQR", 1, _DESIGN) = None,
         push: Annotated[
             list[float] | None,
             typer.Option(
@@ -148,7 +134,7 @@ def register(app: typer.Typer) -> None:
         from labcli.labs.swingup import run_swingup
 
         opts = common.run_options()
-        flat = [v for part in push or [] for v in (part if isinstance(part, list) else [part])]
+        pushes = flat(push)
         prompt = None
         if opts.backend != "sim" and not opts.yes:
 
@@ -169,7 +155,7 @@ def register(app: typer.Typer) -> None:
             monte_carlo=monte_carlo,
             perturb=None if perturb is None else perturb / 100.0,
             keep_signals=keep_signals,
-            push=flat or None,
+            push=pushes,
             push_size=push_size,
             prompt=prompt,
         )

@@ -8,7 +8,16 @@ from typing import Annotated
 import typer
 
 from labcli import units
-from labcli.cli.options import Common, lab_command, percent, quantity, quantity_list
+from labcli.cli.options import (
+    Common,
+    flat,
+    lab_command,
+    os_max_option,
+    percent,
+    quantity,
+    quantity_list,
+    tr_max_option,
+)
 from labcli.cli.output import fmt, print_design, print_result
 from labcli.errors import UsageError
 from labcli.sheets import default
@@ -143,24 +152,8 @@ def register(app: typer.Typer) -> None:
                 rich_help_panel=_DESIGN,
             ),
         ] = None,
-        os_max: Annotated[
-            float | None,
-            typer.Option(
-                parser=percent(),
-                metavar="PERCENT",
-                help="Overshoot limit. (default with --search: 5%)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        tr_max: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.TIME),
-                metavar="TIME",
-                help="Rise-time limit. (default with --search: 0.2s)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
+        os_max: os_max_option("(default with --search: 5%)", _DESIGN) = None,
+        tr_max: tr_max_option("(default with --search: 0.2s)", _DESIGN) = None,
         rlocus: Annotated[
             str | None,
             typer.Option(
@@ -198,9 +191,7 @@ def register(app: typer.Typer) -> None:
             amp = step
         if zeros is not None and len(zeros) > 1 and not search:
             raise UsageError("--zero: a list of zeros goes with --search; give one zero to run")
-        grid = None
-        if kd_range is not None:
-            grid = [v for part in kd_range for v in (part if isinstance(part, list) else [part])]
+        grid = flat(kd_range)
         opts = common.run_options()
         result = run_tune_pd(
             opts,
