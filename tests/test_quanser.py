@@ -68,7 +68,10 @@ def test_every_lab_runs_on_the_standin_and_writes_the_same_kind_of_file(
     assert r.code == 0, r.err
     doc = r.json
     assert doc["status"] == "complete" and doc["run"] == "hw.h5"
-    assert {"compute_p50", "compute_p99", "compute_max", "late_ticks"} <= set(doc["timing"])
+    assert {"compute_p50", "compute_p99", "compute_max", "late_ticks", "missed_samples"} <= set(
+        doc["timing"]
+    )
+    assert doc["timing"]["missed_samples"] == 0
     run = read_run(tmp_path / "hw.h5")
     assert run.attrs["backend"] == "quanser" and run.status == "complete"
     first = run.runs[0] if run.runs else run

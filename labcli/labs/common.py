@@ -278,6 +278,10 @@ def execute(
         times = [s["compute_time"] for s in signals if "compute_time" in s]
         timing = tick_statistics(np.concatenate(times) if times else np.zeros(0), jobs[0].spec.rate)
         timing["late_ticks"] = sum(b.late_ticks for b in hardware)
+        # the board buffers samples: none is missed unless the buffer overran, which ends
+        # the run with a board error
+        overran = outcome.reason is not None and "fell behind" in outcome.reason
+        timing["missed_samples"] = None if overran else 0
         timing["warnings"] = [w for b in hardware for w in b.warnings]
     execution.timing = timing
     try:
