@@ -67,7 +67,8 @@ def print_table(result: Any) -> None:
             f"tick timing: compute p50 {timing['compute_p50'] * 1e6:.0f} us, p99 "
             f"{timing['compute_p99'] * 1e6:.0f} us, max {timing['compute_max'] * 1e6:.0f} us; "
             f"missed samples {'unknown (buffer overrun)' if missed is None else missed}; "
-            f"{timing['late_ticks']} write(s) after the next sample was due"
+            f"{timing['late_ticks']} write(s) after the next sample was due",
+            soft_wrap=True,
         )
     if result.run:
         out.print(f"run saved to {result.run}")
