@@ -57,11 +57,6 @@ def plot_step(run: Run, ax_x: Any, ax_u: Any, label: str = "") -> None:
     ax_u.grid(alpha=0.3)
 
 
-def _label(run: Run, i: int, many: bool) -> str:
-    name = Path(run.path).stem
-    return f"{name}" if many else ""
-
-
 def _sine_axes(runs: list[Run], axes: Any) -> None:
     """Reference, response and the fitted sinusoids (tune-pd sine, place-poles sine)."""
     import numpy as np
@@ -173,13 +168,10 @@ def plot_runs(runs: list[Run], path: str | Path | None = None) -> Any:
         fig, axes = plt.subplots(
             2, 1, sharex=True, figsize=(8, 6), gridspec_kw={"height_ratios": [3, 1]}
         )
-        for i, sub in enumerate(subs):
-            plot_step(
-                sub,
-                axes[0],
-                axes[1],
-                label=str(sub.attrs.get("label") or _label(sub, i, len(subs) > 1)),
-            )
+        many = len(subs) > 1
+        for sub in subs:
+            label = sub.attrs.get("label") or (Path(sub.path).stem if many else "")
+            plot_step(sub, axes[0], axes[1], label=str(label))
     for a in fig.axes:
         a.grid(alpha=0.3)
     fig.axes[-1].set_xlabel("t [s]")

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -215,8 +214,3 @@ def closed_loop_frequency_response(
         "gain": float(abs(h)),
         "phase_deg": float(math.degrees(np.angle(h))),
     }
-
-
-def describe_matrix(M: NDArray) -> list[Any]:
-    """A matrix as nested lists for JSON."""
-    return np.asarray(M, dtype=float).tolist()

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -450,8 +449,3 @@ def flat_columns(signals: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
             for j in range(values.shape[1]):
                 out[f"{name}_{j}"] = values[:, j]
     return out
-
-
-def file_size(path: str | Path) -> int:
-    """Size of a file in bytes."""
-    return os.stat(path).st_size

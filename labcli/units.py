@@ -130,10 +130,3 @@ def parse_range(text: str, kind: Kind = NUMBER) -> list[float]:
     # Round to the step's decimals so that 16.2 on a 0.1 grid is exactly 16.2.
     decimals = max(0, -int(math.floor(math.log10(step))) + 6)
     return [round(start + i * step, decimals) for i in range(count)]
-
-
-def format_quantity(value: float | None, unit: str, digits: int = 4) -> str:
-    """Format an SI value for a table: ``0.4195 s``; ``None`` becomes ``not reached``."""
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "not reached"
-    return f"{value:.{digits}g} {unit}".rstrip()

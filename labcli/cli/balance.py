@@ -9,7 +9,16 @@ from typing import Annotated, Any
 import typer
 
 from labcli import units
-from labcli.cli.options import Common, flat, lab_command, quantity, quantity_list, weight_option
+from labcli.cli.options import (
+    Common,
+    allow_unstable_option,
+    flat,
+    lab_command,
+    quantity,
+    quantity_list,
+    theta0_option,
+    weight_option,
+)
 from labcli.cli.output import console, fmt, print_design, print_result
 
 _DESIGN = "Design"
@@ -86,23 +95,8 @@ def register(app: typer.Typer) -> None:
                 rich_help_panel=_DESIGN,
             ),
         ] = None,
-        allow_unstable: Annotated[
-            bool,
-            typer.Option(
-                "--allow-unstable",
-                help="Accept poles in the right half-plane.",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = False,
-        theta0: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.ANGLE),
-                metavar="ANGLE",
-                help="Angle the pendulum is released at (simulator). (default: 2deg)",
-                rich_help_panel=_RUN,
-            ),
-        ] = None,
+        allow_unstable: allow_unstable_option(_DESIGN) = False,
+        theta0: theta0_option(_RUN) = None,
         push: Annotated[
             list[float] | None,
             typer.Option(
@@ -222,23 +216,8 @@ def register(app: typer.Typer) -> None:
                 rich_help_panel=_DESIGN,
             ),
         ] = None,
-        allow_unstable: Annotated[
-            bool,
-            typer.Option(
-                "--allow-unstable",
-                help="Accept poles in the right half-plane.",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = False,
-        theta0: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.ANGLE),
-                metavar="ANGLE",
-                help="Angle the pendulum is released at (simulator). (default: 2deg)",
-                rich_help_panel=_RUN,
-            ),
-        ] = None,
+        allow_unstable: allow_unstable_option(_DESIGN) = False,
+        theta0: theta0_option(_RUN) = None,
     ) -> None:
         """A Luenberger observer for the balancing pendulum (Lab 6b).
 
@@ -341,15 +320,7 @@ def register(app: typer.Typer) -> None:
                 rich_help_panel=_RUN,
             ),
         ] = None,
-        theta0: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.ANGLE),
-                metavar="ANGLE",
-                help="Angle the pendulum is released at (simulator). (default: 2deg)",
-                rich_help_panel=_RUN,
-            ),
-        ] = None,
+        theta0: theta0_option(_RUN) = None,
     ) -> None:
         """The linear-quadratic regulator on the balancing pendulum (Lab 6c).
 

@@ -111,6 +111,30 @@ def tr_max_option(note: str, panel: str | None = None) -> Any:
     ]
 
 
+def theta0_option(panel: str | None = None) -> Any:
+    """``--theta0``: the angle the virtual pendulum is released at."""
+    return Annotated[
+        float | None,
+        typer.Option(
+            "--theta0",
+            parser=quantity(units.ANGLE),
+            metavar="ANGLE",
+            help="Angle the pendulum is released at (simulator). (default: 2deg)",
+            rich_help_panel=panel,
+        ),
+    ]
+
+
+def allow_unstable_option(panel: str | None = None) -> Any:
+    """``--allow-unstable``: accept poles in the right half-plane."""
+    return Annotated[
+        bool,
+        typer.Option(
+            "--allow-unstable", help="Accept poles in the right half-plane.", rich_help_panel=panel
+        ),
+    ]
+
+
 def weight_option(name: str, what: str, default: float, panel: str | None = None) -> Any:
     """An LQR weight option, e.g. ``--q1``."""
     return Annotated[

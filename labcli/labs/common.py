@@ -311,8 +311,3 @@ def _load_signals(
             group = f[f"runs/{i}/signals"] if n > 1 else f["signals"]
             out.append({name: group[name][()] for name in keep if name in group})
     return out
-
-
-def predicted_signals(t: np.ndarray, **signals: np.ndarray) -> dict[str, np.ndarray]:
-    """The ``/predicted`` group of a run: time plus the model's signals."""
-    return {"t": t, **signals}
