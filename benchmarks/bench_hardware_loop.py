@@ -26,7 +26,7 @@ def main() -> None:
     args = parser.parse_args()
     sys.path.insert(0, str(HERE.parent / "tests" / "quanser_standin"))
     os.environ["QUANSER_STANDIN"] = json.dumps({"pose": "upright", "theta0": 0.02})
-    from labcli.labs.common import RunOptions
+    from labcli.experiment import RunOptions
     from labcli.labs.lqr import run_lqr
     from labcli.params import load_params
 

@@ -29,6 +29,19 @@ STEP_METRICS = (
 
 
 @dataclass(frozen=True)
+class AnalysisOptions:
+    """Settings of an analysis that the user may change (``labcli analyze``).
+
+    Attributes
+    ----------
+    settling_band
+        Settling band as a fraction of the step (MATLAB's ``SettlingTimeThreshold``).
+    """
+
+    settling_band: float = 0.02
+
+
+@dataclass(frozen=True)
 class StepMetrics:
     """Step-response metrics in SI units (overshoot in percent)."""
 

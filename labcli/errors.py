@@ -21,3 +21,12 @@ class ParamsError(UsageError):
 
 class RunFileError(LabcliError):
     """A file that is not a labcli run, is damaged, or is of a newer format."""
+
+
+class RunAborted(Exception):  # noqa: N818 - it is the run that aborts, not an error type
+    """Raised during a run to end it as ``aborted`` with exactly ``reason``
+    (e.g. ``watchdog expired``); the loop writes 0 V and keeps every sample."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason

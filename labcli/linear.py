@@ -31,40 +31,6 @@ def discretise(A: NDArray, B: NDArray, dt: float) -> tuple[NDArray, NDArray]:
     return E[..., :n, :n], E[..., :n, n:]
 
 
-def simulate(A: NDArray, B: NDArray, u: NDArray, dt: float, x0: NDArray | None = None) -> NDArray:
-    """States on the grid ``k dt`` for an input held constant over each sample.
-
-    Parameters
-    ----------
-    A, B
-        ``(..., n, n)`` and ``(..., n, m)``.
-    u
-        Inputs ``(steps, m)`` (the same for the whole batch) or ``(..., steps, m)``.
-    dt
-        Sample period [s].
-    x0
-        Initial state ``(..., n)`` (default zero).
-
-    Returns
-    -------
-    NDArray
-        States ``(..., steps, n)``; sample 0 is ``x0``.
-    """
-    Phi, Gamma = discretise(A, B, dt)
-    n = Phi.shape[-1]
-    batch = Phi.shape[:-2]
-    u = np.asarray(u, dtype=float)
-    steps = u.shape[-2]
-    x = np.zeros((*batch, n)) if x0 is None else np.broadcast_to(x0, (*batch, n)).astype(float)
-    out = np.empty((*batch, steps, n))
-    drive = np.broadcast_to(np.einsum("...ij,...kj->...ki", Gamma, u), (*batch, steps, n))
-    PhiT = np.swapaxes(Phi, -1, -2)
-    for k in range(steps):
-        out[..., k, :] = x
-        x = np.einsum("...j,...jk->...k", x, PhiT) + drive[..., k, :]
-    return out
-
-
 def responses(
     A: NDArray,
     B: NDArray,

@@ -66,13 +66,13 @@ def _sine_axes(runs: list[Run], axes: Any) -> None:
     ax_x, ax_u = axes
     for sub in runs:
         s = sub.signals
-        omega = (sub.attrs.get("settings") or {}).get("omega") or (
-            sub.attrs.get("reference") or {}
-        ).get("omega")
         ax_x.plot(s["t"], s["ref"], "k--", lw=0.8)
         (line,) = ax_x.plot(s["t"], s["x"], lw=1.1, label=f"x ({sub.attrs.get('label') or 'run'})")
+        omega = _omega(sub)
         if omega:
-            transient = min(4.0, float(s["t"][-1]) / 3)
+            # the fit the analysis made: over whole periods after the same transient
+            design = sub.attrs.get("design") or {}
+            transient = float(design.get("transient", min(4.0, float(s["t"][-1]) / 3)))
             for sig, style in (("x", "-"), ("ref", ":")):
                 fit = fit_sine(s["t"], s[sig], float(omega), transient)
                 if fit is not None:
@@ -90,13 +90,26 @@ def _sine_axes(runs: list[Run], axes: Any) -> None:
     ax_u.set_ylabel("u [V]")
 
 
+def _omega(run: Run) -> float | None:
+    """The frequency of a run's sine reference [rad/s], wherever the lab stored it."""
+    settings = run.attrs.get("settings") or {}
+    if settings.get("omega"):
+        return float(settings["omega"])
+    ref = run.attrs.get("reference")
+    if isinstance(ref, list) and len(ref) == 1:
+        ref = ref[0]
+    if isinstance(ref, dict) and ref.get("omega"):
+        return float(ref["omega"])
+    return None
+
+
 def _balance_axes(runs: list[Run], axes: Any, observer: bool) -> None:
     """Cart, angle and voltage; with the observer, estimates against the measured states
     and the numerical derivatives."""
     ax = axes
     for sub in runs:
         s = sub.signals
-        lab = sub.attrs.get("label") or Path(sub.path).stem
+        lab = sub.attrs.get("label") or _stem(sub)
         ax[0].plot(s["t"], s["x"], lw=1, label=f"x {lab}")
         ax[1].plot(s["t"], s["theta"], lw=1, label=f"theta {lab}")
         if observer and "x_hat" in s:
@@ -142,40 +155,86 @@ def _calibration_axes(runs: list[Run], axes: Any) -> None:
     axes[0].legend(fontsize=7)
 
 
+def _new(rows: int, height: float, ratios: list[int] | None = None) -> tuple[Any, Any]:
+    plt = _pyplot()
+    kw = {"gridspec_kw": {"height_ratios": ratios}} if ratios else {}
+    return plt.subplots(rows, 1, sharex=True, figsize=(8, height), **kw)
+
+
+def _subs(runs: list[Run]) -> list[Run]:
+    return [sub for run in runs for sub in (run.runs or [run])]
+
+
+def step_figure(runs: list[Run]) -> Any:
+    """Step responses (measured and predicted) over the voltage: each run, overlaid."""
+    fig, axes = _new(2, 6, [3, 1])
+    subs = _subs(runs)
+    many = len(subs) > 1
+    for sub in subs:
+        label = sub.attrs.get("label") or (_stem(sub) if many else "")
+        plot_step(sub, axes[0], axes[1], label=str(label))
+    return fig
+
+
+def sine_figure(runs: list[Run]) -> Any:
+    """A sine reference, the response and the fitted sinusoids, over the voltage."""
+    fig, axes = _new(2, 6, [3, 1])
+    _sine_axes(_subs(runs), axes)
+    return fig
+
+
+def tracking_figure(runs: list[Run]) -> Any:
+    """A reference (pulse, triangle, ...) and the response, over the voltage."""
+    fig, axes = _new(2, 6, [3, 1])
+    for sub in _subs(runs):
+        s = sub.signals
+        axes[0].plot(s["t"], s["ref"], "k--", lw=0.8)
+        (line,) = axes[0].plot(
+            s["t"], s["x"], lw=1.1, label=f"x ({sub.attrs.get('label') or _stem(sub)})"
+        )
+        axes[1].plot(s["t"], s["u"], lw=0.8, color=line.get_color())
+    axes[0].set_ylabel("x, ref [m]")
+    axes[1].set_ylabel("u [V]")
+    axes[0].legend(loc="upper right", fontsize=8)
+    return fig
+
+
+def balance_figure(runs: list[Run], observer: bool = False) -> Any:
+    """Cart, angle and voltage (with the observer: estimates and both velocities)."""
+    fig, axes = _new(3, 7)
+    _balance_axes(_subs(runs), axes, observer=observer)
+    return fig
+
+
+def swingup_figure(runs: list[Run]) -> Any:
+    """Angle, energy, mode and voltage of each swing-up."""
+    fig, axes = _new(4, 8)
+    _swingup_axes(_subs(runs), axes)
+    return fig
+
+
+def calibration_figure(runs: list[Run]) -> Any:
+    """Both encoders' counts in each trial."""
+    fig, axes = _new(2, 5)
+    _calibration_axes(runs, axes)
+    return fig
+
+
+def _stem(run: Run) -> str:
+    return Path(run.path).stem if run.path else "run"
+
+
 def plot_runs(runs: list[Run], path: str | Path | None = None) -> Any:
     """Each lab's own figure; several runs (or stored runs) are overlaid. Returns it."""
+    from labcli.labs.registry import get_lab
+
     plt = _pyplot()
     lab = runs[0].lab
-    subs = [sub for run in runs for sub in (run.runs or [run])]
-    kind = subs[0].attrs.get("reference") or {}
-    kind = kind.get("kind") if isinstance(kind, dict) else None
-    sine = any((sub.attrs.get("settings") or {}).get("omega") for sub in subs) or kind == "sine"
-    if lab == "swingup":
-        fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 8))
-        _swingup_axes(subs, axes)
-    elif lab == "calibrate-encoder":
-        fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
-        _calibration_axes(runs, axes)
-    elif sine:
-        fig, axes = plt.subplots(
-            2, 1, sharex=True, figsize=(8, 6), gridspec_kw={"height_ratios": [3, 1]}
-        )
-        _sine_axes(subs, axes)
-    elif lab in ("place-poles", "observer", "lqr"):
-        fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
-        _balance_axes(subs, axes, observer=lab == "observer")
-    else:
-        fig, axes = plt.subplots(
-            2, 1, sharex=True, figsize=(8, 6), gridspec_kw={"height_ratios": [3, 1]}
-        )
-        many = len(subs) > 1
-        for sub in subs:
-            label = sub.attrs.get("label") or (Path(sub.path).stem if many else "")
-            plot_step(sub, axes[0], axes[1], label=str(label))
+    fig = get_lab(lab, "lab").figure(runs)
     for a in fig.axes:
         a.grid(alpha=0.3)
     fig.axes[-1].set_xlabel("t [s]")
-    names = ", ".join(Path(r.path).name for r in runs[:3]) + (" ..." if len(runs) > 3 else "")
+    names = ", ".join(_stem(r) for r in runs[:3]) + (" ..." if len(runs) > 3 else "")
     fig.axes[0].set_title(f"{lab}: {names}")
     fig.tight_layout()
     if path is not None:

@@ -14,18 +14,8 @@ from typing import Any
 
 from labcli.errors import LabcliError
 from labcli.formatting import fmt
+from labcli.labs.registry import all_labs, find_lab
 from labcli.storage import Run, read_run
-
-TITLES = {
-    "calibrate-encoder": "Lab 3 A: encoder calibration",
-    "step-p": "Labs 3 B and 4: proportional position control",
-    "tune-pd": "Lab 4: PD position control",
-    "place-poles": "Lab 6a: pole placement",
-    "observer": "Lab 6b: Luenberger observer",
-    "lqr": "Lab 6c: LQR",
-    "swingup": "Lab 6d: swing-up",
-}
-ORDER = list(TITLES)
 
 STYLE = """
 body { font-family: system-ui, sans-serif; max-width: 60em; margin: 2em auto; color: #222; }
@@ -73,24 +63,43 @@ def _design_table(design: dict[str, Any]) -> str:
     return "<table><tr><th>design</th><th>value</th></tr>" + "".join(rows) + "</table>"
 
 
-def _metrics_table(predicted: dict[str, Any] | None, measured: dict[str, Any]) -> str:
-    keys = [k for k in measured if not isinstance(measured[k], dict | list)]
-    keys += [
-        k for k in (predicted or {}) if k not in keys and not isinstance(predicted[k], dict | list)
-    ]
+def _metrics_table(
+    predicted: dict[str, Any] | None, measured: dict[str, Any], rows: list[Any]
+) -> str:
+    """The lab's metric table (its labels, units and order), then any other scalar."""
+    from labcli.labs.registry import MetricRow
+
+    def scalar(values: dict[str, Any] | None, key: str) -> bool:
+        return key in (values or {}) and not isinstance(values[key], dict | list)  # type: ignore[index]
+
+    listed = {r.key for r in rows}
+    rows = [r for r in rows if scalar(measured, r.key) or scalar(predicted, r.key)]
+    for values in (measured, predicted):
+        for k in values or {}:
+            if k not in listed and scalar(values, k):
+                rows.append(MetricRow(k, k, ""))
+                listed.add(k)
     head = (
         "<tr><th>metric</th>"
         + ("<th>predicted (model)</th>" if predicted else "")
         + "<th>measured</th></tr>"
     )
-    rows = []
-    for k in keys:
-        cells = f'<td class="name">{html.escape(k)}</td>'
+
+    def cell(values: dict[str, Any] | None, r: MetricRow) -> str:
+        if not scalar(values, r.key):
+            return "-"
+        value = values[r.key]  # type: ignore[index]
+        return _num(value * r.scale if isinstance(value, float) else value)
+
+    out = []
+    for r in rows:
+        name = f"{r.label} [{r.unit}]" if r.unit else r.label
+        cells = f'<td class="name">{html.escape(name)}</td>'
         if predicted:
-            cells += f"<td>{_num(predicted.get(k)) if k in predicted else '-'}</td>"
-        cells += f"<td>{_num(measured.get(k)) if k in measured else '-'}</td>"
-        rows.append(f"<tr>{cells}</tr>")
-    return f"<table>{head}{''.join(rows)}</table>"
+            cells += f"<td>{cell(predicted, r)}</td>"
+        cells += f"<td>{cell(measured, r)}</td>"
+        out.append(f"<tr>{cells}</tr>")
+    return f"<table>{head}{''.join(out)}</table>"
 
 
 def write_report(files: list[Path], out: str | Path) -> tuple[Path, list[tuple[str, str]]]:
@@ -105,16 +114,17 @@ def write_report(files: list[Path], out: str | Path) -> tuple[Path, list[tuple[s
     if not runs:
         raise LabcliError("no readable runs to report on")
     runs.sort(key=lambda r: str(r.attrs.get("created", "")))
-    labs = sorted(
-        {r.lab for r in runs}, key=lambda lab: ORDER.index(lab) if lab in ORDER else len(ORDER)
-    )
+    present = {r.lab for r in runs}
+    labs = [lab.name for lab in all_labs() if lab.name in present]
+    labs += sorted(present - set(labs))  # runs of labs this labcli does not know
     parts = [
         f"<!doctype html><html><head><meta charset='utf-8'><title>Lab report</title>"
         f"<style>{STYLE}</style></head><body><h1>Lab report</h1>"
         f"<p class='meta'>{len(runs)} run(s), made with labcli</p>"
     ]
     for lab in labs:
-        parts.append(f"<h2>{html.escape(TITLES.get(lab, lab))}</h2>")
+        known = find_lab(lab)
+        parts.append(f"<h2>{html.escape(known.section if known else lab)}</h2>")
         for r in (r for r in runs if r.lab == lab):
             parts.append(
                 f"<h3>{html.escape(Path(r.path).name)}</h3>"
@@ -125,8 +135,9 @@ def write_report(files: list[Path], out: str | Path) -> tuple[Path, list[tuple[s
                 + "</p>"
             )
             parts.append(_design_table(r.attrs.get("design") or {}))
-            measured = r.metrics if not r.runs else {**r.metrics}
-            parts.append(_metrics_table(r.attrs.get("predicted_metrics"), measured))
+            design = r.attrs.get("design") or {}
+            rows = known.rows(design) if known else []
+            parts.append(_metrics_table(r.attrs.get("predicted_metrics"), r.metrics, rows))
             try:
                 parts.append(_figure(r))
             except Exception as exc:  # noqa: BLE001 - a figure must not sink the report

@@ -18,6 +18,11 @@ def _folders() -> tuple[Path, Path]:
     return repo / "labs", repo / "data" / "params"
 
 
+def lab_sheet_folder() -> Path:
+    """The folder of the shipped lab sheets."""
+    return _folders()[0]
+
+
 def lab_sheet_path(lab: str) -> Path:
     """Path of the shipped lab sheet ``labs/<lab>.toml``."""
     return _folders()[0] / f"{lab}.toml"

@@ -2,7 +2,7 @@
 
 Per tick, for ``n`` rigs at once (the hardware is ``n = 1``):
 
-    read counts -> convert to SI -> estimate velocities -> controller -> supervisor
+    read (SI, from the backend) -> estimate velocities -> controller -> supervisor
     -> clip to +/- vmax -> write -> record -> advance
 
 The supervisor writes 0 V and ends a rig's run, with the reason recorded, when the cart
@@ -27,20 +27,12 @@ from numpy.typing import NDArray
 
 from labcli.backends.base import Backend
 from labcli.controllers import Controller, Measurement
+from labcli.errors import RunAborted
 from labcli.estimation import DerivativeFilter
 from labcli.params import Rig
 from labcli.storage import BASE_SIGNALS, SignalSpec
 
 COMPLETE, INTERRUPTED, ABORTED = "complete", "interrupted", "aborted"
-
-
-class RunAborted(Exception):  # noqa: N818 - it is the run that aborts, not an error type
-    """Raised by a backend to end a run as ``aborted`` with exactly ``reason``
-    (e.g. ``watchdog expired``)."""
-
-    def __init__(self, reason: str) -> None:
-        super().__init__(reason)
-        self.reason = reason
 
 
 class Interrupted(KeyboardInterrupt):
@@ -88,7 +80,6 @@ class RunSpec:
     rate: float
     duration: float
     balancing: bool = False
-    angle_zero: str = "upright"
     velocity_tau: float = 0.005
     flush_interval: float = 0.25
 
@@ -115,32 +106,6 @@ class RunOutcome:
     reason: str | None
     rigs: list[RigOutcome] = field(default_factory=list)
     error: str | None = None
-
-
-def counts_to_si(counts: NDArray, rig: Rig, angle_zero: str) -> tuple[NDArray, NDArray, NDArray]:
-    """Convert raw counts ``(n, 2)`` to cart position [m] and pendulum angle [rad].
-
-    With ``angle_zero="hanging"`` the encoder was zeroed with the pendulum hanging, so
-    theta = pi + measured angle, wrapped to (-pi, pi].
-
-    Returns
-    -------
-    x, theta, theta_continuous
-        The last is the angle before wrapping, which velocities are taken from (the
-        wrapped angle jumps by 2 pi each time the pendulum passes hanging).
-    """
-    x = counts[:, 0] / rig.cart_counts_per_m
-    continuous = counts[:, 1] / rig.pendulum_counts_per_rad
-    if angle_zero == "hanging":
-        continuous = continuous + math.pi
-        return x, wrap_angle(continuous), continuous
-    return x, continuous, continuous
-
-
-def wrap_angle(theta: NDArray) -> NDArray:
-    """Wrap angles to (-pi, pi] [rad]."""
-    wrapped = np.mod(np.asarray(theta) + math.pi, 2.0 * math.pi) - math.pi
-    return np.where(wrapped == -math.pi, math.pi, wrapped)
 
 
 class Supervisor:
@@ -306,7 +271,7 @@ def run_loop(
     total = spec.samples
     specs = (*BASE_SIGNALS, *controller.signals)
     block = max(1, min(total, int(round(spec.flush_interval * spec.rate))))
-    paced = backend.name != "sim" or bool(getattr(backend, "realtime", False))
+    paced = backend.paced
     rec = _Recorder(n, block, specs, sink, offset, backend.counts_dtype, spread=paced)
     velocity = DerivativeFilter(spec.velocity_tau, dt)
     supervisor = Supervisor(rig, spec.balancing)
@@ -328,10 +293,10 @@ def run_loop(
         clock = time.perf_counter
         for k in range(total):
             t = k * dt
-            counts = backend.read_counts()
+            reading = backend.read()
             sampled = clock()
-            x, theta, theta_c = counts_to_si(counts, rig, spec.angle_zero)
-            xdot, thetadot = velocity.update_pair(x, theta_c)
+            x, theta, counts = reading.x, reading.theta, reading.counts
+            xdot, thetadot = velocity.update_pair(x, reading.theta_continuous)
             meas = Measurement(t, x, xdot, theta, thetadot)
             ref = np.asarray(reference(t), dtype=float)
             if ref.shape != (n,):
@@ -413,3 +378,16 @@ def run_loop(
             f"{n} runs stopped by the supervisor (first: {first.reason})"
         )
     return RunOutcome(status, reason, rigs, error)
+
+
+def tick_statistics(compute_time: NDArray, rate: float) -> dict[str, float | int | None]:
+    """p50, p99 and max of the per-tick compute time [s], and the ticks over one period
+    of ``rate`` [Hz]."""
+    if len(compute_time) == 0:
+        return {"compute_p50": None, "compute_p99": None, "compute_max": None, "over_period": 0}
+    return {
+        "compute_p50": float(np.percentile(compute_time, 50)),
+        "compute_p99": float(np.percentile(compute_time, 99)),
+        "compute_max": float(np.max(compute_time)),
+        "over_period": int(np.sum(compute_time > 1.0 / rate)),
+    }

@@ -14,7 +14,10 @@ from labcli.resources import lab_sheet_path
 @cache
 def load_sheet(lab: str) -> dict[str, Any]:
     """The parsed lab sheet of ``lab`` (e.g. ``"step-p"``)."""
-    path = lab_sheet_path(lab)
+    from labcli.labs.registry import find_lab
+
+    known = find_lab(lab)
+    path = known.sheet_path if known is not None else lab_sheet_path(lab)
     try:
         sheet = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:

@@ -117,14 +117,3 @@ def peak(reference: Reference, duration: float) -> float:
     """Largest |reference| over ``[0, duration]`` [m], sampled at 1 ms."""
     t = np.arange(0.0, duration + 1e-3, 1e-3)
     return float(np.max(np.abs(reference.values(t)))) if len(t) else 0.0
-
-
-def whole_periods(reference: Reference) -> float | None:
-    """Period of a periodic reference [s], or None."""
-    if isinstance(reference, Sine):
-        return 2 * math.pi / reference.omega
-    if isinstance(reference, Triangle | Sawtooth):
-        return 1.0 / reference.frequency
-    if isinstance(reference, Pulse):
-        return reference.period
-    return None

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -144,6 +145,19 @@ class LqrWeights:
     ws: float = 1.0  # rad/s
     us: float = 8.0  # V
 
+    @classmethod
+    def from_values(cls, *layers: dict[str, float | None] | None) -> LqrWeights:
+        """Weights from dicts of values, later ones overriding earlier ones (None: not
+        given), the rest at their defaults; checked."""
+        fields = {}
+        for layer in layers:
+            fields.update(
+                {k: v for k, v in (layer or {}).items() if v is not None and k in _WEIGHT_KEYS}
+            )
+        w = cls(**fields)
+        w.check()
+        return w
+
     def check(self) -> None:
         """Weights are non-negative, r and the scales positive."""
         for name in ("q1", "q2", "q3", "q4"):
@@ -213,4 +227,47 @@ def closed_loop_frequency_response(
         "omega": float(omega),
         "gain": float(abs(h)),
         "phase_deg": float(math.degrees(np.angle(h))),
+    }
+
+
+_WEIGHT_KEYS = ("q1", "q2", "q3", "q4", "r", "xs", "vs", "ts", "ws", "us")
+
+
+def design_place(plant: Any, poles: NDArray) -> tuple[NDArray, dict[str, Any]]:
+    """K by Ackermann so that eig(A - B K) = ``poles``, and the design report (JSON-ready)."""
+    from labcli.design import complex_pairs
+    from labcli.model import linearise, output_matrix
+
+    A, B = linearise(plant)
+    K = ackermann(A, B, poles)
+    return K, {
+        "law": "u = K (r - x)",
+        "method": "Ackermann",
+        "K": K[0].tolist(),
+        "requested_poles": complex_pairs(poles),
+        "open_loop_poles": complex_pairs(np.linalg.eigvals(A)),
+        "closed_loop_poles": complex_pairs(np.linalg.eigvals(A - B @ K)),
+        "ctrb_rank": int(np.linalg.matrix_rank(ctrb(A, B))),
+        "obsv_rank": int(np.linalg.matrix_rank(obsv(A, output_matrix()))),
+        "A": A.tolist(),
+        "B": B[:, 0].tolist(),
+    }
+
+
+def design_lqr(plant: Any, w: LqrWeights) -> tuple[NDArray, dict[str, Any]]:
+    """K from the Riccati equation for weights ``w``, and the design report."""
+    from dataclasses import asdict
+
+    from labcli.design import complex_pairs
+    from labcli.model import linearise
+
+    A, B = linearise(plant)
+    K = lqr(A, B, w.Q, w.R)
+    return K, {
+        "law": "u = K (r - x), K = R^-1 B' P",
+        "weights": asdict(w),
+        "Q": w.Q.tolist(),
+        "R": w.R.tolist(),
+        "K": K[0].tolist(),
+        "closed_loop_poles": complex_pairs(np.linalg.eigvals(A - B @ K)),
     }

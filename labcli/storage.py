@@ -117,6 +117,22 @@ def _write_attrs(target: Any, values: Mapping[str, Any]) -> None:
             target.attrs[key] = _json(value)
 
 
+def json_roundtrip(values: Mapping[str, Any]) -> dict[str, Any]:
+    """``values`` as a run file's attributes read back: containers through JSON (tuples
+    become lists, numpy values plain numbers)."""
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        if isinstance(value, bool | np.bool_):
+            out[key] = bool(value)
+        elif isinstance(value, int | float | np.integer | np.floating):
+            out[key] = value.item() if isinstance(value, np.generic) else value
+        elif isinstance(value, str):
+            out[key] = _decode(value)
+        else:
+            out[key] = json.loads(_json(value))
+    return out
+
+
 def _decode(text: str) -> Any:
     """Strings are stored as they are; containers and null as JSON."""
     if text == "null" or text[:1] in "[{":
@@ -247,6 +263,42 @@ class RunWriter:
         """Make every appended sample durable (readable after a crash)."""
         self._file.flush()
 
+    def close_stream(
+        self,
+        status: str,
+        reason: str | None,
+        runs: list[tuple[str, str | None]] | None = None,
+    ) -> None:
+        """End the streaming phase: every sample flushed, the file closed and reopened
+        to record how the run ended (``runs``: status and reason per stored run)."""
+        import h5py
+
+        self._file.flush()
+        self._file.close()
+        with h5py.File(self.path, "a") as f:
+            _write_attrs(f, {"status": status, "reason": reason or ""})
+            if self.multi and runs is not None:
+                for i, (run_status, run_reason) in enumerate(runs):
+                    _write_attrs(f[f"runs/{i}"], {"status": run_status, "reason": run_reason or ""})
+
+    def write_results(
+        self,
+        metrics: Mapping[str, Any],
+        per_run: list[Mapping[str, Any]] | None = None,
+        extra: Mapping[str, Any] | None = None,
+    ) -> None:
+        """Write the metrics (combined, and per stored run of a multi-run file) and
+        ``extra`` root attributes, after :meth:`close_stream`."""
+        import h5py
+
+        with h5py.File(self.path, "a") as f:
+            if extra:
+                _write_attrs(f, extra)
+            _write_attrs(f["metrics"], metrics)
+            if self.multi and per_run is not None:
+                for i, run_metrics in enumerate(per_run):
+                    _write_attrs(f[f"runs/{i}/metrics"], run_metrics)
+
     def finish(
         self,
         status: str,
@@ -255,22 +307,10 @@ class RunWriter:
         runs: list[tuple[str, str | None, Mapping[str, Any]]] | None = None,
         extra: Mapping[str, Any] | None = None,
     ) -> None:
-        """Close the streaming phase and write status, reasons and metrics.
-
-        ``runs`` gives (status, reason, metrics) per stored run of a multi-run file.
-        """
-        import h5py
-
-        self._file.flush()
-        self._file.close()
-        with h5py.File(self.path, "a") as f:
-            _write_attrs(f, {"status": status, "reason": reason or "", **(extra or {})})
-            _write_attrs(f["metrics"], metrics)
-            if self.multi and runs is not None:
-                for i, (run_status, run_reason, run_metrics) in enumerate(runs):
-                    group = f[f"runs/{i}"]
-                    _write_attrs(group, {"status": run_status, "reason": run_reason or ""})
-                    _write_attrs(group["metrics"], run_metrics)
+        """:meth:`close_stream` and :meth:`write_results` in one call (``runs`` gives
+        status, reason and metrics per stored run)."""
+        self.close_stream(status, reason, [(s, r) for s, r, _ in runs] if runs else None)
+        self.write_results(metrics, [m for _, _, m in runs] if runs else None, extra)
 
     def abandon(self) -> None:
         """Close without finishing (used only when finishing itself failed)."""
@@ -323,7 +363,7 @@ class Run:
     Multi-run files have ``runs``: one :class:`Run` per stored run (without ``runs``).
     """
 
-    path: Path
+    path: Path | None
     attrs: dict[str, Any]
     signals: dict[str, np.ndarray]
     predicted: dict[str, np.ndarray]

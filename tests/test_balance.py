@@ -7,11 +7,10 @@ from labcli.errors import UsageError
 from labcli.labs import balance
 
 
-def test_start_and_pushes():
-    s = balance.start(np.radians(2))
-    assert s.pendulum == "upright" and s.theta == pytest.approx(np.radians(2))
+def test_release_and_pushes():
+    assert balance.release(np.radians(2)) == pytest.approx(np.radians(2))
     with pytest.raises(UsageError, match="too far from upright"):
-        balance.start(np.radians(30))
+        balance.release(np.radians(30))
     p = balance.pushes([3.0, 6.0], 0.5, 10.0)
     assert [(x.time, x.delta) for x in p] == [(3.0, 0.5), (6.0, 0.5)]
     with pytest.raises(UsageError, match="outside the run"):

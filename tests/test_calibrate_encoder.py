@@ -6,7 +6,7 @@ import pytest
 
 from labcli.errors import UsageError
 from labcli.labs.calibrate_encoder import calibrated_params, minimum_jerk, run_calibrate
-from labcli.labs.common import RunOptions
+from labcli.experiment import RunOptions
 from labcli.params import dump_params, load_params
 from labcli.storage import read_run
 

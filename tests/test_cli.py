@@ -116,7 +116,7 @@ def test_version_and_help(cli):
 def test_help_is_fast_and_does_not_import_heavy_libraries(labcli_exe):
     probe = (
         "import sys, runpy; sys.argv=['labcli','--help']\n"
-        "from labcli.cli.main import app\n"
+        "from labcli.cli.main import build_app; build_app()\n"
         "print(sorted(m for m in ('numpy','scipy','control','matplotlib','h5py') "
         "if m in sys.modules))"
     )

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from labcli.linear import discretise, settle_horizon, simulate
+from labcli.linear import discretise, responses, settle_horizon
 
 
 def test_discretisation_matches_scipy():
@@ -18,10 +18,12 @@ def test_step_simulation_matches_python_control_and_batches():
     A = np.array([[[0, 1.0], [-k, -7.0]] for k in (10.0, 30.0)])
     B = np.array([[[0.0], [k]] for k in (10.0, 30.0)])
     t = np.arange(0, 2, 1e-3)
-    out = simulate(A, B, np.ones((len(t), 1)), 1e-3)
+    C = np.array([[[1.0, 0.0]]] * 2)
+    D = np.zeros((2, 1))
+    out = responses(A, B, C, D, np.ones(len(t)), 1e-3)
     for i, k in enumerate((10.0, 30.0)):
         ref = control.step_response(control.tf([k], [1, 7, k]), t).outputs
-        assert np.abs(out[i, :, 0] - ref).max() < 1e-9
+        assert np.abs(out[i, 0] - ref).max() < 1e-9
 
 
 def test_settle_horizon():

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from labcli.labs.common import RunOptions
+from labcli.experiment import RunOptions
 from labcli.labs.observer import run_observer
 from labcli.storage import read_run
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from labcli.labs.common import RunOptions
+from labcli.experiment import RunOptions
 from labcli.labs.place_poles import run_place_poles
 from labcli.storage import read_run
 

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from conftest import IDEAL
 
-from labcli.backends.quanser import QuanserBackend, tick_statistics
+from labcli.backends.quanser import QuanserBackend
 from labcli.controllers import ProportionalController
 from labcli.errors import LabcliError
 from labcli.resources import params_path
-from labcli.runner import RunSpec, run_loop
+from labcli.runner import RunSpec, run_loop, tick_statistics
 from labcli.storage import RunPlan, RunWriter, read_run
 
 STANDIN = Path(__file__).resolve().parent / "quanser_standin"

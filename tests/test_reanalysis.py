@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from labcli.labs.common import RunOptions
+from labcli.experiment import RunOptions
 from labcli.labs.step_p import run_step_p
 from labcli.reanalysis import Limits, analyse_file, headline
 

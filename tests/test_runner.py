@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from labcli.backends.base import counts_to_si, wrap_angle
 from labcli.backends.sim import SimBackend, Start
 from labcli.controllers import ProportionalController
 from labcli.runner import (
@@ -13,9 +14,7 @@ from labcli.runner import (
     MemorySink,
     RunSpec,
     Supervisor,
-    counts_to_si,
     run_loop,
-    wrap_angle,
 )
 from labcli.storage import RunPlan, RunWriter, read_run
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from labcli.signals import ExpSine, Pulse, Sawtooth, Sine, Step, Triangle, peak, whole_periods
+from labcli.signals import ExpSine, Pulse, Sawtooth, Sine, Step, Triangle, peak
 
 
 def test_step():
@@ -13,7 +13,6 @@ def test_pulse_duty_and_period():
     p = Pulse(0.075, period=3.0, duty=0.5)
     t = np.arange(0, 3, 1e-3)
     assert np.mean(p.values(t) > 0) == pytest.approx(0.5, abs=1e-3)
-    assert whole_periods(p) == 3.0
 
 
 def test_triangle_and_sawtooth_start_at_zero_and_reach_amplitude():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from labcli.errors import UsageError
-from labcli.labs.common import RunOptions
+from labcli.experiment import RunOptions
 from labcli.labs.step_p import run_step_p
 from labcli.storage import read_run
 

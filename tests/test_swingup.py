@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import IDEAL
 
-from labcli.labs.common import RunOptions
+from labcli.experiment import RunOptions
 from labcli.labs.swingup import run_swingup
 from labcli.params import load_params
 from labcli.storage import read_run

@@ -5,7 +5,7 @@ import pytest
 from conftest import IDEAL
 
 from labcli.errors import UsageError
-from labcli.labs.common import RunOptions
+from labcli.experiment import RunOptions
 from labcli.labs.tune_pd import INPUTS, make_reference, run_tune_pd
 from labcli.params import load_params
 from labcli.storage import read_run

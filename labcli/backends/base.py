@@ -1,30 +1,155 @@
-"""The interface every backend offers the runner."""
+"""What every backend offers the run loop: the protocol, its errors, and the one
+conversion from raw encoder counts to SI units.
+
+The loop needs to know, from the backend alone:
+
+- how many rigs it steps at once (``n``) and whether it can step a batch (``batch``);
+- whether a clock paces it (``paced``: the board's clock, or a simulator in real time);
+- the pose in which the pendulum encoder was zeroed (``zero_pose``), which the
+  conversion to SI units needs;
+- what went on during the run (``diagnostics()``: late ticks, missed samples, warnings);
+- how it failed, as exception types: :class:`BackendUnavailable` when it cannot start
+  (nothing has run, no file is kept) and :class:`~labcli.errors.RunAborted` and its
+  subclasses while it runs.
+
+Counts stay inside the backend: :meth:`CountingBackend.read` hands the loop x [m] and
+theta [rad] and the raw counts only for recording.
+"""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Protocol
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+
+from labcli.errors import LabcliError, RunAborted
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
+    from labcli.params import Params, Rig
+
+#: Where the pendulum encoder is zeroed: no pendulum, hanging at rest, or held upright.
+POSES = ("absent", "hanging", "upright")
+
+
+class BackendUnavailable(LabcliError):
+    """The backend could not start (no SDK, no board, a board that refused to open).
+
+    Nothing has run: the run loop has not started and no run file is kept.
+    """
+
+
+class WatchdogExpired(RunAborted):
+    """The board's watchdog expired: it wrote its expiration states (0 V)."""
+
+    def __init__(self) -> None:
+        super().__init__("watchdog expired")
+
+
+class FellBehind(RunAborted):
+    """The program fell behind the board's clock (samples were lost or too old)."""
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One tick's measurement of ``n`` rigs, in SI units, with the raw counts.
+
+    Attributes
+    ----------
+    x
+        Cart position [m], shape ``(n,)``.
+    theta
+        Pendulum angle from upright [rad], wrapped to (-pi, pi] when zeroed hanging.
+    theta_continuous
+        The same angle before wrapping [rad] (velocities are taken from it: the wrapped
+        angle jumps by 2 pi each time the pendulum passes hanging).
+    counts
+        Raw encoder counts ``(n, 2)``: cart, pendulum (recorded, never computed on).
+    """
+
+    x: NDArray
+    theta: NDArray
+    theta_continuous: NDArray
+    counts: NDArray
+
+
+@dataclass(frozen=True)
+class Push:
+    """A tap on the pendulum at ``time`` [s] that changes its rate by ``delta`` [rad/s]
+    (a simulator's stand-in for a hand)."""
+
+    time: float
+    delta: float
+
+
+@dataclass(frozen=True)
+class BackendRequest:
+    """What a lab asks of a backend; each backend takes what applies to it.
+
+    Attributes
+    ----------
+    params
+        Plant, rig and realism parameters (arrays of shape ``(n,)`` for a Monte Carlo).
+    n
+        Number of rigs stepped at once.
+    pose
+        One of :data:`POSES`: where the pendulum encoder is zeroed.
+    theta, thetadot
+        Simulator: start this far [rad] and this fast [rad/s] away from ``pose``.
+    seeds
+        Simulator: one noise seed per rig.
+    realtime
+        Simulator: pace the ticks to the wall clock.
+    pushes
+        Simulator: taps on the pendulum (:class:`Push`).
+    hand, hand_channel
+        Simulator: a person moves the cart (or turns the pendulum) along ``hand(t)``.
+    board_type, board_id
+        Hardware: the HIL board (default: from ``params.rig``).
+    """
+
+    params: Params
+    n: int = 1
+    pose: str = "absent"
+    theta: float = 0.0
+    thetadot: float = 0.0
+    seeds: tuple[int, ...] | None = None
+    realtime: bool = False
+    pushes: tuple[Any, ...] = ()
+    hand: Any = None
+    hand_channel: str = "cart"
+    board_type: str | None = None
+    board_id: str | None = None
+
 
 class Backend(Protocol):
-    """A set of ``n`` rigs stepped in lock-step by the runner.
+    """A set of ``n`` rigs stepped in lock-step by the run loop.
 
-    The runner calls ``open`` once, then per tick ``read_counts`` (on hardware this waits
-    for the board's clock), ``write_volts`` and ``advance``, and always ``close``.
+    The loop calls ``open`` once, then per tick ``read`` (on hardware this waits for the
+    board's clock), ``write_volts`` and ``advance``, and always ``close``.
     """
 
     name: str
     n: int
+    #: True if this backend steps many rigs in one call (a sweep is one batch).
+    batch: bool
+    #: True if the loop is paced by a clock (the board's, or real time).
+    paced: bool
+    #: True if a person must be asked before each run (a real rig).
+    attended: bool
     #: numpy dtype of the raw counts this backend reports ("i8" or "f8").
     counts_dtype: str
+    #: where the pendulum encoder was zeroed, one of :data:`POSES`.
+    zero_pose: str
 
     def open(self, rate: float) -> None:
         """Open the device, zero the encoders, write 0 V; ``rate`` in Hz."""
 
-    def read_counts(self) -> NDArray:
-        """Encoder counts of this tick, shape ``(n, 2)``: cart, pendulum."""
+    def read(self) -> Reading:
+        """This tick's measurement in SI units (and the raw counts)."""
 
     def write_volts(self, volts: NDArray) -> None:
         """Apply motor voltages [V], shape ``(n,)``."""
@@ -37,3 +162,77 @@ class Backend(Protocol):
 
     def close(self) -> None:
         """0 V and release the device; safe to call more than once."""
+
+    def diagnostics(self) -> dict[str, Any] | None:
+        """What the device reported about the run (None: nothing to report)."""
+
+
+class CountingBackend:
+    """The conversion every backend shares: raw counts in, SI units out.
+
+    A subclass sets ``self.rig`` and ``self.zero_pose`` and implements
+    :meth:`read_counts`.
+    """
+
+    rig: Rig
+    zero_pose: str
+
+    def read_counts(self) -> NDArray:  # pragma: no cover - every backend overrides it
+        """Encoder counts of this tick, shape ``(n, 2)``: cart, pendulum."""
+        raise NotImplementedError
+
+    def read(self) -> Reading:
+        """This tick's counts converted to x [m] and theta [rad]."""
+        counts = self.read_counts()
+        x, theta, continuous = counts_to_si(counts, self.rig, self.zero_pose)
+        return Reading(x, theta, continuous, counts)
+
+    def diagnostics(self) -> dict[str, Any] | None:
+        """Nothing to report by default."""
+        return None
+
+
+def counts_to_si(counts: NDArray, rig: Rig, zero_pose: str) -> tuple[NDArray, NDArray, NDArray]:
+    """Convert raw counts ``(n, 2)`` to cart position [m] and pendulum angle [rad].
+
+    With ``zero_pose="hanging"`` the encoder was zeroed with the pendulum hanging, so
+    theta = pi + measured angle, wrapped to (-pi, pi].
+
+    Returns
+    -------
+    x, theta, theta_continuous
+        The last is the angle before wrapping.
+
+    Examples
+    --------
+    >>> from labcli.params import load_params
+    >>> rig = load_params().rig
+    >>> x, theta, _ = counts_to_si(np.array([[4396.0, 0.0]]), rig, "hanging")
+    >>> round(float(x[0]), 4), round(float(theta[0]), 4)
+    (0.1, 3.1416)
+    """
+    x = counts[:, 0] / rig.cart_counts_per_m
+    continuous = counts[:, 1] / rig.pendulum_counts_per_rad
+    if zero_pose == "hanging":
+        continuous = continuous + math.pi
+        return x, wrap_angle(continuous), continuous
+    return x, continuous, continuous
+
+
+def wrap_angle(theta: NDArray) -> NDArray:
+    """Wrap angles to (-pi, pi] [rad].
+
+    Examples
+    --------
+    >>> float(wrap_angle(np.array([3 * math.pi / 2]))[0]) == -math.pi / 2
+    True
+    """
+    wrapped = np.mod(np.asarray(theta) + math.pi, 2.0 * math.pi) - math.pi
+    return np.where(wrapped == -math.pi, math.pi, wrapped)
+
+
+def check_pose(pose: str) -> str:
+    """``pose`` if it is one of :data:`POSES` (else ValueError)."""
+    if pose not in POSES:
+        raise ValueError(f"pose must be one of {POSES}, got {pose!r}")
+    return pose

@@ -17,9 +17,17 @@ from typing import Any
 
 import numpy as np
 
-from labcli.errors import LabcliError
+from labcli.backends.base import (
+    BackendRequest,
+    BackendUnavailable,
+    CountingBackend,
+    FellBehind,
+    WatchdogExpired,
+    check_pose,
+)
+from labcli.backends.boards import board
+from labcli.errors import RunAborted, UsageError
 from labcli.params import Params
-from labcli.runner import RunAborted
 
 INSTALL_HINT = (
     "--backend quanser needs Quanser's HIL SDK for Python (module quanser.hardware): install "
@@ -28,7 +36,7 @@ INSTALL_HINT = (
 )
 
 
-class QuanserBackend:
+class QuanserBackend(CountingBackend):
     """One IP02 on a HIL board (``n = 1``).
 
     Parameters
@@ -36,8 +44,9 @@ class QuanserBackend:
     params
         Rig wiring and conversions; the board type and id come from ``params.rig``
         unless ``board_type`` / ``board_id`` override them.
-    pendulum
-        Whether the pendulum is attached (only recorded; both encoders are read).
+    pose
+        Where the pendulum encoder is zeroed at open: ``absent``, ``hanging`` or
+        ``upright`` (both encoders are always read).
     watchdog_timeout
         Seconds without a reload after which the board writes 0 V by itself.
     samples_in_buffer
@@ -46,12 +55,27 @@ class QuanserBackend:
 
     name = "quanser"
     n = 1
+    batch = False
+    paced = True
+    attended = True
     counts_dtype = "i8"
+
+    @classmethod
+    def from_request(cls, request: BackendRequest) -> QuanserBackend:
+        """One rig on the board (see :class:`~labcli.backends.base.BackendRequest`)."""
+        if request.n != 1:
+            raise UsageError("--backend quanser runs one rig at a time")
+        return cls(
+            request.params,
+            pose=request.pose,
+            board_type=request.board_type,
+            board_id=request.board_id,
+        )
 
     def __init__(
         self,
         params: Params,
-        pendulum: bool = False,
+        pose: str = "absent",
         board_type: str | None = None,
         board_id: str | None = None,
         watchdog_timeout: float = 0.1,
@@ -59,7 +83,8 @@ class QuanserBackend:
     ) -> None:
         rig = params.rig
         self.params = params
-        self.pendulum = pendulum
+        self.rig = rig
+        self.zero_pose = check_pose(pose)
         self.board_type = board_type or rig.board_type
         self.board_id = str(board_id if board_id is not None else rig.board_id)
         self.watchdog_timeout = watchdog_timeout
@@ -69,6 +94,7 @@ class QuanserBackend:
         self.warnings: list[str] = []
         self._watchdog_running = False
         self._late = 0
+        self._overran = False
         self.ticks = 0
 
     # -- Backend interface -------------------------------------------------------------
@@ -78,7 +104,7 @@ class QuanserBackend:
         try:
             from quanser.hardware import HIL, Clock, HILError
         except ImportError:
-            raise LabcliError(INSTALL_HINT) from None
+            raise BackendUnavailable(INSTALL_HINT) from None
         self._HIL, self._HILError = HIL, HILError
         rig = self.params.rig
         self._enc = np.array(
@@ -90,15 +116,20 @@ class QuanserBackend:
         try:
             self.card = HIL(self.board_type, self.board_id)
         except HILError as exc:
-            raise LabcliError(
+            raise BackendUnavailable(
                 f"cannot open the {self.board_type} board {self.board_id}: {_message(exc)}"
             ) from None
         try:
             self.card.set_encoder_counts(self._enc, len(self._enc), np.zeros(2, dtype=np.int32))
             self._write(0.0)
+            known = board(self.board_type)
+            # every analog output returns to 0 V on expiry, as QUARC's start-up code does
+            outputs = (
+                np.arange(known.analog_outputs, dtype=np.uint32) if known is not None else self._ao
+            )
             try:
                 self.card.watchdog_set_analog_expiration_state(
-                    self._ao, len(self._ao), np.zeros(1, dtype=np.float64)
+                    outputs, len(outputs), np.zeros(len(outputs), dtype=np.float64)
                 )
             except HILError as exc:
                 self.warnings.append(
@@ -112,9 +143,12 @@ class QuanserBackend:
             self.card.task_start(self.task, Clock.HARDWARE_CLOCK_0, float(rate), HIL.INFINITE)
         except HILError as exc:
             self.close()
-            raise LabcliError(
+            raise BackendUnavailable(
                 f"the {self.board_type} board {self.board_id} failed to start: {_message(exc)}"
             ) from None
+        except BaseException:
+            self.close()  # whatever went wrong (an old binding, Ctrl-C), release the board
+            raise
         self.rate = rate
         self._t0 = None
 
@@ -127,7 +161,8 @@ class QuanserBackend:
         try:
             self.card.task_read_encoder(self.task, 1, self._counts)
         except self._HILError as exc:
-            raise RunAborted(
+            self._overran = True
+            raise FellBehind(
                 f"board error while reading the encoders (the program fell "
                 f"behind?): {_message(exc)}"
             ) from None
@@ -151,7 +186,7 @@ class QuanserBackend:
         except self._HILError as exc:
             raise RunAborted(f"board error at the watchdog: {_message(exc)}") from None
         if not alive:
-            raise RunAborted("watchdog expired")
+            raise WatchdogExpired()
 
     def safe_stop(self) -> None:
         """0 V now; never raises."""
@@ -180,12 +215,17 @@ class QuanserBackend:
             except Exception:  # noqa: BLE001 - carry on: every later step still matters
                 pass
 
-    # -- helpers -----------------------------------------------------------------------
+    def diagnostics(self) -> dict[str, Any]:
+        """Late writes, missed samples (unknown after a buffer overrun) and warnings."""
+        return {
+            # the board buffers samples: none is missed unless the buffer overran, which
+            # ends the run
+            "late_ticks": self._late,
+            "missed_samples": None if self._overran else 0,
+            "warnings": list(self.warnings),
+        }
 
-    @property
-    def late_ticks(self) -> int:
-        """Ticks whose output was written after the next sample was already due."""
-        return self._late
+    # -- helpers -----------------------------------------------------------------------
 
     def _write(self, motor_volts: float) -> None:
         self._volts[0] = motor_volts / self.params.rig.amplifier_gain
@@ -203,15 +243,3 @@ def _message(exc: Any) -> str:
         text = str(exc)
     code = getattr(exc, "error_code", None)
     return f"{text} (HIL error {code})" if code is not None else str(text)
-
-
-def tick_statistics(compute_time: np.ndarray, rate: float) -> dict[str, float | int]:
-    """p50, p99 and max of the per-tick compute time [s], and ticks over one period."""
-    if len(compute_time) == 0:
-        return {"compute_p50": None, "compute_p99": None, "compute_max": None, "over_period": 0}
-    return {
-        "compute_p50": float(np.percentile(compute_time, 50)),
-        "compute_p99": float(np.percentile(compute_time, 99)),
-        "compute_max": float(np.max(compute_time)),
-        "over_period": int(np.sum(compute_time > 1.0 / rate)),
-    }

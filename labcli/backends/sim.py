@@ -27,10 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from labcli.backends.base import POSES, BackendRequest, CountingBackend, Push
 from labcli.backends.sim_kernel import advance, load, pack
 from labcli.params import Params
-
-PENDULUM_POSES = ("absent", "hanging", "upright")
 
 
 @dataclass(frozen=True)
@@ -56,8 +55,8 @@ class Start:
     thetadot: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.pendulum not in PENDULUM_POSES:
-            raise ValueError(f"pendulum must be one of {PENDULUM_POSES}")
+        if self.pendulum not in POSES:
+            raise ValueError(f"pendulum must be one of {POSES}")
 
     @property
     def zero_angle(self) -> float:
@@ -65,18 +64,10 @@ class Start:
         return math.pi if self.pendulum == "hanging" else 0.0
 
 
-@dataclass(frozen=True)
-class Push:
-    """A tap on the pendulum at ``time`` [s] that changes its rate by ``delta`` [rad/s]."""
-
-    time: float
-    delta: float
-
-
 _NOISE_BLOCK = 1024
 
 
-class SimBackend:
+class SimBackend(CountingBackend):
     """``n`` virtual IP02 rigs stepped together (see the module docstring).
 
     Parameters
@@ -100,6 +91,23 @@ class SimBackend:
     """
 
     name = "sim"
+    batch = True
+    attended = False
+
+    @classmethod
+    def from_request(cls, request: BackendRequest) -> SimBackend:
+        """The rigs a lab asks for (see :class:`~labcli.backends.base.BackendRequest`)."""
+        n = request.n
+        return cls(
+            request.params,
+            n=n,
+            start=Start(pendulum=request.pose, theta=request.theta, thetadot=request.thetadot),
+            seeds=request.seeds if request.seeds is not None else list(range(n)),
+            realtime=request.realtime,
+            pushes=request.pushes,
+            hand=request.hand,
+            hand_channel=request.hand_channel,
+        )
 
     def __init__(
         self,
@@ -119,6 +127,9 @@ class SimBackend:
         if len(self.seeds) != n:
             raise ValueError("one seed per rig")
         self.realtime = realtime
+        self.paced = realtime
+        self.zero_pose = start.pendulum
+        self.rig = params.rig
         self.pushes = sorted(pushes, key=lambda p: p.time)
         self.hand = hand
         self.hand_channel = hand_channel

@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -16,10 +16,15 @@ from labcli.cli.options import (
     lab_command,
     quantity,
     quantity_list,
+    shown,
     theta0_option,
     weight_option,
 )
-from labcli.cli.output import console, fmt, print_design, print_result
+from labcli.cli.output import console, fmt, print_design
+from labcli.sheets import load_sheet
+
+if TYPE_CHECKING:
+    from labcli.experiment import LabResult
 
 _DESIGN = "Design"
 _RUN = "Experiment"
@@ -47,18 +52,6 @@ def _vector(values: list[float]) -> str:
     return "[" + ", ".join(f"{v:.4f}" for v in values) + "]"
 
 
-def _prompter(common: Common) -> Any:
-    if common.backend.value == "sim" or common.yes:
-        return None
-
-    def prompt(i: int, what: str) -> None:
-        typer.prompt(
-            f"Run {i + 1}: {what}, then press Enter", default="", show_default=False, err=True
-        )
-
-    return prompt
-
-
 def _print_frequency(result: Any) -> None:
     from rich.table import Table
 
@@ -79,294 +72,296 @@ def _print_frequency(result: Any) -> None:
     console().print(table)
 
 
-def register(app: typer.Typer) -> None:
-    """Add the three commands to the app."""
+def _print_place_poles(result: Any) -> None:
+    d = result.design
+    print_design(
+        [
+            ("open-loop poles", _pairs(d["open_loop_poles"])),
+            ("ranks", f"controllability {d['ctrb_rank']}, observability {d['obsv_rank']}"),
+            ("K (Ackermann)", _vector(d["K"])),
+            ("closed-loop poles", _pairs(d["closed_loop_poles"])),
+            ("velocities", d["velocity"]),
+        ]
+    )
+    if d.get("ref") == "sine":
+        _print_frequency(result)
 
-    @lab_command(app, "place-poles")
-    def place_poles(
-        common: Common,
-        poles: Annotated[
-            str | None,
-            typer.Option(
-                metavar="P1,P2,P3,P4",
-                help="Closed-loop poles, complex ones in conjugate pairs; "
-                "write --poles=... since they start with a minus. (default: -1.9+10j,-1.9-10j,"
-                "-1.6+1.3j,-1.6-1.3j)",
-                rich_help_panel=_DESIGN,
+
+def _print_observer(result: Any) -> None:
+    d = result.design
+    rows = [
+        ("ranks", f"controllability {d['ctrb_rank']}, observability {d['obsv_rank']}"),
+        ("method", d["method"]),
+    ]
+    rows += [("L" if i == 0 else "", _vector(r)) for i, r in enumerate(d["L"])]
+    rows += [
+        ("observer poles", _pairs(d["observer_poles"])),
+        ("K (Ackermann)", _vector(d["K"])),
+    ]
+    print_design(rows)
+
+
+def _print_lqr(result: Any) -> None:
+    d = result.design
+    w = d["weights"]
+    print_design(
+        [
+            ("Q", _vector([d["Q"][i][i] for i in range(4)]) + " (diagonal)"),
+            ("R", f"{d['R'][0][0]:.6g}"),
+            (
+                "weights",
+                f"q = {w['q1']:g}, {w['q2']:g}, {w['q3']:g}, {w['q4']:g}; r = {w['r']:g}",
             ),
-        ] = None,
-        allow_unstable: allow_unstable_option(_DESIGN) = False,
-        theta0: theta0_option(_RUN) = None,
-        push: Annotated[
-            list[float] | None,
-            typer.Option(
-                parser=quantity_list(units.TIME),
-                metavar="TIMES",
-                help="Tap the pendulum at "
-                "these times, e.g. 3s,6s (simulator; on the rig, push by hand).",
-                rich_help_panel=_RUN,
-            ),
-        ] = None,
-        push_size: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.ANGULAR_FREQUENCY),
-                metavar="RATE",
-                help="Change of the pendulum's rate a tap gives. (default: 0.5rad/s)",
-                rich_help_panel=_RUN,
-            ),
-        ] = None,
-        ref: Annotated[
-            RefKind,
-            typer.Option(
-                help="Cart reference: none (balance at 0) or sine (one run per --omega).",
-                rich_help_panel=_RUN,
-            ),
-        ] = RefKind.none,
-        amp: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.LENGTH),
-                metavar="LENGTH",
-                help="Sine amplitude. (default: 0.1m)",
-                rich_help_panel=_RUN,
-            ),
-        ] = None,
-        omega: Annotated[
-            list[float] | None,
-            typer.Option(
-                parser=quantity_list(units.ANGULAR_FREQUENCY),
-                metavar="LIST",
-                help="Sine frequencies, e.g. 1,2,5rad/s. (default: 1,2,5 rad/s)",
-                rich_help_panel=_RUN,
-            ),
-        ] = None,
-        velocity: Annotated[
-            Velocity | None,
-            typer.Option(
-                help="Velocity source: filtered derivatives or the observer. (default: derivative)",
-                rich_help_panel=_RUN,
-            ),
-        ] = None,
-    ) -> None:
-        """Full-state feedback by pole placement on the balancing pendulum (Lab 6a).
+            ("K", _vector(d["K"])),
+            ("closed-loop poles", _pairs(d["closed_loop_poles"])),
+        ]
+    )
 
-        K by Ackermann places eig(A - B K); u = K (r - x). The run balances from upright
-        (the encoders are zeroed upright), with taps if asked, or tracks a sine reference
-        of the cart at each frequency and compares measured gain and phase of x with the
-        model's frequency response.
 
-        Examples:
+@lab_command(summary=_print_place_poles)
+def place_poles(
+    common: Common,
+    poles: Annotated[
+        str | None,
+        typer.Option(
+            metavar="P1,P2,P3,P4",
+            help="Closed-loop poles, complex ones in conjugate pairs; "
+            f"write --poles=... since they start with a minus. {shown('place-poles', 'poles')}",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    allow_unstable: allow_unstable_option(_DESIGN) = False,
+    theta0: theta0_option("place-poles", _RUN) = None,
+    push: Annotated[
+        list[float] | None,
+        typer.Option(
+            parser=quantity_list(units.TIME),
+            metavar="TIMES",
+            help="Tap the pendulum at "
+            "these times, e.g. 3s,6s (simulator; on the rig, push by hand).",
+            rich_help_panel=_RUN,
+        ),
+    ] = None,
+    push_size: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.ANGULAR_FREQUENCY),
+            metavar="RATE",
+            help="Change of the pendulum's rate a tap gives. "
+            f"{shown('place-poles', 'push_size', units.ANGULAR_FREQUENCY)}",
+            rich_help_panel=_RUN,
+        ),
+    ] = None,
+    ref: Annotated[
+        RefKind,
+        typer.Option(
+            help="Cart reference: none (balance at 0) or sine (one run per --omega).",
+            rich_help_panel=_RUN,
+        ),
+    ] = RefKind.none,
+    amp: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.LENGTH),
+            metavar="LENGTH",
+            help=f"Sine amplitude. (default: {load_sheet('place-poles')['sine']['amp']:g}m)",
+            rich_help_panel=_RUN,
+        ),
+    ] = None,
+    omega: Annotated[
+        list[float] | None,
+        typer.Option(
+            parser=quantity_list(units.ANGULAR_FREQUENCY),
+            metavar="LIST",
+            help="Sine frequencies, e.g. 1,2,5rad/s. (default: "
+            + ",".join(f"{w:g}" for w in load_sheet("place-poles")["sine"]["omegas"])
+            + "rad/s)",
+            rich_help_panel=_RUN,
+        ),
+    ] = None,
+    velocity: Annotated[
+        Velocity | None,
+        typer.Option(
+            help="Velocity source: filtered derivatives or the observer. "
+            f"{shown('place-poles', 'velocity')}",
+            rich_help_panel=_RUN,
+        ),
+    ] = None,
+) -> LabResult:
+    """Full-state feedback by pole placement on the balancing pendulum (Lab 6a).
 
-          labcli place-poles --no-run --json
+    K by Ackermann places eig(A - B K); u = K (r - x). The run balances from upright
+    (the encoders are zeroed upright), with taps if asked, or tracks a sine reference
+    of the cart at each frequency and compares measured gain and phase of x with the
+    model's frequency response.
 
-          labcli place-poles --poles=-1.9+10j,-1.9-10j,-1.6+3j,-1.6-3j --push 3s,6s
+    Examples:
 
-          labcli place-poles --ref sine --amp 0.1m --omega 1,2,5
-        """
-        from labcli.labs.place_poles import run_place_poles
+      labcli place-poles --no-run --json
 
-        opts = common.run_options()
-        result = run_place_poles(
-            opts,
-            poles=poles,
-            allow_unstable=allow_unstable,
-            theta0=theta0,
-            push=flat(push),
-            push_size=push_size,
-            ref=ref.value,
-            amp=amp,
-            omegas=flat(omega),
-            velocity=velocity.value if velocity else None,
-            prompt=_prompter(common),
-        )
-        result.extra["backend"] = opts.backend
-        if not common.json:
-            d = result.design
-            print_design(
-                [
-                    ("open-loop poles", _pairs(d["open_loop_poles"])),
-                    ("ranks", f"controllability {d['ctrb_rank']}, observability {d['obsv_rank']}"),
-                    ("K (Ackermann)", _vector(d["K"])),
-                    ("closed-loop poles", _pairs(d["closed_loop_poles"])),
-                    ("velocities", d["velocity"]),
-                ]
-            )
-            if ref is RefKind.sine:
-                _print_frequency(result)
-        print_result(result, common.json)
+      labcli place-poles --poles=-1.9+10j,-1.9-10j,-1.6+3j,-1.6-3j --push 3s,6s
 
-    @lab_command(app, "observer")
-    def observer(
-        common: Common,
-        poles: Annotated[
-            str | None,
-            typer.Option(
-                metavar="P1,P2,P3,P4",
-                help="Observer poles, eig(A - L C); write --poles=... "
-                "(default: -10+15j,-10-15j,-12+17j,-12-17j)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        k_poles: Annotated[
-            str | None,
-            typer.Option(
-                metavar="P1,P2,P3,P4",
-                help="Poles of the state feedback K during the run. (default: place-poles' poles)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        allow_unstable: allow_unstable_option(_DESIGN) = False,
-        theta0: theta0_option(_RUN) = None,
-    ) -> None:
-        """A Luenberger observer for the balancing pendulum (Lab 6b).
+      labcli place-poles --ref sine --amp 0.1m --omega 1,2,5
+    """
+    from labcli.labs.place_poles import run_place_poles
 
-        L places eig(A - L C); with two outputs L is not unique and the method used is
-        reported. The prediction gives the estimation error from x(0) = (0.1 m, 0, 5 deg,
-        0) with x_hat(0) = 0; the run balances on the observer's estimates and compares
-        their noise with the numerical-derivative velocities.
+    opts = common.run_options()
+    result = run_place_poles(
+        opts,
+        poles=poles,
+        allow_unstable=allow_unstable,
+        theta0=theta0,
+        push=flat(push),
+        push_size=push_size,
+        ref=ref.value,
+        amp=amp,
+        omegas=flat(omega),
+        velocity=velocity.value if velocity else None,
+    )
+    return result
 
-        Examples:
 
-          labcli observer --no-run
+@lab_command(summary=_print_observer)
+def observer(
+    common: Common,
+    poles: Annotated[
+        str | None,
+        typer.Option(
+            metavar="P1,P2,P3,P4",
+            help=f"Observer poles, eig(A - L C); write --poles=... {shown('observer', 'poles')}",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    k_poles: Annotated[
+        str | None,
+        typer.Option(
+            metavar="P1,P2,P3,P4",
+            help=f"Poles of the state feedback K during the run. {shown('observer', 'k_poles')}",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    allow_unstable: allow_unstable_option(_DESIGN) = False,
+    theta0: theta0_option("observer", _RUN) = None,
+) -> LabResult:
+    """A Luenberger observer for the balancing pendulum (Lab 6b).
 
-          labcli observer --poles=-10+15j,-10-15j,-12+17j,-12-17j --json
-        """
-        from labcli.labs.observer import run_observer
+    L places eig(A - L C); with two outputs L is not unique and the method used is
+    reported. The prediction gives the estimation error from x(0) = (0.1 m, 0, 5 deg,
+    0) with x_hat(0) = 0; the run balances on the observer's estimates and compares
+    their noise with the numerical-derivative velocities.
 
-        opts = common.run_options()
-        result = run_observer(
-            opts,
-            poles=poles,
-            k_poles=k_poles,
-            allow_unstable=allow_unstable,
-            theta0=theta0,
-            prompt=_prompter(common),
-        )
-        result.extra["backend"] = opts.backend
-        if not common.json:
-            d = result.design
-            rows = [
-                ("ranks", f"controllability {d['ctrb_rank']}, observability {d['obsv_rank']}"),
-                ("method", d["method"]),
-            ]
-            rows += [("L" if i == 0 else "", _vector(r)) for i, r in enumerate(d["L"])]
-            rows += [
-                ("observer poles", _pairs(d["observer_poles"])),
-                ("K (Ackermann)", _vector(d["K"])),
-            ]
-            print_design(rows)
-        print_result(result, common.json)
+    Examples:
 
-    @lab_command(app, "lqr")
-    def lqr(
-        common: Common,
-        q1: weight_option("q1", "x (over xs^2)", 1, _DESIGN) = None,
-        q2: weight_option("q2", "xdot (over vs^2)", 0, _DESIGN) = None,
-        q3: weight_option("q3", "theta (over ts^2)", 1, _DESIGN) = None,
-        q4: weight_option("q4", "thetadot (over ws^2)", 0, _DESIGN) = None,
-        r: weight_option("r", "u (over us^2)", 1, _DESIGN) = None,
-        xs: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.LENGTH),
-                metavar="LENGTH",
-                help="Scale of x. (default: 0.3m)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        vs: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.NUMBER),
-                metavar="M/S",
-                help="Scale of xdot. (default: 1 m/s)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        ts: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.ANGLE),
-                metavar="ANGLE",
-                help="Scale of theta. (default: 0.05rad)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        ws: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.ANGULAR_FREQUENCY),
-                metavar="RAD/S",
-                help="Scale of thetadot. (default: 1 rad/s)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        us: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.VOLTAGE),
-                metavar="VOLTS",
-                help="Scale of u. (default: 8V)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        step: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.LENGTH),
-                metavar="LENGTH",
-                help="Step of the cart reference during the run. (default: 0.3m)",
-                rich_help_panel=_RUN,
-            ),
-        ] = None,
-        theta0: theta0_option(_RUN) = None,
-    ) -> None:
-        """The linear-quadratic regulator on the balancing pendulum (Lab 6c).
+      labcli observer --no-run
 
-        Q = diag(q1/xs^2, q2/vs^2, q3/ts^2, q4/ws^2), R = r/us^2. The prediction starts
-        the linear model at x(0) = (0.3 m, 0, 0.05 rad, 0), state known, no saturation;
-        the run balances on an observer, then steps the cart reference with the 6 V
-        limit.
+      labcli observer --poles=-10+15j,-10-15j,-12+17j,-12-17j --json
+    """
+    from labcli.labs.observer import run_observer
 
-        Examples:
+    opts = common.run_options()
+    result = run_observer(
+        opts,
+        poles=poles,
+        k_poles=k_poles,
+        allow_unstable=allow_unstable,
+        theta0=theta0,
+    )
+    return result
 
-          labcli lqr --q1 1 --q3 1 --r 1 --no-run
 
-          labcli lqr --q1 10
+@lab_command(summary=_print_lqr)
+def lqr(
+    common: Common,
+    q1: weight_option("q1", "x (over xs^2)", "lqr", _DESIGN) = None,
+    q2: weight_option("q2", "xdot (over vs^2)", "lqr", _DESIGN) = None,
+    q3: weight_option("q3", "theta (over ts^2)", "lqr", _DESIGN) = None,
+    q4: weight_option("q4", "thetadot (over ws^2)", "lqr", _DESIGN) = None,
+    r: weight_option("r", "u (over us^2)", "lqr", _DESIGN) = None,
+    xs: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.LENGTH),
+            metavar="LENGTH",
+            help=f"Scale of x. {shown('lqr', 'xs', units.LENGTH)}",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    vs: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.NUMBER),
+            metavar="M/S",
+            help=f"Scale of xdot, in m/s. {shown('lqr', 'vs')}",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    ts: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.ANGLE),
+            metavar="ANGLE",
+            help=f"Scale of theta. {shown('lqr', 'ts', units.ANGLE)}",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    ws: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.ANGULAR_FREQUENCY),
+            metavar="RAD/S",
+            help=f"Scale of thetadot. {shown('lqr', 'ws', units.ANGULAR_FREQUENCY)}",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    us: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.VOLTAGE),
+            metavar="VOLTS",
+            help=f"Scale of u. {shown('lqr', 'us', units.VOLTAGE)}",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    step: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.LENGTH),
+            metavar="LENGTH",
+            help=f"Step of the cart reference during the run. {shown('lqr', 'step', units.LENGTH)}",
+            rich_help_panel=_RUN,
+        ),
+    ] = None,
+    theta0: theta0_option("lqr", _RUN) = None,
+) -> LabResult:
+    """The linear-quadratic regulator on the balancing pendulum (Lab 6c).
 
-          labcli lqr --r 10 --step 0.2m --json
-        """
-        from labcli.labs.lqr import run_lqr
+    Q = diag(q1/xs^2, q2/vs^2, q3/ts^2, q4/ws^2), R = r/us^2. The prediction starts
+    the linear model at x(0) = (0.3 m, 0, 0.05 rad, 0), state known, no saturation;
+    the run balances on an observer, then steps the cart reference with the 6 V
+    limit.
 
-        opts = common.run_options()
-        weights = {
-            "q1": q1,
-            "q2": q2,
-            "q3": q3,
-            "q4": q4,
-            "r": r,
-            "xs": xs,
-            "vs": vs,
-            "ts": ts,
-            "ws": ws,
-            "us": us,
-        }
-        result = run_lqr(opts, weights, step=step, theta0=theta0, prompt=_prompter(common))
-        result.extra["backend"] = opts.backend
-        if not common.json:
-            d = result.design
-            w = d["weights"]
-            print_design(
-                [
-                    ("Q", _vector([d["Q"][i][i] for i in range(4)]) + " (diagonal)"),
-                    ("R", f"{d['R'][0][0]:.6g}"),
-                    (
-                        "weights",
-                        f"q = {w['q1']:g}, {w['q2']:g}, {w['q3']:g}, {w['q4']:g}; r = {w['r']:g}",
-                    ),
-                    ("K", _vector(d["K"])),
-                    ("closed-loop poles", _pairs(d["closed_loop_poles"])),
-                ]
-            )
-        print_result(result, common.json)
+    Examples:
+
+      labcli lqr --q1 1 --q3 1 --r 1 --no-run
+
+      labcli lqr --q1 10
+
+      labcli lqr --r 10 --step 0.2m --json
+    """
+    from labcli.labs.lqr import run_lqr
+
+    opts = common.run_options()
+    weights = {
+        "q1": q1,
+        "q2": q2,
+        "q3": q3,
+        "q4": q4,
+        "r": r,
+        "xs": xs,
+        "vs": vs,
+        "ts": ts,
+        "ws": ws,
+        "us": us,
+    }
+    result = run_lqr(opts, weights, step=step, theta0=theta0)
+    return result

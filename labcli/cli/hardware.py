@@ -49,9 +49,9 @@ def register(app: typer.Typer) -> None:
         """
         import json
 
+        from labcli.backends import check_hardware
         from labcli.cli.output import console
         from labcli.errors import UsageError
-        from labcli.hardware_check import check_hardware
         from labcli.params import load_params
 
         if not duration > 0:

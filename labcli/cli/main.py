@@ -15,30 +15,14 @@ from typing import Annotated
 import typer
 
 from labcli import __version__
-from labcli.cli import (
-    balance,
-    calibrate_encoder,
-    hardware,
-    saved,
-    show,
-    step_p,
-    swingup,
-    tune_pd,
-)
+from labcli.cli import hardware, saved, show
 
-app = typer.Typer(
-    name="labcli",
-    help=(
-        "The Quanser IP02 control labs from one command: design on the model, run on the "
-        "virtual IP02 (default) or the real rig, record the run in an HDF5 file, and print "
-        "what the model predicted beside what was measured.\n\n"
-        "Quantities take units (0.15m, 15cm, 11in, 3s, 500ms, 15deg, 2rad/s, 1Hz, 4.5%); "
-        "a bare number is SI."
-    ),
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-    context_settings={"help_option_names": ["-h", "--help"]},
+HELP = (
+    "The Quanser IP02 control labs from one command: design on the model, run on the "
+    "virtual IP02 (default) or the real rig, record the run in an HDF5 file, and print "
+    "what the model predicted beside what was measured.\n\n"
+    "Quantities take units (0.15m, 15cm, 11in, 3s, 500ms, 15deg, 2rad/s, 1Hz, 4.5%); "
+    "a bare number is SI."
 )
 
 
@@ -48,26 +32,38 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
-@app.callback()
-def root(
-    version: Annotated[
-        bool,
-        typer.Option(
-            "--version", callback=_version, is_eager=True, help="Print the version and exit."
-        ),
-    ] = False,
-) -> None:
-    """labcli: the IP02 labs."""
+def build_app() -> typer.Typer:
+    """The ``labcli`` app: one command per lab of the registry, then the saved-run and
+    hardware commands."""
+    from labcli.cli.options import register_lab
+    from labcli.labs.registry import all_labs
 
+    app = typer.Typer(
+        name="labcli",
+        help=HELP,
+        no_args_is_help=True,
+        add_completion=False,
+        pretty_exceptions_enable=False,
+        context_settings={"help_option_names": ["-h", "--help"]},
+    )
 
-calibrate_encoder.register(app)
-step_p.register(app)
-tune_pd.register(app)
-balance.register(app)
-swingup.register(app)
-show.register(app)
-saved.register(app)
-hardware.register(app)
+    @app.callback()
+    def root(
+        version: Annotated[
+            bool,
+            typer.Option(
+                "--version", callback=_version, is_eager=True, help="Print the version and exit."
+            ),
+        ] = False,
+    ) -> None:
+        """labcli: the IP02 labs."""
+
+    for lab in all_labs():
+        register_lab(app, lab)
+    show.register(app)
+    saved.register(app)
+    hardware.register(app)
+    return app
 
 
 def _terminate(signum: int, frame: object) -> None:
@@ -88,7 +84,7 @@ def main(argv: list[str] | None = None) -> None:
 
     signal.signal(signal.SIGTERM, _terminate)
     try:
-        code = app(args=argv, prog_name="labcli", standalone_mode=False)
+        code = build_app()(args=argv, prog_name="labcli", standalone_mode=False)
     except LabcliError as exc:
         _fail(str(exc), exc.exit_code)
     except KeyboardInterrupt:

@@ -1,14 +1,19 @@
-"""Options shared by every lab command, defined once, and the decorator that adds them.
+"""Options shared by every lab command, defined once, and what every lab command does.
 
-A lab command is written with its own options plus a ``common: Common`` parameter;
-:func:`lab_command` adds ``--backend``, ``--params``, ``--rate``, ``--duration``,
-``--realtime``, ``--seed``, ``--yes``, ``--no-run``, ``--out``, ``--no-save``, ``--json``
-and ``--plot`` to its signature and collects them into a :class:`Common`.
+A lab command is written as a function of its own options plus ``common: Common`` that
+returns the lab's :class:`~labcli.experiment.LabResult`, marked with :func:`lab_command`.
+:func:`register_lab` adds it to the app under the lab's name with ``--backend``,
+``--params``, ``--rate``, ``--duration``, ``--realtime``, ``--seed``, ``--yes``,
+``--no-run``, ``--board``, ``--board-id``, ``--out``, ``--no-save``, ``--json`` and
+``--plot``, their defaults in the help taken from the lab's sheet, and owns what follows
+the lab's work for every lab: the prompt before a run on a real rig, the figure of
+``--plot``, the design block and the table of predicted against measured, or the JSON.
 """
 
 from __future__ import annotations
 
 import inspect
+import math
 import shlex
 import sys
 from collections.abc import Callable
@@ -20,7 +25,11 @@ from typing import Annotated, Any
 import typer
 
 from labcli import units
+from labcli.backends import BACKENDS, DEFAULT_BACKEND
 from labcli.errors import UsageError
+
+#: figure formats matplotlib writes (``--plot``)
+FIGURE_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
 
 
 def quantity(kind: units.Kind) -> Callable[[str], float]:
@@ -111,15 +120,16 @@ def tr_max_option(note: str, panel: str | None = None) -> Any:
     ]
 
 
-def theta0_option(panel: str | None = None) -> Any:
-    """``--theta0``: the angle the virtual pendulum is released at."""
+def theta0_option(lab: str, panel: str | None = None) -> Any:
+    """``--theta0``: the angle the virtual pendulum is released at (default: the lab's)."""
     return Annotated[
         float | None,
         typer.Option(
             "--theta0",
             parser=quantity(units.ANGLE),
             metavar="ANGLE",
-            help="Angle the pendulum is released at (simulator). (default: 2deg)",
+            help="Angle the pendulum is released at (simulator). "
+            f"{shown(lab, 'theta0', units.ANGLE)}",
             rich_help_panel=panel,
         ),
     ]
@@ -135,24 +145,53 @@ def allow_unstable_option(panel: str | None = None) -> Any:
     ]
 
 
-def weight_option(name: str, what: str, default: float, panel: str | None = None) -> Any:
-    """An LQR weight option, e.g. ``--q1``."""
+def weight_option(name: str, what: str, lab: str, panel: str | None = None) -> Any:
+    """An LQR weight option, e.g. ``--q1``, with the default of ``lab``'s sheet."""
     return Annotated[
         float | None,
         typer.Option(
             f"--{name}",
             parser=quantity(units.NUMBER),
-            help=f"Weight of {what}. (default: {default:g})",
+            help=f"Weight of {what}. {shown(lab, name)}",
             rich_help_panel=panel,
         ),
     ]
 
 
-class BackendName(StrEnum):
-    """Where a lab runs."""
+#: where a lab runs: one choice per entry of the backend table
+BackendName = StrEnum("BackendName", {name: name for name in BACKENDS})  # type: ignore[misc]
 
-    sim = "sim"
-    quanser = "quanser"
+
+def shown(lab: str, key: str, kind: units.Kind | None = None) -> str:
+    """``(default: 2deg)``: a default of the lab's sheet, as a user would type it."""
+    from labcli.sheets import default
+
+    value = default(lab, key)
+    if isinstance(value, list):
+        return f"(default: {','.join(str(v) for v in value)})"
+    if kind is units.ANGLE:
+        return f"(default: {math.degrees(value):.4g}deg)"
+    if kind is units.RATIO:
+        return f"(default: {value * 100:g}%)"
+    unit = kind.si_unit if kind is not None else ""
+    return (
+        f"(default: {value:g}{unit})" if isinstance(value, int | float) else f"(default: {value})"
+    )
+
+
+def check_figure_path(path: Path | None, option: str = "--plot") -> None:
+    """Refuse a figure file matplotlib cannot write, before anything runs."""
+    if path is None:
+        return
+    suffix = path.suffix.lower().lstrip(".")
+    if suffix not in FIGURE_FORMATS:
+        raise UsageError(
+            f"{option}: cannot write a figure as {path.name!r}; use a file ending in "
+            + ", ".join(f".{f}" for f in FIGURE_FORMATS[:3])
+            + " (or another matplotlib format)"
+        )
+    if path.parent != Path("") and not path.parent.is_dir():
+        raise UsageError(f"{option}: the folder {path.parent} does not exist")
 
 
 @dataclass
@@ -173,13 +212,14 @@ class Common:
     plot: Path | None
     board: str | None = None
     board_id: str | None = None
+    default_rate: float = 1000.0
 
-    def run_options(self, default_rate: float = 1000.0) -> Any:
-        """Validate and turn into the library's :class:`~labcli.labs.common.RunOptions`."""
-        from labcli.labs.common import RunOptions
+    def run_options(self) -> Any:
+        """Validate and turn into the library's :class:`~labcli.experiment.RunOptions`."""
+        from labcli.experiment import RunOptions
         from labcli.params import load_params
 
-        rate = default_rate if self.rate is None else self.rate
+        rate = self.default_rate if self.rate is None else self.rate
         if not rate > 0:
             raise UsageError(f"--rate: the loop rate must be positive (e.g. 1kHz), got {rate:g}")
         if rate > 20000:
@@ -190,6 +230,7 @@ class Common:
             )
         if self.out is not None and self.no_save:
             raise UsageError("--out and --no-save contradict each other: give one")
+        check_figure_path(self.plot)
         params = load_params(self.params)
         return RunOptions(
             params=params,
@@ -205,21 +246,67 @@ class Common:
             command_line=shlex.join(["labcli", *sys.argv[1:]]),
             board=self.board,
             board_id=self.board_id,
+            prompt=None if self.yes else ask_at_the_rig,
         )
+
+
+def ask_at_the_rig(run: int, instruction: str) -> None:
+    """Ask the person at the rig to get it ready for run ``run`` (0-based), then wait
+    for Enter."""
+    typer.prompt(
+        f"Run {run + 1}: {instruction}; then press Enter to start",
+        default="",
+        show_default=False,
+        err=True,
+    )
 
 
 _RUN = "Run"
 _OUT = "Output"
+
+
+def _rate_option(note: str) -> tuple[Any, Any]:
+    return (
+        Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.FREQUENCY),
+                metavar="HZ",
+                help=f"Control-loop rate (e.g. 1kHz, 500Hz). {note}",
+                rich_help_panel=_RUN,
+            ),
+        ],
+        None,
+    )
+
+
+def _duration_option(note: str) -> tuple[Any, Any]:
+    return (
+        Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.TIME),
+                metavar="TIME",
+                help=f"Length of the run (e.g. 3s, 500ms). {note}",
+                rich_help_panel=_RUN,
+            ),
+        ],
+        None,
+    )
+
 
 COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
     "backend": (
         Annotated[
             BackendName,
             typer.Option(
-                help="Where to run: the virtual IP02 or the Quanser board.", rich_help_panel=_RUN
+                help="Where to run: "
+                + ", ".join(f"{name} ({what})" for name, (_, _, what) in BACKENDS.items())
+                + ".",
+                rich_help_panel=_RUN,
             ),
         ],
-        BackendName.sim,
+        BackendName(DEFAULT_BACKEND),
     ),
     "params": (
         Annotated[
@@ -232,30 +319,8 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
         ],
         None,
     ),
-    "rate": (
-        Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.FREQUENCY),
-                metavar="HZ",
-                help="Control-loop rate (e.g. 1kHz, 500Hz). (default: 1 kHz)",
-                rich_help_panel=_RUN,
-            ),
-        ],
-        None,
-    ),
-    "duration": (
-        Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.TIME),
-                metavar="TIME",
-                help="Length of the run (e.g. 3s, 500ms). (default: from the lab sheet)",
-                rich_help_panel=_RUN,
-            ),
-        ],
-        None,
-    ),
+    "rate": _rate_option("(default: 1kHz)"),
+    "duration": _duration_option("(default: from the lab sheet)"),
     "realtime": (
         Annotated[
             bool, typer.Option(help="Pace the simulator to the wall clock.", rich_help_panel=_RUN)
@@ -354,34 +419,110 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
 }
 
 
-def lab_command(app: typer.Typer, name: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """Register ``func`` as ``labcli <name>`` with the shared options added.
+@dataclass(frozen=True)
+class LabCommand:
+    """A lab's command: ``func(common=..., **own options) -> LabResult`` and the design
+    block it prints (``summary(result)``) before the table of predicted against measured."""
 
-    ``func`` takes its own options plus ``common: Common``.
-    """
+    func: Callable[..., Any]
+    summary: Callable[[Any], None] | None = None
 
-    def decorate(func: Callable[..., Any]) -> Callable[..., Any]:
-        own = [
-            p
-            for p in inspect.signature(func, eval_str=True).parameters.values()
-            if p.name != "common"
-        ]
-        shared = [
-            inspect.Parameter(key, inspect.Parameter.KEYWORD_ONLY, annotation=ann, default=dflt)
-            for key, (ann, dflt) in COMMON_OPTIONS.items()
-        ]
 
-        def command(**kwargs: Any) -> Any:
-            common = Common(**{key: kwargs.pop(key) for key in COMMON_OPTIONS})
-            return func(common=common, **kwargs)
+def lab_command(
+    summary: Callable[[Any], None] | None = None,
+) -> Callable[[Callable[..., Any]], LabCommand]:
+    """Mark ``func`` as a lab's command (see :func:`register_lab`)."""
 
-        params = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own] + shared
-        command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
-        command.__annotations__ = {p.name: p.annotation for p in params}
-        command.__doc__ = func.__doc__
-        command.__name__ = func.__name__
-        command.__module__ = func.__module__
-        app.command(name)(command)
-        return func
+    def decorate(func: Callable[..., Any]) -> LabCommand:
+        return LabCommand(func, summary)
 
     return decorate
+
+
+def _shared_options(lab: Any) -> dict[str, tuple[Any, Any]]:
+    """The shared options with the lab's own defaults in their help."""
+    from labcli.sheets import load_sheet
+
+    sheet = load_sheet(lab.name)
+    d = sheet.get("defaults", {})
+    options = dict(COMMON_OPTIONS)
+    if "duration" in d:
+        note = f"(default: {d['duration']:g}s)"
+    elif "inputs" in sheet:
+        note = (
+            "(default: by --input: "
+            + ", ".join(
+                f"{k} {v['duration']:g}s" for k, v in sheet["inputs"].items() if "duration" in v
+            )
+            + ")"
+        )
+    else:
+        note = "(default: set by the lab's procedure)"
+    options["duration"] = _duration_option(note)
+    options["rate"] = _rate_option(f"(default: {float(d.get('rate', 1000.0)):g}Hz)")
+    return options
+
+
+def register_lab(app: typer.Typer, lab: Any) -> None:
+    """Add ``labcli <lab.name>``: the lab's own options and the shared ones, and the
+    epilogue every lab shares."""
+    from labcli.sheets import load_sheet
+
+    cmd = lab.load_command()
+    if not isinstance(cmd, LabCommand):
+        cmd = LabCommand(cmd)
+    func = cmd.func
+    options = _shared_options(lab)
+    default_rate = float(load_sheet(lab.name).get("defaults", {}).get("rate", 1000.0))
+    # the parameters' annotations are evaluated (Typer reads them); the return annotation
+    # may name a type imported only for type checking
+    own = [
+        p.replace(annotation=eval(p.annotation, func.__globals__))  # noqa: S307
+        if isinstance(p.annotation, str)
+        else p
+        for p in inspect.signature(func).parameters.values()
+        if p.name != "common"
+    ]
+    shared = [
+        inspect.Parameter(key, inspect.Parameter.KEYWORD_ONLY, annotation=ann, default=dflt)
+        for key, (ann, dflt) in options.items()
+    ]
+
+    def command(**kwargs: Any) -> None:
+        common = Common(**{key: kwargs.pop(key) for key in options}, default_rate=default_rate)
+        result = func(common=common, **kwargs)
+        finish(result, common, cmd.summary)
+
+    params = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own] + shared
+    command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+    command.__annotations__ = {p.name: p.annotation for p in params}
+    command.__doc__ = func.__doc__ or lab.title
+    command.__name__ = func.__name__
+    command.__module__ = func.__module__
+    app.command(lab.name)(command)
+
+
+def finish(result: Any, common: Common, summary: Callable[[Any], None] | None) -> None:
+    """What follows every lab's work: the figure, the design block and the result table
+    (or the JSON), and the exit status of the run."""
+    from labcli.cli.output import print_result
+
+    result.extra.setdefault("backend", common.backend.value)
+    if common.plot is not None:
+        result.notes.append(save_figure(result, common.plot))
+    if not common.json and summary is not None:
+        summary(result)
+    print_result(result, common.json)
+
+
+def save_figure(result: Any, path: Path) -> str:
+    """Write the lab's figure of the run to ``path``; the note to print."""
+    from labcli.plotting import plot_file, plot_runs
+
+    if result.run:
+        plot_file(result.run, path)  # the whole stored run, prediction included
+    elif result.recording is not None:
+        plot_runs([result.recording], path)
+    else:
+        return f"no figure written to {path}: nothing ran"
+    return f"figure saved to {path}"

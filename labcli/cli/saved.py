@@ -14,8 +14,6 @@ import typer
 from labcli.cli.options import os_max_option, percent, tr_max_option
 from labcli.errors import LabcliError, UsageError
 
-LABS = ("step-p", "tune-pd", "calibrate-encoder", "place-poles", "observer", "lqr", "swingup")
-
 
 def expand_paths(paths: list[str]) -> list[Path]:
     """Files, folders (searched recursively for .h5) and globs, in a stable order."""
@@ -129,11 +127,12 @@ def register(app: typer.Typer) -> None:
 
         Example: labcli runs runs/ --lab step-p --since 2026-12-01
         """
+        from labcli.labs.registry import find_lab, get_lab
         from labcli.reanalysis import headline
         from labcli.storage import read_run
 
-        if lab is not None and lab not in LABS:
-            raise UsageError(f"--lab: {lab!r} is not a lab; use one of {', '.join(LABS)}")
+        if lab is not None:
+            get_lab(lab)
         cutoff = None
         if since is not None:
             try:
@@ -165,7 +164,7 @@ def register(app: typer.Typer) -> None:
                     "created": created,
                     "lab": r.lab,
                     "backend": r.attrs.get("backend"),
-                    "settings": _settings(r),
+                    "settings": _settings(r, find_lab(r.lab)),
                     "status": r.status,
                     "headline": key,
                     "value": r.metrics.get(key) if key else None,
@@ -298,9 +297,9 @@ def register(app: typer.Typer) -> None:
         Example: labcli import old/k16.csv --lab step-p --columns t,x,ref
         """
         from labcli.exchange import import_file
+        from labcli.labs.registry import get_lab
 
-        if lab not in LABS:
-            raise UsageError(f"--lab: {lab!r} is not a lab; use one of {', '.join(LABS)}")
+        get_lab(lab)
         target = out or file.with_suffix(".h5")
         path, metrics = import_file(file, lab, columns.split(",") if columns else None, target)
         typer.echo(f"imported {file} as {path}")
@@ -343,23 +342,10 @@ def _read(path: Path, read_run: Any) -> Any:
         raise LabcliError(str(exc)) from None
 
 
-def _settings(run: Any) -> str:
-    d = run.attrs.get("design") or {}
-    keys = [
-        k
-        for k in ("K", "Kd", "zero", "step", "channel", "velocity")
-        if k in d and not isinstance(d[k], list | dict)
-    ]
-    if run.lab == "swingup":
-        keys = ["law"]
-    if "weights" in d:
-        w = d["weights"]
-        return f"q1={w['q1']:g} q3={w['q3']:g} r={w['r']:g}"
-    if "requested_poles" in d and not keys:
-        return "poles " + ",".join(f"{re:g}{im:+g}j" for re, im in d["requested_poles"])
-    return " ".join(
-        f"{k}={d[k]:g}" if isinstance(d[k], int | float) else f"{k}={d[k]}" for k in keys
-    )
+def _settings(run: Any, lab: Any) -> str:
+    """The run's main settings, as its lab describes them."""
+    design = run.attrs.get("design") or {}
+    return lab.describe(design) if lab is not None else ""
 
 
 def _run_tasks(tasks: list[tuple], jobs: int, show: bool) -> list[Any]:

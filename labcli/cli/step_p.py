@@ -3,151 +3,42 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from labcli import units
 from labcli.cli.options import (
     Common,
+    check_figure_path,
     flat,
     lab_command,
     os_max_option,
     quantity,
     quantity_list,
+    shown,
     tr_max_option,
 )
-from labcli.cli.output import console, fmt, print_design, print_result
-from labcli.sheets import default
+from labcli.cli.output import console, fmt, print_design
+
+if TYPE_CHECKING:
+    from labcli.experiment import LabResult
 
 LAB = "step-p"
 _DESIGN = "Design (Labs 3 and 4)"
-
-
-def register(app: typer.Typer) -> None:
-    """Add the command to the app."""
-
-    @lab_command(app, LAB)
-    def step_p(
-        common: Common,
-        k: Annotated[
-            float | None,
-            typer.Option(
-                "--k",
-                parser=quantity(units.NUMBER),
-                metavar="V/m",
-                help=f"Proportional gain. (default: {default(LAB, 'k')})",
-            ),
-        ] = None,
-        step: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.LENGTH),
-                metavar="LENGTH",
-                help=f"Step of the cart reference (e.g. 0.15m, 15cm). "
-                f"(default: {default(LAB, 'step')} m)",
-            ),
-        ] = None,
-        search: Annotated[
-            bool,
-            typer.Option(
-                "--search",
-                help="Find the largest gain on --k-range meeting --os-max and "
-                "--tr-max on the model, then run it.",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = False,
-        os_max: os_max_option("(default with --search: the Lab 3 spec, 4.5%)", _DESIGN) = None,
-        tr_max: tr_max_option("(default with --search: the Lab 3 spec, 0.5 s)", _DESIGN) = None,
-        k_range: Annotated[
-            list[float] | None,
-            typer.Option(
-                parser=quantity_list(units.NUMBER),
-                metavar="START:STOP:STEP",
-                help="Gain grid of the search. (default: 1:20:0.1)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        sweep: Annotated[
-            list[float] | None,
-            typer.Option(
-                parser=quantity_list(units.NUMBER),
-                metavar="GAINS",
-                help="Predict a list (10,20,30) or range (20:70:2) of gains.",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        run_sweep: Annotated[
-            bool,
-            typer.Option(
-                "--run-sweep",
-                help="Also run every gain of --sweep on the backend (one file).",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = False,
-        rlocus: Annotated[
-            Path | None,
-            typer.Option(
-                metavar="FILE.png",
-                help="Save the root locus with the region the limits allow shaded.",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-    ) -> None:
-        """Proportional position control of the cart: u = K (x_ref - x).
-
-        Designs the loop on the model, predicts its step response, runs it (on the
-        virtual IP02 unless --backend quanser), and prints predicted against measured.
-
-        Examples:
-
-          labcli step-p --k 16.2 --step 0.15m --duration 3s
-
-          labcli step-p --search --os-max 4.5% --tr-max 0.5s      (Lab 3's gain search)
-
-          labcli step-p --search --os-max 5% --tr-max 0.2s --k-range 1:80:1 --no-run
-
-          labcli step-p --sweep 20:70:2 --run-sweep --json
-
-          labcli step-p --no-run --rlocus locus.png      (the pre-lab: prediction only)
-        """
-        from labcli.labs.step_p import run_step_p
-
-        k_range_ = flat(k_range)
-        sweep_ = flat(sweep)
-        opts = common.run_options()
-        result = run_step_p(
-            opts,
-            K=k,
-            step=step,
-            search=search,
-            os_max=os_max,
-            tr_max=tr_max,
-            k_range=k_range_,
-            sweep=sweep_,
-            run_sweep=run_sweep,
-        )
-        result.extra["backend"] = opts.backend
-        if rlocus is not None:
-            _rlocus(opts, result, rlocus, k_range_ or sweep_)
-        if not common.json:
-            _print_design(result)
-        if common.plot is not None and result.run:
-            from labcli.plotting import plot_file
-
-            plot_file(result.run, common.plot)
-        print_result(result, common.json)
 
 
 def _rlocus(opts, result, path: Path, grid: list[float] | None) -> None:
     import numpy as np
 
     from labcli.design import proportional_loop
+    from labcli.model import cart_transfer_function
     from labcli.plotting import root_locus
 
     gains = np.linspace(0.0, max(grid or [100.0]) * 1.2, 600)
     loop = proportional_loop(opts.params.plant, gains)
     d = result.design
+    num, den = cart_transfer_function(opts.params.plant)
     marked = None
     if d.get("K"):
         marked = proportional_loop(opts.params.plant, d["K"]).poles[0]
@@ -157,7 +48,7 @@ def _rlocus(opts, result, path: Path, grid: list[float] | None) -> None:
         path,
         d.get("zeta_min"),
         d.get("omega_n_min"),
-        title="step-p: root locus of 1.604 K / (s (s + 7.177))",
+        title=f"step-p: root locus of {num[0]:.4g} K / (s (s + {den[1]:.4g}))",
         marked=marked,
     )
     result.notes.append(f"root locus saved to {path}")
@@ -227,3 +118,109 @@ def _print_sweep(entries) -> None:
             ]
         table.add_row(*row)
     console().print(table)
+
+
+@lab_command(summary=_print_design)
+def step_p(
+    common: Common,
+    k: Annotated[
+        float | None,
+        typer.Option(
+            "--k",
+            parser=quantity(units.NUMBER),
+            metavar="V/m",
+            help=f"Proportional gain. {shown(LAB, 'k')}",
+        ),
+    ] = None,
+    step: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.LENGTH),
+            metavar="LENGTH",
+            help="Step of the cart reference (e.g. 0.15m, 15cm). "
+            f"{shown(LAB, 'step', units.LENGTH)}",
+        ),
+    ] = None,
+    search: Annotated[
+        bool,
+        typer.Option(
+            "--search",
+            help="Find the largest gain on --k-range meeting --os-max and "
+            "--tr-max on the model, then run it.",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = False,
+    os_max: os_max_option("(default with --search: the Lab 3 spec, 4.5%)", _DESIGN) = None,
+    tr_max: tr_max_option("(default with --search: the Lab 3 spec, 0.5 s)", _DESIGN) = None,
+    k_range: Annotated[
+        list[float] | None,
+        typer.Option(
+            parser=quantity_list(units.NUMBER),
+            metavar="START:STOP:STEP",
+            help="Gain grid of the search. (default: 1:20:0.1)",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    sweep: Annotated[
+        list[float] | None,
+        typer.Option(
+            parser=quantity_list(units.NUMBER),
+            metavar="GAINS",
+            help="Predict a list (10,20,30) or range (20:70:2) of gains.",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    run_sweep: Annotated[
+        bool,
+        typer.Option(
+            "--run-sweep",
+            help="Also run every gain of --sweep on the backend (one file).",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = False,
+    rlocus: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="FILE.png",
+            help="Save the root locus with the region the limits allow shaded.",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+) -> LabResult:
+    """Proportional position control of the cart: u = K (x_ref - x).
+
+    Designs the loop on the model, predicts its step response, runs it (on the
+    virtual IP02 unless --backend quanser), and prints predicted against measured.
+
+    Examples:
+
+      labcli step-p --k 16.2 --step 0.15m --duration 3s
+
+      labcli step-p --search --os-max 4.5% --tr-max 0.5s      (Lab 3's gain search)
+
+      labcli step-p --search --os-max 5% --tr-max 0.2s --k-range 1:80:1 --no-run
+
+      labcli step-p --sweep 20:70:2 --run-sweep --json
+
+      labcli step-p --no-run --rlocus locus.png      (the pre-lab: prediction only)
+    """
+    from labcli.labs.step_p import run_step_p
+
+    check_figure_path(rlocus, "--rlocus")
+    k_range_ = flat(k_range)
+    sweep_ = flat(sweep)
+    opts = common.run_options()
+    result = run_step_p(
+        opts,
+        K=k,
+        step=step,
+        search=search,
+        os_max=os_max,
+        tr_max=tr_max,
+        k_range=k_range_,
+        sweep=sweep_,
+        run_sweep=run_sweep,
+    )
+    if rlocus is not None:
+        _rlocus(opts, result, rlocus, k_range_ or sweep_)
+    return result

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -15,9 +15,14 @@ from labcli.cli.options import (
     percent,
     quantity,
     quantity_list,
+    shown,
     weight_option,
 )
-from labcli.cli.output import fmt, print_design, print_result
+from labcli.cli.output import fmt, print_design
+from labcli.sheets import load_sheet
+
+if TYPE_CHECKING:
+    from labcli.experiment import LabResult
 
 LAB = "swingup"
 _DESIGN = "Design"
@@ -31,162 +36,150 @@ class Law(StrEnum):
     course = "course"
 
 
-def register(app: typer.Typer) -> None:
-    """Add the command to the app."""
-
-    @lab_command(app, LAB)
-    def swingup(
-        common: Common,
-        threshold: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.ANGLE),
-                metavar="ANGLE",
-                help="Catch angle from upright: the LQR takes over inside it. (default: 15deg)",
-                rich_help_panel=_DESIGN,
+def _print_design(result: Any) -> None:
+    d = result.design
+    vf = d["velocity_filter"]
+    print_design(
+        [
+            (
+                "law",
+                d["law"]
+                + (
+                    f": a_max {d['pump']['a_max']:g} m/s^2, E_ref {d['pump']['energy_ref']:g} J"
+                    if d["law"] == "track"
+                    else f": +/-{d['vmax']:g} V"
+                ),
             ),
-        ] = None,
-        vmax: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.VOLTAGE),
-                metavar="VOLTS",
-                help="Voltage limit of the swing-up. (default: 6V)",
-                rich_help_panel=_DESIGN,
+            ("energy", f"{d['energy']}; hanging {d['energy_hanging']:.4f} J"),
+            (
+                "velocity filter",
+                f"s / (c s + 1), c = {vf['c']:.5f} s ({vf['lag_deg']:g} deg "
+                f"lag at {vf['at_omega']:.3f} rad/s)",
             ),
-        ] = None,
-        law: Annotated[
-            Law,
-            typer.Option(
-                help="Energy pumping: track (bounded cart acceleration with centring; keeps the "
-                "cart on the track) or course (the lab book's bang-bang at +/-Vmax).",
-                rich_help_panel=_DESIGN,
+            (
+                "catch",
+                f"LQR inside {fmt(d['threshold'] * 57.29578, 'deg')}, release "
+                f"outside {fmt(d['release'] * 57.29578, 'deg')}; K = "
+                + ", ".join(f"{k:.3f}" for k in d["K"]),
             ),
-        ] = Law.track,
-        q1: weight_option("q1", "x in the catch's LQR", 3, _DESIGN) = None,
-        q3: weight_option("q3", "theta in the catch's LQR", 3, _DESIGN) = None,
-        r: weight_option("r", "u in the catch's LQR", 1, _DESIGN) = None,
-        push: Annotated[
-            list[float] | None,
-            typer.Option(
-                parser=quantity_list(units.TIME),
-                metavar="TIMES",
-                help="Knock the pendulum at these times, e.g. 12s (simulator).",
-            ),
-        ] = None,
-        push_size: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.ANGULAR_FREQUENCY),
-                metavar="RATE",
-                help="Change of the pendulum's rate a knock gives. (default: 3rad/s)",
-            ),
-        ] = None,
-        monte_carlo: Annotated[
-            int,
-            typer.Option(
-                metavar="N",
-                help="Run N perturbed, noisy virtual rigs as one batch and report "
-                "the share that catch and stay balanced.",
-                rich_help_panel=_STUDY,
-            ),
-        ] = 0,
-        perturb: Annotated[
-            float | None,
-            typer.Option(
-                parser=percent(),
-                metavar="PERCENT",
-                help="Spread of masses, friction and motor constants. (default: 10%)",
-                rich_help_panel=_STUDY,
-            ),
-        ] = None,
-        keep_signals: Annotated[
-            bool,
-            typer.Option(
-                "--keep-signals",
-                help="Store every Monte Carlo run's signals (large).",
-                rich_help_panel=_STUDY,
-            ),
-        ] = False,
-    ) -> None:
-        """Swing the pendulum up from hanging, catch it and balance it (Lab 6d).
+        ]
+    )
 
-        The encoder zero is taken hanging (theta = pi + measured angle). While the angle
-        is outside --threshold the controller pumps energy; inside it an LQR on an
-        observer catches the pendulum (started from the current state), holds the cart
-        where it caught it and brings it back to the centre; if the pendulum falls out of
-        the catch region it pumps again. The default law, track, commands a bounded
-        cart acceleration a = sat(k_E (E_ref - E)) * (-sign(thetadot cos theta)) -
-        k_x x - k_v xdot through the motor model, fades the pump near the ends of the
-        track, and so keeps the cart on it; --law course is the lab book's bang-bang
-        law, which on a frictionless cart leaves the track.
 
-        Examples:
+@lab_command(summary=_print_design)
+def swingup(
+    common: Common,
+    threshold: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.ANGLE),
+            metavar="ANGLE",
+            help="Catch angle from upright: the LQR takes over inside it. "
+            f"{shown(LAB, 'threshold', units.ANGLE)}",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    vmax: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.VOLTAGE),
+            metavar="VOLTS",
+            help=f"Voltage limit of the swing-up. {shown(LAB, 'vmax', units.VOLTAGE)}",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    law: Annotated[
+        Law,
+        typer.Option(
+            help="Energy pumping: track (bounded cart acceleration with centring; keeps the "
+            "cart on the track) or course (the lab book's bang-bang at +/-Vmax).",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = Law.track,
+    q1: weight_option("q1", "x in the catch's LQR", LAB, _DESIGN) = None,
+    q3: weight_option("q3", "theta in the catch's LQR", LAB, _DESIGN) = None,
+    r: weight_option("r", "u in the catch's LQR", LAB, _DESIGN) = None,
+    push: Annotated[
+        list[float] | None,
+        typer.Option(
+            parser=quantity_list(units.TIME),
+            metavar="TIMES",
+            help="Knock the pendulum at these times, e.g. 12s (simulator).",
+        ),
+    ] = None,
+    push_size: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.ANGULAR_FREQUENCY),
+            metavar="RATE",
+            help="Change of the pendulum's rate a knock gives. "
+            f"{shown(LAB, 'push_size', units.ANGULAR_FREQUENCY)}",
+        ),
+    ] = None,
+    monte_carlo: Annotated[
+        int,
+        typer.Option(
+            metavar="N",
+            help="Run N perturbed, noisy virtual rigs as one batch and report "
+            "the share that catch and stay balanced.",
+            rich_help_panel=_STUDY,
+        ),
+    ] = 0,
+    perturb: Annotated[
+        float | None,
+        typer.Option(
+            parser=percent(),
+            metavar="PERCENT",
+            help="Spread of masses, friction and motor constants. (default: "
+            f"{load_sheet(LAB)['monte_carlo']['perturb'] * 100:g}%)",
+            rich_help_panel=_STUDY,
+        ),
+    ] = None,
+    keep_signals: Annotated[
+        bool,
+        typer.Option(
+            "--keep-signals",
+            help="Store every Monte Carlo run's signals (large).",
+            rich_help_panel=_STUDY,
+        ),
+    ] = False,
+) -> LabResult:
+    """Swing the pendulum up from hanging, catch it and balance it (Lab 6d).
 
-          labcli swingup
+    The encoder zero is taken hanging (theta = pi + measured angle). While the angle
+    is outside --threshold the controller pumps energy; inside it an LQR on an
+    observer catches the pendulum (started from the current state), holds the cart
+    where it caught it and brings it back to the centre; if the pendulum falls out of
+    the catch region it pumps again. The default law, track, commands a bounded
+    cart acceleration a = sat(k_E (E_ref - E)) * (-sign(thetadot cos theta)) -
+    k_x x - k_v xdot through the motor model, fades the pump near the ends of the
+    track, and so keeps the cart on it; --law course is the lab book's bang-bang
+    law, which on a frictionless cart leaves the track.
 
-          labcli swingup --law course --params data/params/ip02-ideal.toml
+    Examples:
 
-          labcli swingup --monte-carlo 50 --perturb 10%
+      labcli swingup
 
-          labcli swingup --push 12s --duration 30s       (knocked down, swung up again)
-        """
-        from labcli.labs.swingup import run_swingup
+      labcli swingup --law course --params data/params/ip02-ideal.toml
 
-        opts = common.run_options()
-        pushes = flat(push)
-        prompt = None
-        if opts.backend != "sim" and not opts.yes:
+      labcli swingup --monte-carlo 50 --perturb 10%
 
-            def prompt(i: int, what: str) -> None:
-                typer.prompt(
-                    f"{what.capitalize()}, then press Enter",
-                    default="",
-                    show_default=False,
-                    err=True,
-                )
+      labcli swingup --push 12s --duration 30s       (knocked down, swung up again)
+    """
+    from labcli.labs.swingup import run_swingup
 
-        result = run_swingup(
-            opts,
-            threshold=threshold,
-            vmax=vmax,
-            law=law.value,
-            weights={"q1": q1, "q3": q3, "r": r},
-            monte_carlo=monte_carlo,
-            perturb=None if perturb is None else perturb / 100.0,
-            keep_signals=keep_signals,
-            push=pushes,
-            push_size=push_size,
-            prompt=prompt,
-        )
-        result.extra["backend"] = opts.backend
-        if not common.json:
-            d = result.design
-            vf = d["velocity_filter"]
-            print_design(
-                [
-                    (
-                        "law",
-                        d["law"]
-                        + (
-                            f": a_max {d['pump']['a_max']:g} m/s^2, E_ref "
-                            f"{d['pump']['energy_ref']:g} J"
-                            if d["law"] == "track"
-                            else f": +/-{d['vmax']:g} V"
-                        ),
-                    ),
-                    ("energy", f"{d['energy']}; hanging {d['energy_hanging']:.4f} J"),
-                    (
-                        "velocity filter",
-                        f"s / (c s + 1), c = {vf['c']:.5f} s ({vf['lag_deg']:g} deg "
-                        f"lag at {vf['at_omega']:.3f} rad/s)",
-                    ),
-                    (
-                        "catch",
-                        f"LQR inside {fmt(d['threshold'] * 57.29578, 'deg')}, release "
-                        f"outside {fmt(d['release'] * 57.29578, 'deg')}; K = "
-                        + ", ".join(f"{k:.3f}" for k in d["K"]),
-                    ),
-                ]
-            )
-        print_result(result, common.json)
+    opts = common.run_options()
+    pushes = flat(push)
+    result = run_swingup(
+        opts,
+        threshold=threshold,
+        vmax=vmax,
+        law=law.value,
+        weights={"q1": q1, "q3": q3, "r": r},
+        monte_carlo=monte_carlo,
+        perturb=None if perturb is None else perturb / 100.0,
+        keep_signals=keep_signals,
+        push=pushes,
+        push_size=push_size,
+    )
+    return result

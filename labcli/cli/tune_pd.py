@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Annotated
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from labcli import units
 from labcli.cli.options import (
     Common,
+    check_figure_path,
     flat,
     lab_command,
     os_max_option,
@@ -18,9 +20,12 @@ from labcli.cli.options import (
     quantity_list,
     tr_max_option,
 )
-from labcli.cli.output import fmt, print_design, print_result
+from labcli.cli.output import fmt, print_design
 from labcli.errors import UsageError
-from labcli.sheets import default
+from labcli.sheets import default, load_sheet
+
+if TYPE_CHECKING:
+    from labcli.experiment import LabResult
 
 LAB = "tune-pd"
 _DESIGN = "Design (Lab 4)"
@@ -54,199 +59,36 @@ def parse_zeros(text: str | None) -> list[tuple[str, float]] | None:
     return out
 
 
-def register(app: typer.Typer) -> None:
-    """Add the command to the app."""
-
-    @lab_command(app, LAB)
-    def tune_pd(
-        common: Common,
-        kd: Annotated[
-            float | None,
-            typer.Option(
-                "--kd",
-                parser=quantity(units.NUMBER),
-                metavar="V*s/m",
-                help=f"Derivative gain Kd. (default: {default(LAB, 'kd')})",
-            ),
-        ] = None,
-        zero: Annotated[
-            str | None,
-            typer.Option(
-                "--zero",
-                metavar="A",
-                help=f"Zero of the controller at s = -a (1/s); with "
-                f"--search a list, e.g. 12,15,25. (default: {default(LAB, 'zero'):g})",
-            ),
-        ] = None,
-        pole: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.NUMBER),
-                metavar="P",
-                help=f"Filtering pole p (1/s). (default: {default(LAB, 'pole'):g})",
-            ),
-        ] = None,
-        step: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.LENGTH),
-                metavar="LENGTH",
-                help="Step of the reference (same as --input step --amp).",
-            ),
-        ] = None,
-        input_kind: Annotated[
-            InputKind, typer.Option("--input", help="Reference signal.", rich_help_panel=_INPUT)
-        ] = InputKind.step,
-        amp: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.LENGTH),
-                metavar="LENGTH",
-                help="Amplitude (defaults: step 0.15m, pulse 0.075m, sine 0.1m, triangle and "
-                "sawtooth 0.05m, expsine 0.15m).",
-                rich_help_panel=_INPUT,
-            ),
-        ] = None,
-        freq: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.FREQUENCY),
-                metavar="HZ",
-                help="Frequency (defaults: sine 1Hz, triangle and sawtooth 0.5Hz; expsine 4rad/s).",
-                rich_help_panel=_INPUT,
-            ),
-        ] = None,
-        period: Annotated[
-            float | None,
-            typer.Option(
-                parser=quantity(units.TIME),
-                metavar="TIME",
-                help="Period of the pulse train. (default: 3s)",
-                rich_help_panel=_INPUT,
-            ),
-        ] = None,
-        duty: Annotated[
-            float | None,
-            typer.Option(
-                parser=percent(),
-                metavar="PERCENT",
-                help="Duty cycle of the pulse train. (default: 50%)",
-                rich_help_panel=_INPUT,
-            ),
-        ] = None,
-        search: Annotated[
-            bool,
-            typer.Option(
-                "--search",
-                help="For each --zero, the interval of Kd meeting --tr-max and "
-                "--os-max on the model (design only).",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = False,
-        kd_range: Annotated[
-            list[float] | None,
-            typer.Option(
-                parser=quantity_list(units.NUMBER),
-                metavar="START:STOP:STEP",
-                help="Kd grid of the search. (default: 2:6:0.01)",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-        os_max: os_max_option("(default with --search: 5%)", _DESIGN) = None,
-        tr_max: tr_max_option("(default with --search: 0.2s)", _DESIGN) = None,
-        rlocus: Annotated[
-            str | None,
-            typer.Option(
-                metavar="FILE.png",
-                help="Save the root locus over Kd for the zero, with the "
-                "region the limits allow shaded.",
-                rich_help_panel=_DESIGN,
-            ),
-        ] = None,
-    ) -> None:
-        """PD position control of the cart: C(s) = Kd (s + a) / (s/p + 1).
-
-        Runs in discrete time at the loop rate (Tustin). A step gives the step metrics;
-        the other references give the RMS and peak tracking error, and the sine the gain
-        and phase from a least-squares sinusoid fit, predicted and measured.
-
-        Examples:
-
-          labcli tune-pd --kd 5.62 --zero 12 --no-run     (the model's 0.1415 s, 5.31 %)
-
-          labcli tune-pd --search --tr-max 0.2s --os-max 5% --zero 12,15,25
-
-          labcli tune-pd --kd 4.7 --zero 25 --input sine --amp 0.1m --freq 1Hz
-
-          labcli tune-pd --input pulse --duty 50% --period 3s
-        """
-        from labcli.labs.tune_pd import run_tune_pd
-
-        zeros = parse_zeros(zero)
-        if duty is not None:
-            duty = duty / 100.0
-        if step is not None:
-            if input_kind is not InputKind.step:
-                raise UsageError("--step goes with --input step; use --amp for other inputs")
-            amp = step
-        if zeros is not None and len(zeros) > 1 and not search:
-            raise UsageError("--zero: a list of zeros goes with --search; give one zero to run")
-        grid = flat(kd_range)
-        opts = common.run_options()
-        result = run_tune_pd(
-            opts,
-            Kd=kd,
-            zero=zeros[0][1] if zeros and not search else None,
-            pole=pole,
-            input_kind=input_kind.value,
-            amp=amp,
-            freq=freq,
-            period=period,
-            duty=duty,
-            search=search,
-            zeros=zeros,
-            kd_grid=grid,
-            os_max=os_max,
-            tr_max=tr_max,
+def _print_design(result: Any) -> None:
+    d = result.design
+    if "search" in d:
+        s = d["search"]
+        print_design(
+            [
+                (
+                    "search",
+                    f"Kd on {s['kd_range'][0]:g}..{s['kd_range'][1]:g} "
+                    f"({s['kd_range'][2]} gains), p = {d['pole']:g}, Mp <= "
+                    f"{fmt(s['os_max'], '%')}, tr <= {fmt(s['tr_max'], 's')}",
+                )
+            ]
         )
-        result.extra["backend"] = opts.backend
-        if rlocus is not None:
-            _rlocus(opts, result, rlocus, zeros)
-        if not common.json:
-            d = result.design
-            if search:
-                s = d["search"]
-                print_design(
-                    [
-                        (
-                            "search",
-                            f"Kd on {s['kd_range'][0]:g}..{s['kd_range'][1]:g} "
-                            f"({s['kd_range'][2]} gains), p = {d['pole']:g}, Mp <= "
-                            f"{fmt(s['os_max'], '%')}, tr <= {fmt(s['tr_max'], 's')}",
-                        )
-                    ]
-                )
-            else:
-                print_design(
-                    [
-                        (
-                            "controller",
-                            f"C(s) = {d['Kd']:g} (s + {d['zero']:g}) / "
-                            f"(s/{d['pole']:g} + 1), Kp = {d['Kp']:.4g} V/m",
-                        ),
-                        (
-                            "closed-loop poles",
-                            ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in d["closed_loop_poles"]),
-                        ),
-                        ("input", d["input"]["kind"]),
-                        ("discretisation", d["discretisation"]),
-                    ]
-                )
-        if common.plot is not None and result.run:
-            from labcli.plotting import plot_file
-
-            plot_file(result.run, common.plot)
-        print_result(result, common.json)
+    else:
+        print_design(
+            [
+                (
+                    "controller",
+                    f"C(s) = {d['Kd']:g} (s + {d['zero']:g}) / "
+                    f"(s/{d['pole']:g} + 1), Kp = {d['Kp']:.4g} V/m",
+                ),
+                (
+                    "closed-loop poles",
+                    ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in d["closed_loop_poles"]),
+                ),
+                ("input", d["input"]["kind"]),
+                ("discretisation", d["discretisation"]),
+            ]
+        )
 
 
 def _rlocus(opts, result, path: str, zeros) -> None:
@@ -254,7 +96,6 @@ def _rlocus(opts, result, path: str, zeros) -> None:
 
     from labcli.design import pd_loop, second_order_bounds
     from labcli.plotting import root_locus
-    from labcli.sheets import load_sheet
 
     d = result.design
     a = zeros[0][1] if zeros else d.get("zero", default(LAB, "zero"))
@@ -277,3 +118,170 @@ def _rlocus(opts, result, path: str, zeros) -> None:
         marked=marked,
     )
     result.notes.append(f"root locus saved to {path}")
+
+
+@lab_command(summary=_print_design)
+def tune_pd(
+    common: Common,
+    kd: Annotated[
+        float | None,
+        typer.Option(
+            "--kd",
+            parser=quantity(units.NUMBER),
+            metavar="V*s/m",
+            help=f"Derivative gain Kd. (default: {default(LAB, 'kd')})",
+        ),
+    ] = None,
+    zero: Annotated[
+        str | None,
+        typer.Option(
+            "--zero",
+            metavar="A",
+            help=f"Zero of the controller at s = -a (1/s); with "
+            f"--search a list, e.g. 12,15,25. (default: {default(LAB, 'zero'):g})",
+        ),
+    ] = None,
+    pole: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.NUMBER),
+            metavar="P",
+            help=f"Filtering pole p (1/s). (default: {default(LAB, 'pole'):g})",
+        ),
+    ] = None,
+    step: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.LENGTH),
+            metavar="LENGTH",
+            help="Step of the reference (same as --input step --amp).",
+        ),
+    ] = None,
+    input_kind: Annotated[
+        InputKind, typer.Option("--input", help="Reference signal.", rich_help_panel=_INPUT)
+    ] = InputKind.step,
+    amp: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.LENGTH),
+            metavar="LENGTH",
+            help="Amplitude (defaults: "
+            + ", ".join(f"{k} {v['amp']:g}m" for k, v in load_sheet(LAB)["inputs"].items())
+            + ").",
+            rich_help_panel=_INPUT,
+        ),
+    ] = None,
+    freq: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.FREQUENCY),
+            metavar="HZ",
+            help="Frequency (defaults: "
+            + ", ".join(
+                f"{k} {v['freq']:g}Hz" if "freq" in v else f"{k} {v['omega']:g}rad/s"
+                for k, v in load_sheet(LAB)["inputs"].items()
+                if "freq" in v or "omega" in v
+            )
+            + ").",
+            rich_help_panel=_INPUT,
+        ),
+    ] = None,
+    period: Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.TIME),
+            metavar="TIME",
+            help="Period of the pulse train. "
+            f"(default: {load_sheet(LAB)['inputs']['pulse']['period']:g}s)",
+            rich_help_panel=_INPUT,
+        ),
+    ] = None,
+    duty: Annotated[
+        float | None,
+        typer.Option(
+            parser=percent(),
+            metavar="PERCENT",
+            help="Duty cycle of the pulse train. (default: "
+            f"{load_sheet(LAB)['inputs']['pulse']['duty'] * 100:g}%)",
+            rich_help_panel=_INPUT,
+        ),
+    ] = None,
+    search: Annotated[
+        bool,
+        typer.Option(
+            "--search",
+            help="For each --zero, the interval of Kd meeting --tr-max and "
+            "--os-max on the model (design only).",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = False,
+    kd_range: Annotated[
+        list[float] | None,
+        typer.Option(
+            parser=quantity_list(units.NUMBER),
+            metavar="START:STOP:STEP",
+            help="Kd grid of the search. (default: 2:6:0.01)",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+    os_max: os_max_option("(default with --search: 5%)", _DESIGN) = None,
+    tr_max: tr_max_option("(default with --search: 0.2s)", _DESIGN) = None,
+    rlocus: Annotated[
+        str | None,
+        typer.Option(
+            metavar="FILE.png",
+            help="Save the root locus over Kd for the zero, with the "
+            "region the limits allow shaded.",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
+) -> LabResult:
+    """PD position control of the cart: C(s) = Kd (s + a) / (s/p + 1).
+
+    Runs in discrete time at the loop rate (Tustin). A step gives the step metrics;
+    the other references give the RMS and peak tracking error, and the sine the gain
+    and phase from a least-squares sinusoid fit, predicted and measured.
+
+    Examples:
+
+      labcli tune-pd --kd 5.62 --zero 12 --no-run     (the model's 0.1415 s, 5.31 %)
+
+      labcli tune-pd --search --tr-max 0.2s --os-max 5% --zero 12,15,25
+
+      labcli tune-pd --kd 4.7 --zero 25 --input sine --amp 0.1m --freq 1Hz
+
+      labcli tune-pd --input pulse --duty 50% --period 3s
+    """
+    from labcli.labs.tune_pd import run_tune_pd
+
+    check_figure_path(None if rlocus is None else Path(rlocus), "--rlocus")
+    zeros = parse_zeros(zero)
+    if duty is not None:
+        duty = duty / 100.0
+    if step is not None:
+        if input_kind is not InputKind.step:
+            raise UsageError("--step goes with --input step; use --amp for other inputs")
+        amp = step
+    if zeros is not None and len(zeros) > 1 and not search:
+        raise UsageError("--zero: a list of zeros goes with --search; give one zero to run")
+    grid = flat(kd_range)
+    opts = common.run_options()
+    result = run_tune_pd(
+        opts,
+        Kd=kd,
+        zero=zeros[0][1] if zeros and not search else None,
+        pole=pole,
+        input_kind=input_kind.value,
+        amp=amp,
+        freq=freq,
+        period=period,
+        duty=duty,
+        search=search,
+        zeros=zeros,
+        kd_grid=grid,
+        os_max=os_max,
+        tr_max=tr_max,
+    )
+    if rlocus is not None:
+        _rlocus(opts, result, rlocus, zeros)
+    return result

@@ -1,21 +1,37 @@
-"""What the balancing labs (6a to 6c) share: the start, pushes, the controller with its
-velocity source, fanning a set of runs out over the backend, and balance metrics."""
+"""What the balancing labs (6a to 6c) share: the release, pushes, the controller with its
+velocity source, the references of a set of runs, and the balance metrics."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from labcli.backends.sim import Push, Start
-from labcli.controllers import Controller, LuenbergerObserver, StateFeedbackController
+from labcli.backends.base import Push
+from labcli.controllers import LuenbergerObserver, StateFeedbackController
 from labcli.errors import UsageError
-from labcli.labs.common import Job, RunOptions, make_backend
+from labcli.labs.registry import MetricRow
 from labcli.model import linearise, output_matrix
-from labcli.runner import RunSpec
 from labcli.signals import Reference
 from labcli.state_feedback import check_poles, observer_gain, parse_poles
+
+if TYPE_CHECKING:
+    from labcli.storage import Run
+
+#: what a person at the rig does before a balancing run
+INSTRUCTION = (
+    "centre the cart, hold the pendulum upright and still (the encoders are zeroed "
+    "there), with the amplifier on and the emergency stop at hand"
+)
+
+BALANCE_ROWS = [
+    MetricRow("x_max", "largest |x|", "m"),
+    MetricRow("theta_max", "largest |theta|", "rad"),
+    MetricRow("u_max", "largest |u|", "V"),
+    MetricRow("rms_x", "RMS x, last 5 s", "m"),
+    MetricRow("rms_theta", "RMS theta, last 5 s", "rad"),
+]
 
 VELOCITY_SOURCES = ("derivative", "observer")
 
@@ -31,14 +47,15 @@ def poles_from(
     return check_poles(parse_poles(text, option), 4, option, allow_unstable)
 
 
-def start(theta0: float) -> Start:
-    """Zeroed upright, released at ``theta0`` [rad] (the student's hand is never exact)."""
+def release(theta0: float) -> float:
+    """The angle [rad] the pendulum, zeroed upright, is released at (the student's hand
+    is never exact); refused beyond 20 deg."""
     if abs(theta0) >= np.radians(20):
         raise UsageError(
             f"--theta0: {np.degrees(theta0):g} deg is too far from upright to "
             "catch; use less than 20 deg"
         )
-    return Start(pendulum="upright", theta=theta0)
+    return theta0
 
 
 def pushes(times: Sequence[float] | None, size: float, duration: float) -> list[Push]:
@@ -65,41 +82,21 @@ def controller(
     return StateFeedbackController(K, LuenbergerObserver(A, B, C, L))
 
 
-def fan_out(
-    opts: RunOptions,
-    make_controller: Callable[[], Controller],
-    references: Sequence[Reference],
-    spec: RunSpec,
-    start_state: Start,
-    push_list: Sequence[Push] = (),
-    before: Callable[[int], None] | None = None,
-) -> list[Job]:
-    """One run per reference: one batch of rigs on the simulator, one run after another
-    on hardware (each with its own ``before(i)`` prompt)."""
-    if opts.backend == "sim" and len(references) > 1:
-        backend = make_backend(
-            opts,
-            start_state,
-            n=len(references),
-            pushes=push_list,
-            seeds=[opts.seed] * len(references),
-        )
+def references(refs: Sequence[Reference]) -> Callable[[list[int]], Callable[[float], Any]]:
+    """The reference function of the runs with given indices (one value per run)."""
 
-        def batch(t: float) -> np.ndarray:
-            return np.array([float(r.values(t)) for r in references])
+    def of(idx: list[int]) -> Callable[[float], Any]:
+        if len(idx) == 1:
+            return refs[idx[0]].values
+        chosen = [refs[i] for i in idx]
+        return lambda t: np.array([float(r.values(t)) for r in chosen])
 
-        return [Job(backend, make_controller(), batch, spec)]
-    return [
-        Job(
-            make_backend(opts, start_state, pushes=push_list),
-            make_controller(),
-            ref.values,
-            spec,
-            offset=i,
-            before=(lambda i=i: before(i)) if before is not None else None,
-        )
-        for i, ref in enumerate(references)
-    ]
+    return of
+
+
+def vmax_of(run: Run) -> float:
+    """The voltage limit the run was made with [V]."""
+    return float(run.attrs["params"]["rig"]["vmax"])
 
 
 def balance_metrics(

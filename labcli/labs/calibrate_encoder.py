@@ -13,27 +13,25 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from labcli.backends.sim import Start
 from labcli.controllers import ZeroController
 from labcli.errors import UsageError
-from labcli.labs.common import (
-    Execution,
-    Job,
-    LabResult,
-    MetricRow,
-    RunOptions,
-    execute,
-    make_backend,
-)
+from labcli.experiment import LabResult, RunOptions, execute, fan_out, rig_request
+from labcli.labs.registry import MetricRow, describe_scalars
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
 from labcli.storage import RunPlan
 
+if TYPE_CHECKING:
+    from labcli.analysis import AnalysisOptions
+    from labcli.storage import Run
+
 LAB = "calibrate-encoder"
+SIGNALS = ("t", "counts")
+HEADLINES = ("counts_per_rev",)
 
 CART_ROWS = [
     MetricRow("counts_per_m", "counts per metre", "counts/m"),
@@ -87,14 +85,11 @@ def run_calibrate(
     angle: float | None = None,
     trials: int | None = None,
     channel: str = "cart",
-    prompt: Callable[[int, str], None] | None = None,
-    live: Callable[[int, Any], None] | None = None,
 ) -> LabResult:
     """Calibrate the cart (``length`` [m]) or pendulum (``angle`` [rad]) encoder.
 
-    ``prompt(trial, instruction)`` is called before each trial on hardware (the CLI asks
-    the person to move the cart, unless --yes); ``live(tick, measurement)`` every tick
-    (the CLI shows the live count).
+    On hardware the person is asked before each trial (``opts.prompt``) to move the cart
+    once recording starts.
     """
     sheet = load_sheet(LAB)
     d, hand = sheet["defaults"], sheet["hand"]
@@ -144,46 +139,92 @@ def run_calibrate(
             f"(at least {hand['start'] + hand['move'] + 0.5:g} s)"
         )
     rng = np.random.default_rng(opts.seed)
-    start = Start(pendulum="absent" if channel == "cart" else "hanging")
-    jobs, plans = [], []
-    for i in range(trials):
-        moved = amount * (1.0 + hand["error"] * rng.standard_normal())
-        path = minimum_jerk(moved, hand["start"], hand["move"])
-        backend = make_backend(opts, start, seeds=[opts.seed + i], hand=path, hand_channel=channel)
-        before = (lambda i=i: prompt(i + 1, what)) if prompt is not None else None
-        jobs.append(
-            Job(
-                backend,
-                ZeroController(),
-                lambda t: 0.0,
-                RunSpec(rate=opts.rate, duration=duration),
-                offset=i,
-                before=before,
-            )
+    paths = [
+        minimum_jerk(
+            amount * (1.0 + hand["error"] * rng.standard_normal()), hand["start"], hand["move"]
         )
-        plans.append(RunPlan(label=f"trial {i + 1}", settings={"trial": i + 1}))
-    col = 0 if channel == "cart" else 1
-    per_trial: list[dict[str, float]] = []
+        for _ in range(trials)
+    ]
 
-    def analyse(ex: Execution) -> tuple[dict, list[dict]]:
-        for s in ex.signals:
-            c = s["counts"][:, col]
-            delta = float(c[-1] - c[0]) if len(c) else 0.0
-            trial = _conversions(abs(delta), amount, channel, plant)
-            trial["direction"] = 1 if delta >= 0 else -1  # counts up or down as moved
-            per_trial.append(trial)
-        done = [t for t in per_trial if t["counts"] > 0]
-        if not done:
-            return {"error": "no counts recorded"}, per_trial
-        mean = _conversions(float(np.mean([t["counts"] for t in done])), amount, channel, plant)
-        mean["direction"] = 1 if sum(t["direction"] for t in done) >= 0 else -1
-        mean["trials"] = [dict(t) for t in per_trial]
-        return mean, per_trial
+    def request(idx: list[int]) -> Any:
+        chosen = [paths[i] for i in idx]
+        return rig_request(
+            opts,
+            LAB,
+            pose="absent" if channel == "cart" else "hanging",
+            hand=lambda t: np.array([p(t) for p in chosen]),
+            hand_channel=channel,
+        )
 
-    meta = {"design": design}
-    ex, metrics = execute(opts, LAB, jobs, meta, plans, analyse, keep=("t", "counts"))
-    result.record(ex, metrics)
+    jobs = fan_out(
+        opts,
+        trials,
+        request,
+        lambda idx: ZeroController(),
+        lambda idx: lambda t: 0.0,
+        RunSpec(rate=opts.rate, duration=duration),
+        instruction=f"{what} once recording starts",
+        seed=lambda i: opts.seed + i,
+    )
+    plans = [RunPlan(label=f"trial {i + 1}", settings={"trial": i + 1}) for i in range(trials)]
+    result.record(execute(opts, LAB, jobs, {"design": design}, plans))
     return result
+
+
+def _plant(run: Run) -> Any:
+    from labcli.params import Plant
+
+    return Plant(**run.attrs["params"]["plant"])
+
+
+def _amount(design: dict[str, Any]) -> float | None:
+    value = design.get("length" if design.get("channel", "cart") == "cart" else "angle")
+    return float(value) if value is not None else None
+
+
+def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
+    """The count of one trial, |last - first| of the channel, as conversions, and the
+    direction the encoder counted in."""
+    design = run.attrs.get("design") or {}
+    channel = design.get("channel", "cart")
+    amount = _amount(design)
+    c = run.signals["counts"][:, 0 if channel == "cart" else 1]
+    if amount is None:
+        return {}
+    delta = float(c[-1] - c[0]) if len(c) else 0.0
+    trial = _conversions(abs(delta), amount, channel, _plant(run))
+    trial["direction"] = 1 if delta >= 0 else -1  # counts up or down as moved
+    return trial
+
+
+def combine(per_run: list[dict[str, Any]], run: Run) -> dict[str, Any]:
+    """The conversions of the mean count over the trials that counted."""
+    design = run.attrs.get("design") or {}
+    done = [t for t in per_run if t.get("counts", 0) > 0]
+    if not done:
+        return {"error": "no counts recorded"}
+    amount, channel = _amount(design), design.get("channel", "cart")
+    mean = _conversions(float(np.mean([t["counts"] for t in done])), amount, channel, _plant(run))
+    mean["direction"] = 1 if sum(t["direction"] for t in done) >= 0 else -1
+    mean["trials"] = [dict(t) for t in per_run]
+    return mean
+
+
+def rows(design: dict[str, Any]) -> list[MetricRow]:
+    """Conversions of the calibrated channel."""
+    return CART_ROWS if design.get("channel", "cart") == "cart" else PENDULUM_ROWS
+
+
+def figure(runs: list[Run]) -> Any:
+    """The calibrated channel's counts in each trial."""
+    from labcli.plotting import calibration_figure
+
+    return calibration_figure(runs)
+
+
+def describe(design: dict[str, Any]) -> str:
+    """The channel and the distance (or angle) moved."""
+    return describe_scalars(design, ("channel", "length", "angle"))
 
 
 def calibrated_params(opts: RunOptions, result: LabResult) -> Any:
@@ -195,3 +236,6 @@ def calibrated_params(opts: RunOptions, result: LabResult) -> Any:
         return opts.params.replace(rig=dataclasses.replace(rig, cart_counts_per_m=value))
     value = m["direction"] * m["counts_per_rad"]
     return opts.params.replace(rig=dataclasses.replace(rig, pendulum_counts_per_rad=value))
+
+
+procedure = run_calibrate

@@ -9,24 +9,29 @@ cart step metrics, the largest |theta| and |u| and the time spent saturated.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import asdict
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from labcli.analysis import step_metrics
-from labcli.design import complex_pairs
+from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
 from labcli.labs import balance
-from labcli.labs.common import Execution, LabResult, MetricRow, RunOptions, check_track, execute
+from labcli.labs.registry import MetricRow, describe_scalars
+from labcli.labs.step import step_analysis
 from labcli.model import linearise
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
 from labcli.signals import Step
-from labcli.state_feedback import LqrWeights, initial_response, lqr
+from labcli.state_feedback import LqrWeights, design_lqr, initial_response
 from labcli.storage import RunPlan
 
+if TYPE_CHECKING:
+    from labcli.analysis import AnalysisOptions
+    from labcli.storage import Run
+
 LAB = "lqr"
+SIGNALS = ("t", "x", "theta", "u", "u_cmd", "ref")
+HEADLINES = ("x_max",)
+JUDGED_BY_STEP = True
 
 ROWS = [
     MetricRow("x_max", "largest |x|", "m"),
@@ -35,31 +40,13 @@ ROWS = [
     MetricRow("rise_time", "cart step rise time", "s"),
     MetricRow("overshoot", "cart step overshoot", "%"),
     MetricRow("steady_state_error", "cart step error", "m"),
-    MetricRow("saturated_time", "time at the 6 V limit", "s"),
+    MetricRow("saturated_time", "time at the voltage limit", "s"),
 ]
 
 
 def weights_from(values: dict[str, float | None]) -> LqrWeights:
     """The sheet's weights with the options given replaced."""
-    d = load_sheet(LAB)["defaults"]
-    fields = {k: (d[k] if values.get(k) is None else values[k]) for k in asdict(LqrWeights())}
-    w = LqrWeights(**fields)
-    w.check()
-    return w
-
-
-def design_lqr(plant: Any, w: LqrWeights) -> tuple[np.ndarray, dict[str, Any]]:
-    """K and the design report."""
-    A, B = linearise(plant)
-    K = lqr(A, B, w.Q, w.R)
-    return K, {
-        "law": "u = K (r - x), K = R^-1 B' P",
-        "weights": asdict(w),
-        "Q": w.Q.tolist(),
-        "R": w.R.tolist(),
-        "K": K[0].tolist(),
-        "closed_loop_poles": complex_pairs(np.linalg.eigvals(A - B @ K)),
-    }
+    return LqrWeights.from_values(load_sheet(LAB)["defaults"], values)
 
 
 def predict_lqr(plant: Any, K: np.ndarray, x0: list[float], horizon: float) -> dict[str, Any]:
@@ -79,7 +66,6 @@ def run_lqr(
     weights: dict[str, float | None] | None = None,
     step: float | None = None,
     theta0: float | None = None,
-    prompt: Callable[[int, str], None] | None = None,
 ) -> LabResult:
     """Design the LQR, predict the initial-offset response, run balance and a step."""
     d = load_sheet(LAB)["defaults"]
@@ -88,10 +74,11 @@ def run_lqr(
     K, design = design_lqr(plant, w)
     predicted = predict_lqr(plant, K, d["x0"], d["horizon"])
     result = LabResult(LAB, design, predicted, rows=ROWS)
+    x0 = ", ".join(f"{v:g}" for v in d["x0"])
     result.notes.append(
-        "predicted: the linear model from x(0) = (0.3 m, 0, 0.05 rad, 0), "
-        "state known, no voltage limit; measured: the run (balance, then the "
-        "cart step) with the observer and the 6 V limit"
+        f"predicted: the linear model from x(0) = ({x0}), state known, no voltage limit; "
+        "measured: the run (balance, then the cart step) with the observer and the "
+        f"{opts.params.rig.vmax:g} V limit"
     )
     if opts.no_run:
         return result
@@ -101,33 +88,50 @@ def run_lqr(
     t_step = min(d["step_time"], duration / 3)
     design.update(step=step, step_time=t_step)
     p_obs = balance.poles_from(None, d["observer_poles"], "--observer-poles")
-    spec = RunSpec(rate=opts.rate, duration=duration, balancing=True)
     theta0 = d["theta0"] if theta0 is None else theta0
-    jobs = balance.fan_out(
+    jobs = fan_out(
         opts,
-        lambda: balance.controller(plant, K, "observer", p_obs),
-        [Step(step, start=t_step)],
-        spec,
-        balance.start(theta0),
-        before=(lambda i: prompt(i, "hold the pendulum upright")) if prompt else None,
+        1,
+        rig_request(opts, LAB, theta=balance.release(theta0)),
+        lambda idx: balance.controller(plant, K, "observer", p_obs),
+        balance.references([Step(step, start=t_step)]),
+        RunSpec(rate=opts.rate, duration=duration, balancing=True),
+        instruction=balance.INSTRUCTION,
     )
-
-    def analyse(ex: Execution) -> tuple[dict, list[dict]]:
-        s = ex.signals[0]
-        m = balance.balance_metrics(s, opts.params.rig.vmax)
-        after = s["t"] >= t_step
-        if after.sum() > 10:
-            m.update(step_metrics(s["t"][after], s["x"][after], reference=step).to_dict())
-        return m, [m]
-
-    ex, metrics = execute(
-        opts,
-        LAB,
-        jobs,
-        {"design": design, "predicted_metrics": predicted},
-        [RunPlan(label=f"balance, then a {step:g} m step at {t_step:g} s")],
-        analyse,
-        keep=("t", "x", "theta", "u", "u_cmd", "ref", "x_hat"),
+    plan = RunPlan(label=f"balance, then a {step:g} m step at {t_step:g} s")
+    result.record(
+        execute(opts, LAB, jobs, {"design": design, "predicted_metrics": predicted}, [plan])
     )
-    result.record(ex, metrics)
     return result
+
+
+def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
+    """Balance metrics, and the step metrics of the cart after the reference step."""
+    s = run.signals
+    if len(s.get("t", ())) == 0:
+        return {}
+    m = balance.balance_metrics(s, balance.vmax_of(run))
+    t_step = float((run.attrs.get("design") or {}).get("step_time", 0.0))
+    m.update(step_analysis(run, options, since=t_step))
+    return m
+
+
+def rows(design: dict[str, Any]) -> list[MetricRow]:
+    """Balance and cart-step metrics."""
+    return ROWS
+
+
+def figure(runs: list[Run]) -> Any:
+    """Cart (with the reference step), angle and voltage."""
+    from labcli.plotting import balance_figure
+
+    return balance_figure(runs)
+
+
+def describe(design: dict[str, Any]) -> str:
+    """The weights."""
+    w = design.get("weights") or {}
+    return describe_scalars(w, ("q1", "q3", "r"))
+
+
+procedure = run_lqr

@@ -10,23 +10,35 @@ estimates beside the numerical-derivative velocities and the report compares the
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from labcli.design import complex_pairs
+from labcli.experiment import LabResult, RunOptions, execute, fan_out, rig_request
 from labcli.labs import balance
-from labcli.labs.common import Execution, LabResult, MetricRow, RunOptions, execute
-from labcli.labs.place_poles import design_place
+from labcli.labs.registry import MetricRow
 from labcli.model import linearise, output_matrix
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
 from labcli.signals import Step
-from labcli.state_feedback import convergence_time, ctrb, initial_response, observer_gain, obsv
+from labcli.state_feedback import (
+    convergence_time,
+    ctrb,
+    design_place,
+    initial_response,
+    observer_gain,
+    obsv,
+)
 from labcli.storage import RunPlan
 
+if TYPE_CHECKING:
+    from labcli.analysis import AnalysisOptions
+    from labcli.storage import Run
+
 LAB = "observer"
+SIGNALS = ("t", "x", "theta", "u", "u_cmd", "ref", "xdot_est", "thetadot_est", "x_hat")
+HEADLINES = ("thetadot_noise_observer",)
 
 ROWS = [
     MetricRow("convergence_time", "estimation errors within 2 %", "s"),
@@ -61,7 +73,6 @@ def run_observer(
     k_poles: str | None = None,
     allow_unstable: bool = False,
     theta0: float | None = None,
-    prompt: Callable[[int, str], None] | None = None,
 ) -> LabResult:
     """Design L (and K by pole placement), predict the estimation error, run."""
     d = load_sheet(LAB)["defaults"]
@@ -88,37 +99,56 @@ def run_observer(
     if opts.no_run:
         return result
     duration = opts.duration or d["duration"]
-    spec = RunSpec(rate=opts.rate, duration=duration, balancing=True)
     theta0 = d["theta0"] if theta0 is None else theta0
-    jobs = balance.fan_out(
+    design["smoothing"] = d["smoothing"]
+    jobs = fan_out(
         opts,
-        lambda: balance.controller(plant, K, "observer", p_obs),
-        [Step(0.0)],
-        spec,
-        balance.start(theta0),
-        before=(lambda i: prompt(i, "hold the pendulum upright")) if prompt else None,
+        1,
+        rig_request(opts, LAB, theta=balance.release(theta0)),
+        lambda idx: balance.controller(plant, K, "observer", p_obs),
+        balance.references([Step(0.0)]),
+        RunSpec(rate=opts.rate, duration=duration, balancing=True),
+        instruction=balance.INSTRUCTION,
     )
-
-    def analyse(ex: Execution) -> tuple[dict, list[dict]]:
-        s = ex.signals[0]
-        m = balance.balance_metrics(s, opts.params.rig.vmax)
-        if len(s["t"]) > 10:
-            noise = balance.velocity_noise(s, d["smoothing"])
-            m["velocity_noise"] = noise
-            for v in ("xdot", "thetadot"):
-                for src, value in noise[v].items():
-                    m[f"{v}_noise_{src}"] = value
-        return m, [m]
-
     plan = RunPlan(label="observer-based balance", predicted={"t": t, "estimation_error": err})
-    ex, metrics = execute(
-        opts,
-        LAB,
-        jobs,
-        {"design": design, "predicted_metrics": predicted},
-        [plan],
-        analyse,
-        keep=("t", "x", "theta", "u", "u_cmd", "ref", "xdot_est", "thetadot_est", "x_hat"),
-    )
-    result.record(ex, metrics)
+    meta = {"design": design, "predicted_metrics": predicted}
+    result.record(execute(opts, LAB, jobs, meta, [plan]))
     return result
+
+
+def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
+    """Balance metrics and the noise of each velocity estimate: the numerical derivative
+    against the observer, each around its own moving average."""
+    s = run.signals
+    if len(s.get("t", ())) == 0:
+        return {}
+    m = balance.balance_metrics(s, balance.vmax_of(run))
+    if len(s["t"]) > 10 and "xdot_est" in s:
+        window = (run.attrs.get("design") or {}).get("smoothing")
+        noise = balance.velocity_noise(s, window or load_sheet(LAB)["defaults"]["smoothing"])
+        m["velocity_noise"] = noise
+        for v in ("xdot", "thetadot"):
+            for src, value in noise[v].items():
+                m[f"{v}_noise_{src}"] = value
+    return m
+
+
+def rows(design: dict[str, Any]) -> list[MetricRow]:
+    """Convergence, balance and velocity noise."""
+    return ROWS
+
+
+def figure(runs: list[Run]) -> Any:
+    """Measured states against the estimates, and the two velocity estimates."""
+    from labcli.plotting import balance_figure
+
+    return balance_figure(runs, observer=True)
+
+
+def describe(design: dict[str, Any]) -> str:
+    """The observer poles."""
+    poles = design.get("requested_poles") or []
+    return "poles " + ",".join(f"{re:g}{im:+g}j" for re, im in poles)
+
+
+procedure = run_observer

@@ -9,52 +9,31 @@ response from r1 to x.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from labcli.analysis import frequency_response
-from labcli.design import complex_pairs
 from labcli.errors import UsageError
+from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
 from labcli.labs import balance
-from labcli.labs.common import Execution, LabResult, MetricRow, RunOptions, check_track, execute
+from labcli.labs.balance import BALANCE_ROWS
+from labcli.labs.registry import MetricRow
 from labcli.model import linearise
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
 from labcli.signals import Sine, Step
-from labcli.state_feedback import ackermann, closed_loop_frequency_response, ctrb, obsv
+from labcli.state_feedback import closed_loop_frequency_response, design_place
 from labcli.storage import RunPlan
 
+if TYPE_CHECKING:
+    from labcli.analysis import AnalysisOptions
+    from labcli.storage import Run
+
 LAB = "place-poles"
-
-BALANCE_ROWS = [
-    MetricRow("x_max", "largest |x|", "m"),
-    MetricRow("theta_max", "largest |theta|", "rad"),
-    MetricRow("u_max", "largest |u|", "V"),
-    MetricRow("rms_x", "RMS x, last 5 s", "m"),
-    MetricRow("rms_theta", "RMS theta, last 5 s", "rad"),
-]
-
-
-def design_place(plant: Any, poles: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
-    """K by Ackermann and the design report (JSON-ready)."""
-    from labcli.model import output_matrix
-
-    A, B = linearise(plant)
-    K = ackermann(A, B, poles)
-    return K, {
-        "law": "u = K (r - x)",
-        "method": "Ackermann",
-        "K": K[0].tolist(),
-        "requested_poles": complex_pairs(poles),
-        "open_loop_poles": complex_pairs(np.linalg.eigvals(A)),
-        "closed_loop_poles": complex_pairs(np.linalg.eigvals(A - B @ K)),
-        "ctrb_rank": int(np.linalg.matrix_rank(ctrb(A, B))),
-        "obsv_rank": int(np.linalg.matrix_rank(obsv(A, output_matrix()))),
-        "A": A.tolist(),
-        "B": B[:, 0].tolist(),
-    }
+SIGNALS = ("t", "x", "theta", "u", "u_cmd", "ref")
+HEADLINES = ("theta_max", "runs")
 
 
 def run_place_poles(
@@ -68,7 +47,6 @@ def run_place_poles(
     amp: float | None = None,
     omegas: Sequence[float] | None = None,
     velocity: str | None = None,
-    prompt: Callable[[int, str], None] | None = None,
 ) -> LabResult:
     """Design K by pole placement, then balance or track sines on the backend.
 
@@ -95,6 +73,7 @@ def run_place_poles(
     A, B = linearise(plant)
     if ref not in ("none", "sine"):
         raise UsageError(f"--ref: use none or sine, got {ref!r}")
+    design["ref"] = ref
     if ref == "sine":
         amp = sine["amp"] if amp is None else amp
         omegas = list(sine["omegas"] if omegas is None else omegas)
@@ -103,20 +82,17 @@ def run_place_poles(
                 raise UsageError(f"--omega: a frequency must be positive, got {w:g} rad/s")
         if amp == 0:
             raise UsageError("--amp: the amplitude must not be zero")
+        design.update(amp=amp, omegas=omegas, transient=sine["transient"])
         predicted: dict[str, Any] = {
             "frequency_response": [closed_loop_frequency_response(A, B, K, w) for w in omegas]
         }
-        rows: list[MetricRow] = []
     else:
         predicted = {}
-        rows = BALANCE_ROWS
-    result = LabResult(LAB, design, predicted, rows=rows)
+    result = LabResult(LAB, design, predicted, rows=rows(design))
     if opts.no_run:
         return result
     theta0 = d["theta0"] if theta0 is None else theta0
-    observer_poles = balance.poles_from(
-        None, load_sheet("observer")["defaults"]["poles"], "--observer-poles"
-    )
+    observer_poles = balance.poles_from(None, d["observer_poles"], "--observer-poles")
     if ref == "sine":
         check_track(
             amp * max(g["gain"] for g in predicted["frequency_response"]) * 1.2,
@@ -133,40 +109,89 @@ def run_place_poles(
         refs = [Step(0.0)]
         duration = opts.duration or d["duration"]
         plans = [RunPlan(label="balance")]
-    spec = RunSpec(rate=opts.rate, duration=duration, balancing=True)
     size = d["push_size"] if push_size is None else push_size
-    jobs = balance.fan_out(
+    request = rig_request(
         opts,
-        lambda: balance.controller(plant, K, velocity, observer_poles),
-        refs,
-        spec,
-        balance.start(theta0),
-        balance.pushes(push, size, duration),
-        before=(lambda i: prompt(i, "hold the pendulum upright")) if prompt else None,
+        LAB,
+        theta=balance.release(theta0),
+        pushes=tuple(balance.pushes(push, size, duration)),
     )
-
-    def analyse(ex: Execution) -> tuple[dict, list[dict]]:
-        per = [balance.balance_metrics(s, opts.params.rig.vmax) for s in ex.signals]
-        if ref != "sine":
-            return per[0], per
-        fr = []
-        for s, w, m in zip(ex.signals, omegas, per, strict=True):
-            fit = (
-                frequency_response(s["t"], s["ref"], s["x"], w, sine["transient"])
-                if len(s["t"])
-                else None
-            )
-            m["frequency_response"] = fit
-            fr.append(fit or {"omega": w, "gain": None, "phase_deg": None, "residual": None})
-        return {"frequency_response": fr}, per
-
+    jobs = fan_out(
+        opts,
+        len(refs),
+        request,
+        lambda idx: balance.controller(plant, K, velocity, observer_poles),
+        balance.references(refs),
+        RunSpec(rate=opts.rate, duration=duration, balancing=True),
+        instruction=balance.INSTRUCTION,
+    )
     meta = {
         "design": design,
         "predicted_metrics": predicted,
         "reference": [r.to_dict() for r in refs],
     }
-    ex, metrics = execute(
-        opts, LAB, jobs, meta, plans, analyse, keep=("t", "x", "theta", "u", "u_cmd", "ref")
-    )
-    result.record(ex, metrics)
+    result.record(execute(opts, LAB, jobs, meta, plans))
     return result
+
+
+def _omega(run: Run) -> float | None:
+    """The frequency of the run's sine reference [rad/s] (None: it balanced)."""
+    settings = run.attrs.get("settings") or {}
+    if "omega" in settings:
+        return float(settings["omega"])
+    refs = run.attrs.get("reference")
+    if isinstance(refs, list) and len(refs) == 1 and refs[0].get("kind") == "sine":
+        return float(refs[0]["omega"])
+    return None
+
+
+def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
+    """Balance metrics; for a sine run also the fitted gain and phase of x against r."""
+    s = run.signals
+    if len(s.get("t", ())) == 0:
+        return {}
+    out = balance.balance_metrics(s, balance.vmax_of(run))
+    omega = _omega(run)
+    if omega is not None:
+        transient = float((run.attrs.get("design") or {}).get("transient", 4.0))
+        out["frequency_response"] = frequency_response(s["t"], s["ref"], s["x"], omega, transient)
+    return out
+
+
+def combine(per_run: list[dict[str, Any]], run: Run) -> dict[str, Any]:
+    """A balance run's own metrics; for sine runs the frequency response, one entry per
+    frequency (gain and phase None where no fit was possible)."""
+    design = run.attrs.get("design") or {}
+    if design.get("ref") != "sine" and not run.runs:
+        return per_run[0]
+    omegas = design.get("omegas") or [None] * len(per_run)
+    return {
+        "frequency_response": [
+            m.get("frequency_response")
+            or {"omega": w, "gain": None, "phase_deg": None, "residual": None}
+            for m, w in zip(per_run, omegas, strict=False)
+        ]
+    }
+
+
+def rows(design: dict[str, Any]) -> list[MetricRow]:
+    """Balance metrics (a sine run prints its frequency-response table)."""
+    return [] if design.get("ref") == "sine" else BALANCE_ROWS
+
+
+def figure(runs: list[Run]) -> Any:
+    """Cart, angle and voltage; for sine runs the reference, x and the fits."""
+    from labcli.plotting import balance_figure, sine_figure
+
+    if (runs[0].attrs.get("design") or {}).get("ref") == "sine":
+        return sine_figure(runs)
+    return balance_figure(runs)
+
+
+def describe(design: dict[str, Any]) -> str:
+    """The requested poles."""
+    poles = design.get("requested_poles") or []
+    return "poles " + ",".join(f"{re:g}{im:+g}j" for re, im in poles)
+
+
+procedure = run_place_poles

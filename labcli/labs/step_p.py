@@ -9,12 +9,10 @@ omega_n_min), and sweeps over gains, predicted and optionally run.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from labcli.analysis import step_metrics
-from labcli.backends.sim import Start
 from labcli.controllers import ProportionalController
 from labcli.design import (
     metrics_row,
@@ -26,32 +24,22 @@ from labcli.design import (
     step_sweep,
 )
 from labcli.errors import UsageError
-from labcli.labs.common import (
-    Execution,
-    Job,
-    LabResult,
-    MetricRow,
-    RunOptions,
-    check_track,
-    execute,
-    make_backend,
-)
+from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
+from labcli.labs.registry import MetricRow, describe_scalars, mean_of_runs
+from labcli.labs.step import STEP_ROWS, check_limits, step_analysis
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
 from labcli.signals import Step
 from labcli.storage import RunPlan
 
-LAB = "step-p"
+if TYPE_CHECKING:
+    from labcli.analysis import AnalysisOptions
+    from labcli.storage import Run
 
-STEP_ROWS = [
-    MetricRow("rise_time", "rise time (10-90 %)", "s"),
-    MetricRow("settling_time", "settling time (2 %)", "s"),
-    MetricRow("overshoot", "overshoot", "%"),
-    MetricRow("peak", "peak", "m"),
-    MetricRow("peak_time", "peak time", "s"),
-    MetricRow("final_value", "final value", "m"),
-    MetricRow("steady_state_error", "steady-state error", "m"),
-]
+LAB = "step-p"
+SIGNALS = ("t", "x", "ref")
+HEADLINES = ("rise_time",)
+JUDGED_BY_STEP = True
 
 
 def check_gain(K: float, option: str = "--k") -> None:
@@ -61,14 +49,6 @@ def check_gain(K: float, option: str = "--k") -> None:
         raise UsageError(f"{option}: the gain must be positive (V/m), got {K:g}")
     if K > k_max:
         raise UsageError(f"{option}: {K:g} V/m is beyond the lab's limit of {k_max:g} V/m")
-
-
-def check_limits(os_max: float | None, tr_max: float | None) -> None:
-    """Overshoot limits are percentages in [0, 100); rise-time limits are positive."""
-    if os_max is not None and not 0 <= os_max < 100:
-        raise UsageError(f"--os-max: an overshoot limit lies in [0, 100) %, got {os_max:g} %")
-    if tr_max is not None and not tr_max > 0:
-        raise UsageError(f"--tr-max: a rise-time limit must be positive, got {tr_max:g} s")
 
 
 def run_step_p(
@@ -153,17 +133,14 @@ def run_step_p(
     check_track(step, opts.params)
     prediction = predict(loop, Step(step), opts.rate, duration)
     reference = Step(step)
-
-    def analyse(ex: Execution) -> tuple[dict, list[dict]]:
-        s = ex.signals[0]
-        metrics = step_metrics(s["t"], s["x"], reference=step).to_dict()
-        return metrics, [metrics]
-
-    job = Job(
-        make_backend(opts, Start(pendulum="absent")),
-        ProportionalController(K),
-        reference.values,
+    jobs = fan_out(
+        opts,
+        1,
+        rig_request(opts, LAB),
+        lambda idx: ProportionalController(K),
+        lambda idx: reference.values,
         RunSpec(rate=opts.rate, duration=duration),
+        instruction=INSTRUCTION,
     )
     meta = {
         "design": design,
@@ -172,8 +149,7 @@ def run_step_p(
     }
     plan = RunPlan(predicted=prediction.signals())
     del prediction  # the plan holds it until it is written
-    ex, metrics = execute(opts, LAB, [job], meta, [plan], analyse, keep=("t", "x"))
-    result.record(ex, metrics)
+    result.record(execute(opts, LAB, jobs, meta, [plan]))
     return result
 
 
@@ -211,7 +187,9 @@ def _sweep(
     ]
     design = {"law": "u = K (x_ref - x)", "sweep": K.tolist(), "step": step}
     if os_max is not None or tr_max is not None:
-        design.update(second_order_bounds(os_max, tr_max))
+        design.update(
+            second_order_bounds(os_max, tr_max), limits={"os_max": os_max, "tr_max": tr_max}
+        )
         design["bounds"] = search_grid(K, sweep, tr_max, os_max).bounds
     result = LabResult(LAB, design, None, rows=[], extra={"sweep": entries})
     if not (run_sweep and not opts.no_run):
@@ -223,50 +201,66 @@ def _sweep(
     for k in K:
         pred = predict(proportional_loop(plant, k), reference, opts.rate, duration)
         plans.append(RunPlan(label=f"K={k:g}", settings={"K": float(k)}, predicted=pred.signals()))
-    if opts.backend == "sim":  # one batch of rigs: every gain at once
-        jobs = [
-            Job(
-                make_backend(opts, Start(pendulum="absent"), n=len(K), seeds=[opts.seed] * len(K)),
-                ProportionalController(K),
-                reference.values,
-                spec,
-            )
-        ]
-    else:
-        jobs = [
-            Job(
-                make_backend(opts, Start(pendulum="absent")),
-                ProportionalController(k),
-                reference.values,
-                spec,
-                offset=i,
-            )
-            for i, k in enumerate(K)
-        ]
-
-    per: list[dict[str, Any]] = []
-
-    def analyse(ex: Execution) -> tuple[dict, list[dict]]:
-        per.extend(
-            step_metrics(s["t"], s["x"], reference=step).to_dict() if len(s.get("t", [])) else {}
-            for s in ex.signals
-        )
-        combined: dict[str, Any] = {"K": K.tolist()}
-        if tr_max is not None or os_max is not None:
-            measured = {
-                name: np.array(
-                    [m.get(name) if m.get(name) is not None else np.nan for m in per], dtype=float
-                )
-                for name in ("rise_time", "overshoot")
-            }
-            combined["bounds"] = search_grid(K, measured, tr_max, os_max).bounds
-        return combined, per
-
-    ex, metrics = execute(
-        opts, LAB, jobs, {"design": design, "reference": reference.to_dict()}, plans, analyse
+    jobs = fan_out(
+        opts,
+        len(K),
+        rig_request(opts, LAB),
+        lambda idx: ProportionalController(K[idx] if len(idx) > 1 else K[idx[0]]),
+        lambda idx: reference.values,
+        spec,
+        instruction=INSTRUCTION,
     )
-    for entry, run, outcome in zip(entries, per, ex.outcome.rigs, strict=False):
+    ex = execute(opts, LAB, jobs, {"design": design, "reference": reference.to_dict()}, plans)
+    for entry, run, outcome in zip(entries, ex.per_run, ex.outcome.rigs, strict=False):
         entry["measured"] = run or None
         entry["status"] = outcome.status
-    result.record(ex, metrics)
+    result.record(ex)
     return result
+
+
+INSTRUCTION = "centre the cart on the track, with the amplifier on and the emergency stop at hand"
+
+
+def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
+    """Step metrics of the cart position against the step of the design."""
+    return step_analysis(run, options)
+
+
+def combine(per_run: list[dict[str, Any]], run: Run) -> dict[str, Any]:
+    """A sweep's gains and the means of its runs' metrics, and with limits, the gain
+    intervals the runs met them in."""
+    design = run.attrs.get("design") or {}
+    if "sweep" not in design:
+        return per_run[0]
+    K = np.asarray(design["sweep"], dtype=float)
+    combined: dict[str, Any] = {**mean_of_runs(per_run), "K": K.tolist()}
+    limits = design.get("limits") or {}
+    if limits.get("tr_max") is not None or limits.get("os_max") is not None:
+        measured = {
+            name: np.array(
+                [m.get(name) if m.get(name) is not None else np.nan for m in per_run], dtype=float
+            )
+            for name in ("rise_time", "overshoot")
+        }
+        combined["bounds"] = search_grid(K, measured, limits["tr_max"], limits["os_max"]).bounds
+    return combined
+
+
+def rows(design: dict[str, Any]) -> list[MetricRow]:
+    """The step metrics (a sweep prints its own table)."""
+    return [] if "sweep" in design else STEP_ROWS
+
+
+def figure(runs: list[Run]) -> Any:
+    """The step response, predicted and measured, with the voltage."""
+    from labcli.plotting import step_figure
+
+    return step_figure(runs)
+
+
+def describe(design: dict[str, Any]) -> str:
+    """The gain and the step."""
+    return describe_scalars(design, ("K", "step"))
+
+
+procedure = run_step_p

@@ -12,33 +12,31 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from labcli.backends.sim import Push, Start
+from labcli.backends.base import Push
 from labcli.controllers import BALANCE, LuenbergerObserver, SwingUpController
 from labcli.errors import UsageError
 from labcli.estimation import tau_for_phase_lag
+from labcli.experiment import LabResult, RunOptions, execute, fan_out, rig_request
 from labcli.labs import balance
-from labcli.labs.common import (
-    Execution,
-    Job,
-    LabResult,
-    MetricRow,
-    RunOptions,
-    execute,
-    make_backend,
-)
-from labcli.labs.lqr import design_lqr, weights_from
+from labcli.labs.registry import MetricRow
 from labcli.model import linearise, output_matrix, pendulum_energy
 from labcli.params import Params
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
-from labcli.state_feedback import observer_gain
+from labcli.state_feedback import LqrWeights, design_lqr, observer_gain
 from labcli.storage import RunPlan
 
+if TYPE_CHECKING:
+    from labcli.analysis import AnalysisOptions
+    from labcli.storage import Run
+
 LAB = "swingup"
+SIGNALS = ("t", "x", "theta", "u", "mode")
+HEADLINES = ("catch_time", "success_rate")
 
 ROWS = [
     MetricRow("catch_time", "time of the catch", "s"),
@@ -133,7 +131,6 @@ def run_swingup(
     push: list[float] | None = None,
     push_size: float | None = None,
     thetadot0: float = 0.0,
-    prompt: Any = None,
 ) -> LabResult:
     """Design the swing-up and the catch, then run it once or as a Monte Carlo batch.
 
@@ -174,7 +171,7 @@ def run_swingup(
         raise UsageError(f"--monte-carlo: the number of runs must be positive, got {monte_carlo}")
     if monte_carlo and opts.backend != "sim":
         raise UsageError("--monte-carlo runs on the simulator only (--backend sim)")
-    w = weights_from({"q1": d["q1"], "q3": d["q3"], "r": d["r"], **(weights or {})})
+    w = LqrWeights.from_values(d, weights)
     plant = opts.params.plant
     K, lqr_design = design_lqr(plant, w)
     omega0 = math.sqrt(plant.g / plant.Lp)
@@ -200,8 +197,9 @@ def run_swingup(
         "K": lqr_design["K"],
         "closed_loop_poles": lqr_design["closed_loop_poles"],
     }
-    rows = MC_ROWS if monte_carlo else ROWS
-    result = LabResult(LAB, design, None, rows=rows)
+    if monte_carlo:
+        design["monte_carlo"] = {"runs": monte_carlo}
+    result = LabResult(LAB, design, None, rows=rows(design))
     if opts.no_run:
         return result
     A, B = linearise(plant)
@@ -215,19 +213,16 @@ def run_swingup(
         )
 
     duration = opts.duration or d["duration"]
-    spec = RunSpec(rate=opts.rate, duration=duration, angle_zero="hanging", velocity_tau=c)
-    start = Start(pendulum="hanging", thetadot=thetadot0)
+    spec = RunSpec(rate=opts.rate, duration=duration, velocity_tau=c)
     size = d["push_size"] if push_size is None else push_size
-    pushes = [Push(t, size) for t in (push or [])]
+    pushes = tuple(Push(t, size) for t in (push or []))
     n = monte_carlo or 1
+    params = opts.params
     if monte_carlo:
         spread = mc["perturb"] if perturb is None else perturb
         if not 0 <= spread < 1:
             raise UsageError(f"--perturb: the spread lies in [0, 100) %, got {spread * 100:g} %")
-        rigs = perturbed(opts.params, n, spread, mc["noise_counts"], opts.seed)
-        backend = make_backend(
-            opts, start, n=n, pushes=pushes, params=rigs, seeds=[opts.seed + i for i in range(n)]
-        )
+        params = perturbed(opts.params, n, spread, mc["noise_counts"], opts.seed)
         design["monte_carlo"] = {
             "runs": n,
             "perturb": spread,
@@ -236,43 +231,79 @@ def run_swingup(
         }
         plans = [RunPlan(label=f"rig {i}", settings={"seed": opts.seed + i}) for i in range(n)]
     else:
-        backend = make_backend(opts, start, pushes=pushes)
         plans = [RunPlan(label="swing-up")]
-    before = (lambda: prompt(0, "let the pendulum hang still")) if prompt else None
-    jobs = [Job(backend, controller(), lambda t: 0.0, spec, before=before)]
-
-    def analyse(ex: Execution) -> tuple[dict, list[dict]]:
-        per = [
-            swingup_metrics(s, d["balanced_for"], r.status)
-            for s, r in zip(ex.signals, ex.outcome.rigs, strict=True)
-        ]
-        if not monte_carlo:
-            return per[0], per
-        catches = np.array([m["catch_time"] for m in per if m.get("catch_time") is not None])
-        ok = sum(bool(m.get("balanced")) for m in per)
-        return {
-            "runs": n,
-            "successes": ok,
-            "success_rate": ok / n,
-            "catch_time_median": float(np.median(catches)) if len(catches) else None,
-            "catch_time_p90": float(np.percentile(catches, 90)) if len(catches) else None,
-            "catch_time_min": float(catches.min()) if len(catches) else None,
-            "catch_time_max": float(catches.max()) if len(catches) else None,
-            "x_extreme": float(
-                max(max(abs(m["x_min"]), abs(m["x_max"])) for m in per if "x_min" in m)
-            ),
-        }, per
-
-    ex, metrics = execute(
+    design["balanced_for"] = d["balanced_for"]
+    jobs = fan_out(
+        opts,
+        n,
+        rig_request(opts, LAB, params=params, thetadot=thetadot0, pushes=pushes),
+        lambda idx: controller(),
+        lambda idx: lambda t: 0.0,
+        spec,
+        instruction="centre the cart and let the pendulum hang still (the encoders are "
+        "zeroed there), with the amplifier on and the emergency stop at hand",
+        seed=lambda i: opts.seed + i,
+    )
+    ex = execute(
         opts,
         LAB,
         jobs,
         {"design": design},
         plans,
-        analyse,
-        keep=("t", "x", "theta", "u", "mode"),
         store_signals=keep_signals or not monte_carlo,
         study=bool(monte_carlo),
     )
-    result.record(ex, metrics)
+    result.record(ex)
     return result
+
+
+def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
+    """Catch, cart extremes and balance of one run (a Monte Carlo file stored without
+    signals keeps the metrics it was made with)."""
+    if len(run.signals.get("t", ())) == 0:
+        return dict(run.metrics)
+    balanced_for = (run.attrs.get("design") or {}).get("balanced_for")
+    if balanced_for is None:
+        balanced_for = load_sheet(LAB)["defaults"]["balanced_for"]
+    return swingup_metrics(run.signals, float(balanced_for), run.status)
+
+
+def combine(per_run: list[dict[str, Any]], run: Run) -> dict[str, Any]:
+    """One run's metrics; for a Monte Carlo the successes and the catch times."""
+    if "monte_carlo" not in (run.attrs.get("design") or {}) and not run.runs:
+        return per_run[0]
+    n = len(per_run)
+    catches = np.array([m["catch_time"] for m in per_run if m.get("catch_time") is not None])
+    ok = sum(bool(m.get("balanced")) for m in per_run)
+    extremes = [max(abs(m["x_min"]), abs(m["x_max"])) for m in per_run if "x_min" in m]
+    return {
+        "runs": n,
+        "successes": ok,
+        "success_rate": ok / n if n else None,
+        "catch_time_median": float(np.median(catches)) if len(catches) else None,
+        "catch_time_p90": float(np.percentile(catches, 90)) if len(catches) else None,
+        "catch_time_min": float(catches.min()) if len(catches) else None,
+        "catch_time_max": float(catches.max()) if len(catches) else None,
+        "x_extreme": float(max(extremes)) if extremes else None,
+    }
+
+
+def rows(design: dict[str, Any]) -> list[MetricRow]:
+    """One run's catch and balance, or the Monte Carlo's success."""
+    return MC_ROWS if "monte_carlo" in design else ROWS
+
+
+def figure(runs: list[Run]) -> Any:
+    """Angle, energy, mode, cart position and voltage."""
+    from labcli.plotting import swingup_figure
+
+    return swingup_figure(runs)
+
+
+def describe(design: dict[str, Any]) -> str:
+    """The pumping law (and the size of a Monte Carlo)."""
+    mc = design.get("monte_carlo")
+    return f"law={design.get('law')}" + (f" monte-carlo={mc['runs']}" if mc else "")
+
+
+procedure = run_swingup

@@ -10,12 +10,11 @@ sine), predicted and measured.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from labcli.analysis import frequency_response, step_metrics, tracking_metrics
-from labcli.backends.sim import Start
+from labcli.analysis import frequency_response, tracking_metrics
 from labcli.controllers import LeadController
 from labcli.design import (
     Loop,
@@ -28,23 +27,22 @@ from labcli.design import (
     step_sweep,
 )
 from labcli.errors import UsageError
-from labcli.labs.common import (
-    Execution,
-    Job,
-    LabResult,
-    MetricRow,
-    RunOptions,
-    check_track,
-    execute,
-    make_backend,
-)
-from labcli.labs.step_p import STEP_ROWS, check_limits
+from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
+from labcli.labs.registry import MetricRow, describe_scalars
+from labcli.labs.step import STEP_ROWS, check_limits, step_analysis
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
 from labcli.signals import ExpSine, Pulse, Reference, Sawtooth, Sine, Step, Triangle, peak
 from labcli.storage import RunPlan
 
+if TYPE_CHECKING:
+    from labcli.analysis import AnalysisOptions
+    from labcli.storage import Run
+
 LAB = "tune-pd"
+SIGNALS = ("t", "x", "ref")
+HEADLINES = ("rise_time", "gain", "rms_error")
+JUDGED_BY_STEP = True
 INPUTS = ("step", "pulse", "sine", "triangle", "sawtooth", "expsine")
 
 TRACKING_ROWS = [
@@ -113,16 +111,6 @@ def _frequency_response_model(loop: Loop, omega: float) -> dict[str, float]:
     A, B, C, D = loop.A[0], loop.B[0], loop.C[0, 0], loop.D[0, 0]
     h = C @ np.linalg.solve(1j * omega * np.eye(len(A)) - A, B[:, 0]) + D
     return {"omega": omega, "gain": float(abs(h)), "phase_deg": float(np.degrees(np.angle(h)))}
-
-
-def _tracking(
-    reference: Reference, t: np.ndarray, ref: np.ndarray, x: np.ndarray, transient: float
-) -> dict[str, Any]:
-    out: dict[str, Any] = tracking_metrics(t, ref, x)
-    if isinstance(reference, Sine):
-        fr = frequency_response(t, ref, x, reference.omega, transient)
-        out.update(fr or {"gain": None, "phase_deg": None, "residual": None})
-    return out
 
 
 def search_pd(
@@ -226,41 +214,97 @@ def run_tune_pd(
     transient = min(d["transient"], duration / 3)
     loop = pd_loop(opts.params.plant, Kd, zero, pole)
     design = pd_design(opts.params.plant, Kd, zero, pole)
-    design.update(input=reference.to_dict(), discretisation="Tustin (bilinear) at the loop rate")
+    design.update(
+        input=reference.to_dict(),
+        discretisation="Tustin (bilinear) at the loop rate",
+        transient=transient,
+    )
+    if isinstance(reference, Step):
+        design["step"] = reference.amplitude
     prediction = predict(loop, reference, opts.rate, duration)
     if isinstance(reference, Step):
         predicted = metrics_row(step_sweep(loop, reference.amplitude), 0).to_dict()
-        rows = STEP_ROWS
     else:
         predicted = tracking_metrics(prediction.t, prediction.ref, prediction.x)
-        rows = list(TRACKING_ROWS)
         if isinstance(reference, Sine):
             predicted.update(_frequency_response_model(loop, reference.omega))
-            rows += SINE_ROWS
     if os_max is not None or tr_max is not None:
         design.update(second_order_bounds(os_max, tr_max))
-    result = LabResult(LAB, design, predicted, rows=rows)
+    result = LabResult(LAB, design, predicted, rows=rows(design))
     if opts.no_run:
         return result
     check_track(peak(reference, duration), opts.params, "--amp")
-
-    def analyse(ex: Execution) -> tuple[dict, list[dict]]:
-        s = ex.signals[0]
-        if isinstance(reference, Step):
-            m = step_metrics(s["t"], s["x"], reference=reference.amplitude).to_dict()
-        else:
-            m = _tracking(reference, s["t"], s["ref"], s["x"], transient)
-        return m, [m]
-
-    job = Job(
-        make_backend(opts, Start(pendulum="absent")),
-        LeadController(Kd, zero, pole),
-        reference.values,
+    jobs = fan_out(
+        opts,
+        1,
+        rig_request(opts, LAB),
+        lambda idx: LeadController(Kd, zero, pole),
+        lambda idx: reference.values,
         RunSpec(rate=opts.rate, duration=duration),
+        instruction=INSTRUCTION,
     )
     meta = {"design": design, "reference": reference.to_dict(), "predicted_metrics": predicted}
-    ex, metrics = execute(
-        opts, LAB, [job], meta, [RunPlan(predicted=prediction.signals())], analyse
-    )
-    result.record(ex, metrics)
+    result.record(execute(opts, LAB, jobs, meta, [RunPlan(predicted=prediction.signals())]))
     return result
+
+
+INSTRUCTION = "centre the cart on the track, with the amplifier on and the emergency stop at hand"
+
+
+def _input_kind(run_or_design: dict[str, Any]) -> str:
+    return ((run_or_design.get("input") or {}).get("kind")) or "step"
+
+
+def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
+    """Step metrics for a step; RMS and peak tracking error for the other references,
+    and for a sine the gain and phase of a sinusoid fit after the transient."""
+    design = run.attrs.get("design") or {}
+    reference = run.attrs.get("reference")
+    kind = _input_kind(design) if "input" in design else (reference or {}).get("kind", "step")
+    if kind == "step":
+        return step_analysis(run, options)
+    s = run.signals
+    if len(s.get("t", ())) < 2:
+        return {}
+    out: dict[str, Any] = tracking_metrics(s["t"], s["ref"], s["x"])
+    if kind == "sine":
+        omega = float((design.get("input") or reference)["omega"])
+        transient = design.get(
+            "transient", min(load_sheet(LAB)["defaults"]["transient"], float(s["t"][-1]) / 3)
+        )
+        fr = frequency_response(s["t"], s["ref"], s["x"], omega, float(transient))
+        out.update(fr or {"gain": None, "phase_deg": None, "residual": None})
+    return out
+
+
+def rows(design: dict[str, Any]) -> list[MetricRow]:
+    """Step metrics for a step; tracking errors (and gain and phase for a sine) else."""
+    if "search" in design:
+        return []
+    kind = _input_kind(design)
+    if kind == "step":
+        return STEP_ROWS
+    return TRACKING_ROWS + (SINE_ROWS if kind == "sine" else [])
+
+
+def figure(runs: list[Run]) -> Any:
+    """The step response, or the tracked reference with the fitted sinusoids."""
+    from labcli.plotting import sine_figure, step_figure, tracking_figure
+
+    design = runs[0].attrs.get("design") or {}
+    kind = _input_kind(design)
+    if kind == "step":
+        return step_figure(runs)
+    if kind == "sine":
+        return sine_figure(runs)
+    return tracking_figure(runs)
+
+
+def describe(design: dict[str, Any]) -> str:
+    """The controller and the input."""
+    text = describe_scalars(design, ("Kd", "zero", "step"))
+    kind = _input_kind(design)
+    return text if kind == "step" else f"{text} input={kind}"
+
+
+procedure = run_tune_pd

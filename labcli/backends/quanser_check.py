@@ -62,7 +62,7 @@ def check_hardware(
     """Read both encoders for ``duration`` seconds [s] at ``rate`` [Hz]; write only 0 V."""
     from labcli.backends.quanser import QuanserBackend
 
-    backend = QuanserBackend(params, pendulum=True, board_type=board_type, board_id=board_id)
+    backend = QuanserBackend(params, pose="upright", board_type=board_type, board_id=board_id)
     backend.open(rate)
     samples = []
     try:

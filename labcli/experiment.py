@@ -1,0 +1,400 @@
+"""The pipeline around the run loop: backend, prompts, jobs, store, analyse.
+
+Every lab's procedure designs on the model, then hands this module its runs: the
+controller and reference of each run, how the rig starts, and what to store. From there
+the path is the same for every lab:
+
+    jobs (one batch on a backend that steps many rigs, one run after another otherwise)
+    -> run loop -> run file (streamed) -> the lab's one analysis -> metrics in the file
+
+The analysis is the lab's own function from the registry
+(:mod:`labcli.labs.registry`), called on the run as stored, which is exactly what
+``labcli analyze`` calls on the saved file.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from labcli.analysis import AnalysisOptions
+from labcli.backends import DEFAULT_BACKEND, create_backend
+from labcli.backends.base import BackendRequest, BackendUnavailable
+from labcli.controllers import Controller
+from labcli.errors import LabcliError, UsageError
+from labcli.params import Params
+from labcli.runner import (
+    ABORTED,
+    COMPLETE,
+    INTERRUPTED,
+    MemorySink,
+    RigOutcome,
+    RunOutcome,
+    RunSpec,
+    run_loop,
+    tick_statistics,
+)
+from labcli.storage import Run, RunPlan, RunWriter, default_run_path, json_roundtrip, read_run
+
+#: prompt(run index, instruction): asks a person to get the rig ready for a run
+Prompt = Callable[[int, str], None]
+
+
+@dataclass
+class RunOptions:
+    """The options every lab command shares (see ``labcli <lab> --help``).
+
+    ``prompt`` is called before each run on a backend that needs a person at the rig
+    (the CLI asks for Enter, unless ``--yes``); None runs without asking.
+    """
+
+    params: Params
+    backend: str = DEFAULT_BACKEND
+    rate: float = 1000.0
+    duration: float | None = None
+    realtime: bool = False
+    seed: int = 0
+    yes: bool = False
+    no_run: bool = False
+    out: Path | None = None
+    no_save: bool = False
+    command_line: str = ""
+    runs_folder: Path = Path("runs")
+    board: str | None = None
+    board_id: str | None = None
+    prompt: Prompt | None = None
+
+
+@dataclass
+class LabResult:
+    """What a lab command computed: the CLI prints it, stores it and serialises it.
+
+    ``recording`` is the run as stored (in memory with ``--no-save``), for figures.
+    """
+
+    lab: str
+    design: dict[str, Any]
+    predicted: dict[str, Any] | None
+    measured: dict[str, Any] | None = None
+    run: str | None = None
+    status: str = COMPLETE
+    reason: str | None = None
+    rows: list[Any] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    recording: Run | None = None
+
+    def record(self, ex: Execution) -> None:
+        """Take what a run measured, where it was stored, how it ended (and its timing)."""
+        self.measured = ex.metrics
+        self.run = str(ex.path) if ex.path else None
+        self.status, self.reason = ex.outcome.status, ex.outcome.reason
+        self.recording = ex.recording
+        if ex.timing is not None:
+            self.extra["timing"] = ex.timing
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``--json`` document: lab, design, predicted, measured, run, status, reason
+        (and what a lab adds, e.g. ``sweep``, ``timing``)."""
+        doc = {
+            "lab": self.lab,
+            "design": self.design,
+            "predicted": self.predicted,
+            "measured": self.measured,
+            "run": self.run,
+            "status": self.status,
+            "reason": self.reason,
+        }
+        doc.update(self.extra)
+        return jsonable(doc)
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with numpy types, tuples and complex numbers made JSON; NaN and inf
+    become None (JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return jsonable(value.item())
+    if isinstance(value, complex):
+        return [value.real, value.imag]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def check_track(reference_peak: float, params: Params, option: str = "--step") -> None:
+    """Refuse a reference that would take the cart past the software track limit."""
+    limit = params.rig.track_limit
+    if abs(reference_peak) > limit:
+        raise UsageError(
+            f"{option}: a reference of {reference_peak:g} m would take the cart past the "
+            f"software track limit of {limit:g} m; use at most {limit:g} m, or --no-run "
+            "to only predict"
+        )
+
+
+@dataclass
+class Job:
+    """One call of the run loop: ``backend.n`` rigs stored from run ``offset`` on.
+
+    ``instruction`` is what a person at the rig is asked to do before it starts.
+    """
+
+    backend: Any
+    controller: Controller
+    reference: Callable[[float], Any]
+    spec: RunSpec
+    offset: int = 0
+    instruction: str | None = None
+
+
+def rig_request(opts: RunOptions, lab: str, **settings: Any) -> BackendRequest:
+    """How the rigs of ``lab`` start: its parameters and the pose its sheet names (where
+    the pendulum encoder is zeroed), with ``settings`` of
+    :class:`~labcli.backends.base.BackendRequest` (``pose`` overrides the sheet's)."""
+    from labcli.labs.registry import get_lab
+
+    settings.setdefault("pose", get_lab(lab).pose)
+    return BackendRequest(params=settings.pop("params", opts.params), **settings)
+
+
+def make_backend(opts: RunOptions, request: BackendRequest) -> Any:
+    """The backend named by ``--backend`` for ``request`` (with the shared options)."""
+    request = replace(
+        request,
+        realtime=opts.realtime,
+        board_type=opts.board or request.board_type,
+        board_id=opts.board_id or request.board_id,
+    )
+    return create_backend(opts.backend, request)
+
+
+def fan_out(
+    opts: RunOptions,
+    runs: int,
+    request: BackendRequest | Callable[[list[int]], BackendRequest],
+    controller: Callable[[list[int]], Controller],
+    reference: Callable[[list[int]], Callable[[float], Any]],
+    spec: RunSpec,
+    instruction: str | None = None,
+    seed: Callable[[int], int] | None = None,
+) -> list[Job]:
+    """The jobs of ``runs`` runs: one batch on a backend that steps many rigs, one job per
+    run on one that does not (each preceded by ``instruction``).
+
+    Parameters
+    ----------
+    request
+        How the rigs start (its ``n`` and ``seeds`` are set here), or a function giving
+        it for the runs with given indices.
+    controller, reference
+        Build the controller and the reference ``reference(t)`` of the runs with the
+        given indices (all of them in a batch, one otherwise).
+    seed
+        Noise seed of run ``i`` (default: ``--seed`` for every run, so that the runs of
+        a sweep differ only in what the sweep changes).
+    """
+    from labcli.backends import backend_class
+
+    seed = seed or (lambda i: opts.seed)
+    request_of = request if callable(request) else (lambda idx: request)
+    if backend_class(opts.backend).batch or runs == 1:
+        idx = list(range(runs))
+        rigs = replace(request_of(idx), n=runs, seeds=tuple(seed(i) for i in idx))
+        return [
+            Job(make_backend(opts, rigs), controller(idx), reference(idx), spec, 0, instruction)
+        ]
+    return [
+        Job(
+            make_backend(opts, replace(request_of([i]), n=1, seeds=(seed(i),))),
+            controller([i]),
+            reference([i]),
+            spec,
+            offset=i,
+            instruction=instruction,
+        )
+        for i in range(runs)
+    ]
+
+
+def run_jobs(jobs: Sequence[Job], opts: RunOptions, sink: Any) -> RunOutcome:
+    """Run jobs one after another; stop at the first interrupted one."""
+    rigs = []
+    status, reason, error = COMPLETE, None, None
+    for job in jobs:
+        if opts.prompt is not None and job.instruction and job.backend.attended:
+            opts.prompt(job.offset, job.instruction)
+        out = run_loop(
+            job.backend,
+            job.controller,
+            job.reference,
+            job.spec,
+            opts.params.rig,
+            sink,
+            offset=job.offset,
+        )
+        rigs.extend(out.rigs)
+        if out.status != COMPLETE and status == COMPLETE:
+            status, reason, error = out.status, out.reason, out.error
+        if out.status == INTERRUPTED:
+            break
+    return RunOutcome(status, reason, rigs, error)
+
+
+@dataclass
+class Execution:
+    """The result of running, storing and analysing."""
+
+    outcome: RunOutcome
+    path: Path | None
+    recording: Run
+    metrics: dict[str, Any]
+    per_run: list[dict[str, Any]]
+    timing: dict[str, Any] | None = None  # tick timing of a paced backend
+
+
+def execute(
+    opts: RunOptions,
+    lab: str,
+    jobs: Sequence[Job],
+    meta: dict[str, Any],
+    plans: list[RunPlan],
+    store_signals: bool = True,
+    study: bool = False,
+) -> Execution:
+    """Run designed controllers on the backend, store the runs, analyse them.
+
+    Parameters
+    ----------
+    lab
+        The lab's name: its analysis is taken from the registry.
+    jobs
+        What to run (see :func:`fan_out`).
+    meta
+        Root attributes of the run file beyond the common ones (design, reference, ...).
+    plans
+        One entry per stored run (each rig of each job).
+    store_signals
+        False keeps the file to metrics and metadata (large batch studies); the signals
+        are analysed from memory.
+    study
+        A Monte Carlo study is complete when it ran to its end: its rigs that stopped
+        early are results, recorded per run, not a failure of the whole.
+    """
+    from labcli.labs.registry import get_lab
+
+    spec = get_lab(lab)
+    path: Path | None = None
+    writer: RunWriter | None = None
+    controller = jobs[0].controller
+    full_meta = {
+        "lab": lab,
+        "command_line": opts.command_line,
+        "backend": opts.backend,
+        "params": opts.params.to_dict(),
+        "controller": controller.describe(),
+        "sample_rate": jobs[0].spec.rate,
+        "duration": jobs[0].spec.duration,
+        "seed": opts.seed,
+        **meta,
+    }
+    memory: MemorySink | None = None
+    if opts.no_save or not store_signals:
+        memory = MemorySink()
+    if not opts.no_save:
+        path = opts.out or default_run_path(lab, opts.runs_folder)
+        try:
+            writer = RunWriter(
+                path, full_meta, plans, signals=controller.signals, store_signals=store_signals
+            )
+        except OSError as exc:
+            raise LabcliError(f"cannot create the run file {path}: {exc}") from None
+        if memory is None:
+            for plan in plans:
+                plan.predicted = {}  # written to the file: no need to hold it through the run
+    sink: Any = memory if memory is not None else writer
+    try:
+        outcome = run_jobs(jobs, opts, sink)
+    except BackendUnavailable:
+        # the backend could not start (no board, no SDK): no run happened, keep no file
+        if writer is not None:
+            writer.abandon()
+            path.unlink(missing_ok=True)  # type: ignore[union-attr]
+        raise
+    while len(outcome.rigs) < len(plans):  # runs never started (after an interrupt)
+        outcome.rigs.append(RigOutcome(outcome.status, "not run", 0))
+    if study and outcome.status == ABORTED:
+        outcome.status, outcome.reason = COMPLETE, None
+    diagnostics = [d for d in (job.backend.diagnostics() for job in jobs) if d is not None]
+    runs = [(r.status, r.reason) for r in outcome.rigs[: len(plans)]]
+    if writer is not None:
+        writer.close_stream(outcome.status, outcome.reason, runs)
+    wanted = (*spec.signals, "compute_time") if diagnostics else spec.signals
+    if memory is None:
+        recording = read_run(path, load_signals=wanted)  # type: ignore[arg-type]
+    else:
+        recording = memory_run(full_meta, plans, memory, outcome, path)
+    timing = _timing(recording, diagnostics, jobs[0].spec.rate) if diagnostics else None
+    try:
+        metrics, per_run = spec.analyse_run(recording, AnalysisOptions())
+    except Exception as exc:  # noqa: BLE001 - a failed analysis must not lose the run
+        metrics = {"analysis_error": f"{type(exc).__name__}: {exc}"}
+        per_run = [{} for _ in plans]
+    if writer is not None:
+        writer.write_results(metrics, per_run, extra={"timing": timing} if timing else None)
+    recording.metrics = metrics
+    for sub, m in zip(recording.runs, per_run, strict=False):
+        sub.metrics = m
+    return Execution(outcome, path, recording, metrics, per_run, timing)
+
+
+def memory_run(
+    meta: dict[str, Any],
+    plans: list[RunPlan],
+    memory: MemorySink,
+    outcome: RunOutcome,
+    path: Path | None,
+) -> Run:
+    """The run as the file would hold it, from the samples kept in memory."""
+    attrs = json_roundtrip(meta)
+    attrs.update(status=outcome.status, reason=outcome.reason or "", n_runs=len(plans))
+
+    def one(i: int, plan: RunPlan, group: dict[str, Any]) -> Run:
+        signals = memory.signals(i)
+        predicted = {k: np.asarray(v) for k, v in plan.predicted.items()}
+        return Run(path, group, signals, predicted, {}, {})
+
+    if len(plans) == 1:
+        return one(0, plans[0], attrs)
+    run = Run(path, attrs, {}, {}, {}, {})
+    for i, (plan, rig) in enumerate(zip(plans, outcome.rigs, strict=False)):
+        group = {
+            **attrs,
+            **json_roundtrip({"label": plan.label, "settings": plan.settings}),
+            "status": rig.status,
+            "reason": rig.reason or "",
+        }
+        run.runs.append(one(i, plan, group))
+    return run
+
+
+def _timing(recording: Run, diagnostics: list[dict[str, Any]], rate: float) -> dict[str, Any]:
+    """Tick timing of a paced backend: compute-time statistics and what it reported."""
+    subs = recording.runs or [recording]
+    times = [s.signals["compute_time"] for s in subs if "compute_time" in s.signals]
+    timing: dict[str, Any] = tick_statistics(np.concatenate(times) if times else np.zeros(0), rate)
+    timing["late_ticks"] = sum(d.get("late_ticks", 0) for d in diagnostics)
+    missed = [d.get("missed_samples", 0) for d in diagnostics]
+    timing["missed_samples"] = None if any(m is None for m in missed) else sum(missed)
+    timing["warnings"] = [w for d in diagnostics for w in d.get("warnings", [])]
+    return timing

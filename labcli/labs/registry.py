@@ -1,0 +1,244 @@
+"""The lab registry: one record per lab, which the CLI, the saved-run tools and the
+report iterate, so that no other module names a lab.
+
+A lab is its sheet (``labs/<name>.toml``) and its procedure module. The sheet's ``[lab]``
+table says who it is::
+
+    [lab]
+    name = "step-p"
+    title = "Proportional position control of the cart"   # one line, for --help
+    section = "Labs 3 B and 4: proportional position control"   # report heading
+    module = "labcli.labs.step_p"        # the procedure and the analysis
+    command = "labcli.cli.step_p:step_p" # the CLI command (default: the module's command)
+    pendulum = "absent"                  # where the pendulum encoder is zeroed
+    quick = ["--duration", "1s"]         # options of a short run (contract tests, docs)
+    order = 2                            # place in the course (lists, the report)
+
+and the module provides, by name:
+
+- ``procedure(opts, **options) -> LabResult``: design, run, analyse (what the command does);
+- ``SIGNALS``: the signals its analysis reads;
+- ``analyse(run, options) -> dict``: the one analysis of one stored run, a pure function
+  of the recorded signals and the settings stored with them;
+- ``combine(per_run, run) -> dict`` (optional): the result of a file of several runs;
+- ``rows(design) -> list[MetricRow]``: its metric table, with labels and units;
+- ``HEADLINES``: the metrics a run is summarised by, the first one present wins;
+- ``figure(runs) -> Figure``: its figure of one or several runs;
+- ``describe(design) -> str`` (optional): its main settings, in a few words;
+- ``JUDGED_BY_STEP`` (optional): its runs are judged against step limits.
+
+The shipped labs are found from the shipped sheets; :func:`register_sheet` adds one from
+any sheet (a lab kept outside labcli).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from importlib import import_module
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from labcli.errors import ParamsError, UsageError
+
+if TYPE_CHECKING:
+    from labcli.analysis import AnalysisOptions
+    from labcli.storage import Run
+
+
+@dataclass(frozen=True)
+class MetricRow:
+    """One line of a lab's metric table: the metric's key, its label and its unit."""
+
+    key: str
+    label: str
+    unit: str
+    scale: float = 1.0  # multiply the SI value by this for display (e.g. 100 for cm)
+
+
+@dataclass(frozen=True)
+class Lab:
+    """One lab: who it is (from its sheet) and, loaded on first use, what it does."""
+
+    name: str
+    title: str
+    section: str
+    module: str
+    command: str | None
+    pose: str
+    quick: tuple[str, ...]
+    sheet_path: Path
+    order: float
+
+    @cached_property
+    def impl(self) -> Any:
+        """The lab's procedure module (imported on first use)."""
+        return import_module(self.module)
+
+    @property
+    def procedure(self) -> Any:
+        """``procedure(opts, **options) -> LabResult``: what the command does."""
+        return self.impl.procedure
+
+    @property
+    def signals(self) -> tuple[str, ...]:
+        """The signals the analysis reads."""
+        return tuple(self.impl.SIGNALS)
+
+    @property
+    def headlines(self) -> tuple[str, ...]:
+        """The metrics a run is summarised by, in order of preference."""
+        return tuple(self.impl.HEADLINES)
+
+    @property
+    def judged_by_step(self) -> bool:
+        """True if the lab's runs are judged against step limits (rise time, overshoot)."""
+        return bool(getattr(self.impl, "JUDGED_BY_STEP", False))
+
+    def analyse(self, run: Run, options: AnalysisOptions) -> dict[str, Any]:
+        """The metrics of one stored run."""
+        return self.impl.analyse(run, options)
+
+    def combine(self, per_run: list[dict[str, Any]], run: Run) -> dict[str, Any]:
+        """The metrics of a file from those of its runs (one run: its own metrics)."""
+        combine = getattr(self.impl, "combine", None)
+        if combine is not None:
+            return combine(per_run, run)
+        return mean_of_runs(per_run) if run.runs else per_run[0]
+
+    def analyse_run(
+        self, run: Run, options: AnalysisOptions
+    ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        """The metrics of a run file and those of each of its stored runs."""
+        per = [self.analyse(sub, options) for sub in (run.runs or [run])]
+        return self.combine(per, run), per
+
+    def rows(self, design: dict[str, Any]) -> list[MetricRow]:
+        """The metric table of a run with this design."""
+        return list(self.impl.rows(design or {}))
+
+    def figure(self, runs: Sequence[Run]) -> Any:
+        """The lab's matplotlib figure of ``runs`` (overlaid)."""
+        return self.impl.figure(list(runs))
+
+    def describe(self, design: dict[str, Any]) -> str:
+        """The main settings of a run, in a few words (``labcli runs``)."""
+        describe = getattr(self.impl, "describe", None)
+        if describe is not None:
+            return describe(design or {})
+        return describe_scalars(design or {})
+
+    def load_command(self) -> Any:
+        """The CLI command of the lab (see :mod:`labcli.cli.options`)."""
+        target = self.command or f"{self.module}:command"
+        module, _, name = target.partition(":")
+        return getattr(import_module(module), name or "command")
+
+
+def mean_of_runs(per_run: list[dict[str, Any]]) -> dict[str, Any]:
+    """Means of the numeric metrics the runs have, and how many runs there were."""
+    import numpy as np
+
+    numeric = sorted(
+        {
+            k
+            for m in per_run
+            for k, v in m.items()
+            if isinstance(v, int | float) and not isinstance(v, bool)
+        }
+    )
+    out: dict[str, Any] = {}
+    for k in numeric:
+        values = [m[k] for m in per_run if isinstance(m.get(k), int | float)]
+        out[k] = float(np.mean(values)) if values else None
+    out["runs"] = len(per_run)
+    return out
+
+
+def describe_scalars(design: dict[str, Any], keys: Sequence[str] | None = None) -> str:
+    """``K=16.2 step=0.15``: the design's scalar settings named in ``keys`` (default:
+    every number and word of the design)."""
+    keys = [
+        k
+        for k in (keys if keys is not None else design)
+        if k in design
+        and isinstance(design[k], int | float | str)
+        and not isinstance(design[k], bool)
+    ]
+    return " ".join(
+        f"{k}={design[k]:g}" if isinstance(design[k], int | float) else f"{k}={design[k]}"
+        for k in keys
+    )
+
+
+_LABS: dict[str, Lab] = {}
+
+
+def _read_sheet(path: Path) -> Lab:
+    try:
+        sheet = tomllib.loads(path.read_text(encoding="utf-8"))
+        head = sheet["lab"]
+        return Lab(
+            name=head["name"],
+            title=head["title"],
+            section=head.get("section", head["title"]),
+            module=head["module"],
+            command=head.get("command"),
+            pose=head.get("pendulum", "absent"),
+            quick=tuple(head.get("quick", ())),
+            sheet_path=path,
+            order=float(head.get("order", 1000)),
+        )
+    except (OSError, tomllib.TOMLDecodeError, KeyError) as exc:
+        raise ParamsError(f"lab sheet {path}: {type(exc).__name__}: {exc}") from None
+
+
+def _load() -> dict[str, Lab]:
+    if not _LABS:
+        from labcli.resources import lab_sheet_folder
+
+        labs = [_read_sheet(p) for p in sorted(lab_sheet_folder().glob("*.toml"))]
+        for lab in sorted(labs, key=lambda lab: lab.order):
+            _LABS[lab.name] = lab
+    return _LABS
+
+
+def all_labs() -> list[Lab]:
+    """Every lab, in the course's order."""
+    return list(_load().values())
+
+
+def lab_names() -> list[str]:
+    """The names of every lab, in the course's order."""
+    return list(_load())
+
+
+def find_lab(name: str) -> Lab | None:
+    """The lab called ``name``, or None."""
+    return _load().get(name)
+
+
+def get_lab(name: str, option: str = "--lab") -> Lab:
+    """The lab called ``name``; a usage error naming the labs if there is none."""
+    lab = find_lab(name)
+    if lab is None:
+        raise UsageError(f"{option}: {name!r} is not a lab; use one of {', '.join(lab_names())}")
+    return lab
+
+
+def register_sheet(path: str | Path) -> Lab:
+    """Add the lab described by the sheet at ``path`` (its module must be importable)."""
+    labs = _load()
+    lab = _read_sheet(Path(path))
+    labs[lab.name] = lab
+    ordered = sorted(labs.values(), key=lambda lab: lab.order)
+    labs.clear()
+    labs.update((lab.name, lab) for lab in ordered)
+    return lab
+
+
+def unregister(name: str) -> None:
+    """Remove a lab added with :func:`register_sheet`."""
+    _load().pop(name, None)

@@ -1,0 +1,58 @@
+"""What the labs with a step of the cart reference share (step-p, tune-pd, lqr): the
+metric table, the limits' checks, and the step analysis of a stored run."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from labcli.errors import UsageError
+from labcli.labs.registry import MetricRow
+
+if TYPE_CHECKING:
+    from labcli.analysis import AnalysisOptions
+    from labcli.storage import Run
+
+STEP_ROWS = [
+    MetricRow("rise_time", "rise time (10-90 %)", "s"),
+    MetricRow("settling_time", "settling time (2 %)", "s"),
+    MetricRow("overshoot", "overshoot", "%"),
+    MetricRow("peak", "peak", "m"),
+    MetricRow("peak_time", "peak time", "s"),
+    MetricRow("final_value", "final value", "m"),
+    MetricRow("steady_state_error", "steady-state error", "m"),
+]
+
+
+def check_limits(os_max: float | None, tr_max: float | None) -> None:
+    """Overshoot limits are percentages in [0, 100); rise-time limits are positive."""
+    if os_max is not None and not 0 <= os_max < 100:
+        raise UsageError(f"--os-max: an overshoot limit lies in [0, 100) %, got {os_max:g} %")
+    if tr_max is not None and not tr_max > 0:
+        raise UsageError(f"--tr-max: a rise-time limit must be positive, got {tr_max:g} s")
+
+
+def step_of(run: Run) -> float | None:
+    """The size of the run's reference step [m]: the design's, else the last reference
+    sample (an imported recording), else None."""
+    step = (run.attrs.get("design") or {}).get("step")
+    if isinstance(step, int | float):
+        return float(step)
+    ref = run.signals.get("ref")
+    return float(ref[-1]) if ref is not None and len(ref) else None
+
+
+def step_analysis(run: Run, options: AnalysisOptions, since: float = 0.0) -> dict[str, Any]:
+    """Step metrics of the cart position from ``since`` [s] on (empty for a run too short
+    to have any)."""
+    from labcli.analysis import step_metrics
+
+    s = run.signals
+    if len(s.get("t", ())) < 2:
+        return {}
+    t, x = s["t"], s["x"]
+    if since > 0:
+        after = t >= since
+        if after.sum() <= 10:
+            return {}
+        t, x = t[after], x[after]
+    return step_metrics(t, x, reference=step_of(run), settling_band=options.settling_band).to_dict()
