@@ -393,8 +393,16 @@ def _timing(recording: Run, diagnostics: list[dict[str, Any]], rate: float) -> d
     subs = recording.runs or [recording]
     times = [s.signals["compute_time"] for s in subs if "compute_time" in s.signals]
     timing: dict[str, Any] = tick_statistics(np.concatenate(times) if times else np.zeros(0), rate)
-    timing["late_ticks"] = sum(d.get("late_ticks", 0) for d in diagnostics)
-    missed = [d.get("missed_samples", 0) for d in diagnostics]
-    timing["missed_samples"] = None if any(m is None for m in missed) else sum(missed)
-    timing["warnings"] = [w for d in diagnostics for w in d.get("warnings", [])]
+    for report in diagnostics:  # counts add up (None: unknown), lists and texts gather
+        for key, value in report.items():
+            if key not in timing:
+                timing[key] = value
+            elif isinstance(value, list):
+                timing[key] = [*timing[key], *value]
+            elif isinstance(value, str):
+                timing[key] = f"{timing[key]}; {value}"
+            elif value is None or timing[key] is None:
+                timing[key] = None
+            else:
+                timing[key] = timing[key] + value
     return timing

@@ -8,7 +8,13 @@ from typing import Any
 
 def fmt(value: Any, unit: str = "", scale: float = 1.0) -> str:
     """A metric for a table: ``0.4195 s``; None is ``not reached``; large values keep
-    their units digits (``43958.8``)."""
+    their units digits (``43958.8``).
+
+    Examples
+    --------
+    >>> fmt(0.41946, "s"), fmt(None), fmt(43958.84, "counts/m"), fmt(True)
+    ('0.4195 s', 'not reached', '43958.8 counts/m', 'yes')
+    """
     if value is None:
         return "not reached"
     if isinstance(value, bool):

@@ -239,7 +239,6 @@ def run_loop(
     rig: Rig,
     sink: Sink | None = None,
     offset: int = 0,
-    on_tick: Callable[[int, Measurement], None] | None = None,
 ) -> RunOutcome:
     """Run ``controller`` on ``backend`` for ``spec.duration`` seconds.
 
@@ -257,8 +256,6 @@ def run_loop(
         Conversions and limits.
     sink
         Where samples go; stored run of rig ``i`` is ``offset + i``.
-    on_tick
-        Called every tick with the tick index and measurement (live displays).
 
     Returns
     -------
@@ -328,8 +325,6 @@ def run_loop(
                 "compute_time": compute,
             }
             values.update(controller.record())
-            if on_tick is not None:
-                on_tick(k, meas)
             if rec.add(t, values):
                 rec.flush(ends)
             else:

@@ -3,7 +3,6 @@ decaying sine. Each is a small frozen object with ``values(t)`` in metres."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from typing import Any
 

@@ -33,7 +33,13 @@ def obsv(A: NDArray, C: NDArray) -> NDArray:
 
 
 def parse_poles(text: str, option: str = "--poles") -> list[complex]:
-    """``"-1.9+10j,-1.9-10j"`` -> complex poles (``i`` is accepted for ``j``)."""
+    """``"-1.9+10j,-1.9-10j"`` -> complex poles (``i`` is accepted for ``j``).
+
+    Examples
+    --------
+    >>> parse_poles("-1.9+10j,-1.9-10i,-3")
+    [(-1.9+10j), (-1.9-10j), (-3+0j)]
+    """
     out = []
     for item in (s.strip() for s in str(text).split(",")):
         if not item:

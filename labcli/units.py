@@ -65,6 +65,15 @@ def parse_quantity(text: str, kind: Kind) -> float:
     ------
     UsageError
         If the text is not a number followed by one of the kind's units.
+
+    Examples
+    --------
+    >>> parse_quantity("15cm", LENGTH)
+    0.15
+    >>> parse_quantity("11in", LENGTH)
+    0.2794
+    >>> parse_quantity("500ms", TIME)
+    0.5
     """
     match = _NUMBER.match(str(text))
     if match is None:
@@ -92,6 +101,13 @@ def parse_list(text: str, kind: Kind) -> list[float]:
     """Parse a comma-separated list of quantities, e.g. ``"1,2,5rad/s"``.
 
     A unit written only on the last item applies to every item.
+
+    Examples
+    --------
+    >>> parse_list("1,2,5Hz", FREQUENCY)
+    [1.0, 2.0, 5.0]
+    >>> [round(v, 4) for v in parse_list("90,180deg", ANGLE)]
+    [1.5708, 3.1416]
     """
     items = [item.strip() for item in str(text).split(",") if item.strip()]
     if not items:

@@ -5,8 +5,8 @@ import math
 import pytest
 
 from labcli.errors import UsageError
-from labcli.labs.calibrate_encoder import calibrated_params, minimum_jerk, run_calibrate
 from labcli.experiment import RunOptions
+from labcli.labs.calibrate_encoder import calibrated_params, minimum_jerk, run_calibrate
 from labcli.params import dump_params, load_params
 from labcli.storage import read_run
 

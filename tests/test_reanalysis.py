@@ -1,11 +1,10 @@
 """Reanalysis of stored runs, file by file."""
 
-import numpy as np
 import pytest
 
 from labcli.experiment import RunOptions
 from labcli.labs.step_p import run_step_p
-from labcli.reanalysis import Limits, analyse_file, headline
+from labcli.reanalysis import Limits, analyse_file, finite, headline
 
 
 def test_step_run_reanalysed_equals_the_lab_and_limits_judge(params, tmp_path):
@@ -33,4 +32,8 @@ def test_headline_falls_back_to_what_a_run_has():
     assert headline("tune-pd", {"rise_time": 0.1}) == "rise_time"
     assert headline("tune-pd", {"gain": 1.0, "rms_error": 0.1}) == "gain"
     assert headline("nope") is None
-    assert np.isnan(float("nan"))
+
+
+def test_finite_turns_missing_values_into_none():
+    assert finite(float("nan")) is None and finite(float("inf")) is None
+    assert finite(0.25) == 0.25 and finite("x") == "x"

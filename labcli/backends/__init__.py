@@ -35,6 +35,11 @@ def backend_class(name: str) -> Any:
     return getattr(import_module(module), cls)
 
 
+def batch_backends() -> list[str]:
+    """The backends that step many rigs at once (sweeps and Monte Carlo studies)."""
+    return [name for name in BACKENDS if backend_class(name).batch]
+
+
 def create_backend(name: str, request: BackendRequest) -> Any:
     """A backend ``name`` for ``request.n`` rigs, not yet opened."""
     return backend_class(name).from_request(request)

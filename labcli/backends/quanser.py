@@ -217,12 +217,15 @@ class QuanserBackend(CountingBackend):
 
     def diagnostics(self) -> dict[str, Any]:
         """Late writes, missed samples (unknown after a buffer overrun) and warnings."""
+        # the board buffers samples: none is missed unless the buffer overran, which ends
+        # the run
+        missed = None if self._overran else 0
         return {
-            # the board buffers samples: none is missed unless the buffer overran, which
-            # ends the run
             "late_ticks": self._late,
-            "missed_samples": None if self._overran else 0,
+            "missed_samples": missed,
             "warnings": list(self.warnings),
+            "summary": f"missed samples {'unknown (buffer overrun)' if missed is None else 0}; "
+            f"{self._late} write(s) after the next sample was due",
         }
 
     # -- helpers -----------------------------------------------------------------------

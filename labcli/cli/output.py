@@ -62,12 +62,11 @@ def print_table(result: Any) -> None:
         out.print(note)
     timing = result.extra.get("timing")
     if timing and timing.get("compute_p50") is not None:
-        missed = timing.get("missed_samples")
+        summary = f"; {timing['summary']}" if timing.get("summary") else ""
         out.print(
             f"tick timing: compute p50 {timing['compute_p50'] * 1e6:.0f} us, p99 "
-            f"{timing['compute_p99'] * 1e6:.0f} us, max {timing['compute_max'] * 1e6:.0f} us; "
-            f"missed samples {'unknown (buffer overrun)' if missed is None else missed}; "
-            f"{timing['late_ticks']} write(s) after the next sample was due",
+            f"{timing['compute_p99'] * 1e6:.0f} us, max {timing['compute_max'] * 1e6:.0f} us"
+            + summary,
             soft_wrap=True,
         )
     if result.run:

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from labcli.backends import backend_class
 from labcli.controllers import ZeroController
 from labcli.errors import UsageError
 from labcli.experiment import LabResult, RunOptions, execute, fan_out, rig_request
@@ -133,7 +134,8 @@ def run_calibrate(
     result = LabResult(LAB, design, predicted, rows=rows)
     if opts.no_run:
         return result
-    if opts.backend == "sim" and hand["start"] + hand["move"] >= duration:
+    virtual_hand = not backend_class(opts.backend).attended
+    if virtual_hand and hand["start"] + hand["move"] >= duration:
         raise UsageError(
             f"--duration: {duration:g} s is too short to move and hold "
             f"(at least {hand['start'] + hand['move'] + 0.5:g} s)"

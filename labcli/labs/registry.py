@@ -138,7 +138,13 @@ class Lab:
 
 
 def mean_of_runs(per_run: list[dict[str, Any]]) -> dict[str, Any]:
-    """Means of the numeric metrics the runs have, and how many runs there were."""
+    """Means of the numeric metrics the runs have, and how many runs there were.
+
+    Examples
+    --------
+    >>> mean_of_runs([{"rise_time": 0.4, "ok": True}, {"rise_time": 0.5}])
+    {'rise_time': 0.45, 'runs': 2}
+    """
     import numpy as np
 
     numeric = sorted(
@@ -159,7 +165,13 @@ def mean_of_runs(per_run: list[dict[str, Any]]) -> dict[str, Any]:
 
 def describe_scalars(design: dict[str, Any], keys: Sequence[str] | None = None) -> str:
     """``K=16.2 step=0.15``: the design's scalar settings named in ``keys`` (default:
-    every number and word of the design)."""
+    every number and word of the design).
+
+    Examples
+    --------
+    >>> describe_scalars({"K": 16.2, "step": 0.15, "poles": [1, 2]}, ("K", "step", "x"))
+    'K=16.2 step=0.15'
+    """
     keys = [
         k
         for k in (keys if keys is not None else design)

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from labcli.backends import backend_class, batch_backends
 from labcli.backends.base import Push
 from labcli.controllers import BALANCE, LuenbergerObserver, SwingUpController
 from labcli.errors import UsageError
@@ -169,8 +170,11 @@ def run_swingup(
         )
     if monte_carlo < 0:
         raise UsageError(f"--monte-carlo: the number of runs must be positive, got {monte_carlo}")
-    if monte_carlo and opts.backend != "sim":
-        raise UsageError("--monte-carlo runs on the simulator only (--backend sim)")
+    if monte_carlo and not backend_class(opts.backend).batch:
+        raise UsageError(
+            "--monte-carlo runs many virtual rigs at once: use --backend "
+            + " or ".join(batch_backends())
+        )
     w = LqrWeights.from_values(d, weights)
     plant = opts.params.plant
     K, lqr_design = design_lqr(plant, w)

@@ -1,0 +1,224 @@
+"""The lab registry: a contract every lab meets, and a lab added from outside labcli.
+
+Each shipped lab is run through the same checks: its ``--no-run --json`` document, a
+short simulator run, ``labcli analyze`` of that run giving exactly what the run measured,
+its figure (saved and unsaved runs) and its section of the report.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labcli.labs import registry
+
+LABS = registry.all_labs()
+#: the keys of every lab's --json document (README, "Scripting")
+DOCUMENTED_KEYS = {"lab", "design", "predicted", "measured", "run", "status", "reason"}
+
+
+def _png(path: Path) -> np.ndarray:
+    import matplotlib.image
+
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+    image = matplotlib.image.imread(path)
+    assert image.shape[0] > 200 and image.shape[1] > 200
+    assert image[..., :3].std() > 0.05, "the figure is blank"
+    return image
+
+
+def test_the_registry_holds_the_seven_labs_in_the_course_order():
+    assert [lab.name for lab in LABS] == [
+        "calibrate-encoder",
+        "step-p",
+        "tune-pd",
+        "place-poles",
+        "observer",
+        "lqr",
+        "swingup",
+    ]
+    for lab in LABS:
+        assert lab.title and lab.section and lab.signals and lab.headlines
+        assert lab.pose in ("absent", "hanging", "upright")
+
+
+@pytest.mark.parametrize("lab", LABS, ids=lambda lab: lab.name)
+def test_no_run_json_has_the_documented_keys(cli, lab):
+    r = cli(lab.name, "--no-run", "--json")
+    assert r.code == 0, r.err
+    doc = r.json
+    assert DOCUMENTED_KEYS <= set(doc)
+    assert doc["lab"] == lab.name and doc["measured"] is None and doc["run"] is None
+    assert doc["status"] == "complete" and isinstance(doc["design"], dict)
+
+
+@pytest.mark.parametrize("lab", LABS, ids=lambda lab: lab.name)
+def test_a_short_run_is_analysed_to_exactly_what_it_measured(cli, lab, tmp_path):
+    r = cli(lab.name, *lab.quick, "--out", "run.h5", "--plot", "run.png", "--json")
+    assert r.code == 0, r.err
+    doc = r.json
+    assert doc["status"] == "complete" and doc["run"] == "run.h5" and doc["measured"]
+    a = cli("analyze", "run.h5", "--json")
+    assert a.code == 0, a.err
+    (row,) = a.json
+    assert row["lab"] == lab.name
+    assert row["metrics"] == doc["measured"]  # the same keys, the same values
+    _png(tmp_path / "run.png")
+
+
+@pytest.mark.parametrize("lab", LABS, ids=lambda lab: lab.name)
+def test_plot_works_without_a_run_file(cli, lab, tmp_path):
+    r = cli(lab.name, *lab.quick, "--no-save", "--plot", "nosave.png")
+    assert r.code == 0, r.err
+    assert "figure saved to nosave.png" in r.out
+    _png(tmp_path / "nosave.png")
+    assert not list(tmp_path.glob("runs/*.h5")) and not list(tmp_path.glob("*.h5"))
+
+
+def test_report_has_a_section_per_lab(cli, tmp_path):
+    for lab in LABS:
+        r = cli(lab.name, *lab.quick, "--out", f"{lab.name}.h5")
+        assert r.code == 0, r.err
+    r = cli("report", ".", "-o", "report.html")
+    assert r.code == 0, r.err
+    html = (tmp_path / "report.html").read_text()
+    positions = [html.index(f"<h2>{lab.section}</h2>") for lab in LABS]
+    assert positions == sorted(positions)  # in the course's order
+    for lab in LABS:  # each table is the lab's own, with labels and units
+        rows = lab.rows(json.loads(json.dumps(_design(tmp_path / f"{lab.name}.h5"))))
+        for row in rows[:2]:
+            assert row.label in html
+
+
+def _design(path: Path) -> dict:
+    from labcli.storage import read_run
+
+    return read_run(path, load_signals=False).attrs.get("design") or {}
+
+
+def test_a_figure_file_matplotlib_cannot_write_is_refused_before_the_run(cli, tmp_path):
+    r = cli("step-p", "--plot", "fig.bmp")
+    assert r.code == 2 and r.err.count("\n") == 1
+    assert r.err.startswith("labcli: error: --plot: cannot write a figure as 'fig.bmp'")
+    assert not (tmp_path / "runs").exists()
+
+
+def test_a_plot_with_no_run_says_so(cli, tmp_path):
+    r = cli("place-poles", "--no-run", "--plot", "pre.png")
+    assert r.code == 0 and "no figure written to pre.png: nothing ran" in r.out
+
+
+TOY_SHEET = """
+[lab]
+name = "toy"
+title = "A toy lab: hold the cart with a proportional loop"
+section = "Toy lab: hold the cart"
+module = "toy_lab"
+pendulum = "absent"
+order = 99
+quick = ["--duration", "0.5s"]
+
+[defaults]
+k = 20.0
+step = 0.05
+duration = 1.0
+rate = 500.0
+"""
+
+TOY_MODULE = '''
+"""A lab added from outside labcli: its module and its sheet, nothing else."""
+from typing import Annotated
+
+import typer
+
+from labcli.cli.options import Common, lab_command
+from labcli.controllers import ProportionalController
+from labcli.experiment import LabResult, execute, fan_out, rig_request
+from labcli.labs.registry import MetricRow
+from labcli.runner import RunSpec
+from labcli.sheets import load_sheet
+from labcli.signals import Step
+from labcli.storage import RunPlan
+
+LAB = "toy"
+SIGNALS = ("t", "x")
+HEADLINES = ("final_x",)
+
+
+def procedure(opts, k=None):
+    d = load_sheet(LAB)["defaults"]
+    k = d["k"] if k is None else k
+    design = {"K": k, "step": d["step"]}
+    result = LabResult(LAB, design, {"final_x": d["step"]}, rows=rows(design))
+    if opts.no_run:
+        return result
+    jobs = fan_out(
+        opts, 1, rig_request(opts, LAB), lambda idx: ProportionalController(k),
+        lambda idx: Step(d["step"]).values,
+        RunSpec(rate=opts.rate, duration=opts.duration or d["duration"]),
+    )
+    result.record(execute(opts, LAB, jobs, {"design": design}, [RunPlan()]))
+    return result
+
+
+def analyse(run, options):
+    x = run.signals["x"]
+    return {"final_x": float(x[-1]), "samples": int(len(x))}
+
+
+def rows(design):
+    return [MetricRow("final_x", "final cart position", "m")]
+
+
+def figure(runs):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    for run in runs:
+        ax.plot(run.signals["t"], run.signals["x"])
+    return fig
+
+
+@lab_command()
+def command(
+    common: Common,
+    k: Annotated[float | None, typer.Option("--k", help="Gain.")] = None,
+) -> LabResult:
+    """Hold the cart at a small step (a toy)."""
+    return procedure(common.run_options(), k=k)
+'''
+
+
+@pytest.fixture
+def toy_lab(tmp_path, monkeypatch):
+    folder = tmp_path / "toy"
+    folder.mkdir()
+    (folder / "toy.toml").write_text(TOY_SHEET)
+    (folder / "toy_lab.py").write_text(TOY_MODULE)
+    monkeypatch.syspath_prepend(str(folder))
+    lab = registry.register_sheet(folder / "toy.toml")
+    yield lab
+    registry.unregister("toy")
+
+
+def test_a_lab_added_from_its_module_and_sheet_runs_is_analysed_and_reported(cli, toy_lab):
+    assert registry.lab_names()[-1] == "toy"
+    r = cli("toy", "--help")
+    assert r.code == 0 and "--k" in r.out and "(default: 1s)" in r.out
+    r = cli("toy", "--k", "30", "--duration", "0.5s", "--out", "toy.h5", "--json")
+    assert r.code == 0, r.err
+    doc = r.json
+    assert doc["design"]["K"] == 30.0 and doc["measured"]["samples"] == 250  # 0.5 s at 500 Hz
+    assert 0.0 < doc["measured"]["final_x"] < 0.05
+    a = cli("analyze", "toy.h5", "--json")
+    assert a.code == 0 and a.json[0]["metrics"] == doc["measured"]
+    r = cli("runs", ".", "--lab", "toy", "--json")
+    assert r.code == 0 and r.json[0]["headline"] == "final_x"
+    assert r.json[0]["settings"] == "K=30 step=0.05"
+    r = cli("report", "toy.h5", "-o", "toy.html")
+    assert r.code == 0, r.err
+    assert "Toy lab: hold the cart" in Path("toy.html").read_text()
+    assert "final cart position [m]" in Path("toy.html").read_text()
