@@ -16,6 +16,15 @@ import pytest
 from labcli.labs import registry
 
 LABS = registry.all_labs()
+
+
+def lab_course(lab) -> dict:
+    """The lab book's numbers in the lab's sheet ([course.model], [course.hardware])."""
+    from labcli.sheets import load_sheet
+
+    return load_sheet(lab.name).get("course", {})
+
+
 #: the keys of every lab's --json document (README, "Scripting")
 DOCUMENTED_KEYS = {"lab", "design", "predicted", "measured", "run", "status", "reason"}
 
@@ -76,6 +85,48 @@ def test_plot_works_without_a_run_file(cli, lab, tmp_path):
     assert "figure saved to nosave.png" in r.out
     _png(tmp_path / "nosave.png")
     assert not list(tmp_path.glob("runs/*.h5")) and not list(tmp_path.glob("*.h5"))
+
+
+def _at(doc: dict, path: str):
+    value = doc
+    for key in path.split("."):
+        value = value[key]
+    return value
+
+
+def _close(actual, expected, rtol: float, atol: float) -> bool:
+    if isinstance(expected, list):
+        if len(actual) != len(expected):
+            return False
+        if expected and isinstance(expected[0], list):  # poles: the same set, any order
+            actual, expected = sorted(map(tuple, actual)), sorted(map(tuple, expected))
+        return all(_close(a, e, rtol, atol) for a, e in zip(actual, expected, strict=True))
+    if isinstance(expected, tuple):
+        return all(_close(a, e, rtol, atol) for a, e in zip(actual, expected, strict=True))
+    return abs(actual - expected) <= max(rtol * abs(expected), atol)
+
+
+def test_every_lab_sheet_holds_the_lab_books_model_numbers():
+    assert [lab.name for lab in LABS if not lab_course(lab).get("model")] == []
+
+
+@pytest.mark.parametrize("lab", LABS, ids=lambda lab: lab.name)
+def test_the_design_reproduces_the_lab_books_model_numbers(cli, lab):
+    expected = lab_course(lab)["model"]
+    doc = cli(lab.name, "--no-run", "--json").json
+    for path, value in expected.items():
+        # the lab book rounds to four digits (tune-pd's rise time to 0.5 %)
+        assert _close(_at(doc, path), value, 5e-3, 1e-4), (path, _at(doc, path), value)
+
+
+@pytest.mark.parametrize(
+    "lab", [lab for lab in LABS if "hardware" in lab_course(lab)], ids=lambda lab: lab.name
+)
+def test_the_virtual_rig_resembles_the_course_rig(cli, lab):
+    doc = cli(lab.name, "--no-save", "--json").json
+    assert doc["status"] == "complete"
+    for path, value in lab_course(lab)["hardware"].items():
+        assert _close(_at(doc, path), value, 0.05, 0.05), (path, _at(doc, path), value)
 
 
 def test_report_has_a_section_per_lab(cli, tmp_path):
