@@ -133,17 +133,14 @@ def import_file(
     n = len(t)
     rate = float((n - 1) / (t[-1] - t[0]))
     block: dict[str, np.ndarray] = {"t": t - t[0]}
-    for spec in BASE_SIGNALS:
-        if spec.name == "t":
-            continue
-        if spec.name in cols:
-            block[spec.name] = np.asarray(cols[spec.name], dtype=float)
-        elif spec.name == "counts":
-            block["counts"] = np.zeros((n, 2))
-        else:
-            block[spec.name] = np.full(n, np.nan)
-    if "ref" not in cols and "x" in cols:
-        block["ref"] = np.full(n, np.nan)
+    for spec in BASE_SIGNALS:  # only what the recording holds: the others stay empty
+        if spec.name != "t" and spec.name in cols:
+            values = np.asarray(cols[spec.name], dtype=float)
+            if values.shape[0] != n:
+                raise UsageError(
+                    f"{path}: column {spec.name} has {values.shape[0]} samples, t has {n}"
+                )
+            block[spec.name] = values
     meta = {
         "lab": lab,
         "backend": "import",

@@ -229,20 +229,84 @@ def load_params(path: str | Path | None = None) -> Params:
         if section not in data:
             raise ParamsError(f"{where}: missing table [{section}]")
     built = {name: _build(name, data[name], where) for name in _SECTIONS}
-    _validate(built["plant"], built["rig"], where)
+    _validate(built, where)
     return Params(plant=built["plant"], rig=built["rig"], sim=built["sim"], source=where)
 
 
-def _validate(plant: Plant, rig: Rig, where: str) -> None:
-    positive = ["M", "r", "Rm", "Kt", "Kg", "Lp", "g", "r_pp", "track_length"]
-    for name in positive:
-        if getattr(plant, name) <= 0:
-            raise ParamsError(f"{where}: plant.{name} must be positive")
-    for name in ("vmax", "track_limit", "pendulum_fallen_angle", "dac_range"):
-        if getattr(rig, name) <= 0:
-            raise ParamsError(f"{where}: rig.{name} must be positive")
-    if rig.cart_counts_per_m == 0 or rig.pendulum_counts_per_rad == 0:
-        raise ParamsError(f"{where}: rig counts per unit must not be zero")
+#: the physically possible (and safe) range of each number: (low, high, low open, high open)
+RANGES: dict[str, tuple[float, float, bool, bool]] = {
+    "plant.M": (0, 100, True, False),
+    "plant.r": (0, 0.1, True, False),
+    "plant.Rm": (0, 1000, True, False),
+    "plant.Kt": (0, 10, True, False),
+    "plant.Km": (0, 10, True, False),
+    "plant.Kg": (0, 1000, True, False),
+    "plant.Jm": (0, 1, False, False),
+    "plant.m": (0, 10, True, False),
+    "plant.Lp": (0, 5, True, False),
+    "plant.g": (0, 100, True, False),
+    "plant.r_pp": (0, 0.1, True, False),
+    "plant.encoder_counts_per_rev": (1, 1e7, False, False),
+    "plant.track_length": (0, 10, True, False),
+    "rig.cart_encoder_channel": (0, 63, False, False),
+    "rig.pendulum_encoder_channel": (0, 63, False, False),
+    "rig.motor_output_channel": (0, 63, False, False),
+    "rig.amplifier_gain": (0, 100, True, False),
+    "rig.vmax": (0, 100, True, False),
+    "rig.dac_range": (0, 10, True, False),
+    "rig.track_limit": (0, 5, True, False),
+    "rig.pendulum_fallen_angle": (0, math.pi, True, False),
+    "sim.cart_viscous_damping": (0, 1e3, False, False),
+    "sim.cart_coulomb_friction": (0, 1e3, False, False),
+    "sim.cart_static_friction": (0, 1e3, False, False),
+    "sim.pivot_damping": (0, 10, False, False),
+    "sim.cart_noise_counts": (0, 1e4, False, False),
+    "sim.pendulum_noise_counts": (0, 1e4, False, False),
+    "sim.actuation_delay": (0, 1, False, False),
+    "sim.actuator_gain": (0, 10, True, False),
+    "sim.amplifier_limit": (0, 100, True, False),
+}
+
+
+def _interval(low: float, high: float, low_open: bool, high_open: bool) -> str:
+    return f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+
+
+def _validate(built: dict[str, Any], where: str) -> None:
+    """Refuse values that are physically impossible or defeat the safety limits, naming
+    the key and the range it must lie in."""
+    for key, (low, high, low_open, high_open) in RANGES.items():
+        section, name = key.split(".")
+        obj = built[section]
+        value = getattr(obj, name)
+        unit = next(f.metadata["unit"] for f in fields(obj) if f.name == name)
+        ok = (value > low if low_open else value >= low) and (
+            value < high if high_open else value <= high
+        )
+        if not ok:
+            raise ParamsError(
+                f"{where}: {key} must lie in {_interval(low, high, low_open, high_open)}"
+                f"{' ' + unit if unit not in ('', '1') else ''}, got {value:g}"
+            )
+    plant, rig = built["plant"], built["rig"]
+    for key in ("cart_counts_per_m", "pendulum_counts_per_rad"):
+        if not 1 <= abs(getattr(rig, key)) <= 1e8:
+            raise ParamsError(
+                f"{where}: rig.{key} must be a conversion of 1 to 1e8 counts per unit "
+                f"(negative if the encoder counts down), got {getattr(rig, key):g}"
+            )
+    if rig.vmax / rig.amplifier_gain > rig.dac_range:
+        raise ParamsError(
+            f"{where}: rig.vmax = {rig.vmax:g} V needs {rig.vmax / rig.amplifier_gain:g} V "
+            f"from the converter through rig.amplifier_gain = {rig.amplifier_gain:g}, beyond "
+            f"rig.dac_range = {rig.dac_range:g} V: lower vmax to at most "
+            f"{rig.dac_range * rig.amplifier_gain:g} V"
+        )
+    if rig.track_limit >= plant.half_track:
+        raise ParamsError(
+            f"{where}: rig.track_limit = {rig.track_limit:g} m must lie inside the end stops "
+            f"at {plant.half_track:g} m (plant.track_length / 2)"
+        )
 
 
 def dump_params(params: Params, sources: dict[str, str] | None = None) -> str:

@@ -45,11 +45,17 @@ def parse_poles(text: str, option: str = "--poles") -> list[complex]:
         if not item:
             continue
         try:
-            out.append(complex(item.replace(" ", "").replace("i", "j")))
+            value = complex(item.replace(" ", "").replace("i", "j"))
         except ValueError:
             raise UsageError(
                 f"{option}: {item!r} is not a complex number; write e.g. -1.9+10j or -3"
             ) from None
+        if not (math.isfinite(value.real) and math.isfinite(value.imag)) or abs(value) > 1e4:
+            raise UsageError(
+                f"{option}: {item!r} is not a usable pole; give finite poles within "
+                "1e4 rad/s of the origin, e.g. -1.9+10j"
+            )
+        out.append(value)
     if not out:
         raise UsageError(f"{option}: give the poles, e.g. -1.9+10j,-1.9-10j,-1.6+1.3j,-1.6-1.3j")
     return out

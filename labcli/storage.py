@@ -5,11 +5,14 @@ the measured signals, ``/predicted`` the model's response on the same names, and
 attributes of ``/metrics`` the results. A command that makes several runs stores each
 under ``/runs/<i>`` with the same layout and its combined result in ``/metrics``.
 
-Samples are appended in chunks in HDF5's single-writer/multiple-reader (SWMR) mode, which
-keeps the file consistent on disk after every flush: a reader can open it while the run
-goes, and a file whose writer was killed still opens (with ``swmr=True``, which
-:func:`open_run_file` does for you) and holds every flushed sample. After the run the file
-is reopened normally to write the status, the metrics and the final lengths.
+Samples are appended in chunks and the file is flushed after each block, which leaves it
+consistent on disk: a file whose writer was killed opens in any HDF5 reader (plain
+``h5py.File(path, "r")``, ``h5dump``, MATLAB) with every flushed sample, its status still
+``running``. The file uses the oldest superblock and object formats (HDF5 1.8 readers open
+it) and no single-writer/multiple-reader mode, whose flags a killed writer would leave
+set. While the run goes the writer holds HDF5's file lock; :func:`open_run_file` reads a
+live file without taking the lock. After the run the file is reopened to write the status,
+the metrics and how the run stopped.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ if TYPE_CHECKING:
     import h5py
 
 FORMAT_NAME = "labcli-run"
-FORMAT_VERSION = "1.0"
+FORMAT_VERSION = "1.1"
 FORMAT_MAJOR = 1
 
 
@@ -143,11 +146,18 @@ def _decode(text: str) -> Any:
     return text
 
 
-def _read_attrs(target: Any) -> dict[str, Any]:
+def _read_attrs(target: Any, path: Any = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for key, value in target.attrs.items():
-        if isinstance(value, bytes):
-            value = value.decode()
+    for key in target.attrs:
+        try:
+            value = target.attrs[key]
+            if isinstance(value, bytes | np.bytes_):
+                value = bytes(value).decode()
+        except (UnicodeDecodeError, OSError, TypeError, ValueError) as exc:
+            raise RunFileError(
+                f"{path}: attribute {key!r} of {target.name} is unreadable "
+                f"({type(exc).__name__}: not UTF-8 text?)"
+            ) from None
         if isinstance(value, str):
             out[key] = _decode(value)
         elif isinstance(value, np.generic):
@@ -194,7 +204,7 @@ class RunWriter:
         self.n_runs = len(plans)
         self.lengths = [0] * self.n_runs
         # small chunk caches: samples are appended once and never re-read while writing
-        self._file = h5py.File(self.path, "w", libver="latest", rdcc_nbytes=64 * 1024)
+        self._file = h5py.File(self.path, "w", libver=("earliest", "v108"), rdcc_nbytes=64 * 1024)
         f = self._file
         _write_attrs(
             f,
@@ -247,7 +257,7 @@ class RunWriter:
                 ds.attrs["description"] = (
                     f"model prediction: {spec.description}" if spec else "model prediction"
                 )
-        f.swmr_mode = True
+        f.flush()
 
     def append(self, run: int, block: Mapping[str, np.ndarray]) -> None:
         """Append samples to stored run ``run``: arrays with samples on axis 0."""
@@ -341,7 +351,13 @@ def open_run_file(path: str | Path) -> h5py.File:
         return h5py.File(path, "r", rdcc_nbytes=64 * 1024)
     except OSError as exc:
         message = str(exc)
+        if "unable to lock file" in message:  # a run still writing it: read what is flushed
+            try:
+                return h5py.File(path, "r", rdcc_nbytes=64 * 1024, locking=False)
+            except OSError as exc2:
+                raise RunFileError(f"{path}: damaged run file ({_short(exc2)})") from None
         if "already open for write" in message or "consistency flags" in message:
+            # format 1.0 files were written in SWMR mode: a killed writer left its flags set
             try:
                 return h5py.File(path, "r", swmr=True, rdcc_nbytes=64 * 1024)
             except OSError as exc2:
@@ -413,6 +429,58 @@ class Run:
         return plot_run(self, path)
 
 
+#: the most samples a stored signal may hold (about 14 hours at 1 kHz)
+MAX_SAMPLES = 50_000_000
+
+#: attributes whose JSON must decode to these types
+_ATTR_TYPES = {
+    "design": dict,
+    "params": dict,
+    "settings": dict,
+    "controller": dict,
+    "reference": (dict, list),
+    "predicted_metrics": (dict, type(None)),
+}
+
+
+def _check_attrs(attrs: dict[str, Any], path: Path, where: str) -> None:
+    for key, kind in _ATTR_TYPES.items():
+        if key in attrs and not isinstance(attrs[key], kind):
+            raise RunFileError(
+                f"{path}: attribute {key!r} of {where} is not a "
+                f"{'table' if kind is dict else 'table or list'} ({type(attrs[key]).__name__})"
+            )
+
+
+def _signal_sets(group: Any, path: Path) -> dict[str, Any]:
+    """The signal datasets of a group, each checked before anything is read."""
+    import h5py
+
+    sig = group["signals"]
+    sets = {}
+    for name in sig:
+        link = sig.get(name, getlink=True)
+        if isinstance(link, h5py.ExternalLink | h5py.SoftLink):
+            raise RunFileError(
+                f"{path}: {sig.name}/{name} is a link, not data; a run file holds its own samples"
+            )
+        ds = sig[name]
+        if not isinstance(ds, h5py.Dataset):
+            raise RunFileError(f"{path}: {sig.name}/{name} is not a dataset")
+        if ds.ndim < 1 or ds.dtype.kind not in "fiub":
+            raise RunFileError(
+                f"{path}: {sig.name}/{name} holds {ds.dtype} values of shape {ds.shape}; a "
+                "signal holds real numbers, one row per sample"
+            )
+        if ds.shape[0] > MAX_SAMPLES or ds.size > 8 * MAX_SAMPLES:
+            raise RunFileError(
+                f"{path}: {sig.name}/{name} claims {ds.shape[0]:,} samples, more than a run "
+                f"can hold ({MAX_SAMPLES:,})"
+            )
+        sets[name] = ds
+    return sets
+
+
 def _read_group(
     group: Any, path: Path, attrs: dict[str, Any], load_signals: bool | Iterable[str]
 ) -> Run:
@@ -420,14 +488,41 @@ def _read_group(
     units: dict[str, str] = {}
     predicted: dict[str, np.ndarray] = {}
     wanted = None if isinstance(load_signals, bool) else set(load_signals)
+    where = group.name
+    _check_attrs(attrs, path, where)
     if "signals" in group:
-        for name, ds in group["signals"].items():
+        sets = _signal_sets(group, path)
+        lengths = {name: ds.shape[0] for name, ds in sets.items() if ds.shape[0] > 0}
+        n = lengths.get("t", 0)
+        if str(attrs.get("status")) == "running" and lengths:
+            n = min(lengths.values())  # a killed writer: each dataset grew on its own
+        else:
+            wrong = {k: v for k, v in lengths.items() if v != n}
+            if wrong:
+                name, m = next(iter(wrong.items()))
+                raise RunFileError(
+                    f"{path}: {where.rstrip('/')}/signals/{name} has {m} samples but the "
+                    f"time axis t has {n}"
+                )
+        for name, ds in sets.items():
             units[name] = str(ds.attrs.get("unit", ""))
+            if ds.shape[0] == 0 and name != "t":
+                continue  # not recorded (an imported run holds only what it was given)
             if load_signals is True or (wanted is not None and name in wanted):
-                signals[name] = ds[()]
+                signals[name] = ds[:n]
+        t = signals.get("t")
+        if t is not None and len(t) > 1:
+            steps = np.diff(t)
+            bad = np.flatnonzero(~(steps > 0))
+            if not np.all(np.isfinite(t)) or len(bad):
+                at = int(bad[0]) + 1 if len(bad) else int(np.flatnonzero(~np.isfinite(t))[0])
+                raise RunFileError(
+                    f"{path}: the time axis {where.rstrip('/')}/signals/t does not increase "
+                    f"at sample {at}"
+                )
     if "predicted" in group and load_signals is True:
         predicted = {name: ds[()] for name, ds in group["predicted"].items()}
-    metrics = _read_attrs(group["metrics"]) if "metrics" in group else {}
+    metrics = _read_attrs(group["metrics"], path) if "metrics" in group else {}
     return Run(path, attrs, signals, predicted, metrics, units)
 
 
@@ -450,7 +545,7 @@ def read_run(path: str | Path, load_signals: bool | Iterable[str] = True) -> Run
     path = Path(path)
     f = open_run_file(path)
     try:
-        attrs = _read_attrs(f)
+        attrs = _read_attrs(f, path)
         if attrs.get("format") != FORMAT_NAME:
             raise RunFileError(f"{path}: an HDF5 file, but not a labcli run")
         version = str(attrs.get("format_version", ""))
@@ -467,12 +562,18 @@ def read_run(path: str | Path, load_signals: bool | Iterable[str] = True) -> Run
         try:
             run = _read_group(f, path, attrs, load_signals)
             if "runs" in f:
-                for key in sorted(f["runs"], key=int):
+                keys = list(f["runs"])
+                odd = [k for k in keys if not k.isdigit()]
+                if odd:
+                    raise RunFileError(
+                        f"{path}: /runs/{odd[0]} is not a stored run (they are numbered)"
+                    )
+                for key in sorted(keys, key=int):
                     group = f["runs"][key]
-                    sub_attrs = {**attrs, **_read_attrs(group)}
+                    sub_attrs = {**attrs, **_read_attrs(group, path)}
                     run.runs.append(_read_group(group, path, sub_attrs, load_signals))
-        except (KeyError, OSError, RuntimeError) as exc:
-            raise RunFileError(f"{path}: damaged run file ({exc})") from None
+        except (KeyError, OSError, RuntimeError, ValueError, TypeError) as exc:
+            raise RunFileError(f"{path}: damaged run file ({type(exc).__name__}: {exc})") from None
         return run
     finally:
         f.close()

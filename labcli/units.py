@@ -46,6 +46,12 @@ NUMBER = Kind("number", "", {}, "16.2")
 _ALIASES = {"hz": "Hz", "khz": "kHz", "v": "V", "mv": "mV", "inch": "in", "sec": "s"}
 
 
+#: the largest magnitude any quantity may have (a larger one is a typo, or an attack)
+MAX_MAGNITUDE = 1e9
+#: the most values a list or range may hold
+MAX_VALUES = 10_000
+
+
 def parse_quantity(text: str, kind: Kind) -> float:
     """Parse ``text`` as a quantity of ``kind`` and return its SI value.
 
@@ -80,12 +86,17 @@ def parse_quantity(text: str, kind: Kind) -> float:
         raise UsageError(_expectation(text, kind))
     value = float(match.group(1))
     unit = match.group(2)
-    if unit is None:
-        return value
-    unit = _ALIASES.get(unit.lower(), unit) if unit not in kind.factors else unit
-    if unit not in kind.factors:
-        raise UsageError(_expectation(text, kind))
-    return value * kind.factors[unit]
+    if unit is not None:
+        unit = _ALIASES.get(unit.lower(), unit) if unit not in kind.factors else unit
+        if unit not in kind.factors:
+            raise UsageError(_expectation(text, kind))
+        value *= kind.factors[unit]
+    if not math.isfinite(value) or abs(value) > MAX_MAGNITUDE:
+        raise UsageError(
+            f"{text!r} is not a usable {kind.name}: give a finite number of at most "
+            f"{MAX_MAGNITUDE:g} in size (e.g. {kind.example})"
+        )
+    return value
 
 
 def _expectation(text: str, kind: Kind) -> str:
@@ -110,6 +121,8 @@ def parse_list(text: str, kind: Kind) -> list[float]:
     [1.5708, 3.1416]
     """
     items = [item.strip() for item in str(text).split(",") if item.strip()]
+    if len(items) > MAX_VALUES:
+        raise UsageError(f"{len(items):,} values given; a list holds at most {MAX_VALUES:,}")
     if not items:
         raise UsageError(f"{text!r} is empty; give one or more values separated by commas")
     last = _NUMBER.match(items[-1])
@@ -143,6 +156,11 @@ def parse_range(text: str, kind: Kind = NUMBER) -> list[float]:
     if stop < start:
         raise UsageError(f"{text!r}: the start must not exceed the stop, e.g. 1:20:0.1")
     count = int(math.floor((stop - start) / step + 1e-9)) + 1
+    if count > MAX_VALUES:
+        raise UsageError(
+            f"{text!r} holds {count:,} values; a range holds at most {MAX_VALUES:,} "
+            "(use a larger step)"
+        )
     # Round to the step's decimals so that 16.2 on a 0.1 grid is exactly 16.2.
     decimals = max(0, -int(math.floor(math.log10(step))) + 6)
     return [round(start + i * step, decimals) for i in range(count)]

@@ -112,7 +112,10 @@ class Lab:
         self, run: Run, options: AnalysisOptions
     ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         """The metrics of a run file and those of each of its stored runs."""
-        per = [self.analyse(sub, options) for sub in (run.runs or [run])]
+        subs = run.runs or [run]
+        for sub in subs:
+            check_recorded(sub, self.signals)
+        per = [self.analyse(sub, options) for sub in subs]
         return self.combine(per, run), per
 
     def rows(self, design: dict[str, Any]) -> list[MetricRow]:
@@ -135,6 +138,29 @@ class Lab:
         target = self.command or f"{self.module}:command"
         module, _, name = target.partition(":")
         return getattr(import_module(module), name or "command")
+
+
+def check_recorded(run: Run, names: Sequence[str]) -> None:
+    """Refuse to analyse samples that are not a recording: fewer than two samples, or
+    values that are not finite."""
+    import numpy as np
+
+    from labcli.errors import RunFileError
+
+    where = f"{run.path}" + (f" (run {run.attrs['label']})" if run.attrs.get("label") else "")
+    t = run.signals.get("t")
+    if t is not None and len(t) < 2:
+        raise RunFileError(f"{where}: {len(t)} sample(s) recorded, too few to analyse")
+    for name in names:
+        values = run.signals.get(name)
+        if values is None or values.dtype.kind not in "fc":
+            continue
+        bad = ~np.isfinite(values)
+        if bad.any():
+            first = int(np.flatnonzero(bad.reshape(len(values), -1).any(axis=1))[0])
+            raise RunFileError(
+                f"{where}: signal {name} is not finite (NaN or inf) from sample {first} on"
+            )
 
 
 def mean_of_runs(per_run: list[dict[str, Any]]) -> dict[str, Any]:
