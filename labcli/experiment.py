@@ -26,7 +26,8 @@ from labcli.analysis import AnalysisOptions
 from labcli.backends import DEFAULT_BACKEND, create_backend
 from labcli.backends.base import BackendRequest, BackendUnavailable
 from labcli.controllers import Controller
-from labcli.errors import LabcliError, UsageError
+from labcli.errors import UsageError
+from labcli.interrupts import uninterruptible
 from labcli.params import Params
 from labcli.runner import (
     ABORTED,
@@ -43,6 +44,11 @@ from labcli.storage import Run, RunPlan, RunWriter, default_run_path, json_round
 
 #: prompt(run index, instruction): asks a person to get the rig ready for a run
 Prompt = Callable[[int, str], None]
+
+#: limits of every run: loop rate [Hz], length [s], and the fewest samples worth recording
+MIN_RATE, MAX_RATE = 10.0, 20_000.0
+MAX_DURATION = 3600.0
+MIN_SAMPLES = 10
 
 
 @dataclass
@@ -68,6 +74,7 @@ class RunOptions:
     board: str | None = None
     board_id: str | None = None
     prompt: Prompt | None = None
+    force: bool = False
 
 
 @dataclass
@@ -206,6 +213,12 @@ def fan_out(
     """
     from labcli.backends import backend_class
 
+    if spec.samples < MIN_SAMPLES or spec.duration > MAX_DURATION:
+        raise UsageError(
+            f"--duration: {spec.duration:g} s at {spec.rate:g} Hz is {spec.samples} sample(s); "
+            f"a run records {MIN_SAMPLES} to {int(MAX_DURATION * spec.rate):,} "
+            f"(at most {MAX_DURATION:g} s)"
+        )
     seed = seed or (lambda i: opts.seed)
     request_of = request if callable(request) else (lambda idx: request)
     if backend_class(opts.backend).batch or runs == 1:
@@ -227,13 +240,26 @@ def fan_out(
     ]
 
 
-def run_jobs(jobs: Sequence[Job], opts: RunOptions, sink: Any) -> RunOutcome:
-    """Run jobs one after another; stop at the first interrupted one."""
+def ask(opts: RunOptions, job: Job) -> None:
+    """Ask the person at the rig to get it ready for ``job`` (on a backend that needs one)."""
+    if opts.prompt is not None and job.instruction and job.backend.attended:
+        opts.prompt(job.offset, job.instruction)
+
+
+def run_jobs(jobs: Sequence[Job], opts: RunOptions, sink: Any, asked: int = 0) -> RunOutcome:
+    """Run jobs one after another (the first ``asked`` were prompted for already); stop at
+    the first interrupted one, and at a prompt that was not answered."""
     rigs = []
     status, reason, error = COMPLETE, None, None
-    for job in jobs:
-        if opts.prompt is not None and job.instruction and job.backend.attended:
-            opts.prompt(job.offset, job.instruction)
+    stop_time = None
+    for i, job in enumerate(jobs):
+        if i >= asked:
+            try:
+                ask(opts, job)
+            except KeyboardInterrupt as exc:
+                why = getattr(exc, "reason", "interrupted by the user (Ctrl-C)")
+                status, reason = INTERRUPTED, f"{why}, at the prompt before run {job.offset + 1}"
+                break
         out = run_loop(
             job.backend,
             job.controller,
@@ -244,11 +270,24 @@ def run_jobs(jobs: Sequence[Job], opts: RunOptions, sink: Any) -> RunOutcome:
             offset=job.offset,
         )
         rigs.extend(out.rigs)
+        stop_time = out.stop_time if out.stop_time is not None else stop_time
         if out.status != COMPLETE and status == COMPLETE:
             status, reason, error = out.status, out.reason, out.error
         if out.status == INTERRUPTED:
             break
-    return RunOutcome(status, reason, rigs, error)
+    return RunOutcome(status, reason, rigs, error, stop_time)
+
+
+def reserve_run_file(opts: RunOptions, lab: str) -> Path:
+    """The run file's name, reserved atomically: ``--out`` (refused if it exists, unless
+    ``--force``) or a new ``runs/<date>-<time>-<lab>[-i].h5``."""
+    from labcli.outputs import create_exclusive
+
+    if opts.out is not None:
+        if not opts.force:
+            create_exclusive(opts.out)
+        return opts.out
+    return default_run_path(lab, opts.runs_folder)
 
 
 @dataclass
@@ -311,34 +350,59 @@ def execute(
     memory: MemorySink | None = None
     if opts.no_save or not store_signals:
         memory = MemorySink()
+    # the first prompt comes before the file: a person who does not answer leaves no file
+    ask(opts, jobs[0])
     if not opts.no_save:
-        path = opts.out or default_run_path(lab, opts.runs_folder)
+        path = reserve_run_file(opts, lab)
         try:
             writer = RunWriter(
                 path, full_meta, plans, signals=controller.signals, store_signals=store_signals
             )
         except OSError as exc:
-            raise LabcliError(f"cannot create the run file {path}: {exc}") from None
+            path.unlink(missing_ok=True)
+            raise UsageError(f"cannot create the run file {path}: {exc}") from None
         if memory is None:
             for plan in plans:
                 plan.predicted = {}  # written to the file: no need to hold it through the run
     sink: Any = memory if memory is not None else writer
     try:
-        outcome = run_jobs(jobs, opts, sink)
+        outcome = run_jobs(jobs, opts, sink, asked=1)
     except BackendUnavailable:
         # the backend could not start (no board, no SDK): no run happened, keep no file
         if writer is not None:
             writer.abandon()
             path.unlink(missing_ok=True)  # type: ignore[union-attr]
         raise
+    with uninterruptible():  # the file is finished whatever signal comes now
+        return _finish(opts, spec, jobs, full_meta, plans, outcome, writer, memory, path, study)
+
+
+def _finish(
+    opts: RunOptions,
+    spec: Any,
+    jobs: Sequence[Job],
+    full_meta: dict[str, Any],
+    plans: list[RunPlan],
+    outcome: RunOutcome,
+    writer: RunWriter | None,
+    memory: MemorySink | None,
+    path: Path | None,
+    study: bool,
+) -> Execution:
+    """Record how the run ended, read it back, analyse it, store the metrics."""
     while len(outcome.rigs) < len(plans):  # runs never started (after an interrupt)
         outcome.rigs.append(RigOutcome(outcome.status, "not run", 0))
     if study and outcome.status == ABORTED:
         outcome.status, outcome.reason = COMPLETE, None
     diagnostics = [d for d in (job.backend.diagnostics() for job in jobs) if d is not None]
     runs = [(r.status, r.reason) for r in outcome.rigs[: len(plans)]]
+    stop = {
+        "t": outcome.stop_time,
+        "volts": 0.0,
+        "note": "labcli wrote 0 V to the motor after the last recorded sample",
+    }
     if writer is not None:
-        writer.close_stream(outcome.status, outcome.reason, runs)
+        writer.close_stream(outcome.status, outcome.reason, runs, stop=stop)
     wanted = (*spec.signals, "compute_time") if diagnostics else spec.signals
     if memory is None:
         recording = read_run(path, load_signals=wanted)  # type: ignore[arg-type]

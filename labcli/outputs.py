@@ -10,7 +10,13 @@ from pathlib import Path
 from labcli.errors import UsageError
 
 
-def check_output(path: str | Path, option: str, force: bool = False, folder: bool = False) -> Path:
+def check_output(
+    path: str | Path,
+    option: str,
+    force: bool = False,
+    folder: bool = False,
+    make_parents: bool = False,
+) -> Path:
     """Refuse an output the user cannot have: an existing file (without ``force``), a
     folder that does not exist or cannot be written.
 
@@ -24,6 +30,8 @@ def check_output(path: str | Path, option: str, force: bool = False, folder: boo
         Overwriting an existing file is allowed.
     folder
         ``path`` is a folder that will hold new files (created if missing).
+    make_parents
+        The file's missing folders will be created.
 
     Returns
     -------
@@ -43,7 +51,11 @@ def check_output(path: str | Path, option: str, force: bool = False, folder: boo
                 f"{option}: {path} exists; give another name, or --force to overwrite it"
             )
         parent = path.parent if str(path.parent) else Path(".")
-        if not parent.is_dir():
+        if make_parents:
+            parent = _existing_parent(parent)
+            if parent != path.parent and not parent.is_dir():
+                raise UsageError(f"{option}: cannot create the folder of {path}")
+        elif not parent.is_dir():
             raise UsageError(f"{option}: the folder {parent} of {path} does not exist")
     probe_writable(parent, option, path)
     return path
@@ -70,8 +82,10 @@ def probe_writable(folder: Path, option: str, path: Path) -> None:
 
 
 def create_exclusive(path: Path, option: str = "--out") -> None:
-    """Reserve ``path`` atomically (it must not exist); refused if another writer has it."""
+    """Reserve ``path`` atomically (it must not exist); refused if another writer has it.
+    Its missing folders are created."""
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
     except FileExistsError:
         raise UsageError(

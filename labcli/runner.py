@@ -25,10 +25,11 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from labcli.backends.base import Backend
+from labcli.backends.base import Backend, BackendUnavailable
 from labcli.controllers import Controller, Measurement
 from labcli.errors import RunAborted
 from labcli.estimation import DerivativeFilter
+from labcli.interrupts import uninterruptible
 from labcli.params import Rig
 from labcli.storage import BASE_SIGNALS, SignalSpec
 
@@ -106,6 +107,7 @@ class RunOutcome:
     reason: str | None
     rigs: list[RigOutcome] = field(default_factory=list)
     error: str | None = None
+    stop_time: float | None = None  # t of the last recorded tick [s]; 0 V was written after it
 
 
 class Supervisor:
@@ -182,6 +184,8 @@ class _Recorder:
         self.spread = spread and sink is not None
         self.pending: list[tuple[int, dict[str, NDArray]]] = []
         self.per_tick = 1
+        self.failure: str | None = None  # why the sink stopped taking samples
+        self.now = 0.0  # time of the newest tick [s]
 
     def _new_buffers(self, counts_dtype: str) -> dict[str, NDArray]:
         # sample-major, so that each tick writes contiguous rows
@@ -197,6 +201,7 @@ class _Recorder:
         """Store one tick; True when the block is full and must be flushed."""
         i = self.fill
         self.t[i] = t
+        self.now = t
         if self.sink is not None:  # nothing to keep when no one will read it
             for name, value in values.items():
                 self.buffers[name][i] = value
@@ -223,12 +228,34 @@ class _Recorder:
         """Write up to ``count`` queued pieces (default: this tick's share)."""
         if not self.pending or self.sink is None:
             return
+        if self.failure is not None:  # nothing more reaches a sink that failed
+            self.pending.clear()
+            return
         count = self.per_tick if count is None else count
-        for _ in range(min(count, len(self.pending))):
-            run, piece = self.pending.pop(0)
-            self.sink.append(run, piece)
-        if not self.pending:
-            self.sink.flush()
+        try:
+            for _ in range(min(count, len(self.pending))):
+                run, piece = self.pending.pop(0)
+                self.sink.append(run, piece)
+            if not self.pending:
+                self.sink.flush()
+        except OSError as exc:
+            self.pending.clear()
+            self.failure = _storage_failure(exc, self.sink, self.now)
+            raise RunAborted(self.failure) from None
+
+
+def _storage_failure(exc: OSError, sink: Any, t: float) -> str:
+    """The one line for a sink that cannot take more samples."""
+    import errno
+
+    where = getattr(sink, "path", "the run file")
+    text = str(exc)
+    full = exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT) or any(
+        f"errno = {e}" in text for e in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
+    )
+    if full:
+        return f"the disk is full while writing {where}: the run stopped at t = {t:.3f} s"
+    return f"cannot write {where}: {exc.strerror or text}: the run stopped at t = {t:.3f} s"
 
 
 def run_loop(
@@ -277,15 +304,25 @@ def run_loop(
     active = np.ones(n, dtype=bool)
     status, reason, error = COMPLETE, None, None
     vmax = rig.vmax
-    backend.open(spec.rate)  # a device that fails to open raises here: nothing has run
+    failure: BaseException | None = None
+    opened = False
     # A paced loop runs with the cyclic garbage collector off: each tick's arrays are freed
     # by reference counting, and a collection pausing the loop for milliseconds would
     # delay the motor's voltage. It is switched back on when the run ends.
     gc_was_on = gc.isenabled()
-    if paced:
-        gc.collect()
-        gc.disable()
     try:
+        try:
+            backend.open(spec.rate)  # a device that fails to open raises here
+        except (KeyboardInterrupt, BackendUnavailable):
+            raise
+        except Exception as exc:  # noqa: BLE001 - any failure to start is the backend's
+            raise BackendUnavailable(
+                f"the {backend.name} backend failed to start: {type(exc).__name__}: {exc}"
+            ) from exc
+        opened = True
+        if paced:
+            gc.collect()
+            gc.disable()
         controller.reset(n, dt)
         clock = time.perf_counter
         for k in range(total):
@@ -332,29 +369,42 @@ def run_loop(
             if not active.any():
                 break
             backend.advance()
-    except KeyboardInterrupt as exc:
-        status = INTERRUPTED
-        reason = exc.reason if isinstance(exc, Interrupted) else "interrupted by the user (Ctrl-C)"
-        backend.safe_stop()
-        ends = [min(e, rec.written + rec.fill) for e in ends]
-    except RunAborted as exc:
-        status, reason = ABORTED, exc.reason
-        backend.safe_stop()
-        ends = [min(e, rec.written + rec.fill) for e in ends]
-    except Exception as exc:  # noqa: BLE001 - any failure must still end with 0 V and a file
-        status = ABORTED
-        reason = f"error during the run: {type(exc).__name__}: {exc}"
-        error = traceback.format_exc()
-        backend.safe_stop()
-        ends = [min(e, rec.written + rec.fill) for e in ends]
-    finally:
+    except BaseException as exc:  # noqa: BLE001 - classified below, after the teardown
+        failure = exc
+    # The teardown cannot be cut short: a second Ctrl-C or a SIGTERM during it is held
+    # and acted on once the motor has 0 V, the device is released and every sample is
+    # with the sink.
+    with uninterruptible():
         backend.safe_stop()
         try:
             backend.close()
         finally:
+            if failure is not None:
+                ends = [min(e, rec.written + rec.fill) for e in ends]
             rec.flush(ends, final=True)
             if gc_was_on:
                 gc.enable()
+    if isinstance(failure, BackendUnavailable) and not opened:
+        raise failure
+    if isinstance(failure, KeyboardInterrupt):
+        status = INTERRUPTED
+        reason = (
+            failure.reason
+            if isinstance(failure, Interrupted)
+            else "interrupted by the user (Ctrl-C)"
+        )
+        if not opened:
+            reason += ", before the run started"
+    elif isinstance(failure, RunAborted):
+        status, reason = ABORTED, failure.reason
+    elif isinstance(failure, Exception):
+        status = ABORTED
+        reason = f"error during the run: {type(failure).__name__}: {failure}"
+        error = "".join(traceback.format_exception(failure))
+    elif failure is not None:
+        raise failure  # SystemExit and the like: not a run's outcome
+    if rec.failure is not None and status == COMPLETE:
+        status, reason = ABORTED, rec.failure
     rigs = []
     for i in range(n):
         if status != COMPLETE:
@@ -372,7 +422,8 @@ def run_loop(
             else f"{sum(r.status == ABORTED for r in rigs)} of "
             f"{n} runs stopped by the supervisor (first: {first.reason})"
         )
-    return RunOutcome(status, reason, rigs, error)
+    stop_time = rec.now if rec.written else None
+    return RunOutcome(status, reason, rigs, error, stop_time)
 
 
 def tick_statistics(compute_time: NDArray, rate: float) -> dict[str, float | int | None]:

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from labcli import __version__
-from labcli.errors import RunFileError
+from labcli.errors import RunFileError, UsageError
 
 if TYPE_CHECKING:
     import h5py
@@ -79,16 +79,26 @@ def utc_now() -> str:
 
 
 def default_run_path(lab: str, folder: str | Path = "runs") -> Path:
-    """A new file name ``runs/<date>-<time>-<lab>.h5`` that does not exist yet."""
+    """A new file ``runs/<date>-<time>-<lab>[-i].h5``, reserved atomically (created empty
+    with O_EXCL), so that runs started together in one folder never share a file."""
+    import os
+
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create the runs folder {folder}: {exc.strerror}") from None
     stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
-    path = folder / f"{stamp}-{lab}.h5"
-    i = 1
-    while path.exists():
-        path = folder / f"{stamp}-{lab}-{i}.h5"
-        i += 1
-    return path
+    for i in range(10_000):
+        path = folder / (f"{stamp}-{lab}.h5" if i == 0 else f"{stamp}-{lab}-{i}.h5")
+        try:
+            os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise UsageError(f"cannot write a run file in {folder}: {exc.strerror}") from None
+        return path
+    raise UsageError(f"{folder}: no free run file name for {stamp}-{lab}")
 
 
 def _json(value: Any) -> str:
@@ -278,15 +288,19 @@ class RunWriter:
         status: str,
         reason: str | None,
         runs: list[tuple[str, str | None]] | None = None,
+        stop: Mapping[str, Any] | None = None,
     ) -> None:
         """End the streaming phase: every sample flushed, the file closed and reopened
-        to record how the run ended (``runs``: status and reason per stored run)."""
+        to record how the run ended (``runs``: status and reason per stored run; ``stop``:
+        when the run stopped and the voltage written then)."""
         import h5py
 
         self._file.flush()
         self._file.close()
         with h5py.File(self.path, "a") as f:
             _write_attrs(f, {"status": status, "reason": reason or ""})
+            if stop is not None:
+                _write_attrs(f, {"stop": dict(stop)})
             if self.multi and runs is not None:
                 for i, (run_status, run_reason) in enumerate(runs):
                     _write_attrs(f[f"runs/{i}"], {"status": run_status, "reason": run_reason or ""})

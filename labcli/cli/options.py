@@ -212,26 +212,36 @@ class Common:
     plot: Path | None
     board: str | None = None
     board_id: str | None = None
+    force: bool = False
     default_rate: float = 1000.0
 
     def run_options(self) -> Any:
         """Validate and turn into the library's :class:`~labcli.experiment.RunOptions`."""
-        from labcli.experiment import RunOptions
+        from labcli.experiment import MAX_DURATION, MAX_RATE, MIN_RATE, RunOptions
+        from labcli.outputs import check_output
         from labcli.params import load_params
 
         rate = self.default_rate if self.rate is None else self.rate
-        if not rate > 0:
-            raise UsageError(f"--rate: the loop rate must be positive (e.g. 1kHz), got {rate:g}")
-        if rate > 20000:
-            raise UsageError(f"--rate: {rate:g} Hz is above the 20 kHz labcli supports")
-        if self.duration is not None and not self.duration > 0:
+        if not MIN_RATE <= rate <= MAX_RATE:
             raise UsageError(
-                f"--duration: the run time must be positive (e.g. 3s), got {self.duration:g} s"
+                f"--rate: the loop rate lies in [{MIN_RATE:g} Hz, {MAX_RATE / 1000:g} kHz] "
+                f"(e.g. 1kHz), got {rate:g} Hz"
             )
+        if self.duration is not None and not 0 < self.duration <= MAX_DURATION:
+            raise UsageError(
+                f"--duration: the run time lies in (0, {MAX_DURATION:g}] s (e.g. 3s), "
+                f"got {self.duration:g} s"
+            )
+        if not 0 <= self.seed < 2**32:
+            raise UsageError(f"--seed: a seed lies in [0, 2^32), got {self.seed}")
         if self.out is not None and self.no_save:
             raise UsageError("--out and --no-save contradict each other: give one")
         check_figure_path(self.plot)
         params = load_params(self.params)
+        if self.out is not None and not self.no_run:
+            check_output(self.out, "--out", self.force, make_parents=True)
+        if self.plot is not None:
+            check_output(self.plot, "--plot", force=True)
         return RunOptions(
             params=params,
             backend=self.backend.value,
@@ -247,18 +257,20 @@ class Common:
             board=self.board,
             board_id=self.board_id,
             prompt=None if self.yes else ask_at_the_rig,
+            force=self.force,
         )
 
 
 def ask_at_the_rig(run: int, instruction: str) -> None:
     """Ask the person at the rig to get it ready for run ``run`` (0-based), then wait
     for Enter."""
-    typer.prompt(
-        f"Run {run + 1}: {instruction}; then press Enter to start",
-        default="",
-        show_default=False,
-        err=True,
-    )
+    from labcli.runner import Interrupted
+
+    sys.stderr.write(f"Run {run + 1}: {instruction}; then press Enter to start: ")
+    sys.stderr.flush()
+    if not sys.stdin.readline():  # end of input: nobody is there to answer
+        sys.stderr.write("\n")
+        raise Interrupted("no answer at the prompt (end of input)")
 
 
 _RUN = "Run"
@@ -391,6 +403,15 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
     "no_save": (
         Annotated[
             bool, typer.Option("--no-save", help="Do not store the run.", rich_help_panel=_OUT)
+        ],
+        False,
+    ),
+    "force": (
+        Annotated[
+            bool,
+            typer.Option(
+                "--force", help="Overwrite the --out file if it exists.", rich_help_panel=_OUT
+            ),
         ],
         False,
     ),
