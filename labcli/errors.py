@@ -20,7 +20,14 @@ class ParamsError(UsageError):
 
 
 class RunFileError(LabcliError):
-    """A file that is not a labcli run, is damaged, or is of a newer format."""
+    """A run file that is damaged, hostile or of a newer format (exit 1)."""
+
+
+class InputFileError(RunFileError):
+    """An input that is not there or not a run file at all: missing, a folder, not
+    readable, not HDF5 (exit 2 in every command, like any bad input)."""
+
+    exit_code = 2
 
 
 class RunAborted(Exception):  # noqa: N818 - it is the run that aborts, not an error type

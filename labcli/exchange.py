@@ -18,8 +18,12 @@ from labcli.storage import BASE_SIGNALS, Run, RunPlan, RunWriter, flat_columns
 _HEADER = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:\[(.*)\])?\s*$")
 
 
-def export_csv(run: Run, folder: str | Path) -> list[Path]:
-    """One CSV per stored run with a header ``name [unit]``; returns the files written."""
+def export_csv(run: Run, folder: str | Path, force: bool = False) -> list[Path]:
+    """One CSV per stored run with a header ``name [unit]``; returns the files written.
+
+    An existing file is refused unless ``force``."""
+    from labcli.outputs import check_output
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     out = []
@@ -33,7 +37,7 @@ def export_csv(run: Run, folder: str | Path) -> list[Path]:
         names = list(cols)
         units = [sub.units.get(n if n in sub.units else n.rsplit("_", 1)[0], "") for n in names]
         stem = Path(run.path).stem + (f"-run{i}" if run.runs else "")
-        path = folder / f"{stem}.csv"
+        path = check_output(folder / f"{stem}.csv", "--csv", force)
         header = ",".join(f"{n} [{u}]" if u else n for n, u in zip(names, units, strict=True))
         data = np.column_stack([cols[n] for n in names])
         np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.10g")
@@ -70,15 +74,15 @@ def _read_csv(path: Path, names: list[str] | None) -> dict[str, np.ndarray]:
         with open(path, encoding="utf-8") as f:
             first = f.readline()
     except (OSError, UnicodeDecodeError) as exc:
-        raise LabcliError(f"{path}: cannot read it as text ({exc})") from None
+        raise UsageError(f"{path}: cannot read it as text ({exc})") from None
     has_header = any(ch.isalpha() for ch in first.replace("e", "").replace("E", ""))
     try:
         data = np.loadtxt(path, delimiter=",", skiprows=1 if has_header else 0, ndmin=2)
     except ValueError as exc:
-        raise LabcliError(f"{path}: not a CSV of numbers ({exc})") from None
+        raise UsageError(f"{path}: not a CSV of numbers ({exc})") from None
     if names is None:
         if not has_header:
-            raise LabcliError(f"{path}: no header row; name the columns with --columns t,x,ref")
+            raise UsageError(f"{path}: no header row; name the columns with --columns t,x,ref")
         names = []
         for cell in first.strip().split(","):
             m = _HEADER.match(cell)
@@ -94,7 +98,7 @@ def _read_mat(path: Path, names: list[str] | None) -> dict[str, np.ndarray]:
     try:
         m = loadmat(path)
     except Exception as exc:  # noqa: BLE001 - scipy raises several kinds for a bad file
-        raise LabcliError(f"{path}: not a MATLAB .mat file ({exc})") from None
+        raise UsageError(f"{path}: not a MATLAB .mat file ({exc})") from None
     found = {
         k: np.asarray(v, dtype=float).ravel()
         for k, v in m.items()
@@ -103,13 +107,17 @@ def _read_mat(path: Path, names: list[str] | None) -> dict[str, np.ndarray]:
     if names is not None:
         missing = [n for n in names if n not in found]
         if missing:
-            raise LabcliError(f"{path}: no variable {missing[0]!r} (it has {', '.join(found)})")
+            raise UsageError(f"{path}: no variable {missing[0]!r} (it has {', '.join(found)})")
         found = {n: found[n] for n in names}
     return found
 
 
 def import_file(
-    path: str | Path, lab: str, columns: list[str] | None, out: str | Path
+    path: str | Path,
+    lab: str,
+    columns: list[str] | None,
+    out: str | Path,
+    force: bool = False,
 ) -> tuple[Path, dict[str, Any]]:
     """Import a recorded response (CSV or .mat) as a format-1 run of ``lab``.
 
@@ -123,13 +131,13 @@ def import_file(
         raise UsageError(f"{path}: no such file")
     cols = _read_mat(path, columns) if path.suffix.lower() == ".mat" else _read_csv(path, columns)
     if "t" not in cols:
-        raise LabcliError(
+        raise UsageError(
             f"{path}: no time column t (columns: {', '.join(cols)}); name "
             "them with --columns, e.g. --columns t,x,ref"
         )
     t = np.asarray(cols["t"], dtype=float)
     if len(t) < 2 or np.any(np.diff(t) <= 0):
-        raise LabcliError(f"{path}: the time column t must increase from sample to sample")
+        raise UsageError(f"{path}: the time column t must increase from sample to sample")
     n = len(t)
     rate = float((n - 1) / (t[-1] - t[0]))
     block: dict[str, np.ndarray] = {"t": t - t[0]}
@@ -153,6 +161,10 @@ def import_file(
         "design": {"imported": True},
     }
     out = Path(out)
+    if not force:
+        from labcli.outputs import create_exclusive
+
+        create_exclusive(out)
     writer = RunWriter(out, meta, [RunPlan()])
     writer.append(0, block)
     writer.finish("complete", None, {})

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from labcli import __version__
-from labcli.errors import RunFileError, UsageError
+from labcli.errors import InputFileError, RunFileError, UsageError
 
 if TYPE_CHECKING:
     import h5py
@@ -349,18 +349,23 @@ def open_run_file(path: str | Path) -> h5py.File:
 
     Raises
     ------
-    RunFileError
-        If the path does not exist, is not HDF5, or is damaged.
+    InputFileError
+        If the path does not exist, is not HDF5, or cannot be opened (truncated,
+        damaged): the input is unreadable (exit 2).
     """
     import h5py
 
     path = Path(path)
     if not path.exists():
-        raise RunFileError(f"{path}: no such file")
+        raise InputFileError(f"{path}: no such file")
     if path.is_dir():
-        raise RunFileError(f"{path}: is a folder, not a run file")
-    if not h5py.is_hdf5(path):
-        raise RunFileError(f"{path}: not an HDF5 file, so not a labcli run")
+        raise InputFileError(f"{path}: is a folder, not a run file")
+    try:
+        hdf5 = h5py.is_hdf5(path)
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if not hdf5:
+        raise InputFileError(f"{path}: not an HDF5 file, so not a labcli run")
     try:
         return h5py.File(path, "r", rdcc_nbytes=64 * 1024)
     except OSError as exc:
@@ -369,16 +374,16 @@ def open_run_file(path: str | Path) -> h5py.File:
             try:
                 return h5py.File(path, "r", rdcc_nbytes=64 * 1024, locking=False)
             except OSError as exc2:
-                raise RunFileError(f"{path}: damaged run file ({_short(exc2)})") from None
+                raise InputFileError(f"{path}: damaged run file ({_short(exc2)})") from None
         if "already open for write" in message or "consistency flags" in message:
             # format 1.0 files were written in SWMR mode: a killed writer left its flags set
             try:
                 return h5py.File(path, "r", swmr=True, rdcc_nbytes=64 * 1024)
             except OSError as exc2:
-                raise RunFileError(f"{path}: damaged run file ({_short(exc2)})") from None
+                raise InputFileError(f"{path}: damaged run file ({_short(exc2)})") from None
         if "truncated" in message:
-            raise RunFileError(f"{path}: truncated run file ({_short(exc)})") from None
-        raise RunFileError(f"{path}: damaged run file ({_short(exc)})") from None
+            raise InputFileError(f"{path}: truncated run file ({_short(exc)})") from None
+        raise InputFileError(f"{path}: damaged run file ({_short(exc)})") from None
 
 
 def _short(exc: Exception) -> str:
@@ -561,7 +566,7 @@ def read_run(path: str | Path, load_signals: bool | Iterable[str] = True) -> Run
     try:
         attrs = _read_attrs(f, path)
         if attrs.get("format") != FORMAT_NAME:
-            raise RunFileError(f"{path}: an HDF5 file, but not a labcli run")
+            raise InputFileError(f"{path}: an HDF5 file, but not a labcli run")
         version = str(attrs.get("format_version", ""))
         try:
             major = int(version.split(".")[0])

@@ -158,7 +158,7 @@ def test_import_from_mat(cli, tmp_path):
     t = np.arange(0, 2, 1e-3)
     savemat(tmp_path / "old.mat", {"time": t, "pos": 0.1 * (1 - np.exp(-5 * t))})
     r = cli("import", "old.mat", "--lab", "step-p", "--columns", "time,pos")
-    assert r.code == 1 and "no time column t" in r.err
+    assert r.code == 2 and "no time column t" in r.err
 
 
 def test_report_is_self_contained_and_renders_its_figures(cli, lab_runs, tmp_path):
@@ -207,9 +207,9 @@ def test_report_is_self_contained_and_renders_its_figures(cli, lab_runs, tmp_pat
         (["analyze", "nothing-*.h5"], 2, "nothing-*.h5: the pattern matches no file"),
         (["analyze", "x.h5", "--jobs", "0"], 2, "--jobs: at least one process, got 0"),
         (["runs", ".", "--lab", "lab9"], 2, "--lab: 'lab9' is not a lab"),
-        (["import", "no-time.csv", "--lab", "step-p"], 1, "no-time.csv: no time column t"),
+        (["import", "no-time.csv", "--lab", "step-p"], 2, "no-time.csv: no time column t"),
         (["import", "no-time.csv", "--lab", "lab9"], 2, "--lab: 'lab9' is not a lab"),
-        (["plot", "notes.h5"], 1, "notes.h5: not an HDF5 file"),
+        (["plot", "notes.h5"], 2, "notes.h5: not an HDF5 file"),
         (["export", "x.h5"], 2, "give --csv FOLDER or --mat FILE"),
     ],
 )

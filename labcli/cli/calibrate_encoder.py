@@ -107,6 +107,10 @@ def calibrate_encoder(
     from labcli.params import dump_params
 
     opts = common.run_options()
+    if save_params is not None:
+        from labcli.outputs import check_output
+
+        check_output(save_params, "--save-params", common.force)
     result = run_calibrate(opts, length=length, angle=angle, trials=trials, channel=channel.value)
     if save_params is not None and result.measured and result.status == "complete":
         new = calibrated_params(opts, result)

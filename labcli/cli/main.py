@@ -80,9 +80,16 @@ def _fail(message: str, code: int) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     """Run the CLI with ``argv`` (default: ``sys.argv[1:]``)."""
+    import warnings
+
     from labcli.errors import LabcliError
 
-    signal.signal(signal.SIGTERM, _terminate)
+    for stop in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(stop, _terminate)
+    # numbers the user gave are checked where they enter; a numerical library's warning on
+    # the way (an overflow in a design that is then refused) is not for the user to read
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
+    warnings.filterwarnings("ignore", module=r"(numpy|scipy|control|matplotlib)(\..*)?")
     try:
         code = build_app()(args=argv, prog_name="labcli", standalone_mode=False)
     except LabcliError as exc:
@@ -94,6 +101,8 @@ def main(argv: list[str] | None = None) -> None:
         if hasattr(exc, "exit_code") and hasattr(exc, "format_message"):
             # Typer's usage errors (bad option value, missing argument, unknown option)
             message = exc.format_message().replace("\n", " ").replace("Value error, ", "")
+            if not message.strip():  # a command group given no command: its help was shown
+                sys.exit(0)
             _fail(message, int(exc.exit_code))
         if type(exc).__name__ == "Abort":  # Ctrl-C at a prompt
             sys.stderr.write("labcli: aborted\n")

@@ -141,37 +141,39 @@ def register(app: typer.Typer) -> None:
                 raise UsageError(f"--since: {since!r} is not a date; write YYYY-MM-DD") from None
         if not folder.is_dir():
             raise UsageError(f"{folder}: no such folder")
+        from labcli.experiment import jsonable
+
         items = []
         for f in sorted(folder.rglob("*.h5")):
             try:
                 r = read_run(f, load_signals=False)
-            except LabcliError as exc:
-                items.append({"path": str(f), "error": str(exc)})
-                continue
-            created = str(r.attrs.get("created", ""))
-            if lab and r.lab != lab:
-                continue
-            if (
-                cutoff
-                and created
-                and datetime.fromisoformat(created.replace("Z", "+00:00")) < cutoff
-            ):
-                continue
-            key = headline(r.lab, r.metrics)
-            items.append(
-                {
-                    "path": str(f),
-                    "created": created,
-                    "lab": r.lab,
-                    "backend": r.attrs.get("backend"),
-                    "settings": _settings(r, find_lab(r.lab)),
-                    "status": r.status,
-                    "headline": key,
-                    "value": r.metrics.get(key) if key else None,
-                }
-            )
+                created = str(r.attrs.get("created", ""))
+                if lab and r.lab != lab:
+                    continue
+                when = datetime.fromisoformat(created.replace("Z", "+00:00")) if created else None
+                if cutoff and when and when < cutoff:
+                    continue
+                key = headline(r.lab, r.metrics)
+                items.append(
+                    {
+                        "path": str(f),
+                        "created": created,
+                        "lab": r.lab,
+                        "backend": r.attrs.get("backend"),
+                        "settings": _settings(r, find_lab(r.lab)),
+                        "status": r.status,
+                        "headline": key,
+                        "value": r.metrics.get(key) if key else None,
+                    }
+                )
+            except (LabcliError, ValueError, TypeError, AttributeError, KeyError) as exc:
+                text = str(exc) if isinstance(exc, LabcliError) else f"{f}: {exc}"
+                items.append({"path": str(f), "error": text})
+        broken = sum("error" in it for it in items)
         if json_out:
-            typer.echo(json.dumps(items, indent=2))
+            typer.echo(json.dumps(jsonable(items), indent=2))
+            if broken:
+                raise typer.Exit(1)
             return
         from rich.table import Table
 
@@ -202,6 +204,8 @@ def register(app: typer.Typer) -> None:
                 Path(it["path"]).name,
             )
         console().print(table)
+        if broken:
+            raise typer.Exit(1)
 
     @app.command("plot")
     def plot(
@@ -210,6 +214,7 @@ def register(app: typer.Typer) -> None:
             Path | None,
             typer.Option("-o", "--out", metavar="FILE", help="Figure file (.png, .svg or .pdf)."),
         ] = None,
+        force: Annotated[bool, typer.Option("--force", help="Overwrite the figure.")] = False,
     ) -> None:
         """Draw each lab's figure of a run; several runs are overlaid.
 
@@ -217,17 +222,22 @@ def register(app: typer.Typer) -> None:
 
         Example: labcli plot runs/a.h5 runs/b.h5 -o compare.png
         """
+        from labcli.cli.options import check_figure_path
+        from labcli.outputs import check_output
         from labcli.plotting import plot_runs
-        from labcli.storage import read_run
 
-        if out is not None and out.suffix.lower() not in (".png", ".svg", ".pdf"):
-            raise UsageError(
-                f"-o: {out.suffix or out.name!r} is not a figure format; use .png, .svg or .pdf"
-            )
-        loaded = [_read(r, read_run) for r in runs]
         target = out or runs[0].with_suffix(".png")
+        check_figure_path(target, "-o")
+        check_output(target, "-o", force)
+        loaded, failed = _read_all(runs)
+        if not loaded:
+            raise failed[0]
+        for exc in failed:
+            typer.echo(f"labcli: error: {exc}", err=True)
         plot_runs(loaded, target)
         typer.echo(f"figure saved to {target}")
+        if failed:
+            raise typer.Exit(1)
 
     @app.command("export")
     def export(
@@ -246,6 +256,7 @@ def register(app: typer.Typer) -> None:
                 help="Write a MATLAB .mat file: one variable per signal, plus the metadata.",
             ),
         ] = None,
+        force: Annotated[bool, typer.Option("--force", help="Overwrite files that exist.")] = False,
     ) -> None:
         """Export a run for MATLAB, a spreadsheet or pandas.
 
@@ -256,13 +267,18 @@ def register(app: typer.Typer) -> None:
           labcli export runs/a.h5 --mat a.mat
         """
         from labcli.exchange import export_csv, export_mat
+        from labcli.outputs import check_output
         from labcli.storage import read_run
 
         if csv is None and mat is None:
             raise UsageError("give --csv FOLDER or --mat FILE (or both)")
-        r = _read(run, read_run)
         if csv is not None:
-            for f in export_csv(r, csv):
+            check_output(csv, "--csv", folder=True)
+        if mat is not None:
+            check_output(mat, "--mat", force)
+        r = read_run(run)
+        if csv is not None:
+            for f in export_csv(r, csv, force):
                 typer.echo(f"wrote {f}")
         if mat is not None:
             typer.echo(f"wrote {export_mat(r, mat)}")
@@ -287,6 +303,9 @@ def register(app: typer.Typer) -> None:
             Path | None,
             typer.Option(metavar="RUN.h5", help="Run file to write. (default: next to FILE)"),
         ] = None,
+        force: Annotated[
+            bool, typer.Option("--force", help="Overwrite the run file if it exists.")
+        ] = False,
     ) -> None:
         """Bring a response recorded elsewhere in as a format-1 run.
 
@@ -298,10 +317,15 @@ def register(app: typer.Typer) -> None:
         """
         from labcli.exchange import import_file
         from labcli.labs.registry import get_lab
+        from labcli.outputs import check_output
 
         get_lab(lab)
-        target = out or file.with_suffix(".h5")
-        path, metrics = import_file(file, lab, columns.split(",") if columns else None, target)
+        if not file.is_file():
+            raise UsageError(f"{file}: no such file")
+        target = check_output(out or file.with_suffix(".h5"), "--out", force)
+        path, metrics = import_file(
+            file, lab, columns.split(",") if columns else None, target, force
+        )
         typer.echo(f"imported {file} as {path}")
         from labcli.cli.output import fmt
 
@@ -317,6 +341,9 @@ def register(app: typer.Typer) -> None:
         out: Annotated[
             Path, typer.Option("-o", "--out", metavar="FILE.html", help="The report to write.")
         ] = Path("report.html"),
+        force: Annotated[
+            bool, typer.Option("--force", help="Overwrite the report if it exists.")
+        ] = False,
     ) -> None:
         """Write a lab report: one self-contained HTML file with, per lab, the design, the
         predicted-against-measured tables and the figures, in the order the runs were
@@ -324,22 +351,31 @@ def register(app: typer.Typer) -> None:
 
         Example: labcli report runs/ -o report.html
         """
+        from labcli.outputs import check_output
         from labcli.report import write_report
 
+        check_output(out, "-o", force)
         files = expand_paths(paths)
         path, skipped = write_report(files, out)
         for name, why in skipped:
             typer.echo(f"skipped {name}: {why}", err=True)
         typer.echo(f"report of {len(files) - len(skipped)} run(s) saved to {path}")
+        if skipped:
+            raise typer.Exit(1)
 
 
-def _read(path: Path, read_run: Any) -> Any:
+def _read_all(paths: list[Path]) -> tuple[list[Any], list[Exception]]:
+    """The runs that can be read, and the errors of those that cannot."""
     from labcli.errors import RunFileError
+    from labcli.storage import read_run
 
-    try:
-        return read_run(path)
-    except RunFileError as exc:
-        raise LabcliError(str(exc)) from None
+    loaded, failed = [], []
+    for p in paths:
+        try:
+            loaded.append(read_run(p))
+        except RunFileError as exc:
+            failed.append(exc)
+    return loaded, failed
 
 
 def _settings(run: Any, lab: Any) -> str:

@@ -23,13 +23,10 @@ def register(app: typer.Typer) -> None:
         import json
 
         from labcli.cli.output import console, fmt
-        from labcli.errors import RunFileError, UsageError
+        from labcli.experiment import jsonable
         from labcli.storage import read_run
 
-        try:
-            r = read_run(run, load_signals=False)
-        except RunFileError as exc:
-            raise UsageError(str(exc)) from None
+        r = read_run(run, load_signals=False)
         keys = (
             "lab",
             "created",
@@ -58,7 +55,7 @@ def register(app: typer.Typer) -> None:
                     for s in r.runs
                 ],
             )
-            typer.echo(json.dumps(doc, indent=2))
+            typer.echo(json.dumps(jsonable(doc), indent=2))
             return
         from rich.table import Table
 
