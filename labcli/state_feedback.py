@@ -275,6 +275,13 @@ def design_lqr(plant: Any, w: LqrWeights) -> tuple[NDArray, dict[str, Any]]:
 
     A, B = linearise(plant)
     K = lqr(A, B, w.Q, w.R)
+    poles = np.linalg.eigvals(A - B @ K)
+    worst = poles[np.argmax(poles.real)]
+    if worst.real > -1e-6:
+        raise UsageError(
+            f"the weights leave a closed-loop pole at {worst.real:.3g}{worst.imag:+.3g}j, not "
+            "asymptotically stable (q1 = 0 weighs no cart position): give q1 and q3 above 0"
+        )
     return K, {
         "law": "u = K (r - x), K = R^-1 B' P",
         "weights": asdict(w),

@@ -62,7 +62,7 @@ def test_no_run_gives_the_nominal_conversion(params):
     [
         ({"length": 0.0}, "--length: the distance moved must be positive"),
         ({"length": 0.5}, "more than the cart may travel"),
-        ({"trials": 0}, "--trials: at least one trial is needed, got 0"),
+        ({"trials": 0}, "--trials: from 1 to 100 trials, got 0"),
     ],
 )
 def test_bad_input(params, kwargs, message):

@@ -219,7 +219,7 @@ def test_calibrate_encoder_json(cli, tmp_path):
     [
         (["calibrate-encoder", "--length", "11xyz"], "Invalid value for '--length': '11xyz'"),
         (["calibrate-encoder", "--length", "0in"], "--length: the distance moved must be positive"),
-        (["calibrate-encoder", "--trials", "0"], "--trials: at least one trial is needed, got 0"),
+        (["calibrate-encoder", "--trials", "0"], "--trials: from 1 to 100 trials, got 0"),
         (["step-p", "--search", "--k-range", "5:1:0.1"], "'5:1:0.1': the start must not exceed"),
         (["tune-pd", "--zero", "-3"], "--zero: the zero a (at s = -a) must be positive"),
         (["tune-pd", "--pole", "0"], "--pole: the filtering pole p must be positive"),
@@ -271,7 +271,7 @@ def test_place_poles_sine_json_lists_frequency_response(cli):
         (["place-poles", "--poles=-1,-2,-3"], "3 poles given, the model has 4 states; give 4"),
         (["place-poles", "--poles=1,-2,-3,-4"], "pass --allow-unstable"),
         (["place-poles", "--poles=-1,-2,abc,-4"], "'abc' is not a complex number"),
-        (["place-poles", "--ref", "sine", "--omega", "0"], "--omega: a frequency must be positive"),
+        (["place-poles", "--ref", "sine", "--omega", "0"], "--omega: a frequency lies in (0, 300] rad/s"),
         (["observer", "--poles=-1,-2,-3"], "3 poles given"),
         (["lqr", "--q1", "-1"], "--q1: a state weight must be zero or positive, got -1"),
         (["lqr", "--r", "0"], "--r: the input weight must be positive, got 0"),

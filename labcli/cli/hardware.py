@@ -54,8 +54,8 @@ def register(app: typer.Typer) -> None:
         from labcli.errors import UsageError
         from labcli.params import load_params
 
-        if not duration > 0:
-            raise UsageError(f"--duration: the check time must be positive, got {duration:g} s")
+        if not 0 < duration <= 600:
+            raise UsageError(f"--duration: the check lasts (0, 600] s, got {duration:g} s")
         p = load_params(params)
         if not yes:
             typer.prompt(

@@ -94,6 +94,7 @@ def register(app: typer.Typer) -> None:
 
         if jobs < 1:
             raise UsageError(f"--jobs: at least one process, got {jobs}")
+        # more processes than CPUs only compete: --jobs is capped at the CPU count
         if not 0 < settling_band < 100:
             raise UsageError(f"--settling-band: a band in (0, 100) %, got {settling_band:g} %")
         files = expand_paths(paths)
@@ -384,9 +385,35 @@ def _settings(run: Any, lab: Any) -> str:
     return lab.describe(design) if lab is not None else ""
 
 
+def _worker_init() -> None:
+    """A worker of ``analyze --jobs`` leaves stopping to labcli: Ctrl-C reaches the whole
+    process group, and only the parent acts on it."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for stop in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(stop, signal.SIG_DFL)
+
+
+def _work_many(tasks: list[tuple]) -> list[list[Any]]:
+    return [_work(task) for task in tasks]
+
+
+def _died(task: tuple) -> list[Any]:
+    from labcli.reanalysis import Row
+
+    return [Row(task[0], "?", "unreadable", error="the analysis process died reading this file")]
+
+
 def _run_tasks(tasks: list[tuple], jobs: int, show: bool) -> list[Any]:
+    """Analyse ``tasks`` on ``jobs`` processes (at most one per CPU). A worker that dies
+    costs only the files it was given: they are retried one by one, and a file that kills
+    its worker again is reported by name."""
+    import os
+
     from rich.progress import Progress
 
+    jobs = max(1, min(jobs, os.cpu_count() or 1, len(tasks)))
     results: list[list[Any]] = [[] for _ in tasks]
     with Progress(disable=not show, transient=True, console=_stderr_console()) as progress:
         bar = progress.add_task("analysing", total=len(tasks))
@@ -395,14 +422,43 @@ def _run_tasks(tasks: list[tuple], jobs: int, show: bool) -> list[Any]:
                 results[i] = _work(task)
                 progress.advance(bar)
         else:
-            from concurrent.futures import ProcessPoolExecutor
-
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                chunk = max(1, len(tasks) // (jobs * 8))
-                for i, rows in enumerate(pool.map(_work, tasks, chunksize=chunk)):
-                    results[i] = rows
+            size = max(1, len(tasks) // (jobs * 8))
+            chunks = [list(range(k, min(k + size, len(tasks)))) for k in range(0, len(tasks), size)]
+            retry = _pooled(tasks, chunks, jobs, results, lambda n: progress.advance(bar, n))
+            for i in retry:  # each alone, so that a file that kills its worker is named
+                if _pooled(tasks, [[i]], 1, results, lambda n: progress.advance(bar, n)):
+                    results[i] = _died(tasks[i])
                     progress.advance(bar)
     return [row for rows in results for row in rows]
+
+
+def _pooled(
+    tasks: list[tuple],
+    chunks: list[list[int]],
+    jobs: int,
+    results: list[list[Any]],
+    advance: Any,
+) -> list[int]:
+    """Run the chunks on a pool; returns the indices of tasks whose worker died."""
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    lost: list[int] = []
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init)
+    try:
+        futures = {pool.submit(_work_many, [tasks[i] for i in c]): c for c in chunks}
+        for future, chunk in futures.items():
+            try:
+                for i, rows in zip(chunk, future.result(), strict=True):
+                    results[i] = rows
+                advance(len(chunk))
+            except BrokenProcessPool:
+                lost.extend(chunk)
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+    return lost
 
 
 def _stderr_console() -> Any:

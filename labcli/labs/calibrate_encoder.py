@@ -95,8 +95,8 @@ def run_calibrate(
     sheet = load_sheet(LAB)
     d, hand = sheet["defaults"], sheet["hand"]
     trials = d["trials"] if trials is None else trials
-    if trials < 1:
-        raise UsageError(f"--trials: at least one trial is needed, got {trials}")
+    if not 1 <= trials <= 100:
+        raise UsageError(f"--trials: from 1 to 100 trials, got {trials}")
     if channel not in ("cart", "pendulum"):
         raise UsageError(f"--channel: use cart or pendulum, got {channel!r}")
     plant, rig = opts.params.plant, opts.params.rig

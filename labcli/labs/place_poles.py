@@ -32,6 +32,8 @@ if TYPE_CHECKING:
     from labcli.storage import Run
 
 LAB = "place-poles"
+#: the highest sine frequency of a run [rad/s]
+MAX_OMEGA = 300.0
 SIGNALS = ("t", "x", "theta", "u", "u_cmd", "ref")
 HEADLINES = ("theta_max", "runs")
 
@@ -78,8 +80,13 @@ def run_place_poles(
         amp = sine["amp"] if amp is None else amp
         omegas = list(sine["omegas"] if omegas is None else omegas)
         for w in omegas:
-            if not w > 0:
-                raise UsageError(f"--omega: a frequency must be positive, got {w:g} rad/s")
+            if not 0 < w <= MAX_OMEGA:
+                raise UsageError(
+                    f"--omega: a frequency lies in (0, {MAX_OMEGA:g}] rad/s (the loop samples "
+                    f"it 20 times a period at 1 kHz), got {w:g} rad/s"
+                )
+        if len(omegas) > 20:
+            raise UsageError(f"--omega: at most 20 frequencies in one file, got {len(omegas)}")
         if amp == 0:
             raise UsageError("--amp: the amplitude must not be zero")
         design.update(amp=amp, omegas=omegas, transient=sine["transient"])

@@ -194,6 +194,8 @@ def _sweep(
     result = LabResult(LAB, design, None, rows=[], extra={"sweep": entries})
     if not (run_sweep and not opts.no_run):
         return result
+    if len(K) > 500:
+        raise UsageError(f"--run-sweep: at most 500 gains are run in one file, got {len(K)}")
     check_track(step, opts.params)
     reference = Step(step)
     spec = RunSpec(rate=opts.rate, duration=duration)

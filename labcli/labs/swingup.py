@@ -168,8 +168,8 @@ def run_swingup(
         raise UsageError(
             f"--vmax: the pumping voltage lies in (0, {opts.params.rig.vmax:g}] V, got {vmax:g} V"
         )
-    if monte_carlo < 0:
-        raise UsageError(f"--monte-carlo: the number of runs must be positive, got {monte_carlo}")
+    if not 0 <= monte_carlo <= 2000:
+        raise UsageError(f"--monte-carlo: from 1 to 2000 runs (0: one run), got {monte_carlo}")
     if monte_carlo and not backend_class(opts.backend).batch:
         raise UsageError(
             "--monte-carlo runs many virtual rigs at once: use --backend "

@@ -43,6 +43,8 @@ LAB = "tune-pd"
 SIGNALS = ("t", "x", "ref")
 HEADLINES = ("rise_time", "gain", "rms_error")
 JUDGED_BY_STEP = True
+#: the highest reference frequency a run accepts [Hz] (20 samples per period at 1 kHz)
+MAX_FREQUENCY = 50.0
 INPUTS = ("step", "pulse", "sine", "triangle", "sawtooth", "expsine")
 
 TRACKING_ROWS = [
@@ -84,6 +86,11 @@ def make_reference(
         raise UsageError("--amp: the amplitude must not be zero")
     if freq is not None and not freq > 0:
         raise UsageError(f"--freq: the frequency must be positive, got {freq:g} Hz")
+    if freq is not None and freq > MAX_FREQUENCY:
+        raise UsageError(
+            f"--freq: {freq:g} Hz is beyond what the cart can follow or a 1 kHz loop can "
+            f"sample well; use at most {MAX_FREQUENCY:g} Hz"
+        )
     if period is not None and not period > 0:
         raise UsageError(f"--period: the period must be positive, got {period:g} s")
     if duty is not None and not 0 < duty < 1:
