@@ -486,10 +486,11 @@ def _signal_sets(group: Any, path: Path) -> dict[str, Any]:
         ds = sig[name]
         if not isinstance(ds, h5py.Dataset):
             raise RunFileError(f"{path}: {sig.name}/{name} is not a dataset")
-        if ds.ndim < 1 or ds.dtype.kind not in "fiub":
+        kinds = "fiu" if name == "counts" else "f"  # raw counts may be integers
+        if ds.ndim < 1 or ds.dtype.kind not in kinds:
             raise RunFileError(
                 f"{path}: {sig.name}/{name} holds {ds.dtype} values of shape {ds.shape}; a "
-                "signal holds real numbers, one row per sample"
+                "signal holds floating-point numbers, one row per sample"
             )
         if ds.shape[0] > MAX_SAMPLES or ds.size > 8 * MAX_SAMPLES:
             raise RunFileError(

@@ -271,7 +271,10 @@ def test_place_poles_sine_json_lists_frequency_response(cli):
         (["place-poles", "--poles=-1,-2,-3"], "3 poles given, the model has 4 states; give 4"),
         (["place-poles", "--poles=1,-2,-3,-4"], "pass --allow-unstable"),
         (["place-poles", "--poles=-1,-2,abc,-4"], "'abc' is not a complex number"),
-        (["place-poles", "--ref", "sine", "--omega", "0"], "--omega: a frequency lies in (0, 300] rad/s"),
+        (
+            ["place-poles", "--ref", "sine", "--omega", "0"],
+            "--omega: a frequency lies in (0, 300] rad/s",
+        ),
         (["observer", "--poles=-1,-2,-3"], "3 poles given"),
         (["lqr", "--q1", "-1"], "--q1: a state weight must be zero or positive, got -1"),
         (["lqr", "--r", "0"], "--r: the input weight must be positive, got 0"),

@@ -95,6 +95,9 @@ def register(app: typer.Typer) -> None:
         if jobs < 1:
             raise UsageError(f"--jobs: at least one process, got {jobs}")
         # more processes than CPUs only compete: --jobs is capped at the CPU count
+        from labcli.labs.step import check_limits
+
+        check_limits(os_max, tr_max)
         if not 0 < settling_band < 100:
             raise UsageError(f"--settling-band: a band in (0, 100) %, got {settling_band:g} %")
         files = expand_paths(paths)
@@ -368,12 +371,20 @@ def register(app: typer.Typer) -> None:
 def _read_all(paths: list[Path]) -> tuple[list[Any], list[Exception]]:
     """The runs that can be read, and the errors of those that cannot."""
     from labcli.errors import RunFileError
+    from labcli.labs.registry import find_lab
     from labcli.storage import read_run
 
     loaded, failed = [], []
     for p in paths:
         try:
-            loaded.append(read_run(p))
+            run = read_run(p)
+            lab = find_lab(run.lab)
+            if lab is None:
+                raise RunFileError(
+                    f"{p}: a run of lab {run.lab!r}, which this labcli does not know"
+                )
+            lab.check(run)
+            loaded.append(run)
         except RunFileError as exc:
             failed.append(exc)
     return loaded, failed

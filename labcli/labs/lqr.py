@@ -30,6 +30,7 @@ if TYPE_CHECKING:
 
 LAB = "lqr"
 SIGNALS = ("t", "x", "theta", "u", "u_cmd", "ref")
+OPTIONAL_SIGNALS = ("u_cmd", "ref")
 HEADLINES = ("x_max",)
 JUDGED_BY_STEP = True
 

@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 
 LAB = "observer"
 SIGNALS = ("t", "x", "theta", "u", "u_cmd", "ref", "xdot_est", "thetadot_est", "x_hat")
+OPTIONAL_SIGNALS = ("u_cmd", "ref", "xdot_est", "thetadot_est", "x_hat")
 HEADLINES = ("thetadot_noise_observer",)
 
 ROWS = [

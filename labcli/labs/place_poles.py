@@ -35,6 +35,7 @@ LAB = "place-poles"
 #: the highest sine frequency of a run [rad/s]
 MAX_OMEGA = 300.0
 SIGNALS = ("t", "x", "theta", "u", "u_cmd", "ref")
+OPTIONAL_SIGNALS = ("u_cmd", "ref")
 HEADLINES = ("theta_max", "runs")
 
 

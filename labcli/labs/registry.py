@@ -17,7 +17,8 @@ table says who it is::
 and the module provides, by name:
 
 - ``procedure(opts, **options) -> LabResult``: design, run, analyse (what the command does);
-- ``SIGNALS``: the signals its analysis reads;
+- ``SIGNALS``: the signals its analysis reads (``OPTIONAL_SIGNALS``: those it can do
+  without, e.g. the reference of an imported recording);
 - ``analyse(run, options) -> dict``: the one analysis of one stored run, a pure function
   of the recorded signals and the settings stored with them;
 - ``combine(per_run, run) -> dict`` (optional): the result of a file of several runs;
@@ -108,13 +109,19 @@ class Lab:
             return combine(per_run, run)
         return mean_of_runs(per_run) if run.runs else per_run[0]
 
+    def check(self, run: Run) -> None:
+        """Refuse a run whose recorded signals this lab cannot analyse or draw
+        (:func:`check_recorded` of each stored run)."""
+        optional = tuple(getattr(self.impl, "OPTIONAL_SIGNALS", ()))
+        for sub in run.runs or [run]:
+            check_recorded(sub, self.signals, optional)
+
     def analyse_run(
         self, run: Run, options: AnalysisOptions
     ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         """The metrics of a run file and those of each of its stored runs."""
+        self.check(run)
         subs = run.runs or [run]
-        for sub in subs:
-            check_recorded(sub, self.signals)
         per = [self.analyse(sub, options) for sub in subs]
         return self.combine(per, run), per
 
@@ -140,17 +147,22 @@ class Lab:
         return getattr(import_module(module), name or "command")
 
 
-def check_recorded(run: Run, names: Sequence[str]) -> None:
-    """Refuse to analyse samples that are not a recording: fewer than two samples, or
-    values that are not finite."""
+def check_recorded(run: Run, names: Sequence[str], optional: Sequence[str] = ()) -> None:
+    """Refuse to analyse samples that are not a recording: a signal the analysis needs is
+    missing, fewer than two samples, or values that are not finite."""
     import numpy as np
 
     from labcli.errors import RunFileError
 
     where = f"{run.path}" + (f" (run {run.attrs['label']})" if run.attrs.get("label") else "")
     t = run.signals.get("t")
-    if t is not None and len(t) < 2:
+    if t is None:
+        return  # a file of metrics only (a Monte Carlo stored without signals)
+    if len(t) < 2:
         raise RunFileError(f"{where}: {len(t)} sample(s) recorded, too few to analyse")
+    missing = [n for n in names if n not in run.signals and n not in optional]
+    if missing:
+        raise RunFileError(f"{where}: no signal {missing[0]} recorded, which the analysis reads")
     for name in names:
         values = run.signals.get(name)
         if values is None or values.dtype.kind not in "fc":

@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 
 LAB = "step-p"
 SIGNALS = ("t", "x", "ref")
+OPTIONAL_SIGNALS = ("ref",)
 HEADLINES = ("rise_time",)
 JUDGED_BY_STEP = True
 

@@ -41,6 +41,7 @@ if TYPE_CHECKING:
 
 LAB = "tune-pd"
 SIGNALS = ("t", "x", "ref")
+OPTIONAL_SIGNALS = ("ref",)
 HEADLINES = ("rise_time", "gain", "rms_error")
 JUDGED_BY_STEP = True
 #: the highest reference frequency a run accepts [Hz] (20 samples per period at 1 kHz)
