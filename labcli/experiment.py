@@ -14,6 +14,7 @@ The analysis is the lab's own function from the registry
 
 from __future__ import annotations
 
+import errno
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -26,13 +27,14 @@ from labcli.analysis import AnalysisOptions
 from labcli.backends import DEFAULT_BACKEND, create_backend
 from labcli.backends.base import BackendRequest, BackendUnavailable
 from labcli.controllers import Controller
-from labcli.errors import UsageError
+from labcli.errors import LabcliError, UsageError
 from labcli.interrupts import uninterruptible
 from labcli.params import Params
 from labcli.runner import (
     ABORTED,
     COMPLETE,
     INTERRUPTED,
+    Interrupted,
     MemorySink,
     RigOutcome,
     RunOutcome,
@@ -273,8 +275,8 @@ def run_jobs(jobs: Sequence[Job], opts: RunOptions, sink: Any, asked: int = 0) -
         stop_time = out.stop_time if out.stop_time is not None else stop_time
         if out.status != COMPLETE and status == COMPLETE:
             status, reason, error = out.status, out.reason, out.error
-        if out.status == INTERRUPTED:
-            break
+        if out.status == INTERRUPTED or out.late is not None:
+            return RunOutcome(status, reason, rigs, error, stop_time, out.late)
     return RunOutcome(status, reason, rigs, error, stop_time)
 
 
@@ -360,6 +362,10 @@ def execute(
             )
         except OSError as exc:
             path.unlink(missing_ok=True)
+            if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+                raise LabcliError(
+                    f"the disk is full: no room for the run file {path}; nothing was run"
+                ) from None
             raise UsageError(f"cannot create the run file {path}: {exc}") from None
         if memory is None:
             for plan in plans:
@@ -373,8 +379,16 @@ def execute(
             writer.abandon()
             path.unlink(missing_ok=True)  # type: ignore[union-attr]
         raise
+    if outcome.status == INTERRUPTED and outcome.stop_time is None and writer is not None:
+        # stopped before the first sample (during the board's start-up): nothing to keep
+        writer.abandon()
+        path.unlink(missing_ok=True)  # type: ignore[union-attr]
+        raise outcome.late or Interrupted(f"{outcome.reason}: nothing was recorded, no file kept")
     with uninterruptible():  # the file is finished whatever signal comes now
-        return _finish(opts, spec, jobs, full_meta, plans, outcome, writer, memory, path, study)
+        ex = _finish(opts, spec, jobs, full_meta, plans, outcome, writer, memory, path, study)
+    if outcome.late is not None:  # a second stop during the teardown: the run is stored
+        raise outcome.late
+    return ex
 
 
 def _finish(

@@ -108,6 +108,9 @@ class RunOutcome:
     rigs: list[RigOutcome] = field(default_factory=list)
     error: str | None = None
     stop_time: float | None = None  # t of the last recorded tick [s]; 0 V was written after it
+    #: a stop signal that came during the teardown, for the caller to act on once the run
+    #: is stored
+    late: KeyboardInterrupt | None = None
 
 
 class Supervisor:
@@ -374,16 +377,21 @@ def run_loop(
     # The teardown cannot be cut short: a second Ctrl-C or a SIGTERM during it is held
     # and acted on once the motor has 0 V, the device is released and every sample is
     # with the sink.
-    with uninterruptible():
-        backend.safe_stop()
-        try:
-            backend.close()
-        finally:
-            if failure is not None:
-                ends = [min(e, rec.written + rec.fill) for e in ends]
-            rec.flush(ends, final=True)
-            if gc_was_on:
-                gc.enable()
+    late: KeyboardInterrupt | None = None
+    try:
+        with uninterruptible():
+            backend.safe_stop()
+            try:
+                backend.close()
+            finally:
+                if failure is not None:
+                    ends = [min(e, rec.written + rec.fill) for e in ends]
+                rec.flush(ends, final=True)
+                if gc_was_on:
+                    gc.enable()
+        late = None  # a signal held during the teardown is raised as it ends: here
+    except KeyboardInterrupt as exc:
+        late = exc
     if isinstance(failure, BackendUnavailable) and not opened:
         raise failure
     if isinstance(failure, KeyboardInterrupt):
@@ -423,7 +431,7 @@ def run_loop(
             f"{n} runs stopped by the supervisor (first: {first.reason})"
         )
     stop_time = rec.now if rec.written else None
-    return RunOutcome(status, reason, rigs, error, stop_time)
+    return RunOutcome(status, reason, rigs, error, stop_time, late)
 
 
 def tick_statistics(compute_time: NDArray, rate: float) -> dict[str, float | int | None]:

@@ -17,8 +17,10 @@ the metrics and how the run stopped.
 
 from __future__ import annotations
 
+import errno
 import json
 import math
+import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -215,7 +217,18 @@ class RunWriter:
         self.lengths = [0] * self.n_runs
         # small chunk caches: samples are appended once and never re-read while writing
         self._file = h5py.File(self.path, "w", libver=("earliest", "v108"), rdcc_nbytes=64 * 1024)
+        try:
+            self._create(meta, plans, chunk, store_signals)
+        except BaseException:
+            self.abandon()  # e.g. a full disk: release the file before anything else
+            raise
+
+    def _create(
+        self, meta: Mapping[str, Any], plans: list[RunPlan], chunk: int, store_signals: bool
+    ) -> None:
         f = self._file
+        predictions = sum(np.asarray(v).nbytes for p in plans for v in p.predicted.values())
+        self.check_room(predictions)
         _write_attrs(
             f,
             {
@@ -269,9 +282,34 @@ class RunWriter:
                 )
         f.flush()
 
+    def room(self) -> float:
+        """Bytes the file may still grow by: the free space of its disk, and the process's
+        file-size limit (RLIMIT_FSIZE) where there is one."""
+        import resource
+
+        size = max(self.path.stat().st_size, self._file.id.get_filesize())
+        disk = os.statvfs(self.path.parent)
+        free = float(disk.f_bavail * disk.f_frsize)
+        limit, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+        if limit != resource.RLIM_INFINITY:
+            free = min(free, limit - size)
+        return free
+
+    def check_room(self, nbytes: int) -> None:
+        """Refuse to write ``nbytes`` more unless the file keeps a reserve for what the end
+        of the run writes (status, metrics): a full disk stops the run with the file
+        complete up to its last flush, instead of leaving it truncated."""
+        if self.room() < nbytes + RESERVE:
+            raise OSError(errno.ENOSPC, f"No space left on device for {self.path}")
+
     def append(self, run: int, block: Mapping[str, np.ndarray]) -> None:
-        """Append samples to stored run ``run``: arrays with samples on axis 0."""
+        """Append samples to stored run ``run``: arrays with samples on axis 0.
+
+        Raises OSError (ENOSPC) before writing when the disk (or the file-size limit)
+        would leave less than the reserve for the end of the run.
+        """
         sets = self._datasets[run]
+        self.check_room(sum(np.asarray(v).nbytes for v in block.values()) + CHUNK_SLACK)
         for name, values in block.items():
             ds = sets[name]
             start, n = ds.shape[0], len(values)  # each dataset grows on its own
@@ -447,6 +485,11 @@ class Run:
 
         return plot_run(self, path)
 
+
+#: bytes kept free for the end of a run (status, reasons, metrics, HDF5's metadata)
+RESERVE = 256 * 1024
+#: what one append may add beyond its samples (a new chunk per dataset, B-tree nodes)
+CHUNK_SLACK = 64 * 1024
 
 #: the most samples a stored signal may hold (about 14 hours at 1 kHz)
 MAX_SAMPLES = 50_000_000

@@ -94,8 +94,9 @@ def main(argv: list[str] | None = None) -> None:
         code = build_app()(args=argv, prog_name="labcli", standalone_mode=False)
     except LabcliError as exc:
         _fail(str(exc), exc.exit_code)
-    except KeyboardInterrupt:
-        sys.stderr.write("labcli: interrupted\n")
+    except KeyboardInterrupt as exc:
+        reason = getattr(exc, "reason", None)
+        sys.stderr.write(f"labcli: interrupted{': ' + reason if reason else ''}\n")
         sys.exit(130)
     except Exception as exc:  # noqa: BLE001 - decide below whether it is a usage error
         if hasattr(exc, "exit_code") and hasattr(exc, "format_message"):

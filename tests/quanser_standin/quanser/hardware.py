@@ -18,6 +18,9 @@ Configured with the environment variable QUANSER_STANDIN, a JSON object:
 - ``overrun_at``: raise a buffer-overflow HILError at that sample
 - ``hand``: {"channel": "cart" | "pendulum", "distance": m or rad} moves it by hand
 - ``log``: a file where a JSON report of the session is written at close
+- ``marks``: a folder where the stand-in leaves a file as it reaches a phase ("opening",
+  "sampling" after the 100th sample, "closing"), so that a test acts on a sign, not a
+  time; ``open_delay`` / ``close_delay`` [s] hold it in that phase
 """
 
 from __future__ import annotations
@@ -56,11 +59,22 @@ def _config() -> dict:
     return json.loads(os.environ.get("QUANSER_STANDIN", "{}"))
 
 
+def _mark(cfg: dict, phase: str) -> None:
+    """Leave a sign that the session reached ``phase``, then hold there if asked."""
+    if cfg.get("marks"):
+        with open(os.path.join(cfg["marks"], phase), "w") as f:
+            f.write(str(time.time()))
+    delay = cfg.get({"opening": "open_delay", "closing": "close_delay"}.get(phase, ""))
+    if delay:
+        time.sleep(float(delay))
+
+
 class HIL:
     INFINITE = -1
 
     def __init__(self, card_type: str, card_identifier: str) -> None:
         cfg = self.cfg = _config()
+        _mark(cfg, "opening")
         if cfg.get("fail_open") is not None:
             raise HILError(int(cfg["fail_open"]))
         from labcli.backends.sim import SimBackend, Start
@@ -171,6 +185,8 @@ class HIL:
         if wait > 0:
             time.sleep(wait)
         self.samples += 1
+        if self.samples == 100:
+            _mark(cfg, "sampling")
         counts = self._raw_counts() - self.offsets
         for i, ch in enumerate(task["channels"]):
             buffer[i] = int(counts[int(ch)])
@@ -216,6 +232,7 @@ class HIL:
         self.expired = False
 
     def close(self) -> None:
+        _mark(self.cfg, "closing")
         if self.volts != 0.0 and not self.expired:
             self.violations.append("the board was closed with a non-zero output")
         if self.task is not None:
