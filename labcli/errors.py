@@ -30,6 +30,16 @@ class InputFileError(RunFileError):
     exit_code = 2
 
 
+class Stopped(LabcliError):
+    """The user stopped labcli (Ctrl-C, SIGTERM, SIGHUP, no answer at a prompt): exit 130.
+
+    A stop signal becomes this at the edge of each command, so that the CLI framework,
+    which swallows ``KeyboardInterrupt``, passes the reason through.
+    """
+
+    exit_code = 130
+
+
 class RunAborted(Exception):  # noqa: N818 - it is the run that aborts, not an error type
     """Raised during a run to end it as ``aborted`` with exactly ``reason``
     (e.g. ``watchdog expired``); the loop writes 0 V and keeps every sample."""

@@ -243,9 +243,14 @@ def fan_out(
 
 
 def ask(opts: RunOptions, job: Job) -> None:
-    """Ask the person at the rig to get it ready for ``job`` (on a backend that needs one)."""
+    """Ask the person at the rig to get it ready for ``job`` (on a backend that needs one);
+    a stop at the prompt is :class:`~labcli.runner.Interrupted` saying so."""
     if opts.prompt is not None and job.instruction and job.backend.attended:
-        opts.prompt(job.offset, job.instruction)
+        try:
+            opts.prompt(job.offset, job.instruction)
+        except KeyboardInterrupt as exc:
+            why = getattr(exc, "reason", None) or "interrupted by the user (Ctrl-C)"
+            raise Interrupted(f"{why}, at the prompt before run {job.offset + 1}") from None
 
 
 def run_jobs(jobs: Sequence[Job], opts: RunOptions, sink: Any, asked: int = 0) -> RunOutcome:
@@ -258,9 +263,8 @@ def run_jobs(jobs: Sequence[Job], opts: RunOptions, sink: Any, asked: int = 0) -
         if i >= asked:
             try:
                 ask(opts, job)
-            except KeyboardInterrupt as exc:
-                why = getattr(exc, "reason", "interrupted by the user (Ctrl-C)")
-                status, reason = INTERRUPTED, f"{why}, at the prompt before run {job.offset + 1}"
+            except Interrupted as exc:
+                status, reason = INTERRUPTED, exc.reason
                 break
         out = run_loop(
             job.backend,

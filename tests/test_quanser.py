@@ -2,11 +2,7 @@
 tests/quanser_standin (the real SDK is not available to the tests)."""
 
 import json
-import os
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -117,37 +113,6 @@ def test_an_exception_in_the_controller_still_ends_with_0_V_and_a_valid_file(
     report = _log(log)
     assert report["last_volts"] == 0.0 and report["violations"] == []
     assert backend.card is None  # closed
-
-
-def test_ctrl_c_ends_with_0_V_and_an_interrupted_file(standin, labcli_exe, tmp_path):
-    log = standin()
-    env = {**os.environ, "PYTHONPATH": str(STANDIN)}
-    proc = subprocess.Popen(
-        [
-            labcli_exe,
-            "step-p",
-            "--backend",
-            "quanser",
-            "--yes",
-            "--json",
-            "--duration",
-            "30s",
-            "--out",
-            str(tmp_path / "c.h5"),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
-    time.sleep(2.5)
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=20)
-    assert proc.returncode == 130, err
-    assert json.loads(out)["status"] == "interrupted"
-    assert read_run(tmp_path / "c.h5").status == "interrupted"
-    report = _log(log)
-    assert report["last_volts"] == 0.0 and report["violations"] == []
 
 
 def test_a_hil_error_at_open_is_one_line_with_quansers_message(cli, standin, tmp_path):

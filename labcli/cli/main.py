@@ -63,7 +63,31 @@ def build_app() -> typer.Typer:
     show.register(app)
     saved.register(app)
     hardware.register(app)
+    _stoppable(app)
     return app
+
+
+def _stoppable(app: typer.Typer) -> None:
+    """Let a stop signal's reason through every command (see :class:`Stopped`)."""
+    import functools
+
+    from labcli.errors import Stopped
+
+    def wrap(func):
+        @functools.wraps(func)
+        def command(*args, **kwargs):
+            try:
+                return func(*args, **kwargs)
+            except KeyboardInterrupt as exc:
+                reason = getattr(exc, "reason", None) or "interrupted by the user (Ctrl-C)"
+                raise Stopped(reason) from None
+
+        return command
+
+    for info in app.registered_commands:
+        info.callback = wrap(info.callback)
+    for group in app.registered_groups:
+        _stoppable(group.typer_instance)
 
 
 def _terminate(signum: int, frame: object) -> None:
@@ -82,7 +106,7 @@ def main(argv: list[str] | None = None) -> None:
     """Run the CLI with ``argv`` (default: ``sys.argv[1:]``)."""
     import warnings
 
-    from labcli.errors import LabcliError
+    from labcli.errors import LabcliError, Stopped
 
     for stop in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(stop, _terminate)
@@ -92,6 +116,9 @@ def main(argv: list[str] | None = None) -> None:
     warnings.filterwarnings("ignore", module=r"(numpy|scipy|control|matplotlib)(\..*)?")
     try:
         code = build_app()(args=argv, prog_name="labcli", standalone_mode=False)
+    except Stopped as exc:
+        sys.stderr.write(f"labcli: interrupted: {exc}\n")
+        sys.exit(130)
     except LabcliError as exc:
         _fail(str(exc), exc.exit_code)
     except KeyboardInterrupt as exc:

@@ -18,9 +18,9 @@ Configured with the environment variable QUANSER_STANDIN, a JSON object:
 - ``overrun_at``: raise a buffer-overflow HILError at that sample
 - ``hand``: {"channel": "cart" | "pendulum", "distance": m or rad} moves it by hand
 - ``log``: a file where a JSON report of the session is written at close
-- ``marks``: a folder where the stand-in leaves a file as it reaches a phase ("opening",
-  "sampling" after the 100th sample, "closing"), so that a test acts on a sign, not a
-  time; ``open_delay`` / ``close_delay`` [s] hold it in that phase
+- ``marks``: a folder where the stand-in leaves a file as it reaches a phase ("opening"
+  as the task is created, "sampling" after the 100th sample, "closing"), so that a test
+  acts on a sign, not a time; ``open_delay`` / ``close_delay`` [s] hold it in that phase
 """
 
 from __future__ import annotations
@@ -74,7 +74,6 @@ class HIL:
 
     def __init__(self, card_type: str, card_identifier: str) -> None:
         cfg = self.cfg = _config()
-        _mark(cfg, "opening")
         if cfg.get("fail_open") is not None:
             raise HILError(int(cfg["fail_open"]))
         from labcli.backends.sim import SimBackend, Start
@@ -149,6 +148,7 @@ class HIL:
     # -- hardware-timed task ------------------------------------------------------------
 
     def task_create_encoder_reader(self, samples_in_buffer, channels, num_channels):
+        _mark(self.cfg, "opening")  # the board is open, its clock not yet set up
         self._check(channels, np.uint32, "channels")
         self.task = {
             "buffer": int(samples_in_buffer),
