@@ -77,6 +77,8 @@ class RunOptions:
     board_id: str | None = None
     prompt: Prompt | None = None
     force: bool = False
+    watchdog: bool = True
+    max_lag: float = 0.005
 
 
 @dataclass
@@ -182,6 +184,8 @@ def make_backend(opts: RunOptions, request: BackendRequest) -> Any:
     request = replace(
         request,
         realtime=opts.realtime,
+        watchdog=opts.watchdog,
+        max_lag=opts.max_lag,
         board_type=opts.board or request.board_type,
         board_id=opts.board_id or request.board_id,
     )

@@ -99,6 +99,14 @@ class Rig:
     dac_range: float = _unit("V", "DAC output range")
     track_limit: float = _unit("m", "software track limit, |x| beyond it stops a run")
     pendulum_fallen_angle: float = _unit("rad", "|theta| beyond it ends a balancing run")
+    motor_sign: int = field(
+        default=1,
+        metadata={
+            "unit": "",
+            "doc": "+1, or -1 if a positive voltage moves the cart toward -x (the motor's "
+            "wiring; `labcli hardware check --pulse` finds it)",
+        },
+    )
 
 
 @dataclass(frozen=True)
@@ -181,6 +189,9 @@ def _build(section: str, table: Any, where: str) -> Any:
     for name, spec in known.items():
         key = f"{section}.{name}"
         if name not in table:
+            if spec.default is not dataclasses.MISSING:
+                values[name] = spec.default  # an optional key, added after format 1.0
+                continue
             raise ParamsError(f"{where}: missing key {key}")
         entry = table[name]
         if isinstance(entry, dict):
@@ -302,6 +313,8 @@ def _validate(built: dict[str, Any], where: str) -> None:
             f"rig.dac_range = {rig.dac_range:g} V: lower vmax to at most "
             f"{rig.dac_range * rig.amplifier_gain:g} V"
         )
+    if rig.motor_sign not in (1, -1):
+        raise ParamsError(f"{where}: rig.motor_sign must be 1 or -1, got {rig.motor_sign}")
     if rig.track_limit >= plant.half_track:
         raise ParamsError(
             f"{where}: rig.track_limit = {rig.track_limit:g} m must lie inside the end stops "

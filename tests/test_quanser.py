@@ -2,6 +2,7 @@
 tests/quanser_standin (the real SDK is not available to the tests)."""
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -60,8 +61,11 @@ def test_every_lab_runs_on_the_standin_and_writes_the_same_kind_of_file(
         pose=pose,
         hand={"channel": "cart", "distance": 0.2794} if args[0] == "calibrate-encoder" else None,
     )
-    r = cli(*args, "--backend", "quanser", "--yes", "--json", "--out", "hw.h5")
-    assert r.code == 0, r.err
+    # a loose lag limit: this is about the board's rules, not this machine's scheduler
+    r = cli(
+        *args, "--backend", "quanser", "--yes", "--json", "--out", "hw.h5", "--max-lag", "200ms"
+    )
+    assert r.code == 0, (r.err, r.out and (r.json["reason"], r.json.get("timing")))
     doc = r.json
     assert doc["status"] == "complete" and doc["run"] == "hw.h5"
     assert {"compute_p50", "compute_p99", "compute_max", "late_ticks", "missed_samples"} <= set(
@@ -75,12 +79,30 @@ def test_every_lab_runs_on_the_standin_and_writes_the_same_kind_of_file(
     report = _log(log)
     assert report["violations"] == [] and report["zeroed"] and report["last_volts"] == 0.0
     assert report["reloads"] > 0
+    # every output of the Q4 returns to 0 V (tristate) on expiry, set before the watchdog
+    assert report["analog_expiration"] == {str(c): 0.0 for c in range(4)}
+    assert set(report["digital_expiration"]) == {str(c) for c in range(16)}
+    calls = report["calls"]
+    assert calls.index("watchdog_set_analog_expiration_state") < calls.index("watchdog_start")
+    assert calls.index("watchdog_start") < calls.index("task_start")  # just before the reads
+    assert calls[-4:] == ["task_stop", "task_delete", "watchdog_stop", "watchdog_clear"]
+    assert doc["timing"]["max_lag"] < 0.05
 
 
 def test_a_stalled_loop_lets_the_watchdog_expire(cli, standin, tmp_path):
     log = standin(stall_at=300, stall_seconds=0.3)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--out", "w.h5", "--duration", "2s"
+        "step-p",
+        "--backend",
+        "quanser",
+        "--yes",
+        "--json",
+        "--out",
+        "w.h5",
+        "--duration",
+        "2s",
+        "--max-lag",
+        "1s",
     )
     doc = r.json
     assert r.code == 1 and doc["status"] == "aborted" and doc["reason"] == "watchdog expired"
@@ -89,6 +111,69 @@ def test_a_stalled_loop_lets_the_watchdog_expire(cli, standin, tmp_path):
     assert 290 < len(run.signals["t"]) < 320
     report = _log(log)
     assert report["expired"] and report["last_volts"] == 0.0 and report["violations"] == []
+    assert "watchdog_clear" in report["calls"]  # cleared in the teardown, then 0 V
+
+
+def test_a_slow_loop_ends_before_acting_on_a_stale_sample(cli, standin, tmp_path):
+    log = standin(slow_from=200, slow_seconds=0.002)  # each tick 2 ms late on 1 ms
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--out", "s.h5", "--duration", "2s"
+    )
+    doc = r.json
+    assert r.code == 1 and doc["status"] == "aborted"
+    assert re.fullmatch(r"fell behind by \d+ ms at t = 0\.2\d\d s", doc["reason"]), doc["reason"]
+    recorded = len(read_run(tmp_path / "s.h5").signals["t"])
+    lags = _log(log)["lags"]
+    assert max(lags[:recorded]) <= 0.005  # every sample acted on was fresh
+    assert lags[recorded] > 0.005 and len(lags) == recorded + 1  # the stale one was not used
+    assert doc["timing"]["max_lag"] > 0.005 and _log(log)["last_volts"] == 0.0
+
+
+def test_a_failure_while_the_board_starts_closes_it(cli, standin, tmp_path):
+    log = standin(refuse=["set_encoder_counts"])
+    r = cli("step-p", "--backend", "quanser", "--yes", "--out", "f.h5")
+    assert r.code == 1 and r.err.count("\n") == 1
+    assert r.err.startswith("labcli: error: the q4 board 0 failed to start: this board does not")
+    report = _log(log)  # written at close
+    assert report["violations"] == [] and report["last_volts"] == 0.0
+    assert not (tmp_path / "f.h5").exists()
+
+
+def test_an_older_binding_without_hil_infinite_runs(cli, standin):
+    log = standin(old_binding=True)
+    r = cli(
+        "step-p",
+        "--backend",
+        "quanser",
+        "--yes",
+        "--no-save",
+        "--duration",
+        "0.5s",
+        "--max-lag",
+        "50ms",
+    )
+    assert r.code == 0, r.err
+    assert _log(log)["violations"] == []
+
+
+def test_optional_settings_a_board_refuses_are_one_line_of_note(cli, standin):
+    standin(refuse=["set_analog_output_ranges", "set_encoder_quadrature_mode"])
+    r = cli(
+        "step-p",
+        "--backend",
+        "quanser",
+        "--yes",
+        "--json",
+        "--no-save",
+        "--duration",
+        "0.5s",
+        "--max-lag",
+        "50ms",
+    )
+    assert r.code == 0, r.err
+    warnings = r.json["timing"]["warnings"]
+    assert any("+/-10 V analog output range" in w for w in warnings)
+    assert any("4X quadrature" in w for w in warnings)
 
 
 def test_an_exception_in_the_controller_still_ends_with_0_V_and_a_valid_file(
@@ -195,10 +280,26 @@ def test_a_buffer_overrun_ends_the_run_cleanly(cli, standin):
     assert _log(log)["last_volts"] == 0.0
 
 
-def test_a_board_without_expiration_states_warns_and_runs(cli, standin):
+def test_a_board_whose_watchdog_cannot_zero_the_motor_is_refused(cli, standin):
     standin(no_expiration_state=True)
     r = cli("step-p", "--backend", "quanser", "--yes", "--no-save", "--duration", "1s")
-    assert r.code == 0 and "cannot set a watchdog expiration state" in r.err
+    assert r.code == 1 and r.err.count("\n") == 1
+    assert "cannot arm its watchdog to put 0 V on the motor" in r.err
+    assert "(--no-watchdog runs without that protection)" in r.err
+    r = cli(
+        "step-p",
+        "--backend",
+        "quanser",
+        "--yes",
+        "--no-save",
+        "--duration",
+        "1s",
+        "--no-watchdog",
+        "--max-lag",
+        "50ms",
+    )
+    assert r.code == 0, r.err
+    assert "labcli: warning: --no-watchdog: the watchdog is not armed" in r.err
 
 
 def test_without_the_sdk_one_line_says_what_to_install(cli, monkeypatch):

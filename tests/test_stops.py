@@ -191,7 +191,17 @@ def _released(log: Path) -> dict:
     return report
 
 
-RUN = ["step-p", "--backend", "quanser", "--duration", "30s", "--out", "run.h5"]
+RUN = [
+    "step-p",
+    "--backend",
+    "quanser",
+    "--duration",
+    "30s",
+    "--out",
+    "run.h5",
+    "--max-lag",
+    "100ms",
+]
 
 
 def test_ctrl_c_while_the_board_opens_closes_it_and_keeps_no_file(board, tmp_path):

@@ -109,6 +109,10 @@ class BackendRequest:
         Simulator: a person moves the cart (or turns the pendulum) along ``hand(t)``.
     board_type, board_id
         Hardware: the HIL board (default: from ``params.rig``).
+    watchdog
+        Hardware: arm the watchdog (False: ``--no-watchdog``).
+    max_lag
+        Hardware: a sample older than this [s] when it is read ends the run.
     """
 
     params: Params
@@ -123,6 +127,8 @@ class BackendRequest:
     hand_channel: str = "cart"
     board_type: str | None = None
     board_id: str | None = None
+    watchdog: bool = True
+    max_lag: float = 0.005
 
 
 class Backend(Protocol):

@@ -11,6 +11,7 @@ end, supervisor stop, exception, Ctrl-C, watchdog expiry, buffer overflow) goes 
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import Any
@@ -50,7 +51,14 @@ class QuanserBackend(CountingBackend):
     watchdog_timeout
         Seconds without a reload after which the board writes 0 V by itself.
     samples_in_buffer
-        Depth of the task's sample buffer (how far the program may fall behind).
+        Depth of the task's sample buffer (default: ``max_lag`` + 5 ms of samples, at
+        least 4): how far the program may fall behind before the board reports an
+        overflow.
+    max_lag
+        A sample older than this [s] when it is read ends the run.
+    use_watchdog
+        Arm the watchdog (refuse to run if it cannot put 0 V on the motor); False is
+        ``--no-watchdog``.
     """
 
     name = "quanser"
@@ -70,6 +78,8 @@ class QuanserBackend(CountingBackend):
             pose=request.pose,
             board_type=request.board_type,
             board_id=request.board_id,
+            max_lag=request.max_lag,
+            use_watchdog=request.watchdog,
         )
 
     def __init__(
@@ -79,7 +89,9 @@ class QuanserBackend(CountingBackend):
         board_type: str | None = None,
         board_id: str | None = None,
         watchdog_timeout: float = 0.1,
-        samples_in_buffer: int = 1000,
+        samples_in_buffer: int | None = None,
+        max_lag: float = 0.005,
+        use_watchdog: bool = True,
     ) -> None:
         rig = params.rig
         self.params = params
@@ -88,7 +100,12 @@ class QuanserBackend(CountingBackend):
         self.board_type = board_type or rig.board_type
         self.board_id = str(board_id if board_id is not None else rig.board_id)
         self.watchdog_timeout = watchdog_timeout
-        self.samples_in_buffer = samples_in_buffer
+        self._buffer = samples_in_buffer
+        self.max_lag = max_lag
+        self.use_watchdog = use_watchdog
+        self.lag = 0.0  # the largest seen [s]
+        self.notes: list[str] = []
+        self.watchdog_setup: dict[str, Any] = {}
         self.card: Any = None
         self.task: Any = None
         self.warnings: list[str] = []
@@ -100,12 +117,21 @@ class QuanserBackend(CountingBackend):
     # -- Backend interface -------------------------------------------------------------
 
     def open(self, rate: float) -> None:
-        """Open the board, zero both encoders, write 0 V, arm the watchdog, start the clock."""
+        """Open the board and set it up by its documented rules (docs/hardware.md).
+
+        In order: clear a watchdog left expired by an earlier program; decode both encoders
+        in 4X quadrature and set the analog outputs' range to +/-10 V (optional: a board
+        that refuses gets one line of note); zero both encoders; write 0 V; set the
+        watchdog's expiration states (every analog output 0 V, every digital output
+        tristate), which must be done before the watchdog starts; create the sampling task
+        with a buffer of a few ticks. The task and the watchdog start immediately before
+        the first read, so that the first sample is fresh.
+        """
         try:
             from quanser.hardware import HIL, Clock, HILError
         except ImportError:
             raise BackendUnavailable(INSTALL_HINT) from None
-        self._HIL, self._HILError = HIL, HILError
+        self._HIL, self._HILError, self._Clock = HIL, HILError, Clock
         rig = self.params.rig
         self._enc = np.array(
             [rig.cart_encoder_channel, rig.pendulum_encoder_channel], dtype=np.uint32
@@ -113,6 +139,7 @@ class QuanserBackend(CountingBackend):
         self._ao = np.array([rig.motor_output_channel], dtype=np.uint32)
         self._counts = np.zeros(2, dtype=np.int32)
         self._volts = np.zeros(1, dtype=np.float64)
+        self.rate = float(rate)
         try:
             self.card = HIL(self.board_type, self.board_id)
         except HILError as exc:
@@ -120,27 +147,7 @@ class QuanserBackend(CountingBackend):
                 f"cannot open the {self.board_type} board {self.board_id}: {_message(exc)}"
             ) from None
         try:
-            self.card.set_encoder_counts(self._enc, len(self._enc), np.zeros(2, dtype=np.int32))
-            self._write(0.0)
-            known = board(self.board_type)
-            # every analog output returns to 0 V on expiry, as QUARC's start-up code does
-            outputs = (
-                np.arange(known.analog_outputs, dtype=np.uint32) if known is not None else self._ao
-            )
-            try:
-                self.card.watchdog_set_analog_expiration_state(
-                    outputs, len(outputs), np.zeros(len(outputs), dtype=np.float64)
-                )
-            except HILError as exc:
-                self.warnings.append(
-                    "this board cannot set a watchdog expiration state "
-                    f"({_message(exc)}); 0 V on expiry is not guaranteed"
-                )
-                print(f"labcli: warning: {self.warnings[-1]}", file=sys.stderr)
-            self.task = self.card.task_create_encoder_reader(
-                self.samples_in_buffer, self._enc, len(self._enc)
-            )
-            self.card.task_start(self.task, Clock.HARDWARE_CLOCK_0, float(rate), HIL.INFINITE)
+            self._set_up()
         except HILError as exc:
             self.close()
             raise BackendUnavailable(
@@ -149,32 +156,143 @@ class QuanserBackend(CountingBackend):
         except BaseException:
             self.close()  # whatever went wrong (an old binding, Ctrl-C), release the board
             raise
-        self.rate = rate
-        self._t0 = None
+        self._started = False
 
-    def read_counts(self) -> np.ndarray:
-        """Wait for the board's next sample and return both encoders' counts."""
-        if not self._watchdog_running:
-            # the timeout counts from here, so start it just before the first tick
+    def _optional(self, what: str, call: Any) -> None:
+        """A setting the board may not support: a note, not a failure."""
+        try:
+            call()
+        except (self._HILError, AttributeError) as exc:
+            text = _message(exc) if isinstance(exc, self._HILError) else "not in this binding"
+            self.notes.append(f"the board did not take {what} ({text})")
+
+    def _set_up(self) -> None:
+        from quanser import hardware
+
+        card = self.card
+        known = board(self.board_type)
+        self.watchdog_setup = {"analog": [], "digital": [], "armed": False}
+        if not self.use_watchdog:
+            self.warnings.append(
+                "--no-watchdog: the watchdog is not armed; if labcli stops responding, the "
+                "motor keeps its last voltage until the amplifier is switched off"
+            )
+            print(f"labcli: warning: {self.warnings[-1]}", file=sys.stderr)
+        self._optional("a watchdog clear", card.watchdog_clear)  # left expired by another run
+        modes = getattr(hardware, "EncoderQuadratureMode", None)
+        if modes is not None:
+            self._optional(
+                "4X quadrature decoding",
+                lambda: card.set_encoder_quadrature_mode(
+                    self._enc, len(self._enc), np.full(2, modes.X4, dtype=np.int32)
+                ),
+            )
+        outputs = (
+            np.arange(known.analog_outputs, dtype=np.uint32) if known is not None else self._ao
+        )
+        if known is not None:
+            self._optional(
+                f"the +/-{known.dac_range:g} V analog output range",
+                lambda: card.set_analog_output_ranges(
+                    outputs,
+                    len(outputs),
+                    np.full(len(outputs), -known.dac_range),
+                    np.full(len(outputs), known.dac_range),
+                ),
+            )
+        card.set_encoder_counts(self._enc, len(self._enc), np.zeros(2, dtype=np.int32))
+        self._write(0.0)
+        try:  # every analog output returns to 0 V on expiry, as QUARC's start-up code does
+            card.watchdog_set_analog_expiration_state(
+                outputs, len(outputs), np.zeros(len(outputs), dtype=np.float64)
+            )
+            self.watchdog_setup["analog"] = [int(c) for c in outputs]
+        except self._HILError as exc:
+            self._cannot_arm(
+                f"it cannot set the analog outputs' expiration state ({_message(exc)})"
+            )
+        states = getattr(hardware, "DigitalState", None)
+        if known is not None and known.digital_outputs and states is not None:
+            lines = np.arange(known.digital_outputs, dtype=np.uint32)
+            try:
+                card.watchdog_set_digital_expiration_state(
+                    lines, len(lines), np.full(len(lines), states.TRISTATE, dtype=np.int32)
+                )
+                self.watchdog_setup["digital"] = [int(c) for c in lines]
+            except (self._HILError, AttributeError) as exc:
+                text = _message(exc) if isinstance(exc, self._HILError) else "not in this binding"
+                self.notes.append(f"the digital outputs' expiration state was not set ({text})")
+        # room for a few ticks beyond the lag allowed: the lag check, not an overflow, is
+        # what ends a run that falls behind
+        buffer = self._buffer or max(4, math.ceil((self.max_lag + 0.005) * self.rate))
+        self.task = card.task_create_encoder_reader(buffer, self._enc, len(self._enc))
+
+    def _expired(self) -> bool:
+        """Whether the watchdog has expired (the board then refuses every access)."""
+        try:
+            return self._watchdog_running and bool(self.card.watchdog_is_expired())
+        except Exception:  # noqa: BLE001 - a board that cannot tell: not known to be expired
+            return False
+
+    def _cannot_arm(self, why: str) -> None:
+        if not self.use_watchdog:
+            return
+        raise BackendUnavailable(
+            f"the {self.board_type} board cannot arm its watchdog to put 0 V on the motor if "
+            f"labcli stops: {why}; refusing to run (--no-watchdog runs without that "
+            "protection)"
+        )
+
+    def _start(self) -> None:
+        """Start the watchdog and the board's clock, just before the first read."""
+        if self.use_watchdog:
             self.card.watchdog_start(self.watchdog_timeout)
             self._watchdog_running = True
+            self.watchdog_setup["armed"] = True
+        # HIL.INFINITE is missing in older releases of the Python binding
+        infinite = getattr(self._HIL, "INFINITE", 0x7FFFFFFF)
+        self.card.task_start(self.task, self._Clock.HARDWARE_CLOCK_0, self.rate, infinite)
+        self._t0 = time.perf_counter()
+        self._started = True
+
+    def read_counts(self) -> np.ndarray:
+        """Wait for the board's next sample and return both encoders' counts.
+
+        A sample older than ``max_lag`` when it is read ends the run (``FellBehind``)
+        before the controller acts on it.
+        """
+        if not self._started:
+            self._start()
         try:
             self.card.task_read_encoder(self.task, 1, self._counts)
         except self._HILError as exc:
+            if self._expired():
+                raise WatchdogExpired() from None
             self._overran = True
             raise FellBehind(
-                f"board error while reading the encoders (the program fell "
-                f"behind?): {_message(exc)}"
+                f"fell behind: the board's buffer overflowed at t = {self.ticks / self.rate:.3f} s "
+                f"({_message(exc)})"
             ) from None
         now = time.perf_counter()
-        if self._t0 is None:
-            self._t0 = now
-        self._due = self._t0 + (self.ticks + 1) / self.rate
+        due = self._t0 + self.ticks / self.rate
+        lag = now - due
+        if lag > self.lag:
+            self.lag = lag
+        if lag > self.max_lag:
+            raise FellBehind(
+                f"fell behind by {lag * 1000:.0f} ms at t = {self.ticks / self.rate:.3f} s"
+            )
+        self._due = due + 1.0 / self.rate
         return self._counts.astype(np.int64).reshape(1, 2)
 
     def write_volts(self, volts: np.ndarray) -> None:
         """Write the motor voltage through the amplifier's gain."""
-        self._write(float(np.asarray(volts).reshape(-1)[0]))
+        try:
+            self._write(float(np.asarray(volts).reshape(-1)[0]))
+        except self._HILError as exc:
+            if self._expired():
+                raise WatchdogExpired() from None
+            raise RunAborted(f"board error writing the motor voltage: {_message(exc)}") from None
         if time.perf_counter() > self._due:
             self._late += 1
 
@@ -189,8 +307,9 @@ class QuanserBackend(CountingBackend):
             raise WatchdogExpired()
 
     def safe_stop(self) -> None:
-        """0 V now; never raises."""
-        if self.card is not None:
+        """0 V now; never raises. After an expiry the board has put 0 V itself and refuses
+        access until the watchdog is cleared (in :meth:`close`)."""
+        if self.card is not None and not self._expired():
             try:
                 self._write(0.0)
             except Exception:  # noqa: BLE001 - the stop must not fail on a failing board
@@ -200,8 +319,9 @@ class QuanserBackend(CountingBackend):
         """0 V, stop and delete the task, stop and clear the watchdog, close the board."""
         if self.card is None:
             return
+        expired = self._expired()
         card, self.card = self.card, None
-        steps = [lambda: _write_zero(card, self._ao)]
+        steps = [] if expired else [lambda: _write_zero(card, self._ao)]
         if self.task is not None:
             task, self.task = self.task, None
             steps += [lambda: card.task_stop(task), lambda: card.task_delete(task)]
@@ -216,22 +336,29 @@ class QuanserBackend(CountingBackend):
                 pass
 
     def diagnostics(self) -> dict[str, Any]:
-        """Late writes, missed samples (unknown after a buffer overrun) and warnings."""
+        """Late writes, missed samples (unknown after a buffer overrun), the largest lag
+        of a sample, the watchdog's set-up and the board's notes."""
         # the board buffers samples: none is missed unless the buffer overran, which ends
         # the run
         missed = None if self._overran else 0
         return {
             "late_ticks": self._late,
             "missed_samples": missed,
-            "warnings": list(self.warnings),
-            "summary": f"missed samples {'unknown (buffer overrun)' if missed is None else 0}; "
+            "max_lag": self.lag,
+            "watchdog": dict(self.watchdog_setup),
+            "warnings": list(self.warnings) + list(self.notes),
+            "summary": f"largest sample lag {self.lag * 1000:.2f} ms; missed samples "
+            f"{'unknown (buffer overrun)' if missed is None else 0}; "
             f"{self._late} write(s) after the next sample was due",
         }
 
     # -- helpers -----------------------------------------------------------------------
 
     def _write(self, motor_volts: float) -> None:
-        self._volts[0] = motor_volts / self.params.rig.amplifier_gain
+        rig = self.params.rig
+        # the converter is never asked for more than it has
+        dac = rig.motor_sign * motor_volts / rig.amplifier_gain
+        self._volts[0] = min(max(dac, -rig.dac_range), rig.dac_range)
         self.card.write_analog(self._ao, len(self._ao), self._volts)
 
 

@@ -213,6 +213,8 @@ class Common:
     board: str | None = None
     board_id: str | None = None
     force: bool = False
+    no_watchdog: bool = False
+    max_lag: float = 0.005
     default_rate: float = 1000.0
 
     def run_options(self) -> Any:
@@ -231,6 +233,10 @@ class Common:
             raise UsageError(
                 f"--duration: the run time lies in (0, {MAX_DURATION:g}] s (e.g. 3s), "
                 f"got {self.duration:g} s"
+            )
+        if not 0.0005 <= self.max_lag <= 1.0:
+            raise UsageError(
+                f"--max-lag: a sample may be 0.5 ms to 1 s old, got {self.max_lag * 1000:g} ms"
             )
         if not 0 <= self.seed < 2**32:
             raise UsageError(f"--seed: a seed lies in [0, 2^32), got {self.seed}")
@@ -258,6 +264,8 @@ class Common:
             board_id=self.board_id,
             prompt=None if self.yes else ask_at_the_rig,
             force=self.force,
+            watchdog=not self.no_watchdog,
+            max_lag=self.max_lag,
         )
 
 
@@ -388,6 +396,31 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
             ),
         ],
         None,
+    ),
+    "no_watchdog": (
+        Annotated[
+            bool,
+            typer.Option(
+                "--no-watchdog",
+                help="Run on a board whose watchdog cannot put 0 V on the motor (a warning "
+                "every run).",
+                rich_help_panel=_RUN,
+            ),
+        ],
+        False,
+    ),
+    "max_lag": (
+        Annotated[
+            float,
+            typer.Option(
+                parser=quantity(units.TIME),
+                metavar="TIME",
+                help="On the board: a sample older than this when it is read ends the run "
+                "(the program could not keep up). (default: 5ms)",
+                rich_help_panel=_RUN,
+            ),
+        ],
+        0.005,
     ),
     "out": (
         Annotated[

@@ -1,22 +1,35 @@
 """A stand-in for ``quanser.hardware``: Quanser's documented HIL API over the virtual IP02.
 
-For labcli's tests only (never installed). It implements the calls labcli uses -- HIL
-(open, close), set_encoder_counts, read_encoder, write_analog, the encoder-reader task
-(create, start, read, stop, delete) paced by its own clock, the watchdog (expiration
-state, start, reload, stop, clear), HILError and Clock -- and checks how they are used:
-buffers of the right dtypes, encoders zeroed before the task starts, the watchdog reloaded
-within its timeout, 0 V written before the board is closed. It stalls, overruns and raises
-HILError on request.
+For labcli's tests only (never installed). It implements the calls labcli uses and
+enforces the board's documented rules, each citing where it comes from:
+
+- [hil.h] Quanser's C header ``hil.h`` (the comments of each function), which the Python
+  binding wraps one to one;
+- [qerr] the error codes of ``quanser_errors.h`` (QERR_...), as HILError.error_code;
+- [q4] QUARC's generated start-up code for q4 and q8 models (``HILInitialize``), which
+  sets the expiration state of every analog output and the digital outputs.
+
+A broken rule raises HILError with the documented code (and is logged as a violation
+where the real board would go on silently, e.g. closing with a live task). It also
+stalls, overruns, refuses optional settings, reverses the motor or an encoder, and moves
+the cart and the pendulum as a hand would, on request.
 
 Configured with the environment variable QUANSER_STANDIN, a JSON object:
 
 - ``pose``: "absent" (cart alone, default), "upright" or "hanging"; ``theta0`` [rad]
 - ``params``: a labcli parameters file (default: the shipped ip02.toml)
 - ``fail_open``: an error code to raise at HIL(...)
-- ``no_expiration_state``: the board cannot set watchdog expiration states
+- ``no_expiration_state``: the board cannot set analog expiration states (591)
+- ``refuse``: names of optional calls the board refuses (e.g. "set_analog_output_ranges")
+- ``old_binding``: no ``HIL.INFINITE`` (missing in older releases of the binding)
 - ``stall_at``, ``stall_seconds``: block that long at that sample (a stalled program)
+- ``slow_from``, ``slow_seconds``: from that sample on, every read takes that long (a
+  program that cannot keep up)
 - ``overrun_at``: raise a buffer-overflow HILError at that sample
-- ``hand``: {"channel": "cart" | "pendulum", "distance": m or rad} moves it by hand
+- ``reverse_motor``: the motor is wired backwards (a positive voltage moves toward -x)
+- ``reverse_cart_encoder``, ``reverse_pendulum_encoder``: that encoder counts backwards
+- ``hand``: {"cart": m, "pendulum": rad} moves them by hand from 0.3 s to 1.3 s after
+  the board opens (sample time); the old form {"channel": ..., "distance": ...} too
 - ``log``: a file where a JSON report of the session is written at close
 - ``marks``: a folder where the stand-in leaves a file as it reaches a phase ("opening"
   as the task is created, "sampling" after the 100th sample, "closing"), so that a test
@@ -26,17 +39,43 @@ Configured with the environment variable QUANSER_STANDIN, a JSON object:
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 
 import numpy as np
 
+# [qerr] the codes of the errors labcli can meet
+CARD_NOT_FOUND = -1  # the stand-in's own: any code the test asks for is raised at open
+BUFFER_OVERFLOW = 111  # QERR_BUFFER_OVERFLOW
+ANALOG_EXPIRATION_NOT_SUPPORTED = 591
+ANALOG_EXPIRATION_MUST_BE_ZERO = 601
+ANALOG_EXPIRATIONS_NOT_CONFIGURED = 604
+DIGITAL_EXPIRATIONS_NOT_CONFIGURED = 605
+Q8_SERIES_EXPIRATIONS_NOT_CONFIGURED = 614
+WATCHDOG_EXPIRED = 1100  # the stand-in's code for a write refused after expiry
+INVALID_BUFFER = -4  # the stand-in's code for a buffer of the wrong dtype
+NOT_SUPPORTED = 1101  # the stand-in's code for an optional call a board refuses
+INVALID_ARGUMENT = 1102  # the stand-in's code for an out-of-range argument
+
 ERRORS = {
-    -1: "the board could not be found: no such card type or identifier",
-    -2: "the task buffer overflowed: samples were lost because the program fell behind",
-    -3: "the board does not support watchdog expiration states",
-    -4: "invalid buffer: wrong data type",
+    CARD_NOT_FOUND: "the board could not be found: no such card type or identifier",
+    BUFFER_OVERFLOW: "the task buffer overflowed: samples were lost because the program "
+    "fell behind",
+    ANALOG_EXPIRATION_NOT_SUPPORTED: "the board does not support analog expiration states",
+    ANALOG_EXPIRATION_MUST_BE_ZERO: "the analog expiration state must be zero",
+    ANALOG_EXPIRATIONS_NOT_CONFIGURED: "the analog output expiration states are not configured",
+    DIGITAL_EXPIRATIONS_NOT_CONFIGURED: "the digital output expiration states are not configured",
+    Q8_SERIES_EXPIRATIONS_NOT_CONFIGURED: "all analog and digital outputs of a Q8-series "
+    "board must be configured to reset on expiry",
+    WATCHDOG_EXPIRED: "the watchdog expired: the hardware is protected until watchdog_clear",
+    INVALID_BUFFER: "invalid buffer: wrong data type",
+    NOT_SUPPORTED: "this board does not support that operation",
+    INVALID_ARGUMENT: "an argument is out of range",
 }
+
+# boards the stand-in plays: analog outputs, digital outputs, Q8 series [q4]
+BOARDS = {"q4": (4, 16, False), "q8": (8, 32, True), "q8_usb": (8, 8, True)}
 
 
 class HILError(Exception):
@@ -55,6 +94,20 @@ class Clock:
     SYSTEM_CLOCK_1 = -1
 
 
+class DigitalState:
+    LOW = 0
+    HIGH = 1
+    TRISTATE = 2
+    NO_CHANGE = 3
+
+
+class EncoderQuadratureMode:
+    NONE = 0
+    X1 = 1
+    X2 = 2
+    X4 = 4
+
+
 def _config() -> dict:
     return json.loads(os.environ.get("QUANSER_STANDIN", "{}"))
 
@@ -69,9 +122,24 @@ def _mark(cfg: dict, phase: str) -> None:
         time.sleep(float(delay))
 
 
-class HIL:
-    INFINITE = -1
+def _hand_path(distance: float, start: float = 0.3, move: float = 1.0):
+    def path(t: float) -> float:
+        s = min(max((t - start) / move, 0.0), 1.0)
+        return distance * (10 * s**3 - 15 * s**4 + 6 * s**5)
 
+    return path
+
+
+class _HILMeta(type):
+    """``HIL.INFINITE`` exists unless the configuration asks for an older binding."""
+
+    def __getattr__(cls, name: str):
+        if name == "INFINITE" and not _config().get("old_binding"):
+            return 0x7FFFFFFF  # [hil.h] INFINITE samples: 0x7fffffff
+        raise AttributeError(name)
+
+
+class HIL(metaclass=_HILMeta):
     def __init__(self, card_type: str, card_identifier: str) -> None:
         cfg = self.cfg = _config()
         if cfg.get("fail_open") is not None:
@@ -80,47 +148,114 @@ class HIL:
         from labcli.params import load_params
 
         self.card_type, self.card_identifier = card_type, card_identifier
+        self.analog_outputs, self.digital_outputs, self.q8 = BOARDS.get(card_type, BOARDS["q4"])
         params = load_params(cfg.get("params"))
-        hand = None
-        if cfg.get("hand"):
-            from labcli.labs.calibrate_encoder import minimum_jerk
-
-            hand = minimum_jerk(float(cfg["hand"]["distance"]), 0.3, 1.0)
+        hand = cfg.get("hand") or {}
+        if "channel" in hand:  # the older form
+            hand = {hand["channel"]: hand["distance"]}
+        self.pendulum_hand = _hand_path(float(hand["pendulum"])) if "pendulum" in hand else None
         pose = cfg.get("pose", "absent")
+        if self.pendulum_hand is not None and pose == "absent":
+            pose = "upright"
         self.sim = SimBackend(
             params,
             start=Start(pendulum=pose, theta=cfg.get("theta0", 0.0)),
-            hand=hand,
-            hand_channel=(cfg.get("hand") or {}).get("channel", "cart"),
+            hand=_hand_path(float(hand["cart"])) if "cart" in hand else None,
+            hand_channel="cart",
         )
         self.sim.open(1000.0)
         self.rig = params.rig
+        # the pendulum encoder as wired: the rig's sign (it counts down as theta grows)
+        self.counts_per_rad = np.sign(params.rig.pendulum_counts_per_rad) * (
+            params.plant.nominal_counts_per_rad
+        )
         self.offsets = np.zeros(2)
+        self.signs = np.array(
+            [
+                -1.0 if cfg.get("reverse_cart_encoder") else 1.0,
+                -1.0 if cfg.get("reverse_pendulum_encoder") else 1.0,
+            ]
+        )
         self.zeroed = False
         self.volts = 0.0
         self.writes: list[float] = []
         self.violations: list[str] = []
+        self.calls: list[str] = []
         self.task = None
         self.watchdog: dict | None = None
+        self.analog_expiration: dict[int, float] = {}
+        self.digital_expiration: dict[int, int] = {}
         self.expired = False
+        self.refused = False  # an access was refused since the expiry
         self.ever_expired = False
         self.reloads = 0
         self.closed = False
         self.samples = 0
+        self.max_lag = 0.0
+        self.lags: list[float] = []
 
     # -- checks -------------------------------------------------------------------------
+
+    def _call(self, name: str) -> None:
+        self.calls.append(name)
+        if self.closed:
+            self.violations.append(f"{name} after close")
+        if name in self.cfg.get("refuse", []):
+            raise HILError(NOT_SUPPORTED)
 
     def _check(self, buffer: np.ndarray, dtype: type, what: str) -> None:
         if not isinstance(buffer, np.ndarray) or buffer.dtype != dtype:
             self.violations.append(f"{what} must be a numpy {dtype.__name__} array")
-            raise HILError(-4)
+            raise HILError(INVALID_BUFFER)
+
+    def _watchdog_tick(self) -> None:
+        """The board's watchdog timer runs on its own: past its timeout without a reload
+        it expires, and the outputs go to their expiration states."""
+        w = self.watchdog
+        if w is not None and not self.expired and time.perf_counter() - w["last"] > w["timeout"]:
+            self.expired = self.ever_expired = True
+            self.volts = self.analog_expiration.get(int(self.rig.motor_output_channel), 0.0)
+            self.sim.write_volts(np.array([self.volts]))
+
+    def watchdog_is_expired(self) -> bool:
+        self._watchdog_tick()
+        return self.expired
+
+    def _protected(self, name: str) -> None:
+        self._watchdog_tick()
+        # [hil.h] hil_watchdog_clear: "When the watchdog timer expires, it prevents further
+        # access to the hardware after setting the outputs to the configured expiration
+        # states ... the hil_watchdog_clear function must be called"
+        if self.expired:
+            if self.refused:  # the program was told once: touching it again is its mistake
+                self.violations.append(f"{name} while the watchdog had expired")
+            self.refused = True
+            raise HILError(WATCHDOG_EXPIRED)
 
     def _raw_counts(self) -> np.ndarray:
-        return self.sim.read_counts()[0].astype(float)
+        counts = self.sim.read_counts()[0].astype(float)
+        if self.pendulum_hand is not None:
+            counts[1] += self.pendulum_hand(self.sim.time) * self.counts_per_rad
+        return counts * self.signs
+
+    # -- configuration ------------------------------------------------------------------
+
+    def set_encoder_quadrature_mode(self, channels, num_channels, modes) -> None:
+        self._call("set_encoder_quadrature_mode")
+        self._check(channels, np.uint32, "channels")
+        if any(int(m) != EncoderQuadratureMode.X4 for m in modes[:num_channels]):
+            self.violations.append("the IP02's encoders are decoded in 4X quadrature")
+
+    def set_analog_output_ranges(self, channels, num_channels, minimums, maximums) -> None:
+        self._call("set_analog_output_ranges")
+        self._check(channels, np.uint32, "channels")
+        self._check(minimums, np.float64, "minimums")
+        self._check(maximums, np.float64, "maximums")
 
     # -- immediate I/O ------------------------------------------------------------------
 
     def set_encoder_counts(self, channels, num_channels, buffer) -> None:
+        self._call("set_encoder_counts")
         self._check(channels, np.uint32, "channels")
         self._check(buffer, np.int32, "encoder counts")
         raw = self._raw_counts()
@@ -130,8 +265,10 @@ class HIL:
             self.zeroed = True
 
     def read_encoder(self, channels, num_channels, buffer) -> None:
+        self._call("read_encoder")
         self._check(channels, np.uint32, "channels")
         self._check(buffer, np.int32, "encoder counts")
+        self._protected("read_encoder")
         counts = self._raw_counts() - self.offsets
         for i, ch in enumerate(channels[:num_channels]):
             buffer[i] = int(counts[int(ch)])
@@ -139,17 +276,23 @@ class HIL:
     def write_analog(self, channels, num_channels, buffer) -> None:
         self._check(channels, np.uint32, "channels")
         self._check(buffer, np.float64, "analog buffer")
-        if self.expired:
-            return  # outputs hold the expiration state until the watchdog is cleared
-        self.volts = float(buffer[0])
-        self.writes.append(self.volts)
-        self.sim.write_volts(np.array([self.volts * self.rig.amplifier_gain]))
+        self._protected("write_analog")
+        volts = float(buffer[0])
+        if abs(volts) > 10.0:  # [q4] the converters' range is +/-10 V
+            self.violations.append(f"{volts:g} V asked of a +/-10 V converter")
+        self.volts = volts
+        self.writes.append(volts)
+        sign = -1.0 if self.cfg.get("reverse_motor") else 1.0
+        self.sim.write_volts(np.array([sign * volts * self.rig.amplifier_gain]))
 
     # -- hardware-timed task ------------------------------------------------------------
 
     def task_create_encoder_reader(self, samples_in_buffer, channels, num_channels):
+        self._call("task_create_encoder_reader")
         _mark(self.cfg, "opening")  # the board is open, its clock not yet set up
         self._check(channels, np.uint32, "channels")
+        if not 0 < int(samples_in_buffer) < 2**32:
+            raise HILError(INVALID_ARGUMENT)
         self.task = {
             "buffer": int(samples_in_buffer),
             "channels": channels.copy(),
@@ -158,32 +301,44 @@ class HIL:
         return self.task
 
     def task_start(self, task, clock, frequency, num_samples) -> None:
+        self._call("task_start")
+        # [hil.h] hil_task_start(t_task, t_clock, t_double frequency, t_uint32 num_samples):
+        # the count of samples is unsigned (INFINITE is 0x7fffffff)
+        if not 0 < int(num_samples) < 2**32:
+            raise HILError(INVALID_ARGUMENT)
         if not self.zeroed:
             self.violations.append("the task started before the encoders were zeroed")
-        task.update(started=True, period=1.0 / frequency, t0=None)
+        # [hil.h] a hardware-timed task samples from task_start on, whether or not the
+        # program reads; a read returns the oldest unread samples
+        task.update(started=True, period=1.0 / frequency, t0=time.perf_counter())
         self.sim.dt = 1.0 / frequency
         self.sim.substeps = max(1, int(np.ceil(self.sim.dt / 1e-3 - 1e-9)))
 
     def task_read_encoder(self, task, num_samples, buffer) -> int:
         self._check(buffer, np.int32, "encoder counts")
+        self._protected("task_read_encoder")
         cfg = self.cfg
-        now = time.perf_counter()
-        if task["t0"] is None:
-            task["t0"] = now
-        else:
-            self.sim.advance()
         k = self.samples
+        if k > 0:
+            self.sim.advance()
         if cfg.get("overrun_at") == k:
-            raise HILError(-2)
+            raise HILError(BUFFER_OVERFLOW)
         if cfg.get("stall_at") == k:
             time.sleep(float(cfg.get("stall_seconds", 0.3)))
+        if cfg.get("slow_from") is not None and k >= int(cfg["slow_from"]):
+            time.sleep(float(cfg.get("slow_seconds", 0.002)))
+        self._protected("task_read_encoder")  # a stall long enough expires the watchdog
         due = task["t0"] + k * task["period"]
-        behind = (time.perf_counter() - due) / task["period"]
-        if behind > task["buffer"]:
-            raise HILError(-2)
-        wait = due - time.perf_counter()
-        if wait > 0:
-            time.sleep(wait)
+        now = time.perf_counter()
+        # [hil.h] hil_task_set_buffer_overflow_mode: by default the next read after the
+        # buffer overflows returns QERR_BUFFER_OVERFLOW
+        if (now - due) / task["period"] > task["buffer"]:
+            raise HILError(BUFFER_OVERFLOW)
+        if now < due:
+            time.sleep(due - now)
+        lag = time.perf_counter() - due
+        self.max_lag = max(self.max_lag, lag)
+        self.lags.append(lag)
         self.samples += 1
         if self.samples == 100:
             _mark(cfg, "sampling")
@@ -193,50 +348,81 @@ class HIL:
         return 1
 
     def task_stop(self, task) -> None:
+        self._call("task_stop")
         task["started"] = False
 
     def task_delete(self, task) -> None:
+        self._call("task_delete")
         self.task = None
 
     # -- watchdog -----------------------------------------------------------------------
 
     def watchdog_set_analog_expiration_state(self, channels, num_channels, buffer) -> None:
+        self._call("watchdog_set_analog_expiration_state")
         self._check(channels, np.uint32, "channels")
         self._check(buffer, np.float64, "expiration state")
         if self.cfg.get("no_expiration_state"):
-            raise HILError(-3)
-        self.expiration = float(buffer[0])
+            raise HILError(ANALOG_EXPIRATION_NOT_SUPPORTED)
+        for ch, volts in zip(channels[:num_channels], buffer[:num_channels], strict=True):
+            # [hil.h] "The Q8-series cards may be configured to reset the analog outputs
+            # to 0V"
+            if self.q8 and float(volts) != 0.0:
+                raise HILError(ANALOG_EXPIRATION_MUST_BE_ZERO)
+            self.analog_expiration[int(ch)] = float(volts)
+
+    def watchdog_set_digital_expiration_state(self, channels, num_channels, states) -> None:
+        self._call("watchdog_set_digital_expiration_state")
+        self._check(channels, np.uint32, "channels")
+        for ch, state in zip(channels[:num_channels], states[:num_channels], strict=True):
+            self.digital_expiration[int(ch)] = int(state)
 
     def watchdog_start(self, timeout) -> None:
+        self._call("watchdog_start")
+        # [hil.h] hil_watchdog_start: "It should only be called after the expiration
+        # states have been configured"; [q4] QUARC sets all analog outputs' states
+        missing = set(range(self.analog_outputs)) - set(self.analog_expiration)
+        if missing:
+            self.violations.append(f"watchdog started without expiration states {missing}")
+            raise HILError(
+                Q8_SERIES_EXPIRATIONS_NOT_CONFIGURED
+                if self.q8
+                else ANALOG_EXPIRATIONS_NOT_CONFIGURED
+            )
+        # [hil.h] "In this case, the digital outputs must also be configured to go tristate"
+        if self.q8 and set(range(self.digital_outputs)) - set(self.digital_expiration):
+            raise HILError(DIGITAL_EXPIRATIONS_NOT_CONFIGURED)
         self.watchdog = {"timeout": float(timeout), "last": time.perf_counter()}
 
     def watchdog_reload(self) -> bool:
         if self.watchdog is None:
             self.violations.append("watchdog reloaded before it was started")
             return True
+        self._watchdog_tick()
+        if self.expired:
+            return False  # [hil.h] "Returns 0 if the watchdog timer had expired"
         now = time.perf_counter()
-        if self.expired or now - self.watchdog["last"] > self.watchdog["timeout"]:
-            if not self.expired:
-                self.expired = self.ever_expired = True
-                self.volts = 0.0
-                self.sim.write_volts(np.zeros(1))
-            return False
         self.watchdog["last"] = now
         self.reloads += 1
         return True
 
     def watchdog_stop(self) -> None:
+        self._call("watchdog_stop")
         self.watchdog = None
 
     def watchdog_clear(self) -> None:
-        self.expired = False
+        self._call("watchdog_clear")
+        self.expired = self.refused = False
 
     def close(self) -> None:
         _mark(self.cfg, "closing")
-        if self.volts != 0.0 and not self.expired:
+        if self.volts != 0.0:
             self.violations.append("the board was closed with a non-zero output")
         if self.task is not None:
             self.violations.append("the board was closed with a task still alive")
+        if self.watchdog is not None:
+            self.violations.append("the board was closed with the watchdog running")
+        if self.expired:
+            self.violations.append("the board was closed with the watchdog expired, not cleared")
         self.closed = True
         if self.cfg.get("log"):
             report = {
@@ -249,6 +435,11 @@ class HIL:
                 "writes": len(self.writes),
                 "max_abs_volts": max((abs(v) for v in self.writes), default=0.0),
                 "card": [self.card_type, self.card_identifier],
+                "calls": self.calls,
+                "analog_expiration": {str(k): v for k, v in self.analog_expiration.items()},
+                "digital_expiration": {str(k): v for k, v in self.digital_expiration.items()},
+                "max_lag": self.max_lag if math.isfinite(self.max_lag) else None,
+                "lags": self.lags[:20_000],
             }
             with open(self.cfg["log"], "w") as f:
                 json.dump(report, f)
