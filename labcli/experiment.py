@@ -79,6 +79,9 @@ class RunOptions:
     force: bool = False
     watchdog: bool = True
     max_lag: float = 0.005
+    #: monitor(values): the newest t [s], x [m], theta [rad], u [V] of run 0 as samples
+    #: reach the run file (a live display); called a few times a second at most
+    monitor: Callable[[dict[str, float]], None] | None = None
 
 
 @dataclass
@@ -300,6 +303,46 @@ def reserve_run_file(opts: RunOptions, lab: str) -> Path:
     return default_run_path(lab, opts.runs_folder)
 
 
+class MonitoredSink:
+    """A sink that also hands the newest values of the first stored run to a monitor.
+
+    It sees the samples as the loop hands them to the file (a block every 0.25 s, spread
+    over ticks when paced), so the display never runs inside a tick's arithmetic, and
+    calls the monitor at most ``rate`` times a second.
+    """
+
+    NAMES = ("t", "x", "theta", "u")
+
+    def __init__(self, sink: Any, monitor: Callable[[dict[str, float]], None], rate: float = 10.0):
+        self.sink, self.monitor = sink, monitor
+        self.path = getattr(sink, "path", None)
+        self.period = 1.0 / rate
+        self.latest: dict[str, float] = {}
+        self.shown = 0.0
+
+    def append(self, run: int, block: dict[str, Any]) -> None:
+        """Store the samples, and note the newest values of run 0."""
+        self.sink.append(run, block)
+        if run == 0:
+            for name in self.NAMES:
+                if name in block and len(block[name]):
+                    self.latest[name] = float(np.asarray(block[name][-1]).reshape(-1)[0])
+
+    def flush(self) -> None:
+        """Flush the sink, then show the newest values if it is time."""
+        import time
+
+        self.sink.flush()
+        now = time.monotonic()
+        if self.latest and now - self.shown >= self.period:
+            self.shown = now
+            self.monitor(dict(self.latest))
+
+    def signals(self, run: int) -> Any:
+        """The samples kept in memory (a memory sink)."""
+        return self.sink.signals(run)
+
+
 @dataclass
 class Execution:
     """The result of running, storing and analysing."""
@@ -379,6 +422,8 @@ def execute(
             for plan in plans:
                 plan.predicted = {}  # written to the file: no need to hold it through the run
     sink: Any = memory if memory is not None else writer
+    if opts.monitor is not None:
+        sink = MonitoredSink(sink, opts.monitor)
     try:
         outcome = run_jobs(jobs, opts, sink, asked=1)
     except BackendUnavailable:

@@ -310,13 +310,74 @@ def test_without_the_sdk_one_line_says_what_to_install(cli, monkeypatch):
     assert "needs Quanser's HIL SDK for Python (module quanser.hardware)" in r.err
 
 
-def test_hardware_check_reports_counting_encoders_without_driving(cli, standin):
-    log = standin(hand={"channel": "pendulum", "distance": 1.0}, pose="hanging")
-    r = cli("hardware", "check", "--yes", "--json", "--duration", "2s")
-    enc = {e["name"]: e for e in r.json["encoders"]}
-    assert r.code == 0 and not enc["cart"]["counting"]
-    assert enc["pendulum"]["counting"] and enc["pendulum"]["direction"] == "down"  # LABBOOK
-    assert _log(log)["max_abs_volts"] == 0.0
+HAND = {"cart": 0.1, "pendulum": 0.3}  # toward +x, and the pendulum's top toward +x
+
+
+def test_hardware_check_passes_a_correct_rig_without_driving_the_motor(cli, standin):
+    log = standin(hand=HAND)
+    r = cli("hardware", "check", "--yes", "--json")
+    assert r.code == 0, r.err
+    doc = r.json
+    assert set(doc) >= {"board", "watchdog", "encoders", "pulse", "centre", "status"}
+    assert doc["status"] == "pass" and doc["pulse"] is None and doc["problems"] == []
+    assert doc["watchdog"]["analog"] == [0, 1, 2, 3] and doc["watchdog"]["armed"]
+    cart, pend = doc["encoders"]["cart"], doc["encoders"]["pendulum"]
+    assert cart["direction"] == "up" and cart["direction_ok"]
+    assert pend["direction"] == "down" and pend["direction_ok"]  # LABBOOK: counts down
+    report = _log(log)
+    assert report["max_abs_volts"] == 0.0 and report["violations"] == []
+
+
+def test_hardware_check_pulse_moves_a_correct_rig_toward_plus_x(cli, standin):
+    log = standin(hand=HAND)
+    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
+    assert r.code == 0, r.err
+    pulse = r.json["pulse"]
+    assert pulse["volts"] == 1.0 and pulse["duration"] == 0.05 and pulse["direction_ok"]
+    assert pulse["moved"] > 0 and 0.2 < pulse["gain_ratio"] < 5  # friction: below the model
+    assert _log(log)["max_abs_volts"] == pytest.approx(1.0)
+
+
+def test_hardware_check_finds_a_reversed_motor_and_names_the_key(cli, standin, tmp_path):
+    standin(hand=HAND, reverse_motor=True)
+    r = cli("hardware", "check", "--yes", "--pulse", "1V", "--save-params", "fixed.toml")
+    assert r.code == 1
+    assert "the motor is wired backwards; set rig.motor_sign = -1 in the parameters file" in r.err
+    assert "check FAILED" in r.out
+    r = cli("hardware", "check", "--yes", "--pulse", "1V", "--params", "fixed.toml", "--json")
+    assert r.code == 0 and r.json["status"] == "pass"  # the corrected file passes
+
+
+@pytest.mark.parametrize(
+    ("reverse", "key"),
+    [
+        ("reverse_cart_encoder", "rig.cart_counts_per_m = -43958.8"),
+        ("reverse_pendulum_encoder", "rig.pendulum_counts_per_rad = 651.899"),
+    ],
+)
+def test_hardware_check_finds_a_reversed_encoder_and_names_the_key(cli, standin, reverse, key):
+    standin(hand=HAND, **{reverse: True})
+    r = cli("hardware", "check", "--yes", "--json")
+    assert r.code == 1 and r.json["status"] == "fail"
+    (problem,) = r.json["problems"]
+    assert f"set {key} in the parameters file" in problem
+    assert list(r.json["fixes"]) == [key.split(" = ")[0]]
+
+
+def test_hardware_check_names_an_encoder_that_did_not_move(cli, standin):
+    standin(hand={"cart": 0.1})
+    r = cli("hardware", "check", "--yes", "--json")
+    assert r.code == 1
+    assert "the pendulum encoder (channel 1) counted nothing" in r.json["problems"][0]
+
+
+def test_hardware_check_refuses_a_large_pulse(cli, standin):
+    log = standin(hand=HAND)
+    r = cli("hardware", "check", "--yes", "--pulse", "3V")
+    assert r.code == 2 and r.err == (
+        "labcli: error: --pulse: a check pulse lies in (0, 2] V, got 3 V\n"
+    )
+    assert not Path(log).exists()  # refused before the board was opened
 
 
 def test_tick_statistics():

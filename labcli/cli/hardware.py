@@ -1,9 +1,10 @@
-"""``labcli hardware check``: the board and its encoders, without driving the motor."""
+"""``labcli hardware check``: the bring-up check of a rig, before its first closed loop."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -14,7 +15,7 @@ from labcli.cli.options import quantity
 def register(app: typer.Typer) -> None:
     """Add the ``hardware`` command group to the app."""
     group = typer.Typer(
-        help="The Quanser board: checks that never drive the motor.", no_args_is_help=True
+        help="The Quanser board: the bring-up check of a new rig.", no_args_is_help=True
     )
     app.add_typer(group, name="hardware")
 
@@ -23,9 +24,26 @@ def register(app: typer.Typer) -> None:
         duration: Annotated[
             float,
             typer.Option(
-                parser=quantity(units.TIME), metavar="TIME", help="How long to read the encoders."
+                parser=quantity(units.TIME),
+                metavar="TIME",
+                help="How long the encoders are watched while you move them by hand.",
             ),
         ] = 2.0,
+        pulse: Annotated[
+            float | None,
+            typer.Option(
+                parser=quantity(units.VOLTAGE),
+                metavar="VOLTS",
+                help="Also drive the motor with this voltage (at most 2V) to check that a "
+                "positive voltage moves the cart toward +x. Off unless given.",
+            ),
+        ] = None,
+        pulse_duration: Annotated[
+            float,
+            typer.Option(
+                parser=quantity(units.TIME), metavar="TIME", help="How long the pulse lasts."
+            ),
+        ] = 0.05,
         params: Annotated[
             Path | None, typer.Option(metavar="FILE", help="Parameters file (board and wiring).")
         ] = None,
@@ -37,53 +55,124 @@ def register(app: typer.Typer) -> None:
             str | None,
             typer.Option(metavar="ID", help="HIL board identifier. (default: from the parameters)"),
         ] = None,
+        save_params: Annotated[
+            Path | None,
+            typer.Option(
+                metavar="FILE", help="Write the parameters with every wrong sign corrected."
+            ),
+        ] = None,
+        force: Annotated[bool, typer.Option("--force", help="Overwrite --save-params.")] = False,
         yes: Annotated[bool, typer.Option("--yes", "-y", help="Do not wait for Enter.")] = False,
         json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
     ) -> None:
-        """Open the board and watch both encoders while you move the cart and pendulum.
+        """Check a rig before its first closed-loop run: the board, its watchdog, the
+        direction of each encoder, and (with --pulse) the direction of the motor.
 
-        Writes 0 V and never drives the motor. Reports, per encoder, whether it counted
-        and in which direction.
+        You move the cart toward +x and tilt the pendulum's top toward +x by hand; labcli
+        compares the directions the encoders counted with the signs in the parameters. With
+        --pulse it drives the centred cart for 50 ms and checks that it moved toward +x by
+        about what the model predicts. A wrong sign is named with the key to change;
+        --save-params writes the corrected file. Exit status 1 when a check fails.
 
-        Example: labcli hardware check --board q8_usb --board-id 0
+        Examples:
+
+          labcli hardware check
+
+          labcli hardware check --pulse 1V --save-params my-rig.toml
+
+          labcli hardware check --board q8_usb --board-id 0 --json
         """
         import json
 
         from labcli.backends import check_hardware
-        from labcli.cli.output import console
         from labcli.errors import UsageError
-        from labcli.params import load_params
+        from labcli.outputs import check_output
+        from labcli.params import dump_params, load_params
 
         if not 0 < duration <= 600:
             raise UsageError(f"--duration: the check lasts (0, 600] s, got {duration:g} s")
         p = load_params(params)
-        if not yes:
-            typer.prompt(
-                f"Move the cart and the pendulum by hand during the next "
-                f"{duration:g} s. Press Enter to start",
-                default="",
-                show_default=False,
-                err=True,
-            )
-        reports = check_hardware(p, duration, board_type=board, board_id=board_id)
+        if save_params is not None:
+            check_output(save_params, "--save-params", force)
+        result = check_hardware(
+            p,
+            duration,
+            pulse=pulse,
+            pulse_duration=pulse_duration,
+            board_type=board,
+            board_id=board_id,
+            ask=None if yes else _ask,
+        )
+        if save_params is not None:
+            _save(p, result, save_params, dump_params)
         if json_out:
-            typer.echo(
-                json.dumps(
-                    {
-                        "board": board or p.rig.board_type,
-                        "board_id": board_id or p.rig.board_id,
-                        "encoders": [r.to_dict() for r in reports],
-                    },
-                    indent=2,
-                )
+            typer.echo(json.dumps(result.to_dict(), indent=2))
+        else:
+            _print(result, save_params)
+        if result.status != "pass":
+            raise typer.Exit(1)
+
+
+def _ask(instruction: str) -> None:
+    from labcli.runner import Interrupted
+
+    sys.stderr.write(f"{instruction[0].upper()}{instruction[1:]}; press Enter to start: ")
+    sys.stderr.flush()
+    if not sys.stdin.readline():
+        sys.stderr.write("\n")
+        raise Interrupted("no answer at the prompt (end of input)")
+
+
+def _save(params: Any, result: Any, path: Path, dump_params: Any) -> None:
+    import dataclasses
+
+    changes = {k.split(".", 1)[1]: v for k, v in result.fixes.items()}
+    fixed = params.replace(rig=dataclasses.replace(params.rig, **changes))
+    sources = {key: "corrected by labcli hardware check" for key in result.fixes}
+    path.write_text(dump_params(fixed, sources))
+
+
+def _print(result: Any, saved: Path | None) -> None:
+    from labcli.cli.output import console
+
+    out = console()
+    w = result.watchdog
+    out.print(f"board {result.board} {result.board_id}: open", markup=False)
+    out.print(
+        "watchdog: "
+        + (
+            f"armed; on expiry analog outputs {w['analog']} go to 0 V"
+            + (
+                f", digital outputs {w['digital'][0]}-{w['digital'][-1]} tristate"
+                if w["digital"]
+                else ""
             )
-            return
-        out = console()
-        for r in reports:
-            what = (
-                f"counts {r.direction} ({r.first} -> {r.last}, range {r.low}..{r.high})"
-                if r.counting
-                else "no counts seen: is it connected, and did it move?"
-            )
-            out.print(f"{r.name} encoder (channel {r.channel}): {what}", markup=False)
-        out.print("motor: 0 V written, never driven")
+            if w.get("analog")
+            else "not armed"
+        ),
+        markup=False,
+    )
+    for enc in result.encoders.values():
+        verdict = {True: "as the parameters say", False: "WRONG", None: "no movement seen"}
+        out.print(
+            f"{enc.name} encoder (channel {enc.channel}): counted {enc.direction} "
+            f"({enc.first} -> {enc.last}); {verdict[enc.direction_ok]}",
+            markup=False,
+        )
+    if result.pulse is not None:
+        pl = result.pulse
+        ratio = "-" if pl["gain_ratio"] is None else f"{pl['gain_ratio']:.2f}"
+        out.print(
+            f"motor: {pl['volts']:g} V for {pl['duration'] * 1000:g} ms moved the cart "
+            f"{pl['moved'] * 1000:.1f} mm (model {pl['predicted'] * 1000:.1f} mm, ratio {ratio})",
+            markup=False,
+        )
+    else:
+        out.print("motor: not driven (--pulse 1V checks its direction)", markup=False)
+    for note in result.notes:
+        out.print(f"note: {note}", markup=False)
+    for problem in result.problems:
+        console(stderr=True).print(f"problem: {problem}", markup=False, soft_wrap=True)
+    if saved is not None:
+        out.print(f"parameters saved to {saved}", markup=False)
+    out.print(f"check {'passed' if result.status == 'pass' else 'FAILED'}", markup=False)

@@ -266,7 +266,22 @@ class Common:
             force=self.force,
             watchdog=not self.no_watchdog,
             max_lag=self.max_lag,
+            monitor=self.live_line(params),
         )
+
+    def live_line(self, params: Any) -> Any:
+        """The live display of a run at the rig (or paced to real time) in a terminal;
+        None with --json or when stderr is not a terminal."""
+        from labcli.backends import backend_class
+
+        if self.json or not sys.stderr.isatty():
+            return None
+        if not (backend_class(self.backend.value).attended or self.realtime):
+            return None
+        from labcli.cli.output import LiveLine
+
+        self._live = LiveLine(params.rig.vmax)
+        return self._live
 
 
 def ask_at_the_rig(run: int, instruction: str) -> None:
@@ -561,6 +576,9 @@ def finish(result: Any, common: Common, summary: Callable[[Any], None] | None) -
     (or the JSON), and the exit status of the run."""
     from labcli.cli.output import print_result
 
+    live = getattr(common, "_live", None)
+    if live is not None:
+        live.end()
     result.extra.setdefault("backend", common.backend.value)
     if common.plot is not None:
         result.notes.append(save_figure(result, common.plot))

@@ -155,15 +155,11 @@ class HIL(metaclass=_HILMeta):
             hand = {hand["channel"]: hand["distance"]}
         self.pendulum_hand = _hand_path(float(hand["pendulum"])) if "pendulum" in hand else None
         pose = cfg.get("pose", "absent")
-        if self.pendulum_hand is not None and pose == "absent":
-            pose = "upright"
-        self.sim = SimBackend(
-            params,
-            start=Start(pendulum=pose, theta=cfg.get("theta0", 0.0)),
-            hand=_hand_path(float(hand["cart"])) if "cart" in hand else None,
-            hand_channel="cart",
-        )
+        self.sim = SimBackend(params, start=Start(pendulum=pose, theta=cfg.get("theta0", 0.0)))
         self.sim.open(1000.0)
+        # a hand that moves the cart, then lets go of it (the motor can move it after)
+        self.cart_hand = _hand_path(float(hand["cart"])) if "cart" in hand else None
+        self.hand_end = 1.3
         self.rig = params.rig
         # the pendulum encoder as wired: the rig's sign (it counts down as theta grows)
         self.counts_per_rad = np.sign(params.rig.pendulum_counts_per_rad) * (
@@ -220,6 +216,17 @@ class HIL(metaclass=_HILMeta):
     def watchdog_is_expired(self) -> bool:
         self._watchdog_tick()
         return self.expired
+
+    def _hand(self) -> None:
+        if self.cart_hand is None:
+            return
+        t, dt = self.sim.time, self.sim.dt
+        if t <= self.hand_end + dt:
+            state = self.sim.state
+            state[:, 0] = self.cart_hand(t)
+            state[:, 1] = (
+                0.0 if t > self.hand_end else (self.cart_hand(t) - self.cart_hand(t - dt)) / dt
+            )
 
     def _protected(self, name: str) -> None:
         self._watchdog_tick()
@@ -321,6 +328,7 @@ class HIL(metaclass=_HILMeta):
         k = self.samples
         if k > 0:
             self.sim.advance()
+            self._hand()
         if cfg.get("overrun_at") == k:
             raise HILError(BUFFER_OVERFLOW)
         if cfg.get("stall_at") == k:
