@@ -23,6 +23,9 @@ HERE = Path(__file__).resolve().parent
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument(
+        "--max-lag", type=float, default=0.1, help="stop when a sample is this old [s]"
+    )
     args = parser.parse_args()
     sys.path.insert(0, str(HERE.parent / "tests" / "quanser_standin"))
     os.environ["QUANSER_STANDIN"] = json.dumps({"pose": "upright", "theta0": 0.02})
@@ -31,7 +34,12 @@ def main() -> None:
     from labcli.params import load_params
 
     opts = RunOptions(
-        params=load_params(), backend="quanser", yes=True, no_save=True, duration=args.seconds
+        params=load_params(),
+        backend="quanser",
+        yes=True,
+        no_save=True,
+        duration=args.seconds,
+        max_lag=args.max_lag,
     )
     result = run_lqr(opts, step=0.1)
     t = result.extra["timing"]
@@ -45,6 +53,10 @@ def main() -> None:
     print(f"  compute max         {t['compute_max'] * 1e6:7.1f} us")
     print(f"  ticks over 1 ms     {t['over_period']}")
     print(f"  late writes         {t['late_ticks']} (written after the next sample was due)")
+    print(
+        f"  largest sample lag  {t['max_lag'] * 1e3:7.2f} ms  "
+        f"(runs stop at {args.max_lag * 1e3:g} ms)"
+    )
     print(f"  samples lost        {0 if result.status == 'complete' else 'run ended early'}")
 
 
