@@ -313,3 +313,52 @@ def test_a_killed_analyze_worker_loses_no_file(labcli_exe, tmp_path):
     rows = json.loads(out)
     assert len(rows) == 301 and all(r["error"] is None for r in rows), err
     assert proc.returncode == 0 and "analysed 301 file(s), 0 failed" in err
+
+
+def test_ctrl_c_while_the_figure_is_drawn_leaves_the_stored_run_whole(labcli_exe, tmp_path):
+    out = tmp_path / "big.h5"
+    # a long run drawn as SVG: the figure takes a while after the run is stored
+    proc = _labcli(
+        labcli_exe,
+        "step-p",
+        "--duration",
+        "200s",
+        "--out",
+        str(out),
+        "--plot",
+        "big.svg",
+        cwd=tmp_path,
+    )
+
+    def stored() -> bool:
+        try:
+            with h5py.File(out, "r", locking=False) as f:
+                return f.attrs.get("status") == "complete" and "rise_time" in f["metrics"].attrs
+        except OSError:
+            return False
+
+    _wait_for(stored, proc, "the run stored with its metrics")
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=TIMEOUT)
+    assert proc.returncode == 130 and "Traceback" not in err
+    assert err.splitlines()[-1] == "labcli: interrupted: interrupted by the user (Ctrl-C)"
+    run = read_run(out)
+    assert run.status == "complete" and len(run.signals["t"]) == 200_000
+
+
+def test_ctrl_c_of_analyze_prints_its_line(labcli_exe, tmp_path):
+    from labcli.experiment import RunOptions
+    from labcli.labs.step_p import run_step_p
+    from labcli.params import load_params
+
+    run_step_p(RunOptions(params=load_params(), out=tmp_path / "a.h5", duration=2.0), K=16.2)
+    data = (tmp_path / "a.h5").read_bytes()
+    for i in range(300):
+        (tmp_path / f"copy{i:03d}.h5").write_bytes(data)
+    proc = _labcli(labcli_exe, "analyze", str(tmp_path), "--jobs", "2")
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    _wait_for(lambda: len(children.read_text().split()) >= 2, proc, "the workers")
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=TIMEOUT)
+    assert proc.returncode == 130 and "Traceback" not in err
+    assert err.splitlines()[-1] == "labcli: interrupted: interrupted by the user (Ctrl-C)"
