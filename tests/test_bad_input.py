@@ -9,17 +9,10 @@ from pathlib import Path
 
 import pytest
 
+from labcli.labs.registry import lab_names
 from labcli.resources import params_path
 
-LAB_COMMANDS = [
-    "calibrate-encoder",
-    "step-p",
-    "tune-pd",
-    "place-poles",
-    "observer",
-    "lqr",
-    "swingup",
-]
+LAB_COMMANDS = lab_names()
 
 #: bad values of the options every lab shares: (arguments, words the one line holds)
 SHARED = [
