@@ -409,7 +409,12 @@ def execute(
         path = reserve_run_file(opts, lab)
         try:
             writer = RunWriter(
-                path, full_meta, plans, signals=controller.signals, store_signals=store_signals
+                path,
+                full_meta,
+                plans,
+                signals=controller.signals,
+                store_signals=store_signals,
+                counts_dtype=jobs[0].backend.counts_dtype,
             )
         except OSError as exc:
             path.unlink(missing_ok=True)
@@ -482,7 +487,12 @@ def _finish(
         metrics = {"analysis_error": f"{type(exc).__name__}: {exc}"}
         per_run = [{} for _ in plans]
     if writer is not None:
-        writer.write_results(metrics, per_run, extra={"timing": timing} if timing else None)
+        writer.write_results(
+            metrics,
+            per_run,
+            extra={"timing": timing} if timing else None,
+            table="monte_carlo" if study else None,
+        )
     recording.metrics = metrics
     for sub, m in zip(recording.runs, per_run, strict=False):
         sub.metrics = m

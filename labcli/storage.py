@@ -22,7 +22,7 @@ import json
 import math
 import os
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -36,8 +36,8 @@ if TYPE_CHECKING:
     import h5py
 
 FORMAT_NAME = "labcli-run"
-FORMAT_VERSION = "1.1"
-FORMAT_MAJOR = 1
+FORMAT_VERSION = "2.0"
+FORMAT_MAJOR = 2
 
 
 @dataclass(frozen=True)
@@ -117,9 +117,14 @@ def _to_jsonable(value: Any) -> Any:
     raise TypeError(f"cannot store {type(value).__name__} in a run file")
 
 
-def _write_attrs(target: Any, values: Mapping[str, Any]) -> None:
-    """Store numbers, booleans and strings natively; None, lists and dicts as JSON."""
+def _write_attrs(target: Any, values: Mapping[str, Any], none_is_nan: bool = False) -> None:
+    """Store numbers, booleans and strings natively; lists and dicts as JSON; None as
+    JSON null, or with ``none_is_nan`` (metrics) as NaN, so that a metric is always a
+    number."""
     for key, value in values.items():
+        if value is None and none_is_nan:
+            target.attrs[key] = np.nan
+            continue
         if isinstance(value, bool | np.bool_):
             target.attrs[key] = bool(value)
         elif isinstance(value, int | float | np.integer | np.floating) and not isinstance(
@@ -196,6 +201,8 @@ class RunWriter:
         Samples per HDF5 chunk.
     store_signals
         False stores no per-sample signals (only predictions, metrics and metadata).
+    counts_dtype
+        numpy dtype of the raw counts: ``i8`` from a board or a quantising simulator.
     """
 
     def __init__(
@@ -206,14 +213,17 @@ class RunWriter:
         signals: Iterable[SignalSpec] = (),
         chunk: int = 500,
         store_signals: bool = True,
+        counts_dtype: str = "f8",
     ) -> None:
         import h5py
 
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.specs = {s.name: s for s in (*BASE_SIGNALS, *signals)}
+        self.specs["counts"] = replace(self.specs["counts"], dtype=counts_dtype)
         self.multi = len(plans) > 1
         self.n_runs = len(plans)
+        self.width = max(3, len(str(len(plans) - 1)))
         self.lengths = [0] * self.n_runs
         # small chunk caches: samples are appended once and never re-read while writing
         self._file = h5py.File(self.path, "w", libver=("earliest", "v108"), rdcc_nbytes=64 * 1024)
@@ -246,7 +256,7 @@ class RunWriter:
         f.create_group("metrics")
         self._datasets: list[dict[str, h5py.Dataset]] = []
         for i, plan in enumerate(plans):
-            group = f.create_group(f"runs/{i}") if self.multi else f
+            group = f.create_group(self.group(i)) if self.multi else f
             if self.multi:
                 _write_attrs(
                     group,
@@ -302,6 +312,11 @@ class RunWriter:
         if self.room() < nbytes + RESERVE:
             raise OSError(errno.ENOSPC, f"No space left on device for {self.path}")
 
+    def group(self, i: int) -> str:
+        """The group of stored run ``i``: ``runs/000``, zero-padded so that viewers list
+        them in order."""
+        return f"runs/{i:0{self.width}d}"
+
     def append(self, run: int, block: Mapping[str, np.ndarray]) -> None:
         """Append samples to stored run ``run``: arrays with samples on axis 0.
 
@@ -341,25 +356,31 @@ class RunWriter:
                 _write_attrs(f, {"stop": dict(stop)})
             if self.multi and runs is not None:
                 for i, (run_status, run_reason) in enumerate(runs):
-                    _write_attrs(f[f"runs/{i}"], {"status": run_status, "reason": run_reason or ""})
+                    _write_attrs(
+                        f[self.group(i)], {"status": run_status, "reason": run_reason or ""}
+                    )
 
     def write_results(
         self,
         metrics: Mapping[str, Any],
         per_run: list[Mapping[str, Any]] | None = None,
         extra: Mapping[str, Any] | None = None,
+        table: str | None = None,
     ) -> None:
         """Write the metrics (combined, and per stored run of a multi-run file) and
-        ``extra`` root attributes, after :meth:`close_stream`."""
+        ``extra`` root attributes, after :meth:`close_stream`; with ``table``, also the
+        per-run metrics as one table dataset of that name (a row per run)."""
         import h5py
 
         with h5py.File(self.path, "a") as f:
             if extra:
                 _write_attrs(f, extra)
-            _write_attrs(f["metrics"], metrics)
+            _write_attrs(f["metrics"], metrics, none_is_nan=True)
             if self.multi and per_run is not None:
                 for i, run_metrics in enumerate(per_run):
-                    _write_attrs(f[f"runs/{i}/metrics"], run_metrics)
+                    _write_attrs(f[f"{self.group(i)}/metrics"], run_metrics, none_is_nan=True)
+                if table:
+                    _write_table(f, table, per_run)
 
     def finish(
         self,
@@ -586,6 +607,7 @@ def _read_group(
     if "predicted" in group and load_signals is True:
         predicted = {name: ds[()] for name, ds in group["predicted"].items()}
     metrics = _read_attrs(group["metrics"], path) if "metrics" in group else {}
+    metrics = {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in metrics.items()}
     return Run(path, attrs, signals, predicted, metrics, units)
 
 
@@ -619,7 +641,7 @@ def read_run(path: str | Path, load_signals: bool | Iterable[str] = True) -> Run
         if major > FORMAT_MAJOR:
             raise RunFileError(
                 f"{path}: written in run format {version} by a newer labcli; this labcli "
-                f"{__version__} reads format {FORMAT_MAJOR}.x: upgrade labcli "
+                f"{__version__} reads formats 1 to {FORMAT_MAJOR}: upgrade labcli "
                 "(pip install -U labcli)"
             )
         try:
@@ -653,3 +675,24 @@ def flat_columns(signals: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
             for j in range(values.shape[1]):
                 out[f"{name}_{j}"] = values[:, j]
     return out
+
+
+def _write_table(f: Any, name: str, per_run: list[Mapping[str, Any]]) -> None:
+    """The per-run metrics as one compound dataset ``/<name>``, a row per run: the
+    numeric and true/false metrics as columns (NaN where a run has none), and the run's
+    status. pandas reads it as ``pd.DataFrame(f[name][()])``."""
+    columns: list[str] = []
+    for m in per_run:
+        for k, v in m.items():
+            if isinstance(v, int | float | bool | np.number | None) and k not in columns:
+                columns.append(k)
+    dtype = [("run", "i4")] + [(k, "f8") for k in columns]
+    rows = np.zeros(len(per_run), dtype=dtype)
+    rows["run"] = np.arange(len(per_run))
+    for k in columns:
+        rows[k] = [
+            float(m[k]) if isinstance(m.get(k), int | float | bool | np.number) else np.nan
+            for m in per_run
+        ]
+    ds = f.create_dataset(name, data=rows)
+    ds.attrs["description"] = "the metrics of each stored run, a row per run (NaN: none)"

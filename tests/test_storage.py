@@ -95,7 +95,7 @@ def test_newer_major_version_is_refused_with_upgrade_advice(tmp_path):
     w = RunWriter(path, {"lab": "step-p"}, [RunPlan()])
     w.finish("complete", None, {})
     with h5py.File(path, "a") as f:
-        f.attrs["format_version"] = "2.0"
+        f.attrs["format_version"] = "3.0"
     with pytest.raises(RunFileError, match="newer labcli.*upgrade labcli"):
         read_run(path)
 
