@@ -3,7 +3,6 @@ elsewhere as format-1 runs."""
 
 from __future__ import annotations
 
-import json
 import re
 import shlex
 import sys
@@ -19,35 +18,106 @@ _HEADER = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:\[(.*)\])?\s*$")
 
 
 def export_csv(run: Run, folder: str | Path, force: bool = False) -> list[Path]:
-    """One CSV per stored run with a header ``name [unit]``; returns the files written.
-
-    An existing file is refused unless ``force``."""
+    """One CSV per stored run with a header ``name [unit]``, and ``<file>-metrics.csv``:
+    a row per stored run (its label, status and every scalar metric). Returns the files
+    written; an existing file is refused unless ``force``."""
     from labcli.outputs import check_output
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     out = []
     subs = run.runs or [run]
+    stem = Path(run.path).stem if run.path else "run"
     for i, sub in enumerate(subs):
         order = [s.name for s in BASE_SIGNALS if s.name in sub.signals]
         order += sorted(n for n in sub.signals if n not in order)
         cols = flat_columns({n: sub.signals[n] for n in order})
         if not cols:
-            continue
+            continue  # a run stored without signals (a Monte Carlo): its metrics only
         names = list(cols)
         units = [sub.units.get(n if n in sub.units else n.rsplit("_", 1)[0], "") for n in names]
-        stem = Path(run.path).stem + (f"-run{i}" if run.runs else "")
-        path = check_output(folder / f"{stem}.csv", "--csv", force)
+        path = check_output(
+            folder / f"{stem}{f'-run{i:03d}' if run.runs else ''}.csv", "--csv", force
+        )
         header = ",".join(f"{n} [{u}]" if u else n for n, u in zip(names, units, strict=True))
         data = np.column_stack([cols[n] for n in names])
         np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.10g")
         out.append(path)
+    out.append(
+        _metrics_csv(run, subs, check_output(folder / f"{stem}-metrics.csv", "--csv", force))
+    )
     return out
+
+
+def _metrics_csv(run: Run, subs: list[Run], path: Path) -> Path:
+    import csv
+
+    keys: list[str] = []
+    for sub in subs:
+        for k, v in sub.metrics.items():
+            if (v is None or isinstance(v, int | float)) and k not in keys:
+                keys.append(k)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["run", "label", "status", *keys])
+        for i, sub in enumerate(subs):
+            m = sub.metrics
+            w.writerow(
+                [
+                    i,
+                    sub.attrs.get("label", ""),
+                    sub.status,
+                    *("" if m.get(k) is None else m[k] for k in keys),
+                ]
+            )
+    return path
+
+
+def matlab_value(value: Any) -> Any:
+    """``value`` as MATLAB reads it: tables as structs (keys made valid names), None as
+    NaN, lists of numbers as arrays, other lists as cell arrays.
+
+    Examples
+    --------
+    >>> matlab_value({"rise_time": 0.42, "settling_time": None, "12": [1, 2]})
+    {'rise_time': 0.42, 'settling_time': nan, 'x12': array([1., 2.])}
+    """
+    if value is None:
+        return float("nan")
+    if isinstance(value, dict):
+        return {_field(k): matlab_value(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        items = [matlab_value(v) for v in value]
+        if items and all(isinstance(v, int | float) and not isinstance(v, bool) for v in items):
+            return np.asarray(items, dtype=float)
+        if items and all(isinstance(v, np.ndarray) for v in items):
+            try:
+                return np.asarray(items, dtype=float)
+            except ValueError:
+                pass
+        cell = np.empty(len(items), dtype=object)
+        cell[:] = items
+        return cell
+    if isinstance(value, bool):
+        return value
+    return value
+
+
+def _field(key: Any) -> str:
+    """A valid MATLAB field name for ``key``."""
+    import re
+
+    name = re.sub(r"\W", "_", str(key))
+    return name if name[:1].isalpha() else f"x{name}"
 
 
 def export_mat(run: Run, path: str | Path) -> Path:
     """A MATLAB .mat file: one variable per signal (``run<i>_<name>`` for multi-run
-    files), ``predicted_<name>``, and ``meta`` (a struct of strings) with the metadata."""
+    files), ``predicted_<name>``, ``runs`` (a struct array: ``runs(i).signals.x``,
+    ``runs(i).metrics.rise_time``, ...) for multi-run files, and ``meta``, a struct of
+    the metadata in which ``meta.design``, ``meta.metrics``, ``meta.predicted`` and
+    ``meta.params`` are numeric structs (NaN for a missing value) and ``meta.units`` the
+    units of the signals."""
     from scipy.io import savemat
 
     variables: dict[str, Any] = {}
@@ -58,12 +128,26 @@ def export_mat(run: Run, path: str | Path) -> Path:
             variables[f"{prefix}{name}"] = np.asarray(values, dtype=float)
         for name, values in sub.predicted.items():
             variables[f"{prefix}predicted_{name}"] = np.asarray(values, dtype=float)
+    if run.runs:
+        fields = ("label", "status", "settings", "signals", "metrics")
+        records = np.empty(len(subs), dtype=[(f, object) for f in fields])  # a struct array
+        for i, sub in enumerate(subs):
+            records[i] = (
+                str(sub.attrs.get("label", "")),
+                sub.status,
+                matlab_value(sub.attrs.get("settings") or {}),
+                {k: np.asarray(v, dtype=float) for k, v in sub.signals.items()},
+                matlab_value(sub.metrics),
+            )
+        variables["runs"] = records
     meta = {
-        k: v if isinstance(v, str | int | float) else json.dumps(v)
+        _field(k): v if isinstance(v, str | int | float) else matlab_value(v)
         for k, v in run.attrs.items()
         if v is not None
     }
-    meta["metrics"] = json.dumps(run.metrics)
+    meta["metrics"] = matlab_value(run.metrics)
+    meta["predicted"] = matlab_value(run.attrs.get("predicted_metrics") or {})
+    meta["units"] = {_field(k): v for k, v in (subs[0].units or {}).items()}
     variables["meta"] = meta
     savemat(path, variables, do_compression=True, oned_as="column")
     return Path(path)
@@ -93,23 +177,102 @@ def _read_csv(path: Path, names: list[str] | None) -> dict[str, np.ndarray]:
 
 
 def _read_mat(path: Path, names: list[str] | None) -> dict[str, np.ndarray]:
+    """The columns of a MATLAB .mat file, as Simulink's To Workspace block (or QUARC's)
+    writes them: a Structure With Time (``var.time``, ``var.signals.values``, one column
+    per signal component), several of them for one run (their times must agree), plain
+    vectors (one column each, named after the variable), or one N-by-k array whose
+    columns ``names`` (``--columns``) name. A vector named ``t``, ``time`` or ``tout``
+    is the time."""
     from scipy.io import loadmat
+    from scipy.io.matlab import mat_struct
 
     try:
-        m = loadmat(path)
+        m = loadmat(path, squeeze_me=True, struct_as_record=False)
     except Exception as exc:  # noqa: BLE001 - scipy raises several kinds for a bad file
         raise UsageError(f"{path}: not a MATLAB .mat file ({exc})") from None
-    found = {
-        k: np.asarray(v, dtype=float).ravel()
-        for k, v in m.items()
-        if not k.startswith("__") and isinstance(v, np.ndarray) and v.dtype.kind in "fiu"
-    }
-    if names is not None:
+    found: dict[str, np.ndarray] = {}
+    times: dict[str, np.ndarray] = {}
+    for var, value in m.items():
+        if var.startswith("__"):
+            continue
+        if isinstance(value, mat_struct) and hasattr(value, "signals"):
+            signals = value.signals
+            parts = list(signals) if isinstance(signals, np.ndarray) else [signals]
+            blocks = [_columns_of(np.asarray(p.values, dtype=float)) for p in parts]
+            values = np.concatenate(blocks, axis=1)
+            width = values.shape[1]
+            for c in range(width):
+                found[var if width == 1 else f"{var}_{c}"] = values[:, c]
+            t = getattr(value, "time", None)
+            if t is not None and np.size(t) > 1:
+                times[var] = np.asarray(t, dtype=float).ravel()
+        elif isinstance(value, np.ndarray) and value.dtype.kind in "fiu" and value.size > 1:
+            values = _columns_of(np.asarray(value, dtype=float))
+            if values.shape[1] == 1:
+                found[var] = values[:, 0]
+            elif names is not None:
+                if len(names) != values.shape[1]:
+                    raise UsageError(
+                        f"{path}: {var} has {values.shape[1]} columns, --columns names {len(names)}"
+                    )
+                found.update({n: values[:, c] for c, n in enumerate(names)})
+                names = None
+            else:
+                raise UsageError(
+                    f"{path}: {var} is a {values.shape[0]}-by-{values.shape[1]} array: name "
+                    "its columns with --columns, e.g. --columns t,x,ref"
+                )
+    for alias in ("time", "tout"):
+        if "t" not in found and alias in found:
+            found["t"] = found.pop(alias)
+    if "t" not in found and times:
+        first = next(iter(times.values()))
+        for var, t in times.items():
+            if len(t) != len(first) or not np.allclose(t, first):
+                raise UsageError(
+                    f"{path}: {var}.time differs from the others: the variables are not one run"
+                )
+        found["t"] = first
+    if names is not None:  # --columns names the variables to keep, in order
         missing = [n for n in names if n not in found]
         if missing:
             raise UsageError(f"{path}: no variable {missing[0]!r} (it has {', '.join(found)})")
         found = {n: found[n] for n in names}
     return found
+
+
+def _columns_of(values: np.ndarray) -> np.ndarray:
+    """A signal's samples as rows (N-by-k), whichever way MATLAB stored it."""
+    if values.ndim == 1:
+        return values[:, None]
+    if values.ndim == 3:  # Simulink's N-by-1-by-k for matrix signals
+        return values.reshape(values.shape[0], -1)
+    return values if values.shape[0] >= values.shape[1] else values.T
+
+
+def parse_map(text: str | None) -> dict[str, str]:
+    """``x=cart_pos,theta=pend`` -> {"x": "cart_pos", "theta": "pend"}: which column of
+    the recording each labcli signal is.
+
+    Examples
+    --------
+    >>> parse_map("x=cart_pos, theta=pend")
+    {'x': 'cart_pos', 'theta': 'pend'}
+    """
+    if not text:
+        return {}
+    out: dict[str, str] = {}
+    known = {s.name for s in BASE_SIGNALS}
+    for item in text.split(","):
+        name, eq, source = item.strip().partition("=")
+        if not eq or not name or not source:
+            raise UsageError(f"--map: {item.strip()!r} is not NAME=VARIABLE, e.g. x=cart_pos")
+        if name not in known:
+            raise UsageError(
+                f"--map: {name!r} is not a signal; use one of {', '.join(sorted(known))}"
+            )
+        out[name] = source.strip()
+    return out
 
 
 def import_file(
@@ -118,6 +281,7 @@ def import_file(
     columns: list[str] | None,
     out: str | Path,
     force: bool = False,
+    mapping: dict[str, str] | None = None,
 ) -> tuple[Path, dict[str, Any]]:
     """Import a recorded response (CSV or .mat) as a format-1 run of ``lab``.
 
@@ -130,6 +294,10 @@ def import_file(
     if not path.exists():
         raise UsageError(f"{path}: no such file")
     cols = _read_mat(path, columns) if path.suffix.lower() == ".mat" else _read_csv(path, columns)
+    for name, source in (mapping or {}).items():
+        if source not in cols:
+            raise UsageError(f"--map: {path} has no {source!r} (it has {', '.join(cols)})")
+        cols[name] = cols.pop(source)
     if "t" not in cols:
         raise UsageError(
             f"{path}: no time column t (columns: {', '.join(cols)}); name "

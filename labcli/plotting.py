@@ -22,18 +22,76 @@ def _pyplot() -> Any:
     return plt
 
 
-def plot_step(run: Run, ax_x: Any, ax_u: Any, label: str = "") -> None:
+#: more stored runs than this are drawn as a family in a colour map, with a colour bar
+FAMILY = 8
+
+
+def family(runs: list[Run]) -> tuple[list[Any], str | None, list[float]]:
+    """Colours for overlaid runs: one per run; for a family (a sweep, a Monte Carlo) a
+    colour map over the setting that varies. Returns the colours, the setting's name
+    (None: the run's index) and its values."""
+    import matplotlib
+
+    settings = [r.attrs.get("settings") or {} for r in runs]
+    key = next(
+        (
+            k
+            for k, v in settings[0].items()
+            if isinstance(v, int | float) and not isinstance(v, bool)
+        ),
+        None,
+    )
+    values = [float(s.get(key, i)) if key else float(i) for i, s in enumerate(settings)]
+    if len(runs) <= FAMILY:
+        return [f"C{i % 10}" for i in range(len(runs))], key, values
+    lo, hi = min(values), max(values)
+    cmap = matplotlib.colormaps["viridis"]
+    return [cmap((v - lo) / (hi - lo) if hi > lo else 0.5) for v in values], key, values
+
+
+def colour_bar(fig: Any, ax: Any, key: str | None, values: list[float]) -> None:
+    """The colour bar of a family drawn with :func:`family`."""
+    import matplotlib
+
+    norm = matplotlib.colors.Normalize(min(values), max(values))
+    mappable = matplotlib.cm.ScalarMappable(norm=norm, cmap="viridis")
+    fig.set_layout_engine("constrained")  # room for the bar beside every axis
+    fig.colorbar(mappable, ax=ax, label=key or "run")
+
+
+def design_label(run: Run) -> str:
+    """``K = 16.2``: what a run's design is, for a legend."""
+    settings = run.attrs.get("settings") or {}
+    if settings:
+        return ", ".join(f"{k} = {v:g}" for k, v in settings.items() if isinstance(v, int | float))
+    design = run.attrs.get("design") or {}
+    for key in ("K", "Kd", "law"):
+        if key in design and not isinstance(design[key], list | dict):
+            value = design[key]
+            return f"{key} = {value:g}" if isinstance(value, int | float) else f"{key} = {value}"
+    return str(run.attrs.get("label") or _stem(run))
+
+
+def plot_step(run: Run, ax_x: Any, ax_u: Any, label: str = "", colour: str | None = None) -> None:
     """Step response: reference, measured and predicted position, 10/90 % and the
     overshoot band, and the voltage."""
     s, p, m = run.signals, run.predicted, run.metrics
     tag = f" {label}" if label else ""
-    if "ref" in s and len(s["ref"]):
+    measured, predicted = colour or "tab:blue", colour or "tab:orange"
+    if "ref" in s and len(s["ref"]) and colour is None:
         ax_x.plot(s["t"], s["ref"], "k--", lw=1, label="reference")
     if "t" in p and "x" in p:
-        ax_x.plot(p["t"], p["x"], color="tab:orange", lw=1.2, label=f"predicted{tag}")
-    ax_x.plot(s["t"], s["x"], color="tab:blue", lw=1.2, label=f"measured{tag}")
+        ax_x.plot(
+            p["t"],
+            p["x"],
+            color=predicted,
+            lw=1.0,
+            ls="--" if colour else "-",
+            label=None if colour else f"predicted{tag}",
+        )
+    ax_x.plot(s["t"], s["x"], color=measured, lw=1.2, label=label if colour else f"measured{tag}")
     final = m.get("final_value")
-    if isinstance(final, float) and final:
+    if isinstance(final, float) and final and colour is None:
         y0 = float(s["x"][0]) if len(s["x"]) else 0.0
         amp = final - y0
         for frac in (0.1, 0.9):
@@ -46,13 +104,14 @@ def plot_step(run: Run, ax_x: Any, ax_u: Any, label: str = "") -> None:
             label="2 % band",
         )
     if "u" in s:
-        ax_u.plot(s["t"], s["u"], color="tab:blue", lw=1)
-    if "u" in p and "t" in p:
-        ax_u.plot(p["t"], p["u"], color="tab:orange", lw=1)
+        ax_u.plot(s["t"], s["u"], color=measured, lw=1)
+    if "u" in p and "t" in p and colour is None:
+        ax_u.plot(p["t"], p["u"], color=predicted, lw=1)
     ax_x.set_ylabel("x [m]")
     ax_u.set_ylabel("u [V]")
     ax_u.set_xlabel("t [s]")
-    ax_x.legend(loc="lower right", fontsize=8)
+    if ax_x.get_legend_handles_labels()[0]:
+        ax_x.legend(loc="lower right", fontsize=8)
     ax_x.grid(alpha=0.3)
     ax_u.grid(alpha=0.3)
 
@@ -130,16 +189,39 @@ def _balance_axes(runs: list[Run], axes: Any, observer: bool) -> None:
 
 def _swingup_axes(runs: list[Run], axes: Any) -> None:
     """Angle, energy, mode and voltage."""
-    for sub in runs:
+    colours, _, _ = family(runs)
+    for sub, colour in zip(runs, colours, strict=True):
         s = sub.signals
-        axes[0].plot(s["t"], s["theta"], lw=1)
-        axes[1].plot(s["t"], s["energy"], lw=1)
-        axes[2].step(s["t"], s["mode"], where="post", lw=1)
-        axes[3].plot(s["t"], s["u"], lw=0.6)
+        axes[0].plot(s["t"], s["theta"], lw=1, color=colour)
+        if "energy" in s:
+            axes[1].plot(s["t"], s["energy"], lw=1, color=colour)
+        axes[2].step(s["t"], s["mode"], where="post", lw=1, color=colour)
+        axes[3].plot(s["t"], s["u"], lw=0.6, color=colour)
     for a, name in zip(
         axes, ("theta [rad]", "energy [J]", "mode (1 balance)", "u [V]"), strict=True
     ):
         a.set_ylabel(name)
+
+
+def study_figure(runs: list[Run]) -> Any:
+    """A study stored without signals (a Monte Carlo): each run's catch time, green when
+    it caught and stayed balanced, red when not."""
+    import numpy as np
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4))
+    subs = _subs(runs)
+    t = np.array([s.metrics.get("catch_time") or np.nan for s in subs], dtype=float)
+    ok = np.array([bool(s.metrics.get("balanced")) for s in subs])
+    idx = np.arange(len(subs))
+    ax.scatter(idx[ok], t[ok], color="tab:green", label=f"balanced ({ok.sum()})", s=18)
+    failed = ~ok
+    y = np.where(np.isnan(t), 0.0, t)
+    ax.scatter(idx[failed], y[failed], color="tab:red", marker="x", label=f"not ({failed.sum()})")
+    ax.set_xlabel("run")
+    ax.set_ylabel("catch time [s] (0: never caught)")
+    ax.legend(fontsize=8)
+    return fig
 
 
 def _calibration_axes(runs: list[Run], axes: Any) -> None:
@@ -166,13 +248,20 @@ def _subs(runs: list[Run]) -> list[Run]:
 
 
 def step_figure(runs: list[Run]) -> Any:
-    """Step responses (measured and predicted) over the voltage: each run, overlaid."""
+    """Step responses (measured and predicted) over the voltage. One run in full (the
+    levels, the band); several overlaid in a colour each, labelled by their design, the
+    predictions dashed; a family of many in a colour map with a colour bar."""
     fig, axes = _new(2, 6, [3, 1])
     subs = _subs(runs)
-    many = len(subs) > 1
-    for sub in subs:
-        label = sub.attrs.get("label") or (_stem(sub) if many else "")
-        plot_step(sub, axes[0], axes[1], label=str(label))
+    if len(subs) == 1:
+        plot_step(subs[0], axes[0], axes[1])
+        return fig
+    colours, key, values = family(subs)
+    for sub, colour in zip(subs, colours, strict=True):
+        label = design_label(sub) if len(subs) <= FAMILY else None
+        plot_step(sub, axes[0], axes[1], label=label or "", colour=colour)
+    if len(subs) > FAMILY:
+        colour_bar(fig, axes.tolist(), key, values)
     return fig
 
 
@@ -231,12 +320,15 @@ def plot_runs(runs: list[Run], path: str | Path | None = None) -> Any:
     plt = _pyplot()
     lab = runs[0].lab
     fig = get_lab(lab, "lab").figure(runs)
-    for a in fig.axes:
+    axes = [a for a in fig.axes if a.get_label() != "<colorbar>"]
+    for a in axes:
         a.grid(alpha=0.3)
-    fig.axes[-1].set_xlabel("t [s]")
+    if not axes[-1].get_xlabel():
+        axes[-1].set_xlabel("t [s]")
     names = ", ".join(_stem(r) for r in runs[:3]) + (" ..." if len(runs) > 3 else "")
     fig.axes[0].set_title(f"{lab}: {names}")
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=110)
         plt.close(fig)

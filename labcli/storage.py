@@ -491,14 +491,52 @@ class Run:
             return max((r.duration for r in self.runs), default=0.0)
         return float(t[-1] - t[0]) + 1.0 / float(self.attrs.get("sample_rate", math.inf))
 
-    def to_pandas(self) -> Any:
+    def to_pandas(self, predicted: bool = True) -> Any:
         """The signals as a pandas DataFrame indexed by time (needs pandas: the
-        ``labcli[pandas]`` extra); vector signals become one column per component."""
+        ``labcli[pandas]`` extra).
+
+        Vector signals become one column per component (``counts_0``, ``counts_1``); the
+        model's prediction on the same time grid is beside them as ``predicted_<name>``
+        (unless ``predicted=False``); ``df.attrs["units"]`` holds each column's unit. A
+        file of several runs gives one frame indexed by ``(run, t)``.
+        """
         try:
             import pandas as pd
         except ImportError:
             raise RunFileError("Run.to_pandas needs pandas: pip install 'labcli[pandas]'") from None
-        return pd.DataFrame(flat_columns(self.signals)).set_index("t")
+        if self.runs:
+            frames = [sub.to_pandas(predicted) for sub in self.runs]
+            frames = [f for f in frames if len(f.columns)]
+            if not frames:  # a study stored without signals: its metrics, a row per run
+                rows = [
+                    {
+                        k: v
+                        for k, v in sub.metrics.items()
+                        if v is None or isinstance(v, int | float)
+                    }
+                    for sub in self.runs
+                ]
+                return pd.DataFrame(rows).rename_axis("run")
+            df = pd.concat(frames, keys=range(len(frames)), names=["run", "t"])
+            df.attrs["units"] = frames[0].attrs["units"]
+            return df
+        if "t" not in self.signals:
+            return pd.DataFrame(index=pd.Index([], name="t"))
+        columns = flat_columns(self.signals)
+        units = {
+            name: self.units.get(name, self.units.get(name.rsplit("_", 1)[0], ""))
+            for name in columns
+        }
+        if predicted and "t" in self.predicted:
+            tp = np.asarray(self.predicted["t"])
+            same = len(tp) == len(columns["t"]) and np.allclose(tp, columns["t"])
+            for name, values in flat_columns(self.predicted).items():
+                if name != "t" and same:
+                    columns[f"predicted_{name}"] = values
+                    units[f"predicted_{name}"] = units.get(name, "")
+        df = pd.DataFrame(columns).set_index("t")
+        df.attrs["units"] = {k: v for k, v in units.items() if k != "t"}
+        return df
 
     def plot(self, path: str | Path | None = None) -> Any:
         """Draw the lab's figure of this run (see :mod:`labcli.plotting`)."""

@@ -307,17 +307,32 @@ def register(app: typer.Typer) -> None:
             Path | None,
             typer.Option(metavar="RUN.h5", help="Run file to write. (default: next to FILE)"),
         ] = None,
+        mapping: Annotated[
+            str | None,
+            typer.Option(
+                "--map",
+                metavar="NAME=VAR,...",
+                help="Which variable (or column) each signal is, e.g. x=cart_pos,theta=pend.",
+            ),
+        ] = None,
         force: Annotated[
             bool, typer.Option("--force", help="Overwrite the run file if it exists.")
         ] = False,
     ) -> None:
-        """Bring a response recorded elsewhere in as a format-1 run.
+        """Bring a response recorded elsewhere (a CSV, or MATLAB: Simulink's or QUARC's
+        To Workspace variables) in as a run.
 
         Columns are named by the CSV header (a unit in brackets, "t [s]", is allowed) or by
         --columns; a time column t is required, x (cart position, m) and ref are used
-        by the step analysis.
+        by the step analysis. From a .mat file: each Structure With Time variable (its
+        time and signals.values), plain vectors by their names, or an N-by-k array whose
+        columns --columns names; --map says which variable each signal is.
 
-        Example: labcli import old/k16.csv --lab step-p --columns t,x,ref
+        Examples:
+
+          labcli import old/k16.csv --lab step-p --columns t,x,ref
+
+          labcli import simout.mat --lab step-p --map x=cart_pos,ref=setpoint
         """
         from labcli.exchange import import_file
         from labcli.labs.registry import get_lab
@@ -327,8 +342,10 @@ def register(app: typer.Typer) -> None:
         if not file.is_file():
             raise UsageError(f"{file}: no such file")
         target = check_output(out or file.with_suffix(".h5"), "--out", force)
+        from labcli.exchange import parse_map
+
         path, metrics = import_file(
-            file, lab, columns.split(",") if columns else None, target, force
+            file, lab, columns.split(",") if columns else None, target, force, parse_map(mapping)
         )
         typer.echo(f"imported {file} as {path}")
         from labcli.cli.output import fmt

@@ -299,8 +299,11 @@ def rows(design: dict[str, Any]) -> list[MetricRow]:
 
 def figure(runs: list[Run]) -> Any:
     """Angle, energy, mode, cart position and voltage."""
-    from labcli.plotting import swingup_figure
+    from labcli.plotting import study_figure, swingup_figure
 
+    subs = [sub for run in runs for sub in (run.runs or [run])]
+    if not any("t" in sub.signals for sub in subs):
+        return study_figure(runs)  # a Monte Carlo stored without its signals
     return swingup_figure(runs)
 
 
