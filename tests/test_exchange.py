@@ -33,5 +33,6 @@ def test_csv_header_units_are_parsed_and_written(tmp_path):
     path, metrics = import_file(f, "step-p", None, tmp_path / "r.h5")
     run = read_run(path)
     assert run.attrs["backend"] == "import" and metrics["rise_time"] > 0
-    (out,) = export_csv(run, tmp_path / "again")
+    out, table = export_csv(run, tmp_path / "again")
+    assert table.name == "r-metrics.csv"
     assert out.read_text().startswith("t [s],x [m]")

@@ -126,7 +126,9 @@ def test_mat_export_loads_with_scipy(cli, lab_runs, tmp_path):
 
 def test_csv_export_round_trips_through_import(cli, lab_runs, tmp_path):
     r = cli("export", str(lab_runs[0]), "--csv", "out")
-    (csvfile,) = (tmp_path / "out").glob("*.csv")
+    (metrics,) = (tmp_path / "out").glob("*-metrics.csv")
+    (csvfile,) = set((tmp_path / "out").glob("*.csv")) - {metrics}
+    assert metrics.read_text().splitlines()[0].startswith("run,label,status,rise_time")
     header = csvfile.read_text().splitlines()[0]
     assert header.startswith("t [s],x [m],theta [rad]")
     r = cli("import", str(csvfile), "--lab", "step-p", "--out", "back.h5")
@@ -157,8 +159,10 @@ def test_import_from_mat(cli, tmp_path):
 
     t = np.arange(0, 2, 1e-3)
     savemat(tmp_path / "old.mat", {"time": t, "pos": 0.1 * (1 - np.exp(-5 * t))})
-    r = cli("import", "old.mat", "--lab", "step-p", "--columns", "time,pos")
-    assert r.code == 2 and "no time column t" in r.err
+    r = cli("import", "old.mat", "--lab", "step-p", "--columns", "t,x")
+    assert r.code == 2 and r.err == "labcli: error: old.mat: no variable 'x' (it has pos, t)\n"
+    r = cli("import", "old.mat", "--lab", "step-p", "--map", "x=pos")  # time is t
+    assert r.code == 0 and "rise_time" in r.out
 
 
 def test_report_is_self_contained_and_renders_its_figures(cli, lab_runs, tmp_path):
