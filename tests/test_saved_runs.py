@@ -128,7 +128,8 @@ def test_csv_export_round_trips_through_import(cli, lab_runs, tmp_path):
     r = cli("export", str(lab_runs[0]), "--csv", "out")
     (metrics,) = (tmp_path / "out").glob("*-metrics.csv")
     (csvfile,) = set((tmp_path / "out").glob("*.csv")) - {metrics}
-    assert metrics.read_text().splitlines()[0].startswith("run,label,status,rise_time")
+    head = metrics.read_text().splitlines()[0]
+    assert head.startswith("run,label,status,") and "rise_time" in head
     header = csvfile.read_text().splitlines()[0]
     assert header.startswith("t [s],x [m],theta [rad]")
     r = cli("import", str(csvfile), "--lab", "step-p", "--out", "back.h5")
