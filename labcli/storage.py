@@ -538,6 +538,29 @@ class Run:
         df.attrs["units"] = {k: v for k, v in units.items() if k != "t"}
         return df
 
+    def _repr_html_(self) -> str:
+        """The run in a Jupyter notebook: what it is, how it ended, its metrics."""
+        import html
+
+        from labcli.formatting import fmt
+
+        rows = [
+            ("lab", self.lab),
+            ("file", str(self.path or "(in memory)")),
+            ("status", self.status + (f" ({self.reason})" if self.reason else "")),
+            ("runs", str(len(self.runs) or 1)),
+        ]
+        rows += [
+            (k, fmt(v, self.units.get(k, "")))
+            for k, v in self.metrics.items()
+            if v is None or isinstance(v, int | float)
+        ]
+        body = "".join(
+            f"<tr><th style='text-align:left'>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>"
+            for k, v in rows
+        )
+        return f"<table>{body}</table>"
+
     def plot(self, path: str | Path | None = None) -> Any:
         """Draw the lab's figure of this run (see :mod:`labcli.plotting`)."""
         from labcli.plotting import plot_run
