@@ -466,6 +466,11 @@ class Run:
     runs: list[Run] = field(default_factory=list)
 
     @property
+    def design(self) -> dict[str, Any]:
+        """The design the run was made with (the lab's ``--json`` ``design``)."""
+        return dict(self.attrs.get("design") or {})
+
+    @property
     def lab(self) -> str:
         """The lab that made the run, e.g. ``step-p``."""
         return str(self.attrs.get("lab", ""))

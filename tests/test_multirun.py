@@ -46,6 +46,9 @@ def test_the_file_holds_its_runs_in_order(files, kind):
             table = f["monte_carlo"][()]
             assert len(table) == n and list(table["run"]) == list(range(n))
             assert "catch_time" in table.dtype.names and "balanced" in table.dtype.names
+            pd = pytest.importorskip("pandas")
+            frame = pd.DataFrame(table)  # pandas reads the table as it is
+            assert len(frame) == n and frame["balanced"].isin([0.0, 1.0]).all()
 
 
 @pytest.mark.parametrize("kind", list(KINDS))
