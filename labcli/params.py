@@ -215,7 +215,8 @@ def load_params(path: str | Path | None = None) -> Params:
     Parameters
     ----------
     path
-        A TOML file with ``[plant]``, ``[rig]`` and ``[sim]`` tables.
+        A TOML file with ``[plant]``, ``[rig]`` and ``[sim]`` tables, or the name of a
+        shipped one (``ip02``, ``ideal``), from any folder.
 
     Raises
     ------
@@ -223,8 +224,13 @@ def load_params(path: str | Path | None = None) -> Params:
         If the file is missing or not TOML, or a key is unknown, missing or of the wrong
         type; the message names the key and the file.
     """
+    from labcli.resources import shipped_params
+
     file = Path(path) if path is not None else params_path("ip02")
     where = str(path) if path is not None else file.name
+    shipped = shipped_params()
+    if path is not None and not file.exists() and str(path) in shipped:
+        file, where = shipped[str(path)], str(path)  # a shipped file by its name
     try:
         data = tomllib.loads(file.read_text(encoding="utf-8"))
     except FileNotFoundError:

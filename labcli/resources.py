@@ -28,6 +28,17 @@ def lab_sheet_path(lab: str) -> Path:
     return _folders()[0] / f"{lab}.toml"
 
 
+def shipped_params() -> dict[str, Path]:
+    """The parameter files shipped with labcli by name: ``ip02``, ``ip02-ideal`` (also
+    ``ideal``: a name without the ``ip02-`` prefix)."""
+    out: dict[str, Path] = {}
+    for path in sorted(_folders()[1].glob("*.toml")):
+        out[path.stem] = path
+        if path.stem.startswith("ip02-"):
+            out.setdefault(path.stem.removeprefix("ip02-"), path)
+    return out
+
+
 def params_path(name: str = "ip02") -> Path:
     """Path of the shipped parameters file ``data/params/<name>.toml``."""
     return _folders()[1] / f"{name}.toml"

@@ -301,3 +301,23 @@ def test_swingup_no_run_shows_the_filter(cli):
     assert r.code == 0 and r.json["design"]["velocity_filter"]["c"] == pytest.approx(
         0.01605, abs=1e-5
     )
+
+
+def test_shipped_parameters_by_name_from_any_folder(cli, tmp_path):
+    r = cli("params", "list")
+    assert r.code == 0 and "ideal" in r.out and "ip02" in r.out
+    r = cli("step-p", "--params", "ideal", "--no-run", "--json")
+    assert r.code == 0 and r.json["status"] == "complete"
+    r = cli("params", "copy", "ip02", "mine.toml")
+    assert r.code == 0 and (tmp_path / "mine.toml").read_text().startswith("# Quanser IP02")
+    r = cli("params", "copy", "ip02", "mine.toml")
+    assert r.code == 2 and "mine.toml exists" in r.err
+    r = cli("params", "show", "nope")
+    assert r.code == 2 and r.err.startswith("labcli: error: 'nope' is not a shipped parameter")
+    r = cli("step-p", "--params", "nope", "--no-run")
+    assert r.code == 2 and "params file nope does not exist" in r.err
+
+
+def test_plain_labcli_prints_the_help(cli):
+    r = cli()
+    assert r.code == 0 and "Usage: labcli" in r.out and r.err == ""

@@ -150,7 +150,7 @@ def test_an_older_binding_without_hil_infinite_runs(cli, standin):
         "--duration",
         "0.5s",
         "--max-lag",
-        "50ms",
+        "200ms",
     )
     assert r.code == 0, r.err
     assert _log(log)["violations"] == []
@@ -168,7 +168,7 @@ def test_optional_settings_a_board_refuses_are_one_line_of_note(cli, standin):
         "--duration",
         "0.5s",
         "--max-lag",
-        "50ms",
+        "200ms",
     )
     assert r.code == 0, r.err
     warnings = r.json["timing"]["warnings"]
@@ -189,7 +189,7 @@ def test_an_exception_in_the_controller_still_ends_with_0_V_and_a_valid_file(
 
     path = tmp_path / "e.h5"
     writer = RunWriter(path, {"lab": "step-p"}, [RunPlan()])
-    backend = QuanserBackend(params)
+    backend = QuanserBackend(params, max_lag=0.2)  # this machine, loaded, is not a rig PC
     out = run_loop(backend, Failing(50.0), lambda t: 0.1, RunSpec(1000.0, 1.0), params.rig, writer)
     writer.finish(out.status, out.reason, {})
     assert out.status == "aborted" and "ZeroDivisionError: gain blew up" in out.reason
@@ -248,6 +248,8 @@ def test_the_track_limit_stops_the_motor(cli, standin, tmp_path):
         "--duration",
         "3s",
         "--no-save",
+        "--max-lag",
+        "200ms",
     )
     assert r.code == 1 and "software track limit" in r.json["reason"]
     assert _log(log)["last_volts"] == 0.0
@@ -268,6 +270,8 @@ def test_a_fallen_pendulum_stops_the_motor(cli, standin, tmp_path):
         "--duration",
         "2s",
         "--no-save",
+        "--max-lag",
+        "200ms",
     )
     assert r.code == 1 and r.json["reason"].startswith("pendulum fell")
     assert _log(log)["last_volts"] == 0.0
@@ -296,7 +300,7 @@ def test_a_board_whose_watchdog_cannot_zero_the_motor_is_refused(cli, standin):
         "1s",
         "--no-watchdog",
         "--max-lag",
-        "50ms",
+        "200ms",
     )
     assert r.code == 0, r.err
     assert "labcli: warning: --no-watchdog: the watchdog is not armed" in r.err

@@ -15,7 +15,7 @@ from typing import Annotated
 import typer
 
 from labcli import __version__
-from labcli.cli import hardware, saved, show
+from labcli.cli import hardware, params, saved, show
 
 HELP = (
     "The Quanser IP02 control labs from one command: design on the model, run on the "
@@ -42,7 +42,7 @@ def build_app() -> typer.Typer:
         name="labcli",
         help=HELP,
         no_args_is_help=True,
-        add_completion=False,
+        add_completion=True,
         pretty_exceptions_enable=False,
         context_settings={"help_option_names": ["-h", "--help"]},
     )
@@ -63,6 +63,7 @@ def build_app() -> typer.Typer:
     show.register(app)
     saved.register(app)
     hardware.register(app)
+    params.register(app)
     _stoppable(app)
     return app
 

@@ -348,7 +348,8 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
             Path | None,
             typer.Option(
                 metavar="FILE",
-                help="Parameters file replacing the shipped data/params/ip02.toml.",
+                help="Parameters file, or a shipped one by name (labcli params list: ip02, "
+                "ideal). (default: ip02)",
                 rich_help_panel=_RUN,
             ),
         ],
