@@ -320,9 +320,9 @@ class MonitoredSink:
         self.latest: dict[str, float] = {}
         self.shown = 0.0
 
-    def append(self, run: int, block: dict[str, Any]) -> None:
+    def append(self, run: int, block: dict[str, Any], start: int | None = None) -> None:
         """Store the samples, and note the newest values of run 0."""
-        self.sink.append(run, block)
+        self.sink.append(run, block, start)
         if run == 0:
             for name in self.NAMES:
                 if name in block and len(block[name]):

@@ -47,8 +47,9 @@ class Interrupted(KeyboardInterrupt):
 class Sink(Protocol):
     """Where recorded samples go (a :class:`~labcli.storage.RunWriter` or memory)."""
 
-    def append(self, run: int, block: dict[str, NDArray]) -> None:
-        """Append samples (axis 0) to stored run ``run``."""
+    def append(self, run: int, block: dict[str, NDArray], start: int | None = None) -> None:
+        """Write samples (axis 0) of stored run ``run`` from sample ``start`` on (None:
+        after those it has); writing the same piece again must be harmless."""
 
     def flush(self) -> None:
         """Make appended samples durable."""
@@ -58,20 +59,25 @@ class MemorySink:
     """Keeps every sample in memory (``--no-save`` and batch studies)."""
 
     def __init__(self) -> None:
-        self._blocks: dict[int, dict[str, list[NDArray]]] = {}
+        self._blocks: dict[int, dict[str, dict[int, NDArray]]] = {}
 
-    def append(self, run: int, block: dict[str, NDArray]) -> None:
-        """Store a copy of the block."""
+    def append(self, run: int, block: dict[str, NDArray], start: int | None = None) -> None:
+        """Store a copy of the block (at sample ``start``: storing it again is harmless)."""
         store = self._blocks.setdefault(run, {})
         for name, values in block.items():
-            store.setdefault(name, []).append(np.array(values))
+            pieces = store.setdefault(name, {})
+            at = start if start is not None else sum(len(v) for v in pieces.values())
+            pieces[at] = np.array(values)
 
     def flush(self) -> None:
         """Nothing to do in memory."""
 
     def signals(self, run: int) -> dict[str, NDArray]:
         """All samples of stored run ``run``, concatenated."""
-        return {k: np.concatenate(v) for k, v in self._blocks.get(run, {}).items()}
+        return {
+            k: np.concatenate([v[at] for at in sorted(v)])
+            for k, v in self._blocks.get(run, {}).items()
+        }
 
 
 @dataclass
@@ -185,7 +191,7 @@ class _Recorder:
         self.fill = 0
         self.written = 0
         self.spread = spread and sink is not None
-        self.pending: list[tuple[int, dict[str, NDArray]]] = []
+        self.pending: list[tuple[int, dict[str, NDArray], int]] = []
         self.per_tick = 1
         self.failure: str | None = None  # why the sink stopped taking samples
         self.now = 0.0  # time of the newest tick [s]
@@ -218,9 +224,12 @@ class _Recorder:
                 m = max(0, min(self.fill, ends[rig] - self.written))
                 if m == 0:
                     continue
-                self.pending.append((self.offset + rig, {"t": self.t[:m].copy()}))
+                # each piece knows where it goes: one cut short by a signal is written
+                # again, whole, by the final flush
+                at = self.written
+                self.pending.append((self.offset + rig, {"t": self.t[:m].copy()}, at))
                 for name, values in self.buffers.items():
-                    self.pending.append((self.offset + rig, {name: values[:m, rig].copy()}))
+                    self.pending.append((self.offset + rig, {name: values[:m, rig].copy()}, at))
             self.per_tick = max(1, -(-len(self.pending) // max(1, self.block // 4)))
         self.written += self.fill
         self.fill = 0
@@ -237,8 +246,9 @@ class _Recorder:
         count = self.per_tick if count is None else count
         try:
             for _ in range(min(count, len(self.pending))):
-                run, piece = self.pending.pop(0)
-                self.sink.append(run, piece)
+                run, piece, at = self.pending[0]
+                self.sink.append(run, piece, at)
+                self.pending.pop(0)  # only once it is written
             if not self.pending:
                 self.sink.flush()
         except OSError as exc:

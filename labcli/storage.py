@@ -317,8 +317,10 @@ class RunWriter:
         them in order."""
         return f"runs/{i:0{self.width}d}"
 
-    def append(self, run: int, block: Mapping[str, np.ndarray]) -> None:
-        """Append samples to stored run ``run``: arrays with samples on axis 0.
+    def append(self, run: int, block: Mapping[str, np.ndarray], start: int | None = None) -> None:
+        """Write samples of stored run ``run`` (arrays with samples on axis 0) from sample
+        ``start`` on (None: after those the dataset has). Writing the same piece at the
+        same ``start`` again is harmless: a write cut short by a signal is redone whole.
 
         Raises OSError (ENOSPC) before writing when the disk (or the file-size limit)
         would leave less than the reserve for the end of the run.
@@ -327,10 +329,12 @@ class RunWriter:
         self.check_room(sum(np.asarray(v).nbytes for v in block.values()) + CHUNK_SLACK)
         for name, values in block.items():
             ds = sets[name]
-            start, n = ds.shape[0], len(values)  # each dataset grows on its own
-            ds.resize((start + n, *ds.shape[1:]))
-            ds[start : start + n] = values
-            self.lengths[run] = max(self.lengths[run], start + n)
+            at = ds.shape[0] if start is None else start  # each dataset grows on its own
+            n = len(values)
+            if ds.shape[0] < at + n:
+                ds.resize((at + n, *ds.shape[1:]))
+            ds[at : at + n] = values
+            self.lengths[run] = max(self.lengths[run], at + n)
 
     def flush(self) -> None:
         """Make every appended sample durable (readable after a crash)."""
@@ -644,8 +648,10 @@ def _read_group(
         sets = _signal_sets(group, path)
         lengths = {name: ds.shape[0] for name, ds in sets.items() if ds.shape[0] > 0}
         n = lengths.get("t", 0)
-        if str(attrs.get("status")) == "running" and lengths:
-            n = min(lengths.values())  # a killed writer: each dataset grew on its own
+        if str(attrs.get("status")) != "complete" and lengths:
+            # a run that stopped early (killed, a full disk): each dataset grew on its own,
+            # so the last block may have reached some of them only
+            n = min(lengths.values())
         else:
             wrong = {k: v for k, v in lengths.items() if v != n}
             if wrong:

@@ -217,3 +217,33 @@ def test_counts_conversion_and_angle_wrapping(params):
 def test_supervisor_passes_a_healthy_state(params):
     sup = Supervisor(params.rig, balancing=True)
     assert sup.check(np.zeros(3), np.zeros(3), np.zeros(3)) is None  # the fast path
+
+
+def test_a_write_cut_short_by_a_signal_is_redone_whole(params, tmp_path):
+    """A Ctrl-C that lands inside a paced loop's spread write loses no samples: the piece
+    it cut short is written again, whole, at its place, by the teardown's flush."""
+
+    class Flaky(MemorySink):
+        def __init__(self):
+            super().__init__()
+            self.cut = False
+
+        def append(self, run, block, start=None):
+            super().append(run, block, start)
+            if "counts" in block and not self.cut:  # stored, then the signal arrives
+                self.cut = True
+                raise KeyboardInterrupt
+
+    class Paced(SimBackend):
+        paced = True  # the spread writes of a loop paced by a clock, without the waiting
+
+    sink = Flaky()
+    backend = Paced(params, start=Start())
+    out = run_loop(
+        backend, ProportionalController(16.2), lambda t: 0.1, RunSpec(1000, 2.0), params.rig, sink
+    )
+    assert out.status == INTERRUPTED
+    s = sink.signals(0)
+    lengths = {name: len(v) for name, v in s.items()}
+    assert len(set(lengths.values())) == 1, lengths  # every signal has every sample
+    assert np.allclose(s["t"], np.arange(lengths["t"]) / 1000, atol=1e-12)
