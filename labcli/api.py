@@ -84,11 +84,8 @@ def run_lab(
 
 def _arguments(lab: Any, options: dict[str, Any]) -> dict[str, Any]:
     names = {p.lower(): p for p in inspect.signature(lab.procedure).parameters if p != "opts"}
-    from dataclasses import fields
+    from labcli.state_feedback import _WEIGHT_KEYS as weights
 
-    from labcli.state_feedback import LqrWeights
-
-    weights = {f.name for f in fields(LqrWeights)}
     out: dict[str, Any] = {}
     for key, value in options.items():
         if key in weights and "weights" in names.values():  # lqr(q1=10): the LQR's weights

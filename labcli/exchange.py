@@ -98,8 +98,6 @@ def matlab_value(value: Any) -> Any:
         cell = np.empty(len(items), dtype=object)
         cell[:] = items
         return cell
-    if isinstance(value, bool):
-        return value
     return value
 
 

@@ -338,10 +338,6 @@ class MonitoredSink:
             self.shown = now
             self.monitor(dict(self.latest))
 
-    def signals(self, run: int) -> Any:
-        """The samples kept in memory (a memory sink)."""
-        return self.sink.signals(run)
-
 
 @dataclass
 class Execution:

@@ -7,7 +7,7 @@ the closed loop is A - B K. The linear model comes from :func:`labcli.model.line
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -242,7 +242,7 @@ def closed_loop_frequency_response(
     }
 
 
-_WEIGHT_KEYS = ("q1", "q2", "q3", "q4", "r", "xs", "vs", "ts", "ws", "us")
+_WEIGHT_KEYS = tuple(f.name for f in fields(LqrWeights))
 
 
 def design_place(plant: Any, poles: NDArray) -> tuple[NDArray, dict[str, Any]]:

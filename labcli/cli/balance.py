@@ -14,6 +14,7 @@ from labcli.cli.options import (
     allow_unstable_option,
     flat,
     lab_command,
+    push_options,
     quantity,
     quantity_list,
     shown,
@@ -28,6 +29,7 @@ if TYPE_CHECKING:
 
 _DESIGN = "Design"
 _RUN = "Experiment"
+_PUSH, _PUSH_SIZE = push_options("place-poles", "3s,6s", _RUN)
 
 
 class Velocity(StrEnum):
@@ -132,26 +134,8 @@ def place_poles(
     ] = None,
     allow_unstable: allow_unstable_option(_DESIGN) = False,
     theta0: theta0_option("place-poles", _RUN) = None,
-    push: Annotated[
-        list[float] | None,
-        typer.Option(
-            parser=quantity_list(units.TIME),
-            metavar="TIMES",
-            help="Tap the pendulum at "
-            "these times, e.g. 3s,6s (simulator; on the rig, push by hand).",
-            rich_help_panel=_RUN,
-        ),
-    ] = None,
-    push_size: Annotated[
-        float | None,
-        typer.Option(
-            parser=quantity(units.ANGULAR_FREQUENCY),
-            metavar="RATE",
-            help="Change of the pendulum's rate a tap gives. "
-            f"{shown('place-poles', 'push_size', units.ANGULAR_FREQUENCY)}",
-            rich_help_panel=_RUN,
-        ),
-    ] = None,
+    push: _PUSH = None,
+    push_size: _PUSH_SIZE = None,
     ref: Annotated[
         RefKind,
         typer.Option(

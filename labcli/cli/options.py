@@ -135,6 +135,32 @@ def theta0_option(lab: str, panel: str | None = None) -> Any:
     ]
 
 
+def push_options(lab: str, example: str, panel: str | None = None) -> tuple[Any, Any]:
+    """``--push`` (times of taps on the virtual pendulum) and ``--push-size`` (the change
+    of its rate a tap gives, default from ``lab``'s sheet)."""
+    times = Annotated[
+        list[float] | None,
+        typer.Option(
+            parser=quantity_list(units.TIME),
+            metavar="TIMES",
+            help=f"Tap the pendulum at these times, e.g. {example} (simulator; on the rig, "
+            "push by hand).",
+            rich_help_panel=panel,
+        ),
+    ]
+    size = Annotated[
+        float | None,
+        typer.Option(
+            parser=quantity(units.ANGULAR_FREQUENCY),
+            metavar="RATE",
+            help="Change of the pendulum's rate a tap gives. "
+            f"{shown(lab, 'push_size', units.ANGULAR_FREQUENCY)}",
+            rich_help_panel=panel,
+        ),
+    ]
+    return times, size
+
+
 def allow_unstable_option(panel: str | None = None) -> Any:
     """``--allow-unstable``: accept poles in the right half-plane."""
     return Annotated[
@@ -216,6 +242,7 @@ class Common:
     no_watchdog: bool = False
     max_lag: float = 0.005
     default_rate: float = 1000.0
+    live: Any = None  # the live line of a run at the rig, once made
 
     def run_options(self) -> Any:
         """Validate and turn into the library's :class:`~labcli.experiment.RunOptions`."""
@@ -280,8 +307,8 @@ class Common:
             return None
         from labcli.cli.output import LiveLine
 
-        self._live = LiveLine(params.rig.vmax)
-        return self._live
+        self.live = LiveLine(params.rig.vmax)
+        return self.live
 
 
 def ask_at_the_rig(run: int, instruction: str) -> None:
@@ -577,9 +604,8 @@ def finish(result: Any, common: Common, summary: Callable[[Any], None] | None) -
     (or the JSON), and the exit status of the run."""
     from labcli.cli.output import print_result
 
-    live = getattr(common, "_live", None)
-    if live is not None:
-        live.end()
+    if common.live is not None:
+        common.live.end()
     result.extra.setdefault("backend", common.backend.value)
     if common.plot is not None:
         result.notes.append(save_figure(result, common.plot))

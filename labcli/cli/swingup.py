@@ -13,8 +13,8 @@ from labcli.cli.options import (
     flat,
     lab_command,
     percent,
+    push_options,
     quantity,
-    quantity_list,
     shown,
     weight_option,
 )
@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 LAB = "swingup"
 _DESIGN = "Design"
 _STUDY = "Monte Carlo (simulator)"
+_PUSH, _PUSH_SIZE = push_options(LAB, "12s")
 
 
 class Law(StrEnum):
@@ -99,23 +100,8 @@ def swingup(
     q1: weight_option("q1", "x in the catch's LQR", LAB, _DESIGN) = None,
     q3: weight_option("q3", "theta in the catch's LQR", LAB, _DESIGN) = None,
     r: weight_option("r", "u in the catch's LQR", LAB, _DESIGN) = None,
-    push: Annotated[
-        list[float] | None,
-        typer.Option(
-            parser=quantity_list(units.TIME),
-            metavar="TIMES",
-            help="Knock the pendulum at these times, e.g. 12s (simulator).",
-        ),
-    ] = None,
-    push_size: Annotated[
-        float | None,
-        typer.Option(
-            parser=quantity(units.ANGULAR_FREQUENCY),
-            metavar="RATE",
-            help="Change of the pendulum's rate a knock gives. "
-            f"{shown(LAB, 'push_size', units.ANGULAR_FREQUENCY)}",
-        ),
-    ] = None,
+    push: _PUSH = None,
+    push_size: _PUSH_SIZE = None,
     monte_carlo: Annotated[
         int,
         typer.Option(
