@@ -1,12 +1,23 @@
 """Metrics on recorded or predicted signals.
 
 Step metrics follow MATLAB's ``stepinfo`` as the course used it (LABBOOK section 2):
-rise time 10-90 %, settling time into a 2 % band, overshoot in percent of the step, peak
-and peak time, with two deliberate differences suited to recorded data: the final value
-is the mean of the last 10 % of the run (not its last noisy sample), and crossing times
-are interpolated linearly between samples, so results do not jump with the sample grid.
-A metric that cannot be computed (the response never reaches 90 %, never settles) is
-``None``, never an exception.
+rise time 10-90 %, settling time into a 2 % band, overshoot and undershoot in percent of
+the step, peak and peak time, and ``settling_min``/``settling_max`` (the least and
+greatest value once the response has risen to 90 %). Three deliberate differences suit
+recorded data:
+
+- the final value is the mean of the last 10 % of the run (not its last noisy sample),
+  unless a final value is given (MATLAB's ``stepinfo(y, t, yfinal)``);
+- a record whose last 10 % has not settled (its drift or its spread there exceeds the
+  settling band) is ``settled: false`` and has no final value, and so no metric measured
+  against one (rise and settling time, overshoot, undershoot, settling min and max): only
+  the peak and its time, which need no final value;
+- a record with measurement noise (estimated from its second differences) is smoothed by
+  a cubic Savitzky-Golay filter over about 50 ms before its metrics are taken, so that a
+  noise spike is not read as overshoot.
+
+Crossing times are interpolated linearly between samples, so results do not jump with
+the sample grid. A metric that cannot be computed is ``None``, never an exception.
 """
 
 from __future__ import annotations
@@ -25,7 +36,26 @@ STEP_METRICS = (
     "peak_time",
     "final_value",
     "steady_state_error",
+    "undershoot",
+    "settling_min",
+    "settling_max",
+    "settled",
 )
+#: metrics measured against the final value: absent when a record never reached one
+_AGAINST_FINAL = (
+    "rise_time",
+    "settling_time",
+    "overshoot",
+    "undershoot",
+    "settling_min",
+    "settling_max",
+    "final_value",
+    "steady_state_error",
+)
+#: a record is smoothed when its noise (RMS) exceeds this fraction of the step
+NOISE_FRACTION = 1e-3
+#: the smoothing window of a noisy record [s]
+SMOOTHING_WINDOW = 0.051
 
 
 @dataclass(frozen=True)
@@ -36,14 +66,23 @@ class AnalysisOptions:
     ----------
     settling_band
         Settling band as a fraction of the step (MATLAB's ``SettlingTimeThreshold``).
+    yfinal
+        The final value step metrics are measured against: None (the tail mean of the
+        record), ``"reference"`` (the run's reference step) or a value in the signal's
+        units (MATLAB's ``stepinfo(y, t, yfinal)``).
     """
 
     settling_band: float = 0.02
+    yfinal: float | str | None = None
 
 
 @dataclass(frozen=True)
 class StepMetrics:
-    """Step-response metrics in SI units (overshoot in percent)."""
+    """Step-response metrics in SI units (overshoot and undershoot in percent).
+
+    ``settled`` is False for a record whose tail never settled: the metrics measured
+    against a final value are then None.
+    """
 
     rise_time: float | None
     settling_time: float | None
@@ -52,8 +91,12 @@ class StepMetrics:
     peak_time: float | None
     final_value: float | None
     steady_state_error: float | None
+    undershoot: float | None = None
+    settling_min: float | None = None
+    settling_max: float | None = None
+    settled: bool | None = None
 
-    def to_dict(self) -> dict[str, float | None]:
+    def to_dict(self) -> dict[str, float | bool | None]:
         """Metrics under their JSON names."""
         return asdict(self)
 
@@ -81,6 +124,56 @@ def _crossing(t: NDArray, s: NDArray, level: float) -> NDArray:
     return np.where(any_hit, out, np.nan)
 
 
+def noise_rms(y: ArrayLike) -> NDArray:
+    """Robust estimate of each row's white measurement noise (RMS, units of ``y``).
+
+    From the median absolute deviation of the second differences, which a smooth
+    response sampled fast barely moves (and a few outliers do not move at all).
+    """
+    y = np.atleast_2d(np.asarray(y, dtype=float))
+    if y.shape[-1] < 5:
+        return np.zeros(y.shape[0])
+    d2 = np.diff(y, 2, axis=-1)
+    mad = np.median(np.abs(d2 - np.median(d2, axis=-1, keepdims=True)), axis=-1)
+    return 1.4826 * mad / math.sqrt(6.0)
+
+
+def _smoothed(t: NDArray, y: NDArray, amplitude: NDArray) -> NDArray:
+    """``y`` with its noisy rows smoothed (a cubic Savitzky-Golay filter over about
+    :data:`SMOOTHING_WINDOW`); quiet rows are returned as they are."""
+    noisy = noise_rms(y) > NOISE_FRACTION * np.abs(amplitude)
+    if not noisy.any():
+        return y
+    dt = float(np.median(np.diff(t)))
+    window = int(round(SMOOTHING_WINDOW / dt)) | 1
+    window = min(max(window, 5), (y.shape[-1] - 1) | 1 if y.shape[-1] % 2 == 0 else y.shape[-1])
+    if window < 5:
+        return y
+    from scipy.signal import savgol_filter
+
+    out = y.copy()
+    out[noisy] = savgol_filter(y[noisy], window, 3, axis=-1, mode="interp")
+    return out
+
+
+def _tail_settled(y_tail: NDArray, final: NDArray, size: NDArray, band: float) -> NDArray:
+    """True for rows whose tail lies within ``band`` (a fraction of the step) of
+    ``final`` and does not drift by more than the band across it.
+
+    The spread is taken between the 1st and 99th percentiles and the drift between the
+    medians of the tail's halves, so that a stray sample does not unsettle a record.
+    """
+    if y_tail.shape[-1] < 4:
+        return np.zeros(y_tail.shape[0], dtype=bool)
+    lo, hi = np.percentile(y_tail, [1.0, 99.0], axis=-1)
+    deviation = np.maximum(np.abs(hi - final), np.abs(final - lo)) / size
+    half = y_tail.shape[-1] // 2
+    drift = 2.0 * np.abs(
+        np.median(y_tail[:, half:], axis=-1) - np.median(y_tail[:, :half], axis=-1)
+    )
+    return (deviation <= band) & (drift / size <= band)
+
+
 def step_metrics_batch(
     t: ArrayLike,
     y: ArrayLike,
@@ -88,6 +181,7 @@ def step_metrics_batch(
     settling_band: float = 0.02,
     tail: float = 0.10,
     final: ArrayLike | None = None,
+    smooth: bool = True,
 ) -> dict[str, NDArray]:
     """Step metrics of many responses on one time grid at once.
 
@@ -104,12 +198,18 @@ def step_metrics_batch(
     tail
         Fraction of the run (by time) whose mean is the final value.
     final
-        Known final values (e.g. a model's DC gain times the step); default: tail mean.
+        Known final values (a model's DC gain times the step, or MATLAB's ``yfinal``);
+        default: the tail mean, and nothing measured against it if the tail has not
+        settled.
+    smooth
+        Smooth noisy records first (model responses, which have no noise, skip the
+        noise estimate).
 
     Returns
     -------
     dict
-        Arrays ``(runs,)`` under the names of :data:`STEP_METRICS`; NaN where not reached.
+        Arrays ``(runs,)`` under the names of :data:`STEP_METRICS` (``settled`` as 1.0
+        or 0.0); NaN where not reached.
     """
     t = np.asarray(t, dtype=float)
     y = np.atleast_2d(np.asarray(y, dtype=float))
@@ -119,15 +219,31 @@ def step_metrics_batch(
         return {name: nan.copy() for name in STEP_METRICS}
     t_rel = t - t[0]
     start = y[:, 0]
+    in_tail = t_rel >= (1.0 - tail) * t_rel[-1]
+    tail_mean = y[:, in_tail].mean(axis=-1)
+    if smooth:
+        y = _smoothed(t, y, tail_mean - start)
     if final is None:
-        in_tail = t_rel >= (1.0 - tail) * t_rel[-1]
         final_v = y[:, in_tail].mean(axis=-1)
     else:
         final_v = np.broadcast_to(np.asarray(final, dtype=float), (runs,)).copy()
-    sse = nan.copy() if reference is None else np.asarray(reference, float) - final_v
     amplitude = final_v - start
     valid = np.isfinite(amplitude) & (np.abs(amplitude) > 1e-12)
     size = np.where(valid, np.abs(amplitude), 1.0)
+    # a record that never moved is settled (where it started): judge it by the step
+    # it was asked for, or by its own range
+    if reference is not None:
+        asked = np.abs(np.broadcast_to(np.asarray(reference, float), (runs,)) - start)
+    else:
+        asked = np.ptp(y, axis=-1)
+    fallback = np.where(np.isfinite(asked) & (asked > 1e-12), asked, 1.0)
+    settled = _tail_settled(
+        y[:, in_tail],
+        np.where(np.isfinite(final_v), final_v, start),
+        np.where(valid, size, fallback),
+        settling_band,
+    )
+    sse = nan.copy() if reference is None else np.asarray(reference, float) - final_v
     sign = np.where(amplitude >= 0, 1.0, -1.0)
     s = y - start[:, None]  # rising from 0 toward 1, in step sizes (built in place)
     s *= (sign / size)[:, None]
@@ -137,6 +253,12 @@ def step_metrics_batch(
     peak = y[rows, ipeak]
     peak_time = t_rel[ipeak]
     overshoot = np.maximum(0.0, (s[rows, ipeak] - 1.0) * 100.0)
+    undershoot = np.maximum(0.0, -s.min(axis=-1) * 100.0) + 0.0  # no -0.0
+    risen = s >= 0.9
+    has_risen = risen.any(axis=-1)
+    after = np.arange(y.shape[-1])[None, :] >= np.argmax(risen, axis=-1)[:, None]
+    settling_min = np.where(has_risen, np.where(after, y, np.inf).min(axis=-1), np.nan)
+    settling_max = np.where(has_risen, np.where(after, y, -np.inf).max(axis=-1), np.nan)
     err = np.subtract(s, 1.0, out=s)  # s is no longer needed: reuse it
     np.abs(err, out=err)  # distance from the final value, in step sizes
     outside = err > settling_band
@@ -156,9 +278,16 @@ def step_metrics_batch(
         "peak_time": peak_time,
         "final_value": final_v,
         "steady_state_error": np.broadcast_to(sse, (runs,)).astype(float),
+        "undershoot": undershoot,
+        "settling_min": settling_min,
+        "settling_max": settling_max,
     }
-    for name in ("rise_time", "settling_time", "overshoot", "peak", "peak_time"):
+    for name in ("rise_time", "settling_time", "overshoot", "peak", "peak_time", "undershoot"):
         out[name] = np.where(valid, out[name], np.nan)
+    if final is None:  # nothing is measured against a final value the record never reached
+        for name in _AGAINST_FINAL:
+            out[name] = np.where(settled, out[name], np.nan)
+    out["settled"] = settled.astype(float)
     return out
 
 
@@ -189,18 +318,31 @@ def step_metrics(
     tail
         Fraction of the run (by time) whose mean is the final value.
     final
-        A known final value (model predictions); default: the tail mean.
+        A known final value (model predictions, MATLAB's ``yfinal``); default: the tail
+        mean, if the tail has settled.
 
     Returns
     -------
     StepMetrics
         Times relative to ``t[0]``; ``None`` where a metric is not reached.
+
+    Examples
+    --------
+    MATLAB's ``stepinfo`` example, ``H = tf([8 18 32], [1 6 14 24])``:
+
+    >>> import numpy as np
+    >>> from scipy.signal import lti, step
+    >>> t, y = step(lti([8, 18, 32], [1, 6, 14, 24]), T=np.arange(0, 10, 1e-4))
+    >>> m = step_metrics(t, y, final=32 / 24)
+    >>> round(m.rise_time, 4), round(m.settling_min, 4), round(m.overshoot, 1), m.undershoot
+    (0.2087, 1.1956, 26.5, 0.0)
     """
     y = np.asarray(y, dtype=float)
     if y.ndim != 1 or len(y) < 2 or len(np.asarray(t)) != len(y):
         return StepMetrics(None, None, None, None, None, None, None)
     batch = step_metrics_batch(t, y[None, :], reference, settling_band, tail, final)
-    values = {name: _value(batch[name][0]) for name in STEP_METRICS}
+    values: dict = {name: _value(batch[name][0]) for name in STEP_METRICS}
+    values["settled"] = bool(batch["settled"][0])
     if reference is None:
         values["steady_state_error"] = None
     return StepMetrics(**values)

@@ -138,15 +138,73 @@ def step_sweep(loop: Loop, amplitude: float, dt: float = PREDICTION_DT) -> dict[
     final = sub.dc_gain() * amplitude
     x = sub.outputs(np.full(steps, amplitude), dt, lengths)[:, 0]
     x = np.where(np.isnan(x), final[:, None], x)
-    metrics = step_metrics_batch(t, x, reference=amplitude, final=final)
+    metrics = step_metrics_batch(t, x, reference=amplitude, final=final, smooth=False)
+    del x
+    _late_peaks(sub, poles[idx], horizons, amplitude, final, metrics)
     for name in STEP_METRICS:
         out[name][idx] = metrics[name]
     return out
 
 
+#: how far a late first peak is looked for: this many time constants of the slowest pole
+LATE_PEAK_TIME_CONSTANTS = 200.0
+LATE_PEAK_POINTS = 4000
+
+
+def _late_peaks(
+    loop: Loop,
+    poles: NDArray,
+    horizons: NDArray,
+    amplitude: float,
+    final: NDArray,
+    metrics: dict[str, NDArray],
+) -> None:
+    """Find first peaks after the simulated horizon, in place.
+
+    A design with a lightly damped slow pair (just under critical damping) peaks once,
+    very slightly, long after it has settled to within 1e-5: at about pi / omega_d.
+    Its deviation from the final value is propagated exactly (``e(t + h) = e^(A h) e(t)``,
+    so the tiny deviation keeps its relative precision) over one and a half periods of
+    the slowest oscillation, at most :data:`LATE_PEAK_TIME_CONSTANTS` time constants,
+    and a peak larger than the one found on the fine grid replaces it.
+    """
+    from scipy.linalg import expm
+
+    sigma = np.array([-np.max(p.real) for p in poles])
+    omega_d = np.array(
+        [np.min(np.abs(p.imag[np.abs(p.imag) > 1e-9]), initial=np.inf) for p in poles]
+    )
+    reach = np.minimum(1.5 * 2 * np.pi / omega_d, LATE_PEAK_TIME_CONSTANTS / sigma)
+    late = np.flatnonzero(np.isfinite(reach) & (reach > horizons))
+    if len(late) == 0:
+        return
+    h = reach[late] / LATE_PEAK_POINTS
+    A, B, Cx = loop.A[late], loop.B[late], loop.C[late, 0]
+    Phi = expm(A * h[:, None, None])
+    e = np.linalg.solve(A, B * amplitude)[..., 0]  # z(0) - z_final, as z(0) = 0
+    size = np.abs(final[late])
+    direction = np.sign(final[late])
+    best = np.full(len(late), -np.inf)
+    best_k = np.zeros(len(late), dtype=int)
+    for k in range(1, LATE_PEAK_POINTS + 1):
+        e = np.einsum("bij,bj->bi", Phi, e)
+        beyond = direction * np.einsum("bj,bj->b", Cx, e) / size
+        better = beyond > best
+        best = np.where(better, beyond, best)
+        best_k = np.where(better, k, best_k)
+    for j, i in enumerate(late):
+        if best[j] > 0 and best[j] * 100.0 > metrics["overshoot"][i]:
+            metrics["overshoot"][i] = best[j] * 100.0
+            metrics["peak"][i] = final[i] + direction[j] * best[j] * size[j]
+            metrics["peak_time"][i] = best_k[j] * h[j]
+            metrics["settling_max"][i] = max(metrics["settling_max"][i], metrics["peak"][i])
+
+
 def metrics_row(sweep: dict[str, NDArray], i: int) -> StepMetrics:
     """Design ``i`` of a sweep as :class:`StepMetrics` (None where not reached)."""
-    vals = {k: (None if not np.isfinite(v[i]) else float(v[i])) for k, v in sweep.items()}
+    vals: dict = {k: (None if not np.isfinite(v[i]) else float(v[i])) for k, v in sweep.items()}
+    if vals.get("settled") is not None:
+        vals["settled"] = bool(vals["settled"])
     return StepMetrics(**vals)
 
 

@@ -26,6 +26,7 @@ class Limits:
     os_max: float | None = None  # %
     tr_max: float | None = None  # s
     settling_band: float = 0.02  # fraction
+    yfinal: float | str | None = None  # None (tail mean), "reference" or a value
 
     @property
     def judged(self) -> bool:
@@ -91,7 +92,9 @@ def analyse_file(path: str | Path, limits: Limits = Limits(), per_run: bool = Fa
     except Exception as exc:  # noqa: BLE001 - one bad file must not stop the batch
         return [Row(path_s, "?", "unreadable", error=f"{type(exc).__name__}: {exc}")]
     try:
-        metrics, per = spec.analyse_run(run, AnalysisOptions(settling_band=limits.settling_band))
+        metrics, per = spec.analyse_run(
+            run, AnalysisOptions(settling_band=limits.settling_band, yfinal=limits.yfinal)
+        )
     except Exception as exc:  # noqa: BLE001
         return [Row(path_s, lab, run.status, error=f"analysis failed: {type(exc).__name__}: {exc}")]
     if per_run and run.runs:

@@ -88,3 +88,80 @@ def test_tracking_metrics():
     t = np.linspace(0, 1, 101)
     m = tracking_metrics(t, np.ones(101), np.ones(101) - 0.1)
     assert m["rms_error"] == pytest.approx(0.1) and m["peak_error"] == pytest.approx(0.1)
+
+
+def test_a_record_still_rising_at_its_end_has_no_final_value_nor_overshoot():
+    # the record: 0.15 (1 - exp(-t/4)) over 0-10 s, as imported
+    t = np.arange(0, 10, 1e-3)
+    y = 0.15 * (1 - np.exp(-t / 4))
+    m = step_metrics(t, y, reference=0.15)
+    assert m.settled is False
+    assert m.overshoot is None and m.settling_time is None and m.final_value is None
+    assert m.rise_time is None and m.settling_min is None and m.undershoot is None
+    assert m.peak == pytest.approx(y[-1]) and m.peak_time == pytest.approx(t[-1])
+    # with the reference as the final value (MATLAB's stepinfo(y, t, yfinal)) it has them
+    given = step_metrics(t, y, reference=0.15, final=0.15)
+    assert given.rise_time == pytest.approx(4 * np.log(9), abs=2e-3)
+    assert given.overshoot == 0.0 and given.settling_time is None  # never within 2 %
+
+
+def test_a_stray_last_sample_does_not_unsettle_a_record():
+    t = np.linspace(0, 10, 10001)
+    y = 1 - np.exp(-3 * t)
+    y[-1] = 5.0
+    assert step_metrics(t, y, reference=1.0).settled is True
+
+
+def _second_order(t, zeta, wn):
+    wd = wn * np.sqrt(1 - zeta**2)
+    return 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta * wn / wd * np.sin(wd * t))
+
+
+def test_measurement_noise_is_not_read_as_overshoot():
+    # the K = 16.2 loop: 4.44 % overshoot on a 0.15 m step; 0.5 mm RMS noise once added
+    # 1.2 points to it (the largest noise spike near the peak)
+    t = np.arange(0, 3, 1e-3)
+    zeta, wn = 7.1774 / (2 * np.sqrt(1.6042 * 16.2)), np.sqrt(1.6042 * 16.2)
+    clean = 0.15 * _second_order(t, zeta, wn)
+    assert step_metrics(t, clean, 0.15).overshoot == pytest.approx(4.44, abs=0.01)
+    for seed in range(5):
+        noisy = clean + np.random.default_rng(seed).normal(0, 0.5e-3, len(t))
+        m = step_metrics(t, noisy, reference=0.15)
+        assert m.overshoot == pytest.approx(4.44, abs=0.25), seed
+        assert m.rise_time == pytest.approx(0.4195, abs=0.01)
+        assert m.settled is True
+
+
+def test_a_non_minimum_phase_response_reports_its_undershoot():
+    # (1 - s) / (s + 1)^2: y = 1 - (1 + 2t) e^-t dips to 1 - 2 e^-0.5 at t = 0.5 s first
+    from scipy.signal import lti, step
+
+    t, y = step(lti([-1, 1], [1, 2, 1]), T=np.arange(0, 15, 1e-3))
+    m = step_metrics(t, y, reference=1.0)
+    assert m.undershoot == pytest.approx(100 * (2 * np.exp(-0.5) - 1), rel=1e-4)
+    assert m.settled is True and m.overshoot == pytest.approx(0.0, abs=1e-6)
+
+
+def test_matlab_stepinfo_documented_example():
+    # MATLAB, "Numeric Values of Time-Domain System Characteristics":
+    # H = tf([8 18 32], [1 6 14 24]); stepinfo(H) gives RiseTime 0.2087,
+    # SettlingTime 3.4972, SettlingMin 1.1956, SettlingMax 1.6871, Overshoot 26.5302,
+    # Undershoot 0, Peak 1.6871, PeakTime 0.5987. MATLAB samples the response on its own
+    # grid: the peak (and so overshoot and peak time) is the grid's, a little under the
+    # true one, which a 0.1 ms grid resolves (1.68725 at 0.608 s).
+    from scipy.signal import lti, step
+
+    t, y = step(lti([8, 18, 32], [1, 6, 14, 24]), T=np.arange(0, 10, 1e-4))
+    m = step_metrics(t, y, final=32 / 24)
+    assert m.rise_time == pytest.approx(0.2087, abs=1e-4)
+    assert m.settling_time == pytest.approx(3.4972, abs=1e-4)
+    assert m.settling_min == pytest.approx(1.1956, abs=1e-4)
+    assert m.settling_max == pytest.approx(1.6871, abs=2e-4)
+    assert m.overshoot == pytest.approx(26.5302, abs=0.02)
+    assert m.undershoot == 0.0
+    assert m.peak == pytest.approx(1.6871, abs=2e-4)
+    assert m.peak_time == pytest.approx(0.5987, abs=0.01)
+    # and python-control's step_info, on the same samples, agrees
+    ref = control.step_info(y, t, yfinal=32 / 24)
+    assert m.settling_min == pytest.approx(ref["SettlingMin"], rel=1e-3)
+    assert m.undershoot == pytest.approx(ref["Undershoot"], abs=1e-9)

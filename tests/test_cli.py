@@ -15,6 +15,10 @@ STEP_KEYS = {
     "peak_time",
     "final_value",
     "steady_state_error",
+    "undershoot",
+    "settling_min",
+    "settling_max",
+    "settled",
 }
 
 

@@ -111,7 +111,7 @@ def good(tmp_path_factory):
     from labcli.params import load_params
 
     path = tmp_path_factory.mktemp("good") / "good.h5"
-    run_step_p(RunOptions(params=load_params(), out=path, duration=0.5), K=16.2)
+    run_step_p(RunOptions(params=load_params(), out=path, duration=2.0), K=16.2)  # settles
     return path
 
 

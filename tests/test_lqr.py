@@ -19,13 +19,23 @@ def test_nominal_design_and_prediction(params):
     assert np.array(r.design["Q"]).diagonal() == pytest.approx([1 / 0.09, 0, 400, 0])
 
 
-@pytest.mark.parametrize("weights", [{}, {"q1": 10}, {"q3": 10}, {"r": 10}])
-def test_balances_and_steps_with_the_6V_limit(params, weights):
+@pytest.mark.parametrize(
+    ("weights", "settles"),
+    [({}, False), ({"q1": 10}, True), ({"q3": 10}, False), ({"r": 10}, False)],
+)
+def test_balances_and_steps_with_the_6V_limit(params, weights, settles):
     r = run_lqr(RunOptions(params=params, no_save=True), weights)
     m = r.measured
     assert r.status == "complete" and m["balanced_time"] == pytest.approx(10.0)
-    assert m["u_max"] <= 6.0 and m["final_value"] == pytest.approx(0.3, abs=0.05)
-    assert m["rise_time"] is not None
+    assert m["u_max"] <= 6.0 and m["peak"] == pytest.approx(0.3, abs=0.05)
+    # with friction the cart still creeps toward the reference at the end of the default
+    # run (more than the 2 % band over its last 10 %) except with q1 raised: no final
+    # value, and nothing measured against one, is invented for a creeping cart
+    assert m["settled"] is settles
+    if settles:
+        assert m["final_value"] == pytest.approx(0.3, abs=0.005) and m["rise_time"] > 0
+    else:
+        assert m["final_value"] is None and m["rise_time"] is None and m["overshoot"] is None
 
 
 def test_weights_raise_the_expected_gain(params):

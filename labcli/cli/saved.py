@@ -38,6 +38,21 @@ def expand_paths(paths: list[str]) -> list[Path]:
     return [p for p in out if not (p in seen or seen.add(p))]
 
 
+def parse_yfinal(text: str | None) -> float | str | None:
+    """``--yfinal``: None, ``"reference"`` (typed ``ref`` or ``reference``) or a
+    position [m]."""
+    from labcli import units
+
+    if text is None:
+        return None
+    if text.strip().lower() in ("ref", "reference"):
+        return "reference"
+    try:
+        return units.parse_quantity(text, units.LENGTH)
+    except UsageError as exc:
+        raise UsageError(f"--yfinal: {exc}; or 'ref' for the run's reference step") from None
+
+
 def _work(args: tuple[str, Any, bool]) -> list[Any]:
     from labcli.reanalysis import analyse_file
 
@@ -65,6 +80,15 @@ def register(app: typer.Typer) -> None:
         settling_band: Annotated[
             float, typer.Option(parser=percent(), metavar="PERCENT", help="Settling band.")
         ] = 2.0,
+        yfinal: Annotated[
+            str | None,
+            typer.Option(
+                metavar="ref|VALUE",
+                help="Final value step metrics are measured against, as MATLAB's "
+                "stepinfo(y, t, yfinal): 'ref' (the run's reference step) or a position "
+                "(0.15m). Default: the mean of the last 10 % of the run, if it settled.",
+            ),
+        ] = None,
         per_run: Annotated[
             bool, typer.Option("--per-run", help="One row per stored run of multi-run files.")
         ] = False,
@@ -101,7 +125,7 @@ def register(app: typer.Typer) -> None:
         if not 0 < settling_band < 100:
             raise UsageError(f"--settling-band: a band in (0, 100) %, got {settling_band:g} %")
         files = expand_paths(paths)
-        limits = Limits(os_max, tr_max, settling_band / 100.0)
+        limits = Limits(os_max, tr_max, settling_band / 100.0, parse_yfinal(yfinal))
         tasks = [(str(f), limits, per_run) for f in files]
         rows = _run_tasks(tasks, jobs, show=len(files) > 5 and not json_out)
         bad = [r for r in rows if r.error]

@@ -20,6 +20,9 @@ STEP_ROWS = [
     MetricRow("peak_time", "peak time", "s"),
     MetricRow("final_value", "final value", "m"),
     MetricRow("steady_state_error", "steady-state error", "m"),
+    MetricRow("undershoot", "undershoot", "%"),
+    MetricRow("settling_min", "settling min (after 90 %)", "m"),
+    MetricRow("settling_max", "settling max (after 90 %)", "m"),
 ]
 
 
@@ -55,4 +58,10 @@ def step_analysis(run: Run, options: AnalysisOptions, since: float = 0.0) -> dic
         if after.sum() <= 10:
             return {}
         t, x = t[after], x[after]
-    return step_metrics(t, x, reference=step_of(run), settling_band=options.settling_band).to_dict()
+    reference = step_of(run)
+    final = options.yfinal
+    if final == "reference":
+        final = reference
+    return step_metrics(
+        t, x, reference=reference, settling_band=options.settling_band, final=final
+    ).to_dict()
