@@ -95,6 +95,8 @@ class LabResult:
     design: dict[str, Any]
     predicted: dict[str, Any] | None
     measured: dict[str, Any] | None = None
+    #: the limited prediction: the loop as it runs, on the ideal rig (:mod:`labcli.limited`)
+    predicted_limited: dict[str, Any] | None = None
     run: str | None = None
     status: str = COMPLETE
     reason: str | None = None
@@ -113,12 +115,14 @@ class LabResult:
             self.extra["timing"] = ex.timing
 
     def to_json(self) -> dict[str, Any]:
-        """The ``--json`` document: lab, design, predicted, measured, run, status, reason
-        (and what a lab adds, e.g. ``sweep``, ``timing``)."""
+        """The ``--json`` document: lab, design, predicted, predicted_limited (where the
+        lab makes one), measured, run, status, reason (and what a lab adds, e.g.
+        ``sweep``, ``timing``)."""
         doc = {
             "lab": self.lab,
             "design": self.design,
             "predicted": self.predicted,
+            **({"predicted_limited": self.predicted_limited} if self.predicted_limited else {}),
             "measured": self.measured,
             "run": self.run,
             "status": self.status,
@@ -509,7 +513,8 @@ def memory_run(
     def one(i: int, plan: RunPlan, group: dict[str, Any]) -> Run:
         signals = memory.signals(i)
         predicted = {k: np.asarray(v) for k, v in plan.predicted.items()}
-        return Run(path, group, signals, predicted, {}, {})
+        limited = {k: np.asarray(v) for k, v in plan.limited.items()}
+        return Run(path, group, signals, predicted, {}, {}, predicted_limited=limited)
 
     if len(plans) == 1:
         return one(0, plans[0], attrs)

@@ -36,7 +36,7 @@ if TYPE_CHECKING:
     import h5py
 
 FORMAT_NAME = "labcli-run"
-FORMAT_VERSION = "2.0"
+FORMAT_VERSION = "2.1"
 FORMAT_MAJOR = 2
 
 
@@ -73,6 +73,8 @@ class RunPlan:
     label: str = ""
     settings: dict[str, Any] = field(default_factory=dict)
     predicted: dict[str, np.ndarray] = field(default_factory=dict)
+    #: the limited prediction (the ideal rig: voltage limit, sampled controller)
+    limited: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def utc_now() -> str:
@@ -237,7 +239,11 @@ class RunWriter:
         self, meta: Mapping[str, Any], plans: list[RunPlan], chunk: int, store_signals: bool
     ) -> None:
         f = self._file
-        predictions = sum(np.asarray(v).nbytes for p in plans for v in p.predicted.values())
+        predictions = sum(
+            np.asarray(v).nbytes
+            for p in plans
+            for v in (*p.predicted.values(), *p.limited.values())
+        )
         self.check_room(predictions)
         _write_attrs(
             f,
@@ -282,14 +288,18 @@ class RunWriter:
                 ds.attrs["description"] = spec.description
                 sets[spec.name] = ds
             self._datasets.append(sets)
-            pred = group.create_group("predicted")
-            for name, values in plan.predicted.items():
-                ds = pred.create_dataset(name, data=np.asarray(values))
-                spec = self.specs.get(name)
-                ds.attrs["unit"] = spec.unit if spec else ""
-                ds.attrs["description"] = (
-                    f"model prediction: {spec.description}" if spec else "model prediction"
-                )
+            for where, values_of, what in (
+                ("predicted", plan.predicted, "model prediction"),
+                ("predicted_limited", plan.limited, "limited prediction (the ideal rig)"),
+            ):
+                if where == "predicted_limited" and not values_of:
+                    continue
+                pred = group.create_group(where)
+                for name, values in values_of.items():
+                    ds = pred.create_dataset(name, data=np.asarray(values))
+                    spec = self.specs.get(name)
+                    ds.attrs["unit"] = spec.unit if spec else ""
+                    ds.attrs["description"] = f"{what}: {spec.description}" if spec else what
         f.flush()
 
     def room(self) -> float:
@@ -468,6 +478,8 @@ class Run:
     metrics: dict[str, Any]
     units: dict[str, str]
     runs: list[Run] = field(default_factory=list)
+    #: the limited prediction's signals (``/predicted_limited``; empty before format 2.1)
+    predicted_limited: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def design(self) -> dict[str, Any]:
@@ -593,6 +605,7 @@ _ATTR_TYPES = {
     "controller": dict,
     "reference": (dict, list),
     "predicted_metrics": (dict, type(None)),
+    "predicted_limited_metrics": (dict, type(None)),
 }
 
 
@@ -676,11 +689,15 @@ def _read_group(
                     f"{path}: the time axis {where.rstrip('/')}/signals/t does not increase "
                     f"at sample {at}"
                 )
-    if "predicted" in group and load_signals is True:
-        predicted = {name: ds[()] for name, ds in group["predicted"].items()}
+    limited: dict[str, np.ndarray] = {}
+    if load_signals is True:
+        if "predicted" in group:
+            predicted = {name: ds[()] for name, ds in group["predicted"].items()}
+        if "predicted_limited" in group:
+            limited = {name: ds[()] for name, ds in group["predicted_limited"].items()}
     metrics = _read_attrs(group["metrics"], path) if "metrics" in group else {}
     metrics = {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in metrics.items()}
-    return Run(path, attrs, signals, predicted, metrics, units)
+    return Run(path, attrs, signals, predicted, metrics, units, predicted_limited=limited)
 
 
 def read_run(path: str | Path, load_signals: bool | Iterable[str] = True) -> Run:

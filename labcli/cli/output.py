@@ -39,8 +39,12 @@ def print_table(result: Any) -> None:
     title = f"labcli {result.lab}"
     table = Table(title=title, title_justify="left")
     table.add_column("metric")
+    limited = getattr(result, "predicted_limited", None)
     if result.predicted is not None:
         table.add_column("predicted (model)", justify="right")
+    if limited:
+        vmax = limited.get("vmax")
+        table.add_column(f"limited (±{vmax:g} V)" if vmax else "limited", justify="right")
     if result.measured is not None:
         table.add_column(f"measured ({result.extra.get('backend', 'run')})", justify="right")
 
@@ -53,6 +57,8 @@ def print_table(result: Any) -> None:
         cells = [row.label]
         if result.predicted is not None:
             cells.append(cell(result.predicted, row))
+        if limited:
+            cells.append(cell(limited, row))
         if result.measured is not None:
             cells.append(cell(result.measured, row))
         table.add_row(*cells)

@@ -9,7 +9,12 @@ from labcli.errors import UsageError
 from labcli.labs.registry import MetricRow
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from labcli.analysis import AnalysisOptions
+    from labcli.experiment import LabResult, RunOptions
+    from labcli.limited import LimitedRuns
+    from labcli.signals import Reference
     from labcli.storage import Run
 
 STEP_ROWS = [
@@ -21,8 +26,8 @@ STEP_ROWS = [
     MetricRow("final_value", "final value", "m"),
     MetricRow("steady_state_error", "steady-state error", "m"),
     MetricRow("undershoot", "undershoot", "%"),
-    MetricRow("settling_min", "settling min (after 90 %)", "m"),
-    MetricRow("settling_max", "settling max (after 90 %)", "m"),
+    MetricRow("settling_min", "settling min", "m"),
+    MetricRow("settling_max", "settling max", "m"),
 ]
 
 
@@ -65,3 +70,26 @@ def step_analysis(run: Run, options: AnalysisOptions, since: float = 0.0) -> dic
     return step_metrics(
         t, x, reference=reference, settling_band=options.settling_band, final=final
     ).to_dict()
+
+
+def limited_prediction(
+    result: LabResult,
+    opts: RunOptions,
+    analyse: Callable[[Run, AnalysisOptions], dict[str, Any]],
+    controller: Any,
+    reference: Reference,
+    duration: float,
+) -> LimitedRuns:
+    """Add the limited prediction of a cart lab's design to ``result`` (analysed by the
+    lab's ``analyse``, as its run will be), and a note when the design saturates."""
+    from labcli.limited import predict_limited, saturation_note
+
+    attrs = {"design": result.design, "reference": reference.to_dict()}
+    metrics, runs = predict_limited(
+        analyse, attrs, opts.params, controller, reference.values, opts.rate, duration
+    )
+    result.predicted_limited = metrics
+    note = saturation_note(runs)
+    if note:
+        result.notes.append(note)
+    return runs

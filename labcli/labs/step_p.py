@@ -26,7 +26,7 @@ from labcli.design import (
 from labcli.errors import UsageError
 from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
 from labcli.labs.registry import MetricRow, describe_scalars, mean_of_runs
-from labcli.labs.step import STEP_ROWS, check_limits, step_analysis
+from labcli.labs.step import STEP_ROWS, check_limits, limited_prediction, step_analysis
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
 from labcli.signals import Step
@@ -129,11 +129,14 @@ def run_step_p(
     loop = proportional_loop(plant, K)
     predicted = metrics_row(step_sweep(loop, step), 0)
     result = LabResult(LAB, design, predicted.to_dict(), rows=STEP_ROWS, notes=notes)
+    reference = Step(step)
+    limited = limited_prediction(
+        result, opts, analyse, ProportionalController(K), reference, duration
+    )
     if opts.no_run:
         return result
     check_track(step, opts.params)
     prediction = predict(loop, Step(step), opts.rate, duration)
-    reference = Step(step)
     jobs = fan_out(
         opts,
         1,
@@ -147,8 +150,9 @@ def run_step_p(
         "design": design,
         "reference": reference.to_dict(),
         "predicted_metrics": result.predicted,
+        "predicted_limited_metrics": result.predicted_limited,
     }
-    plan = RunPlan(predicted=prediction.signals())
+    plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
     del prediction  # the plan holds it until it is written
     result.record(execute(opts, LAB, jobs, meta, [plan]))
     return result

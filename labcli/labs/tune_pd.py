@@ -29,7 +29,7 @@ from labcli.design import (
 from labcli.errors import UsageError
 from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
 from labcli.labs.registry import MetricRow, describe_scalars
-from labcli.labs.step import STEP_ROWS, check_limits, step_analysis
+from labcli.labs.step import STEP_ROWS, check_limits, limited_prediction, step_analysis
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
 from labcli.signals import ExpSine, Pulse, Reference, Sawtooth, Sine, Step, Triangle, peak
@@ -239,6 +239,9 @@ def run_tune_pd(
     if os_max is not None or tr_max is not None:
         design.update(second_order_bounds(os_max, tr_max))
     result = LabResult(LAB, design, predicted, rows=rows(design))
+    limited = limited_prediction(
+        result, opts, analyse, LeadController(Kd, zero, pole), reference, duration
+    )
     if opts.no_run:
         return result
     check_track(peak(reference, duration), opts.params, "--amp")
@@ -251,8 +254,14 @@ def run_tune_pd(
         RunSpec(rate=opts.rate, duration=duration),
         instruction=INSTRUCTION,
     )
-    meta = {"design": design, "reference": reference.to_dict(), "predicted_metrics": predicted}
-    result.record(execute(opts, LAB, jobs, meta, [RunPlan(predicted=prediction.signals())]))
+    meta = {
+        "design": design,
+        "reference": reference.to_dict(),
+        "predicted_metrics": predicted,
+        "predicted_limited_metrics": result.predicted_limited,
+    }
+    plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
+    result.record(execute(opts, LAB, jobs, meta, [plan]))
     return result
 
 

@@ -1,0 +1,214 @@
+"""What the ideal rig will do: the limited prediction.
+
+The course's prediction (``predicted``) is the linear model with a continuous controller
+and no voltage limit; it reproduces the lab book. The loop that runs differs: the
+controller is discrete at the loop rate (Tustin for the PD), the voltage is clipped to
++/- vmax, and the plant is nonlinear. The limited prediction is that loop: the lab's own
+runtime controller in the one run loop, on the simulator with every realism term off
+(no friction, noise, quantisation, delay or end stops: the shipped ``ip02-ideal`` realism
+on the user's plant and rig). It is what a run on ``--params ideal`` records, and a search
+on it is a batch of such runs, one rig per design.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from labcli.params import Params
+
+#: the signals a limited prediction keeps, per rig
+KEPT = ("x", "u", "u_cmd", "ref", "theta")
+
+
+def ideal_params(params: Params) -> Params:
+    """``params`` with the realism of the shipped ideal rig (every term off)."""
+    from labcli.params import load_params
+
+    return params.replace(sim=load_params("ideal").sim)
+
+
+class _ArraySink:
+    """Keeps :data:`KEPT` of every rig in preallocated arrays ``(n, steps)``."""
+
+    def __init__(self, n: int, steps: int) -> None:
+        self.t = np.zeros(steps)
+        self.arrays = {name: np.full((n, steps), np.nan) for name in KEPT}
+
+    def append(self, run: int, block: dict[str, NDArray], start: int | None = None) -> None:
+        """Copy the block's kept signals into place (``start`` is always given)."""
+        at = 0 if start is None else start
+        for name, values in block.items():
+            if name == "t":
+                self.t[at : at + len(values)] = values
+            elif name in self.arrays:
+                self.arrays[name][run, at : at + len(values)] = values
+
+    def flush(self) -> None:
+        """Nothing to make durable."""
+
+
+@dataclass(frozen=True)
+class LimitedRuns:
+    """Limited predictions of ``n`` designs on one time grid.
+
+    Attributes
+    ----------
+    t
+        Sample times ``(steps,)`` [s].
+    x, u, u_cmd, ref, theta
+        ``(n, steps)``: cart position [m], applied and commanded voltage [V], reference
+        [m], pendulum angle [rad]; NaN after a rig's run ended early.
+    ends
+        Samples each rig recorded.
+    reasons
+        Why a rig stopped early (None: it ran to the end).
+    vmax
+        The voltage limit [V].
+    """
+
+    t: NDArray
+    x: NDArray
+    u: NDArray
+    u_cmd: NDArray
+    ref: NDArray
+    theta: NDArray
+    ends: list[int]
+    reasons: list[str | None]
+    vmax: float
+
+    def signals(self, i: int = 0) -> dict[str, NDArray]:
+        """Design ``i``'s samples as stored in ``/predicted_limited`` (t, x, u, u_cmd, ref)."""
+        m = self.ends[i]
+        return {
+            "t": self.t[:m].copy(),
+            **{name: getattr(self, name)[i, :m].copy() for name in ("x", "u", "u_cmd", "ref")},
+        }
+
+    def saturation(self, i: int = 0) -> dict[str, float]:
+        """How hard design ``i`` drives the motor: the largest voltage asked for [V], the
+        time the voltage sat at the limit [s] and that time's share of the run, and the
+        limit itself [V]."""
+        m = self.ends[i]
+        dt = float(self.t[1] - self.t[0]) if len(self.t) > 1 else 0.0
+        asked = np.abs(self.u_cmd[i, :m])
+        at_limit = int(np.count_nonzero(asked >= self.vmax * (1 - 1e-9)))
+        return {
+            "vmax": self.vmax,
+            "u_cmd_max": float(asked.max()) if m else 0.0,
+            "saturated_time": at_limit * dt,
+            "saturated_share": at_limit / m if m else 0.0,
+        }
+
+    def as_run(self, attrs: dict[str, Any], i: int = 0) -> Any:
+        """Design ``i`` as a stored run with ``attrs`` (the run's design and reference),
+        for the lab's own analysis."""
+        from labcli.storage import Run
+
+        return Run(None, attrs, self.signals(i), {}, {}, {})
+
+    def step_metrics(self, step: float, settling_band: float = 0.02) -> dict[str, NDArray]:
+        """Step metrics of every design's cart position, as the run's analysis takes them
+        (arrays ``(n,)``; NaN for a design whose run ended early)."""
+        from labcli.analysis import step_metrics_batch
+
+        out = step_metrics_batch(
+            self.t, np.nan_to_num(self.x), reference=step, settling_band=settling_band
+        )
+        failed = np.array([r is not None for r in self.reasons])
+        for values in out.values():
+            values[failed] = np.nan
+        return out
+
+
+def simulate_ideal(
+    params: Params,
+    controller: Any,
+    reference: Callable[[float], Any],
+    rate: float,
+    duration: float,
+    n: int = 1,
+    pose: str = "absent",
+    theta: float = 0.0,
+    balancing: bool = False,
+) -> LimitedRuns:
+    """Run ``controller`` on ``n`` ideal virtual rigs (one per design) at ``rate`` [Hz].
+
+    Parameters
+    ----------
+    params
+        The user's parameters; their realism is replaced by the ideal rig's.
+    controller
+        The runtime controller, its gains scalars or one per rig.
+    reference
+        ``reference(t)`` [m], a scalar or one per rig.
+    rate, duration
+        Loop rate [Hz] and run time [s], as the run will use.
+    pose, theta
+        Where the pendulum encoder is zeroed, and the start's angle from it [rad].
+    balancing
+        The supervisor ends a rig whose pendulum fell.
+    """
+    from labcli.backends.sim import SimBackend, Start
+    from labcli.runner import RunSpec, run_loop
+
+    ideal = ideal_params(params)
+    spec = RunSpec(rate=rate, duration=duration, balancing=balancing)
+    sink = _ArraySink(n, spec.samples)
+    backend = SimBackend(ideal, n=n, start=Start(pendulum=pose, theta=theta))
+    outcome = run_loop(backend, controller, reference, spec, ideal.rig, sink)
+    if outcome.late is not None:
+        raise outcome.late
+    if outcome.error is not None:
+        raise RuntimeError(f"the limited prediction failed: {outcome.reason}")
+    return LimitedRuns(
+        sink.t,
+        *(sink.arrays[name] for name in ("x", "u", "u_cmd", "ref", "theta")),
+        ends=[r.samples for r in outcome.rigs],
+        reasons=[r.reason for r in outcome.rigs],
+        vmax=float(ideal.rig.vmax),
+    )
+
+
+def saturation_note(runs: LimitedRuns, i: int = 0) -> str | None:
+    """One line when design ``i`` saturates: the voltage asked for and the time at the
+    limit (None when it never reaches the limit)."""
+    sat = runs.saturation(i)
+    if sat["saturated_time"] <= 0:
+        return None
+    return (
+        f"the design saturates: it asks for up to {sat['u_cmd_max']:.3g} V and sits at the "
+        f"{runs.vmax:g} V limit for {sat['saturated_time']:.3g} s "
+        f"({100 * sat['saturated_share']:.1f} % of the run); the limited prediction "
+        "includes the limit, the model's does not"
+    )
+
+
+def predict_limited(
+    analyse: Callable[[Any, Any], dict[str, Any]],
+    attrs: dict[str, Any],
+    params: Params,
+    controller: Any,
+    reference: Callable[[float], Any],
+    rate: float,
+    duration: float,
+    **start: Any,
+) -> tuple[dict[str, Any], LimitedRuns]:
+    """The limited prediction of one design, analysed by the lab's own ``analyse``.
+
+    Returns the metrics the run will be judged by (plus ``u_cmd_max`` [V],
+    ``saturated_time`` [s] and ``saturated_share``) and the predicted run.
+    ``start`` passes ``pose``, ``theta`` and ``balancing`` to :func:`simulate_ideal`.
+    """
+    from labcli.analysis import AnalysisOptions
+
+    runs = simulate_ideal(params, controller, reference, rate, duration, **start)
+    metrics = analyse(runs.as_run(attrs), AnalysisOptions()) if runs.ends[0] > 1 else {}
+    metrics.update(runs.saturation())
+    if runs.reasons[0] is not None:
+        metrics["stopped"] = runs.reasons[0]
+    return metrics, runs
