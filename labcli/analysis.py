@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -253,6 +254,11 @@ def step_metrics_batch(
     peak = y[rows, ipeak]
     peak_time = t_rel[ipeak]
     overshoot = np.maximum(0.0, (s[rows, ipeak] - 1.0) * 100.0)
+    if final is None:
+        # a record whose largest value lies in its tail has not come back down from it:
+        # it approached its final value from below (a tail mean a hair under the last
+        # samples is not an overshoot)
+        overshoot = np.where(in_tail[ipeak], 0.0, overshoot)
     undershoot = np.maximum(0.0, -s.min(axis=-1) * 100.0) + 0.0  # no -0.0
     risen = s >= 0.9
     has_risen = risen.any(axis=-1)
@@ -384,13 +390,29 @@ def fit_sine(t: ArrayLike, y: ArrayLike, omega: float, start: float = 0.0) -> Si
     )
 
 
+#: a sine fit is left out of the comparison with the model when more than this share of
+#: its ticks had the voltage at the limit (the loop was not linear there)
+FIT_SATURATION_MAX = 0.01
+#: ... or when its RMS residual exceeds this fraction of its amplitude (not a sinusoid)
+FIT_RESIDUAL_MAX = 0.1
+
+
 def frequency_response(
-    t: ArrayLike, ref: ArrayLike, y: ArrayLike, omega: float, transient: float
-) -> dict[str, float] | None:
+    t: ArrayLike,
+    ref: ArrayLike,
+    y: ArrayLike,
+    omega: float,
+    transient: float,
+    u: ArrayLike | None = None,
+    vmax: float | None = None,
+) -> dict[str, Any] | None:
     """Gain (a ratio) and phase [deg, negative for a lag] of ``y`` against ``ref``.
 
     Both are fitted over the same whole periods after ``transient`` [s]; ``residual`` is
-    the RMS of the response's fit residual relative to its amplitude.
+    the RMS of the response's fit residual relative to its amplitude. With the applied
+    voltage ``u`` [V] and its limit ``vmax`` [V], ``saturated_share`` is the share of the
+    fit's ticks at the limit. ``excluded`` says why the fit is not to be compared with a
+    linear model (the loop saturated, or the response is not a sinusoid), else None.
     """
     fr = fit_sine(t, ref, omega, transient)
     fy = fit_sine(t, y, omega, transient)
@@ -398,13 +420,31 @@ def frequency_response(
         return None
     phase = math.degrees(fy.phase - fr.phase)
     phase = (phase + 180.0) % 360.0 - 180.0
-    return {
+    out: dict[str, Any] = {
         "omega": float(omega),
         "gain": fy.amplitude / fr.amplitude,
         "phase_deg": phase,
         "residual": fy.residual / fy.amplitude if fy.amplitude else None,
         "periods": fy.periods,
     }
+    reasons = []
+    if u is not None and vmax is not None:
+        t = np.asarray(t, dtype=float)
+        window = (t >= fy.start) & (t < fy.start + fy.periods * 2 * math.pi / omega)
+        at_limit = np.abs(np.asarray(u, dtype=float)[window]) >= vmax * (1 - 1e-9)
+        out["saturated_share"] = float(at_limit.mean()) if window.any() else 0.0
+        if out["saturated_share"] > FIT_SATURATION_MAX:
+            reasons.append(
+                f"{100 * out['saturated_share']:.0f} % of the fit's ticks at the {vmax:g} V limit"
+            )
+    if out["residual"] is None or out["residual"] > FIT_RESIDUAL_MAX:
+        reasons.append(
+            "no sinusoid to fit"
+            if out["residual"] is None
+            else f"fit residual {out['residual']:.2g} of the amplitude (not a sinusoid)"
+        )
+    out["excluded"] = "; ".join(reasons) or None
+    return out
 
 
 def tracking_metrics(

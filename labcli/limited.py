@@ -153,13 +153,14 @@ def simulate_ideal(
     balancing
         The supervisor ends a rig whose pendulum fell.
     """
-    from labcli.backends.sim import SimBackend, Start
+    from labcli.backends import model_backend
+    from labcli.backends.base import BackendRequest
     from labcli.runner import RunSpec, run_loop
 
     ideal = ideal_params(params)
     spec = RunSpec(rate=rate, duration=duration, balancing=balancing)
     sink = _ArraySink(n, spec.samples)
-    backend = SimBackend(ideal, n=n, start=Start(pendulum=pose, theta=theta))
+    backend = model_backend(BackendRequest(params=ideal, n=n, pose=pose, theta=theta))
     outcome = run_loop(backend, controller, reference, spec, ideal.rig, sink)
     if outcome.late is not None:
         raise outcome.late
@@ -207,6 +208,7 @@ def predict_limited(
     from labcli.analysis import AnalysisOptions
 
     runs = simulate_ideal(params, controller, reference, rate, duration, **start)
+    attrs = {**attrs, "params": {"rig": {"vmax": runs.vmax}}}
     metrics = analyse(runs.as_run(attrs), AnalysisOptions()) if runs.ends[0] > 1 else {}
     metrics.update(runs.saturation())
     if runs.reasons[0] is not None:

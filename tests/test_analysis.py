@@ -139,8 +139,8 @@ def test_a_non_minimum_phase_response_reports_its_undershoot():
     t, y = step(lti([-1, 1], [1, 2, 1]), T=np.arange(0, 15, 1e-3))
     m = step_metrics(t, y, reference=1.0)
     assert m.undershoot == pytest.approx(100 * (2 * np.exp(-0.5) - 1), rel=1e-4)
-    # its final value is the tail mean, a hair under 1: the last samples are "overshoot"
-    assert m.settled is True and m.overshoot == pytest.approx(0.0, abs=0.01)
+    # its final value is the tail mean, a hair under its last samples: not an overshoot
+    assert m.settled is True and m.overshoot == 0.0
 
 
 def test_matlab_stepinfo_documented_example():
@@ -166,3 +166,22 @@ def test_matlab_stepinfo_documented_example():
     ref = control.step_info(y, t, yfinal=32 / 24)
     assert m.settling_min == pytest.approx(ref["SettlingMin"], rel=1e-3)
     assert m.undershoot == pytest.approx(ref["Undershoot"], abs=1e-9)
+
+
+def test_a_sine_fit_of_a_saturated_or_not_sinusoidal_run_is_excluded_with_its_reason():
+    from labcli.analysis import frequency_response
+
+    t = np.arange(0, 10, 1e-3)
+    w = 10.0
+    ref = 0.1 * np.sin(w * t)
+    clean = frequency_response(t, ref, 0.05 * np.sin(w * t - 0.3), w, 2.0, 3 * np.sin(w * t), 6.0)
+    assert clean["saturated_share"] == 0.0 and clean["excluded"] is None
+    u = np.clip(12 * np.sin(w * t), -6, 6)  # at the limit two thirds of the time
+    sat = frequency_response(t, ref, 0.05 * np.sin(w * t - 0.3), w, 2.0, u, 6.0)
+    assert sat["saturated_share"] == pytest.approx(2 / 3, abs=0.01)
+    assert sat["excluded"] == "67 % of the fit's ticks at the 6 V limit"
+    square = 0.05 * np.sign(np.sin(w * t))  # the fundamental fits; the rest is residual
+    poor = frequency_response(t, ref, square, w, 2.0)
+    assert poor["residual"] > 0.1 and "saturated_share" not in poor
+    assert poor["excluded"].startswith("fit residual 0.")
+    assert poor["excluded"].endswith("of the amplitude (not a sinusoid)")

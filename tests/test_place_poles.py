@@ -43,3 +43,20 @@ def test_sine_runs_are_saved_and_analysed_beside_the_model(params, tmp_path):
     run = read_run(path)
     assert [s.attrs["settings"]["omega"] for s in run.runs] == [1.0, 2.0, 5.0]
     assert all(s.status == "complete" for s in run.runs)
+
+
+def test_a_sine_run_that_saturates_is_left_out_of_the_comparison(cli):
+    r = cli("place-poles", "--ref", "sine", "--omega", "2,10", "--amp", "0.2m", "--no-save")
+    assert r.code == 0
+    assert "omega = 10 rad/s: left out of the comparison with the model: " in " ".join(
+        r.out.split()
+    )
+    j = cli("place-poles", "--ref", "sine", "--omega", "2,10", "--amp", "0.2m", "--no-save",
+            "--json").json["measured"]["frequency_response"]  # fmt: skip
+    low, high = j
+    assert low["excluded"] is None and low["saturated_share"] <= 0.01
+    assert high["saturated_share"] > 0.1
+    assert (
+        high["excluded"]
+        == f"{100 * high['saturated_share']:.0f} % of the fit's ticks at the 6 V limit"
+    )

@@ -45,6 +45,12 @@ def create_backend(name: str, request: BackendRequest) -> Any:
     return backend_class(name).from_request(request)
 
 
+def model_backend(request: BackendRequest) -> Any:
+    """A backend that simulates the model for ``request`` (the limited prediction): the
+    first backend that steps many rigs at once."""
+    return create_backend(batch_backends()[0], request)
+
+
 def check_hardware(*args: Any, **kwargs: Any) -> Any:
     """The bring-up check of the board (:func:`.quanser_check.check_hardware`)."""
     from labcli.backends.quanser_check import check_hardware as check

@@ -63,13 +63,14 @@ def _print_frequency(result: Any) -> None:
     for col in ("omega", "gain model", "phase model"):
         table.add_column(col, justify="right")
     if meas:
-        for col in ("gain run", "phase run", "fit residual"):
+        for col in ("gain run", "phase run", "fit residual", "compared"):
             table.add_column(col, justify="right")
     for i, p in enumerate(pred):
         row = [fmt(p["omega"], "rad/s"), fmt(p["gain"]), fmt(p["phase_deg"], "deg")]
         if meas:
             m = meas[i] if i < len(meas) else {}
             row += [fmt(m.get("gain")), fmt(m.get("phase_deg"), "deg"), fmt(m.get("residual"))]
+            row.append("no" if m.get("excluded") else "yes")  # why: a note below
         table.add_row(*row)
     console().print(table)
 

@@ -161,6 +161,20 @@ def push_options(lab: str, example: str, panel: str | None = None) -> tuple[Any,
     return times, size
 
 
+def design_model_option(panel: str | None = None) -> Any:
+    """``--design-model linear|limited``: whose answer a search runs."""
+    return Annotated[
+        str,
+        typer.Option(
+            metavar="linear|limited",
+            help="Whose answer --search takes: the course's linear model, or the limited "
+            "model (the loop as it runs: sampled, with the voltage limit, on the ideal "
+            "rig). Both are reported. (default: linear)",
+            rich_help_panel=panel,
+        ),
+    ]
+
+
 def allow_unstable_option(panel: str | None = None) -> Any:
     """``--allow-unstable``: accept poles in the right half-plane."""
     return Annotated[

@@ -11,6 +11,7 @@ from labcli import units
 from labcli.cli.options import (
     Common,
     check_figure_path,
+    design_model_option,
     flat,
     lab_command,
     os_max_option,
@@ -72,7 +73,16 @@ def _print_design(result) -> None:
             ("overshoot", "Mp limit met for K in"),
         ):
             b = d["bounds"][key]
-            items.append((label, "none" if b is None else f"[{b[0]:g}, {b[1]:g}]"))
+            lim = (d.get("limited") or {}).get("bounds", {}).get(key)
+            items.append(
+                (
+                    label,
+                    ("none" if b is None else f"[{b[0]:g}, {b[1]:g}]")
+                    + " (model), "
+                    + ("none" if lim is None else f"[{lim[0]:g}, {lim[1]:g}]")
+                    + " (limited)",
+                )
+            )
     if d.get("zeta_min") is not None or d.get("omega_n_min") is not None:
         items.append(
             (
@@ -101,14 +111,16 @@ def _print_sweep(entries) -> None:
 
     ran = any(e["measured"] for e in entries)
     table = Table(title="gain sweep (0.15 m step unless --step)", title_justify="left")
-    for col in ("K [V/m]", "tr model", "Mp model"):
+    for col in ("K [V/m]", "tr model", "Mp model", "tr limited", "Mp limited"):
         table.add_column(col, justify="right")
     if ran:
         for col in ("tr run", "Mp run", "sse run"):
             table.add_column(col, justify="right")
     for e in entries:
         p = e["predicted"]
+        q = e.get("predicted_limited") or {}
         row = [f"{e['K']:g}", fmt(p["rise_time"], "s"), fmt(p["overshoot"], "%")]
+        row += [fmt(q.get("rise_time"), "s"), fmt(q.get("overshoot"), "%")]
         if ran:
             m = e["measured"] or {}
             row += [
@@ -146,7 +158,8 @@ def step_p(
         typer.Option(
             "--search",
             help="Find the largest gain on --k-range meeting --os-max and "
-            "--tr-max on the model, then run it.",
+            "--tr-max on the linear and on the limited model, then run one of them "
+            "(--design-model).",
             rich_help_panel=_DESIGN,
         ),
     ] = False,
@@ -178,6 +191,7 @@ def step_p(
             rich_help_panel=_DESIGN,
         ),
     ] = False,
+    design_model: design_model_option(_DESIGN) = "linear",
     rlocus: Annotated[
         Path | None,
         typer.Option(
@@ -200,6 +214,8 @@ def step_p(
 
       labcli step-p --search --os-max 5% --tr-max 0.2s --k-range 1:80:1 --no-run
 
+      labcli step-p --search --design-model limited      (the answer the rig follows)
+
       labcli step-p --sweep 20:70:2 --run-sweep --json
 
       labcli step-p --no-run --rlocus locus.png      (the pre-lab: prediction only)
@@ -220,6 +236,7 @@ def step_p(
         k_range=k_range_,
         sweep=sweep_,
         run_sweep=run_sweep,
+        design_model=design_model,
     )
     if rlocus is not None:
         _rlocus(opts, result, rlocus, k_range_ or sweep_)

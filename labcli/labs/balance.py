@@ -94,28 +94,33 @@ def references(refs: Sequence[Reference]) -> Callable[[list[int]], Callable[[flo
     return of
 
 
-def vmax_of(run: Run) -> float:
-    """The voltage limit the run was made with [V]."""
-    return float(run.attrs["params"]["rig"]["vmax"])
+def vmax_of(run: Run) -> float | None:
+    """The voltage limit the run was made with [V] (None: not recorded, e.g. imported)."""
+    vmax = ((run.attrs.get("params") or {}).get("rig") or {}).get("vmax")
+    return float(vmax) if isinstance(vmax, int | float) else None
 
 
 def balance_metrics(
-    s: dict[str, np.ndarray], vmax: float, since: float = 0.0, last: float = 5.0
+    s: dict[str, np.ndarray], vmax: float | None, since: float = 0.0, last: float = 5.0
 ) -> dict[str, Any]:
-    """Largest |x|, |theta|, |u|, time saturated, and RMS of x and theta over the last
-    ``last`` seconds of the run [SI]."""
+    """Largest |x|, |theta|, |u|, time saturated (None without a known limit ``vmax``),
+    and RMS of x and theta over the last ``last`` seconds of the run [SI]."""
     t = s["t"]
     if len(t) == 0:
         return {}
     after = t >= since
     tail = t >= t[-1] - last
-    sat = np.abs(s["u_cmd"]) > vmax if "u_cmd" in s else np.abs(s["u"]) >= vmax
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    if vmax is None:
+        saturated = None
+    else:
+        sat = np.abs(s["u_cmd"]) > vmax if "u_cmd" in s else np.abs(s["u"]) >= vmax
+        saturated = float(np.sum(sat) * dt)
     return {
         "x_max": float(np.max(np.abs(s["x"][after]))),
         "theta_max": float(np.max(np.abs(s["theta"][after]))),
         "u_max": float(np.max(np.abs(s["u"][after]))),
-        "saturated_time": float(np.sum(sat) * dt),
+        "saturated_time": saturated,
         "rms_x": float(np.sqrt(np.mean(s["x"][tail] ** 2))),
         "rms_theta": float(np.sqrt(np.mean(s["theta"][tail] ** 2))),
         "balanced_time": float(t[-1] - t[0] + dt),

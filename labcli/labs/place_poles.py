@@ -139,6 +139,12 @@ def run_place_poles(
         "reference": [r.to_dict() for r in refs],
     }
     result.record(execute(opts, LAB, jobs, meta, plans))
+    for fr in (result.measured or {}).get("frequency_response") or []:
+        if fr.get("excluded"):
+            result.notes.append(
+                f"omega = {fr['omega']:g} rad/s: left out of the comparison with the model: "
+                + fr["excluded"]
+            )
     return result
 
 
@@ -162,7 +168,9 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
     omega = _omega(run)
     if omega is not None:
         transient = float((run.attrs.get("design") or {}).get("transient", 4.0))
-        out["frequency_response"] = frequency_response(s["t"], s["ref"], s["x"], omega, transient)
+        out["frequency_response"] = frequency_response(
+            s["t"], s["ref"], s["x"], omega, transient, s.get("u"), balance.vmax_of(run)
+        )
     return out
 
 

@@ -62,6 +62,7 @@ def run_step_p(
     k_range: list[float] | None = None,
     sweep: list[float] | None = None,
     run_sweep: bool = False,
+    design_model: str = "linear",
 ) -> LabResult:
     """Design, predict, run and compare the proportional step response.
 
@@ -81,6 +82,9 @@ def run_step_p(
         Grid of gains for the search [V/m].
     sweep
         Gains to predict (and with ``run_sweep`` to run, all in one file) [V/m].
+    design_model
+        Whose answer the search runs: ``linear`` (the course's model) or ``limited``
+        (the loop as it runs on the ideal rig); both are reported.
     """
     sheet = load_sheet(LAB)
     defaults = sheet["defaults"]
@@ -93,6 +97,7 @@ def run_step_p(
         spec = sheet["specifications"]["lab3"]
         os_max, tr_max = spec["os_max"], spec["tr_max"]
     check_limits(os_max, tr_max)
+    check_design_model(design_model)
     if sweep is not None:
         return _sweep(opts, sweep, step, duration, run_sweep, os_max, tr_max)
     design: dict[str, Any] = {}
@@ -104,6 +109,7 @@ def run_step_p(
         for k in (grid.min(), grid.max()):
             check_gain(float(k), "--k-range")
         found = search_grid(grid, step_sweep(proportional_loop(plant, grid), step), tr_max, os_max)
+        on_rig = search_grid(grid, _limited_sweep(opts, grid, step, duration), tr_max, os_max)
         design.update(
             search={
                 "k_range": [float(grid[0]), float(grid[-1]), len(grid)],
@@ -112,14 +118,21 @@ def run_step_p(
             },
             feasible=found.feasible,
             bounds=found.bounds,
+            design_model=design_model,
+            limited={"K": on_rig.best, "feasible": on_rig.feasible, "bounds": on_rig.bounds},
         )
-        if not found.feasible:
+        chosen = found if design_model == "linear" else on_rig
+        notes.extend(
+            _answer_note(result, which, os_max, tr_max)
+            for result, which in ((found, "linear model"), (on_rig, "limited model"))
+        )
+        if not chosen.feasible:
             design.update(K=None, **second_order_bounds(os_max, tr_max))
-            result = LabResult(LAB, design, None, rows=[])
-            result.notes.append(_no_gain_note(found.bounds, os_max, tr_max))
+            result = LabResult(LAB, design, None, rows=[], notes=notes)
+            result.notes.append(_no_gain_note(chosen.bounds, os_max, tr_max))
             return result
-        K = found.best
-        notes.append(f"largest gain on the grid meeting both limits: K = {K:g} V/m")
+        K = chosen.best
+        notes.append(f"runs K = {K:g} V/m, the {design_model} model's answer (--design-model)")
     K = defaults["k"] if K is None else K
     check_gain(K)
     design.update(proportional_design(plant, K))
@@ -158,6 +171,44 @@ def run_step_p(
     return result
 
 
+DESIGN_MODELS = ("linear", "limited")
+
+
+def check_design_model(name: str) -> None:
+    """``--design-model`` is ``linear`` or ``limited``."""
+    if name not in DESIGN_MODELS:
+        raise UsageError(f"--design-model: {name!r} is not one of {', '.join(DESIGN_MODELS)}")
+
+
+def _limited_sweep(
+    opts: RunOptions, gains: np.ndarray, step: float, duration: float
+) -> dict[str, np.ndarray]:
+    """Step metrics of every gain on the ideal rig, one rig per gain, as their runs'
+    analysis will take them."""
+    from labcli.limited import simulate_ideal
+
+    runs = simulate_ideal(
+        opts.params,
+        ProportionalController(gains),
+        Step(step).values,
+        opts.rate,
+        duration,
+        n=len(gains),
+    )
+    return runs.step_metrics(step)
+
+
+def _answer_note(found: Any, which: str, os_max: float | None, tr_max: float | None) -> str:
+    limits = " and ".join(
+        text
+        for text, value in ((f"tr <= {tr_max:g} s", tr_max), (f"Mp <= {os_max:g} %", os_max))
+        if value is not None
+    )
+    if not found.feasible:
+        return f"{which}: no gain on the grid meets {limits}"
+    return f"{which}: the largest gain meeting {limits} is K = {found.best:g} V/m"
+
+
 def _no_gain_note(bounds: dict, os_max: float | None, tr_max: float | None) -> str:
     tr, os_ = bounds["rise_time"], bounds["overshoot"]
     parts = [
@@ -186,8 +237,14 @@ def _sweep(
     K = np.asarray(gains, dtype=float)
     loop = proportional_loop(plant, K)
     sweep = step_sweep(loop, step)
+    on_rig = _limited_sweep(opts, K, step, duration)
     entries = [
-        {"K": float(k), "predicted": metrics_row(sweep, i).to_dict(), "measured": None}
+        {
+            "K": float(k),
+            "predicted": metrics_row(sweep, i).to_dict(),
+            "predicted_limited": metrics_row(on_rig, i).to_dict(),
+            "measured": None,
+        }
         for i, k in enumerate(K)
     ]
     design = {"law": "u = K (x_ref - x)", "sweep": K.tolist(), "step": step}
@@ -196,6 +253,8 @@ def _sweep(
             second_order_bounds(os_max, tr_max), limits={"os_max": os_max, "tr_max": tr_max}
         )
         design["bounds"] = search_grid(K, sweep, tr_max, os_max).bounds
+        found = search_grid(K, on_rig, tr_max, os_max)
+        design["limited"] = {"K": found.best, "feasible": found.feasible, "bounds": found.bounds}
     result = LabResult(LAB, design, None, rows=[], extra={"sweep": entries})
     if not (run_sweep and not opts.no_run):
         return result

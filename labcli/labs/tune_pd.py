@@ -28,6 +28,7 @@ from labcli.design import (
 )
 from labcli.errors import UsageError
 from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
+from labcli.labs.balance import vmax_of
 from labcli.labs.registry import MetricRow, describe_scalars
 from labcli.labs.step import STEP_ROWS, check_limits, limited_prediction, step_analysis
 from labcli.runner import RunSpec
@@ -40,8 +41,8 @@ if TYPE_CHECKING:
     from labcli.storage import Run
 
 LAB = "tune-pd"
-SIGNALS = ("t", "x", "ref")
-OPTIONAL_SIGNALS = ("ref",)
+SIGNALS = ("t", "x", "ref", "u")
+OPTIONAL_SIGNALS = ("ref", "u")
 HEADLINES = ("rise_time", "gain", "rms_error")
 JUDGED_BY_STEP = True
 #: the highest reference frequency a run accepts [Hz] (20 samples per period at 1 kHz)
@@ -139,6 +140,7 @@ def search_pd(
         found = search_grid(kd_grid, sweep, tr_max, os_max)
         kd_range[text] = found.both
         best[text] = found.best
+    limited = _limited_search(opts, zeros, kd_grid, pole, os_max, tr_max, step)
     design = {
         "law": "C(s) = Kd (s + a) / (s/p + 1)",
         "pole": pole,
@@ -152,19 +154,59 @@ def search_pd(
         "kd_best": best,
         "feasible": any(v is not None for v in kd_range.values()),
         **second_order_bounds(os_max, tr_max),
+        "limited": limited,
     }
     result = LabResult(LAB, design, None, rows=[])
     for text, interval in kd_range.items():
+        on_rig = limited["kd_range"][text]
         result.notes.append(
             f"zero a = {text}: "
-            + (
-                "no Kd on the grid meets both limits"
-                if interval is None
-                else f"Kd in [{interval[0]:g}, {interval[1]:g}] meets "
-                f"tr <= {tr_max:g} s and Mp <= {os_max:g} %"
-            )
+            + _interval_text(interval)
+            + " on the linear model, "
+            + _interval_text(on_rig)
+            + f" on the limited model (tr <= {tr_max:g} s, Mp <= {os_max:g} %)"
         )
     return result
+
+
+def _interval_text(interval: list[float] | None) -> str:
+    return "no Kd" if interval is None else f"Kd in [{interval[0]:g}, {interval[1]:g}]"
+
+
+def _limited_search(
+    opts: RunOptions,
+    zeros: list[tuple[str, float]],
+    kd_grid: np.ndarray,
+    pole: float,
+    os_max: float,
+    tr_max: float,
+    step: float,
+) -> dict[str, Any]:
+    """The search on the limited model: every (zero, Kd) of the grid as one rig of a
+    batch on the ideal rig, run for the step's default duration, with the keys of the
+    linear search."""
+    from labcli.limited import simulate_ideal
+
+    n = len(kd_grid)
+    Kd = np.tile(kd_grid, len(zeros))
+    a = np.repeat([z for _, z in zeros], n)
+    duration = (
+        opts.duration
+        if opts.duration is not None
+        else load_sheet(LAB)["inputs"]["step"]["duration"]
+    )
+    runs = simulate_ideal(
+        opts.params, LeadController(Kd, a, pole), Step(step).values, opts.rate, duration, n=len(Kd)
+    )
+    metrics = runs.step_metrics(step)
+    out: dict[str, Any] = {"kd_range": {}, "kd_best": {}}
+    for j, (text, _) in enumerate(zeros):
+        part = {name: values[j * n : (j + 1) * n] for name, values in metrics.items()}
+        found = search_grid(kd_grid, part, tr_max, os_max)
+        out["kd_range"][text] = found.both
+        out["kd_best"][text] = found.best
+    out["feasible"] = any(v is not None for v in out["kd_range"].values())
+    return out
 
 
 def run_tune_pd(
@@ -262,6 +304,11 @@ def run_tune_pd(
     }
     plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
     result.record(execute(opts, LAB, jobs, meta, [plan]))
+    if (result.measured or {}).get("excluded"):
+        result.notes.append(
+            "the run's gain and phase are left out of the comparison with the model: "
+            + result.measured["excluded"]
+        )
     return result
 
 
@@ -289,7 +336,9 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
         transient = design.get(
             "transient", min(load_sheet(LAB)["defaults"]["transient"], float(s["t"][-1]) / 3)
         )
-        fr = frequency_response(s["t"], s["ref"], s["x"], omega, float(transient))
+        fr = frequency_response(
+            s["t"], s["ref"], s["x"], omega, float(transient), s.get("u"), vmax_of(run)
+        )
         out.update(fr or {"gain": None, "phase_deg": None, "residual": None})
     return out
 
