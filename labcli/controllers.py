@@ -280,6 +280,26 @@ class StateFeedbackController:
 PUMP, BALANCE = 0, 1
 
 
+#: how far ahead a catch is planned [s], and the planning grid [s]
+CATCH_HORIZON, CATCH_STEP = 3.0, 0.01
+
+
+def catch_reach(A: NDArray, B: NDArray, K: NDArray) -> NDArray:
+    """``(steps, 4)``: the cart's position along the LQR's linear closed loop
+    ``A - B K`` from each unit initial state, every :data:`CATCH_STEP` seconds over
+    :data:`CATCH_HORIZON` (row ``k`` times a state is x at ``k * CATCH_STEP``)."""
+    from scipy.linalg import expm
+
+    Phi = expm((np.asarray(A) - np.asarray(B) @ np.atleast_2d(K)) * CATCH_STEP)
+    steps = int(round(CATCH_HORIZON / CATCH_STEP)) + 1
+    rows = np.empty((steps, 4))
+    row = np.array([1.0, 0.0, 0.0, 0.0])
+    for k in range(steps):
+        rows[k] = row
+        row = row @ Phi
+    return rows
+
+
 class SwingUpController:
     """Swing the pendulum up from hanging, catch it and balance it (Lab 6d).
 
@@ -319,12 +339,15 @@ class SwingUpController:
         threshold: float,
         release: float,
         pump: dict[str, float],
+        x_limit: float | None = None,
     ) -> None:
         if law not in ("track", "course"):
             raise ValueError("law must be track or course")
         self.plant, self.K, self.observer, self.law = plant, np.atleast_2d(K), observer, law
         self.vmax, self.threshold, self.release = vmax, threshold, release
         self.pump = dict(pump)
+        self.x_limit = x_limit
+        self._reach = None if x_limit is None else catch_reach(observer.A, observer.B, self.K)
         self.signals = (
             SignalSpec("mode", "", "controller mode: 0 pumping energy, 1 balancing (LQR)"),
             SignalSpec("energy", "J", "pendulum energy, 0 upright at rest"),
@@ -361,7 +384,21 @@ class SwingUpController:
         # does not start with the cart running toward an end
         k_v = p["k_v"] + p["k_brake"] * (1.0 - np.abs(drive) / p["a_max"])
         a = a - p["k_x"] * meas.x - k_v * meas.xdot
+        if self.x_limit is not None:
+            a = self._wall(meas, a)
         return (a / plant.a + plant.back_emf_damping * meas.xdot) / plant.force_per_volt
+
+    def _wall(self, meas: Measurement, a: NDArray) -> NDArray:
+        """Plan for the cart's stop while pumping: a cart heading for an end brakes, from
+        the moment the deceleration it needs to stop short of ``x_limit`` less the margin
+        exceeds ``wall_start``, blending fully into that braking (times 1.2) by
+        ``wall_full`` [m/s^2]."""
+        p, v = self.pump, meas.xdot
+        heading = np.sign(v)
+        room = np.maximum(self.x_limit - p["catch_margin"] - meas.x * heading, 1e-3)
+        need = v * v / (2.0 * room)
+        w = np.clip((need - p["wall_start"]) / (p["wall_full"] - p["wall_start"]), 0.0, 1.0)
+        return (1.0 - w) * a - w * heading * 1.2 * need
 
     def step(self, meas: Measurement, ref: NDArray) -> NDArray:
         """Supervise the mode, then pump or balance."""
@@ -376,6 +413,8 @@ class SwingUpController:
         near = np.abs(meas.theta) <= self.threshold
         able = (energy >= self.pump["catch_energy"]) | (np.abs(meas.theta) <= self.threshold / 3)
         catch = (self.mode == PUMP) & near & able
+        if self._reach is not None and catch.any():
+            catch &= self._stops_in_time(meas, ref)
         drop = (self.mode == BALANCE) & (np.abs(meas.theta) > self.release)
         if catch.any():
             start = np.column_stack([meas.x, meas.xdot, meas.theta, meas.thetadot])
@@ -395,6 +434,17 @@ class SwingUpController:
         self._used = x_hat.copy()
         self._y = np.column_stack([meas.x, meas.theta])
         return u
+
+    def _stops_in_time(self, meas: Measurement, ref: NDArray) -> NDArray:
+        """True for rigs whose catch, planned on the linear model, stops the cart within
+        ``x_limit`` less the margin: the LQR holds the cart where it was caught, so a cart
+        caught moving fast toward an end runs on while the pendulum is brought upright.
+        A catch that would overrun is put off to a later swing."""
+        ref = np.broadcast_to(ref, meas.x.shape)
+        # the LQR's target is where the cart was caught (plus the reference)
+        rel = np.column_stack([-ref, meas.xdot, meas.theta, meas.thetadot])
+        path = (ref + meas.x)[:, None] + rel @ self._reach.T
+        return np.max(np.abs(path), axis=1) <= self.x_limit - self.pump["catch_margin"]
 
     def applied(self, volts: NDArray) -> None:
         """Keep the observer running on what was applied."""

@@ -107,7 +107,7 @@ def test_a_full_disk_stops_the_run_with_a_readable_aborted_file(labcli_exe, tmp_
         "20s",
         "--out",
         str(out),
-        preexec_fn=_file_size_limit(1_500_000),
+        preexec_fn=_file_size_limit(2_500_000),  # the predictions (1.4 MB) fit; the run does not
     )
     stdout, err = proc.communicate(timeout=TIMEOUT)
     assert proc.returncode == 1

@@ -213,7 +213,15 @@ def run_swingup(
 
     def controller() -> SwingUpController:
         return SwingUpController(
-            plant, K, LuenbergerObserver(A, B, C, L), law, vmax, threshold, release, pump
+            plant,
+            K,
+            LuenbergerObserver(A, B, C, L),
+            law,
+            vmax,
+            threshold,
+            release,
+            pump,
+            x_limit=opts.params.rig.track_limit if law == "track" else None,
         )
 
     duration = opts.duration or d["duration"]
