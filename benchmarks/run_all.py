@@ -241,6 +241,30 @@ def _peak_rss(cmd: list[str]) -> float:
     return float(out.stdout.strip()) / 1024.0  # MB (Linux reports kB)
 
 
+def bench_swingup_robustness() -> None:
+    """Swing-up Monte Carlo success at +/-10 % and +/-20 % for seeds 0-3 (not a timing:
+    how often the swing-up catches and balances on scattered virtual rigs)."""
+    from labcli.experiment import RunOptions
+    from labcli.labs.swingup import run_swingup
+    from labcli.params import load_params
+
+    params = load_params()
+    print("swing-up Monte Carlo, 50 perturbed noisy rigs per seed: runs that caught and balanced")
+    for spread, target in ((0.1, 49), (0.2, 45)):
+        for seed in range(4):
+            r = run_swingup(
+                RunOptions(params=params, no_save=True, seed=seed), monte_carlo=50, perturb=spread
+            )
+            ok = r.measured["successes"]
+            failures = "; ".join(f"{n} {t}" for t, n in (r.measured["failures"] or {}).items())
+            line(
+                f"--perturb {spread:.0%} --seed {seed}" + (f" ({failures})" if failures else ""),
+                f"{ok}/50",
+                f">= {target}/50",
+                ok >= target,
+            )
+
+
 def bench_memory() -> None:
     """Peak memory of a 10-minute simulator run against a 10 s one."""
     work = tempfile.mkdtemp()
@@ -263,7 +287,13 @@ def main() -> None:
         f"{platform.python_version()}, numpy {np.__version__}; "
         f"{time.strftime('%Y-%m-%d')}\n"
     )
-    for bench in (bench_sweep, bench_simulation, bench_commands, bench_reanalysis):
+    for bench in (
+        bench_sweep,
+        bench_simulation,
+        bench_commands,
+        bench_reanalysis,
+        bench_swingup_robustness,
+    ):
         bench()
         print()
     if not args.quick:

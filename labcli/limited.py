@@ -33,20 +33,24 @@ def ideal_params(params: Params) -> Params:
 
 
 class _ArraySink:
-    """Keeps :data:`KEPT` of every rig in preallocated arrays ``(n, steps)``."""
+    """Keeps :data:`KEPT` of every rig in preallocated arrays ``(n, steps)``; it takes
+    all rigs' samples at once (``takes_rigs``)."""
+
+    takes_rigs = True
 
     def __init__(self, n: int, steps: int) -> None:
         self.t = np.zeros(steps)
         self.arrays = {name: np.full((n, steps), np.nan) for name in KEPT}
 
     def append(self, run: int, block: dict[str, NDArray], start: int | None = None) -> None:
-        """Copy the block's kept signals into place (``start`` is always given)."""
+        """Copy the block's kept signals ``(samples, rigs)`` into place (``start`` is
+        always given)."""
         at = 0 if start is None else start
         for name, values in block.items():
             if name == "t":
                 self.t[at : at + len(values)] = values
             elif name in self.arrays:
-                self.arrays[name][run, at : at + len(values)] = values
+                self.arrays[name][:, at : at + len(values)] = values.T
 
     def flush(self) -> None:
         """Nothing to make durable."""
@@ -116,8 +120,9 @@ class LimitedRuns:
         (arrays ``(n,)``; NaN for a design whose run ended early)."""
         from labcli.analysis import step_metrics_batch
 
+        # the ideal rig has no noise: its records are never smoothed, so skip the check
         out = step_metrics_batch(
-            self.t, np.nan_to_num(self.x), reference=step, settling_band=settling_band
+            self.t, np.nan_to_num(self.x), reference=step, settling_band=settling_band, smooth=False
         )
         failed = np.array([r is not None for r in self.reasons])
         for values in out.values():
@@ -166,6 +171,9 @@ def simulate_ideal(
         raise outcome.late
     if outcome.error is not None:
         raise RuntimeError(f"the limited prediction failed: {outcome.reason}")
+    for i, rig in enumerate(outcome.rigs):  # the samples after a rig's end are not its own
+        for values in sink.arrays.values():
+            values[i, rig.samples :] = np.nan
     return LimitedRuns(
         sink.t,
         *(sink.arrays[name] for name in ("x", "u", "u_cmd", "ref", "theta")),

@@ -49,7 +49,9 @@ class Sink(Protocol):
 
     def append(self, run: int, block: dict[str, NDArray], start: int | None = None) -> None:
         """Write samples (axis 0) of stored run ``run`` from sample ``start`` on (None:
-        after those it has); writing the same piece again must be harmless."""
+        after those it has); writing the same piece again must be harmless. A sink with
+        a true ``takes_rigs`` attribute is given every rig's samples at once instead
+        (axis 1: rig ``offset + i``), samples past a rig's end included."""
 
     def flush(self) -> None:
         """Make appended samples durable."""
@@ -219,7 +221,14 @@ class _Recorder:
 
     def flush(self, ends: Sequence[int], final: bool = False) -> None:
         """Hand the block to the sink (queued when spreading, unless ``final``)."""
-        if self.sink is not None and self.fill:
+        if self.sink is not None and self.fill and getattr(self.sink, "takes_rigs", False):
+            # a sink that takes every rig's samples at once: one piece per signal
+            m = self.fill
+            at = self.written
+            self.pending.append((self.offset, {"t": self.t[:m].copy()}, at))
+            for name, values in self.buffers.items():
+                self.pending.append((self.offset, {name: values[:m].copy()}, at))
+        elif self.sink is not None and self.fill:
             for rig in range(self.n):
                 m = max(0, min(self.fill, ends[rig] - self.written))
                 if m == 0:

@@ -768,14 +768,23 @@ def flat_columns(signals: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def _write_table(f: Any, name: str, per_run: list[Mapping[str, Any]]) -> None:
     """The per-run metrics as one compound dataset ``/<name>``, a row per run: the
-    numeric and true/false metrics as columns (NaN where a run has none), and the run's
-    status. pandas reads it as ``pd.DataFrame(f[name][()])``."""
+    numeric and true/false metrics as columns (NaN where a run has none), and the text
+    ones (e.g. a swing-up's ``outcome``) as strings. pandas reads it as
+    ``pd.DataFrame(f[name][()])``."""
+    import h5py
+
     columns: list[str] = []
+    texts: list[str] = []
     for m in per_run:
         for k, v in m.items():
             if isinstance(v, int | float | bool | np.number | None) and k not in columns:
                 columns.append(k)
-    dtype = [("run", "i4")] + [(k, "f8") for k in columns]
+            elif isinstance(v, str) and k not in texts:
+                texts.append(k)
+    texts = [k for k in texts if k not in columns]
+    dtype = (
+        [("run", "i4")] + [(k, "f8") for k in columns] + [(k, h5py.string_dtype()) for k in texts]
+    )
     rows = np.zeros(len(per_run), dtype=dtype)
     rows["run"] = np.arange(len(per_run))
     for k in columns:
@@ -783,5 +792,7 @@ def _write_table(f: Any, name: str, per_run: list[Mapping[str, Any]]) -> None:
             float(m[k]) if isinstance(m.get(k), int | float | bool | np.number) else np.nan
             for m in per_run
         ]
+    for k in texts:
+        rows[k] = [m[k] if isinstance(m.get(k), str) else "" for m in per_run]
     ds = f.create_dataset(name, data=rows)
     ds.attrs["description"] = "the metrics of each stored run, a row per run (NaN: none)"

@@ -70,3 +70,27 @@ def test_monte_carlo_50_runs_succeed_at_least_45_times(params, tmp_path):
     assert len(run.runs) == 50 and run.attrs["signals_stored"] is False
     assert "signals" not in run.runs[0].signals or not run.runs[0].signals
     assert sum(bool(s.metrics["balanced"]) for s in run.runs) == m["successes"]
+
+
+def test_the_monte_carlo_table_says_how_each_run_ended(params, tmp_path):
+    import h5py
+
+    from labcli.experiment import RunOptions
+    from labcli.labs.swingup import run_swingup
+
+    out = tmp_path / "mc.h5"
+    r = run_swingup(RunOptions(params=params, out=out, seed=0), monte_carlo=20, perturb=0.2)
+    m = r.measured
+    failures = m["failures"]
+    assert sum(failures.values()) == m["runs"] - m["successes"] > 0
+    with h5py.File(out) as f:
+        rows = f["monte_carlo"][()]
+    outcomes = [o.decode() for o in rows["outcome"]]
+    assert outcomes.count("caught and balanced") == m["successes"]
+    for text in outcomes:
+        assert text in (
+            "caught and balanced",
+            "never caught",
+            "caught, then fell back to pumping",
+        ) or text.startswith(("aborted: ", "balanced for less than 5 s")), text
+    assert any(note.startswith("failed runs: ") for note in r.notes)

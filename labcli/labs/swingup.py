@@ -266,6 +266,11 @@ def run_swingup(
         study=bool(monte_carlo),
     )
     result.record(ex)
+    failures = (result.measured or {}).get("failures") or {}
+    if failures:
+        result.notes.append(
+            "failed runs: " + "; ".join(f"{n} {text}" for text, n in failures.items())
+        )
     return result
 
 
@@ -277,7 +282,22 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
     balanced_for = (run.attrs.get("design") or {}).get("balanced_for")
     if balanced_for is None:
         balanced_for = load_sheet(LAB)["defaults"]["balanced_for"]
-    return swingup_metrics(run.signals, float(balanced_for), run.status)
+    m = swingup_metrics(run.signals, float(balanced_for), run.status)
+    m["outcome"] = outcome(m, run.status, run.reason, float(balanced_for))
+    return m
+
+
+def outcome(m: dict[str, Any], status: str, reason: str | None, balanced_for: float) -> str:
+    """How a swing-up ended, in words (the Monte Carlo table's ``outcome``)."""
+    if m.get("balanced"):
+        return "caught and balanced"
+    if status != "complete":
+        return f"{status}: {reason}" if reason else status
+    if m.get("catch_time") is None:
+        return "never caught"
+    if m.get("rms_x") is None:  # not balancing at the end
+        return "caught, then fell back to pumping"
+    return f"balanced for less than {balanced_for:g} s at the end"
 
 
 def combine(per_run: list[dict[str, Any]], run: Run) -> dict[str, Any]:
@@ -297,7 +317,23 @@ def combine(per_run: list[dict[str, Any]], run: Run) -> dict[str, Any]:
         "catch_time_min": float(catches.min()) if len(catches) else None,
         "catch_time_max": float(catches.max()) if len(catches) else None,
         "x_extreme": float(max(extremes)) if extremes else None,
+        "failures": _failures(per_run),
     }
+
+
+def _failures(per_run: list[dict[str, Any]]) -> dict[str, int]:
+    """The failed runs' outcomes and how many ended so (the |x| of a track-limit stop
+    left out, so that they count together)."""
+    import re
+
+    counts: dict[str, int] = {}
+    for m in per_run:
+        text = m.get("outcome")
+        if not text or m.get("balanced"):
+            continue
+        text = re.sub(r": \|x\| = [0-9.]+ m > [0-9.]+ m", "", text)
+        counts[text] = counts.get(text, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
 
 
 def rows(design: dict[str, Any]) -> list[MetricRow]:
