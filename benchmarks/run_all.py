@@ -258,11 +258,10 @@ def bench_swingup_robustness() -> None:
             ok = r.measured["successes"]
             failures = "; ".join(f"{n} {t}" for t, n in (r.measured["failures"] or {}).items())
             line(
-                f"--perturb {spread:.0%} --seed {seed}" + (f" ({failures})" if failures else ""),
-                f"{ok}/50",
-                f">= {target}/50",
-                ok >= target,
+                f"--perturb {spread:.0%} --seed {seed}", f"{ok}/50", f">= {target}/50", ok >= target
             )
+            if failures:
+                print(f"      failed: {failures}")
 
 
 def bench_memory() -> None:
