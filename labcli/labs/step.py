@@ -93,3 +93,15 @@ def limited_prediction(
     if note:
         result.notes.append(note)
     return runs
+
+
+def limited_step_sweep(
+    opts: RunOptions, controller: Any, step: float, duration: float, n: int
+) -> dict[str, Any]:
+    """Step metrics ``(n,)`` of ``n`` designs (``controller``'s gains one per rig) on the
+    ideal rig, as their runs' analysis will take them: the limited model's sweep."""
+    from labcli.limited import simulate_ideal
+    from labcli.signals import Step
+
+    runs = simulate_ideal(opts.params, controller, Step(step).values, opts.rate, duration, n=n)
+    return runs.step_metrics(step)

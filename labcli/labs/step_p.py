@@ -26,7 +26,13 @@ from labcli.design import (
 from labcli.errors import UsageError
 from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
 from labcli.labs.registry import MetricRow, describe_scalars, mean_of_runs
-from labcli.labs.step import STEP_ROWS, check_limits, limited_prediction, step_analysis
+from labcli.labs.step import (
+    STEP_ROWS,
+    check_limits,
+    limited_prediction,
+    limited_step_sweep,
+    step_analysis,
+)
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
 from labcli.signals import Step
@@ -109,7 +115,12 @@ def run_step_p(
         for k in (grid.min(), grid.max()):
             check_gain(float(k), "--k-range")
         found = search_grid(grid, step_sweep(proportional_loop(plant, grid), step), tr_max, os_max)
-        on_rig = search_grid(grid, _limited_sweep(opts, grid, step, duration), tr_max, os_max)
+        on_rig = search_grid(
+            grid,
+            limited_step_sweep(opts, ProportionalController(grid), step, duration, len(grid)),
+            tr_max,
+            os_max,
+        )
         design.update(
             search={
                 "k_range": [float(grid[0]), float(grid[-1]), len(grid)],
@@ -119,12 +130,12 @@ def run_step_p(
             feasible=found.feasible,
             bounds=found.bounds,
             design_model=design_model,
-            limited={"K": on_rig.best, "feasible": on_rig.feasible, "bounds": on_rig.bounds},
+            limited=_answer(on_rig),
         )
         chosen = found if design_model == "linear" else on_rig
         notes.extend(
-            _answer_note(result, which, os_max, tr_max)
-            for result, which in ((found, "linear model"), (on_rig, "limited model"))
+            _answer_note(answer, which, os_max, tr_max)
+            for answer, which in ((found, "linear model"), (on_rig, "limited model"))
         )
         if not chosen.feasible:
             design.update(K=None, **second_order_bounds(os_max, tr_max))
@@ -180,22 +191,9 @@ def check_design_model(name: str) -> None:
         raise UsageError(f"--design-model: {name!r} is not one of {', '.join(DESIGN_MODELS)}")
 
 
-def _limited_sweep(
-    opts: RunOptions, gains: np.ndarray, step: float, duration: float
-) -> dict[str, np.ndarray]:
-    """Step metrics of every gain on the ideal rig, one rig per gain, as their runs'
-    analysis will take them."""
-    from labcli.limited import simulate_ideal
-
-    runs = simulate_ideal(
-        opts.params,
-        ProportionalController(gains),
-        Step(step).values,
-        opts.rate,
-        duration,
-        n=len(gains),
-    )
-    return runs.step_metrics(step)
+def _answer(found: Any) -> dict[str, Any]:
+    """A search's answer under the keys of the linear one (``design.limited``)."""
+    return {"K": found.best, "feasible": found.feasible, "bounds": found.bounds}
 
 
 def _answer_note(found: Any, which: str, os_max: float | None, tr_max: float | None) -> str:
@@ -237,7 +235,7 @@ def _sweep(
     K = np.asarray(gains, dtype=float)
     loop = proportional_loop(plant, K)
     sweep = step_sweep(loop, step)
-    on_rig = _limited_sweep(opts, K, step, duration)
+    on_rig = limited_step_sweep(opts, ProportionalController(K), step, duration, len(K))
     entries = [
         {
             "K": float(k),
@@ -253,8 +251,7 @@ def _sweep(
             second_order_bounds(os_max, tr_max), limits={"os_max": os_max, "tr_max": tr_max}
         )
         design["bounds"] = search_grid(K, sweep, tr_max, os_max).bounds
-        found = search_grid(K, on_rig, tr_max, os_max)
-        design["limited"] = {"K": found.best, "feasible": found.feasible, "bounds": found.bounds}
+        design["limited"] = _answer(search_grid(K, on_rig, tr_max, os_max))
     result = LabResult(LAB, design, None, rows=[], extra={"sweep": entries})
     if not (run_sweep and not opts.no_run):
         return result

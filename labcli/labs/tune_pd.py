@@ -30,7 +30,13 @@ from labcli.errors import UsageError
 from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
 from labcli.labs.balance import vmax_of
 from labcli.labs.registry import MetricRow, describe_scalars
-from labcli.labs.step import STEP_ROWS, check_limits, limited_prediction, step_analysis
+from labcli.labs.step import (
+    STEP_ROWS,
+    check_limits,
+    limited_prediction,
+    limited_step_sweep,
+    step_analysis,
+)
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
 from labcli.signals import ExpSine, Pulse, Reference, Sawtooth, Sine, Step, Triangle, peak
@@ -185,20 +191,16 @@ def _limited_search(
     """The search on the limited model: every (zero, Kd) of the grid as one rig of a
     batch on the ideal rig, run for the step's default duration, with the keys of the
     linear search."""
-    from labcli.limited import simulate_ideal
-
     n = len(kd_grid)
-    Kd = np.tile(kd_grid, len(zeros))
-    a = np.repeat([z for _, z in zeros], n)
     duration = (
         opts.duration
         if opts.duration is not None
         else load_sheet(LAB)["inputs"]["step"]["duration"]
     )
-    runs = simulate_ideal(
-        opts.params, LeadController(Kd, a, pole), Step(step).values, opts.rate, duration, n=len(Kd)
+    controller = LeadController(
+        np.tile(kd_grid, len(zeros)), np.repeat([z for _, z in zeros], n), pole
     )
-    metrics = runs.step_metrics(step)
+    metrics = limited_step_sweep(opts, controller, step, duration, n * len(zeros))
     out: dict[str, Any] = {"kd_range": {}, "kd_best": {}}
     for j, (text, _) in enumerate(zeros):
         part = {name: values[j * n : (j + 1) * n] for name, values in metrics.items()}
