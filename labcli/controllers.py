@@ -324,9 +324,11 @@ class SwingUpController:
       the losses); it also fades when it would push the cart outward near the ends
       (to zero at |x| = x_soft), and as the pump fades the cart is braked (its damping
       rises by k_brake), so that the catch does not begin with the cart running toward
-      an end. The centring term is a slow spring-damper (about 1.4
-      rad/s, well below the pendulum's 4.7 rad/s swing), which pulls the cart's mean
-      position back to the centre without cancelling the pumping.
+      an end. The centring term is a slow spring-damper (about 1 rad/s, well below
+      the pendulum's 5.5 rad/s swing), which pulls the cart's mean position back to the
+      centre without cancelling the pumping. With ``x_limit``, a cart heading for an
+      end brakes once the deceleration it needs to stop short of the limit grows
+      (:meth:`_wall`).
     """
 
     def __init__(
@@ -391,14 +393,14 @@ class SwingUpController:
     def _wall(self, meas: Measurement, a: NDArray) -> NDArray:
         """Plan for the cart's stop while pumping: a cart heading for an end brakes, from
         the moment the deceleration it needs to stop short of ``x_limit`` less the margin
-        exceeds ``wall_start``, blending fully into that braking (times 1.2) by
+        exceeds ``wall_start``, blending fully into that braking (times ``wall_gain``) by
         ``wall_full`` [m/s^2]."""
         p, v = self.pump, meas.xdot
         heading = np.sign(v)
         room = np.maximum(self.x_limit - p["catch_margin"] - meas.x * heading, 1e-3)
         need = v * v / (2.0 * room)
         w = np.clip((need - p["wall_start"]) / (p["wall_full"] - p["wall_start"]), 0.0, 1.0)
-        return (1.0 - w) * a - w * heading * 1.2 * need
+        return (1.0 - w) * a - w * heading * p["wall_gain"] * need
 
     def step(self, meas: Measurement, ref: NDArray) -> NDArray:
         """Supervise the mode, then pump or balance."""
