@@ -148,7 +148,8 @@ def step_sweep(loop: Loop, amplitude: float, dt: float = PREDICTION_DT) -> dict[
 
 #: how far a late first peak is looked for: this many time constants of the slowest pole
 LATE_PEAK_TIME_CONSTANTS = 200.0
-LATE_PEAK_POINTS = 4000
+LATE_PEAK_POINTS = 4096
+_BLOCK = 64
 
 
 def _late_peaks(
@@ -184,14 +185,21 @@ def _late_peaks(
     e = np.linalg.solve(A, B * amplitude)[..., 0]  # z(0) - z_final, as z(0) = 0
     size = np.abs(final[late])
     direction = np.sign(final[late])
-    best = np.full(len(late), -np.inf)
-    best_k = np.zeros(len(late), dtype=int)
-    for k in range(1, LATE_PEAK_POINTS + 1):
-        e = np.einsum("bij,bj->bi", Phi, e)
-        beyond = direction * np.einsum("bj,bj->b", Cx, e) / size
-        better = beyond > best
-        best = np.where(better, beyond, best)
-        best_k = np.where(better, k, best_k)
+    # x - x_final at steps k = 1 .. LATE_PEAK_POINTS, a block of BLOCK steps at a time:
+    # rows[:, j] = Cx Phi^(j+1), then e advances by Phi^BLOCK
+    rows = np.empty((len(late), _BLOCK, A.shape[-1]))
+    row, power = Cx, np.broadcast_to(np.eye(A.shape[-1]), A.shape).copy()
+    for j in range(_BLOCK):
+        row = np.einsum("bi,bij->bj", row, Phi)
+        rows[:, j] = row
+        power = power @ Phi
+    deviation = np.empty((len(late), LATE_PEAK_POINTS))
+    for start in range(0, LATE_PEAK_POINTS, _BLOCK):
+        deviation[:, start : start + _BLOCK] = np.einsum("bjn,bn->bj", rows, e)
+        e = np.einsum("bij,bj->bi", power, e)
+    beyond = direction[:, None] * deviation / size[:, None]
+    best_k = np.argmax(beyond, axis=1) + 1
+    best = beyond[np.arange(len(late)), best_k - 1]
     for j, i in enumerate(late):
         if best[j] > 0 and best[j] * 100.0 > metrics["overshoot"][i]:
             metrics["overshoot"][i] = best[j] * 100.0

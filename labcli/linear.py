@@ -3,8 +3,9 @@
 These replace one ``control.step_response`` call per design: the zero-order-hold
 discretisation is exact for piecewise-constant inputs (a step is one), systems of the same
 size are stacked along a leading axis and discretised together, and each discrete system
-is run as a recursive filter (``scipy.signal.lfilter``), so that many designs cost little
-more than one.
+is run as a recursive filter (a direct-form II transposed IIR filter, compiled by numba
+like the simulator's kernel; scipy.signal, whose import alone takes 0.6 s, is not
+needed), so that many designs cost little more than one.
 """
 
 from __future__ import annotations
@@ -59,8 +60,7 @@ def responses(
     NDArray
         ``(batch, p, steps)``: output ``j`` of system ``i`` at ``k dt``.
     """
-    from scipy.signal import lfilter
-
+    lfilter = recursive_filter()
     Phi, Gamma = discretise(A, B, dt)
     batch = Phi.shape[0]
     C = np.asarray(C, dtype=float)
@@ -77,6 +77,39 @@ def responses(
             num = _numerator(Phi[i], Gamma[i, :, 0], C[i, j], D[i, j], den)
             out[i, j, :m] = lfilter(num, den, u[:m])
     return out
+
+
+def _iir(b: NDArray, a: NDArray, x: NDArray) -> NDArray:
+    """``y`` with ``sum_j a[j] y[k-j] = sum_j b[j] x[k-j]`` from rest (``a[0] = 1``,
+    ``len(a) == len(b)``): the direct-form II transposed filter, as ``lfilter``."""
+    n = len(b)
+    z = np.zeros(max(n - 1, 1))
+    y = np.empty(len(x))
+    for k in range(len(x)):
+        xk = x[k]
+        yk = b[0] * xk + (z[0] if n > 1 else 0.0)
+        for j in range(n - 2):
+            z[j] = b[j + 1] * xk + z[j + 1] - a[j + 1] * yk
+        if n > 1:
+            z[n - 2] = b[n - 1] * xk - a[n - 1] * yk
+        y[k] = yk
+    return y
+
+
+_filter = None
+
+
+def recursive_filter():  # noqa: ANN201 - a compiled function
+    """The compiled :func:`_iir` (numba, cached on disk; the Python one without numba)."""
+    global _filter
+    if _filter is None:
+        try:
+            import numba
+        except ImportError:  # pragma: no cover - numba is a dependency
+            _filter = _iir
+        else:
+            _filter = numba.njit(cache=True)(_iir)
+    return _filter
 
 
 def _numerator(Phi: NDArray, g: NDArray, c: NDArray, d: float, den: NDArray) -> NDArray:

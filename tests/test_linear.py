@@ -29,3 +29,19 @@ def test_step_simulation_matches_python_control_and_batches():
 def test_settle_horizon():
     assert settle_horizon(np.array([-1.0, -10.0])) == pytest.approx(20.0)
     assert settle_horizon(np.array([-100.0])) == 2.0
+
+
+@pytest.mark.parametrize("order", [1, 2, 4])
+def test_the_compiled_recursive_filter_is_scipys_lfilter(order):
+    from scipy.signal import lfilter
+
+    from labcli.linear import _iir, recursive_filter
+
+    rng = np.random.default_rng(order)
+    poles = rng.uniform(0.5, 0.99, order)
+    a = np.real(np.poly(poles))
+    b = rng.normal(size=order + 1)
+    x = rng.normal(size=5000)
+    ref = lfilter(b, a, x)
+    assert np.abs(recursive_filter()(b, a, x) - ref).max() < 1e-10 * np.abs(ref).max()
+    assert np.abs(_iir(b, a, x) - ref).max() < 1e-10 * np.abs(ref).max()

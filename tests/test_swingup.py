@@ -97,3 +97,16 @@ def test_the_monte_carlo_table_says_how_each_run_ended(params, tmp_path):
             "caught, then fell back to pumping",
         ) or text.startswith(("aborted: ", "balanced for less than 5 s")), text
     assert any(note.startswith("failed runs: ") for note in r.notes)
+
+
+@pytest.mark.parametrize(("spread", "at_least"), [(0.1, 49), (0.2, 45)])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_swing_up_catches_on_scattered_rigs(params, spread, at_least, seed):
+    # 50 virtual rigs with masses, friction and motor constants scattered by the spread
+    # and encoder noise on: the catch must hold on nearly all of them, within the track
+    r = run_swingup(
+        RunOptions(params=params, no_save=True, seed=seed), monte_carlo=50, perturb=spread
+    )
+    m = r.measured
+    assert m["successes"] >= at_least, m["failures"]
+    assert m["x_extreme"] <= params.rig.track_limit + 0.002
