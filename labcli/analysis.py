@@ -146,8 +146,8 @@ def _smoothed(t: NDArray, y: NDArray, amplitude: NDArray) -> NDArray:
     if not noisy.any():
         return y
     dt = float(np.median(np.diff(t)))
-    window = int(round(SMOOTHING_WINDOW / dt)) | 1
-    window = min(max(window, 5), (y.shape[-1] - 1) | 1 if y.shape[-1] % 2 == 0 else y.shape[-1])
+    # an odd window of about SMOOTHING_WINDOW, at least 5 samples, at most the record
+    window = min(max(int(round(SMOOTHING_WINDOW / dt)) | 1, 5), (y.shape[-1] - 1) | 1)
     if window < 5:
         return y
     from scipy.signal import savgol_filter
