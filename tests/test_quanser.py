@@ -115,18 +115,22 @@ def test_a_stalled_loop_lets_the_watchdog_expire(cli, standin, tmp_path):
 
 
 def test_a_slow_loop_ends_before_acting_on_a_stale_sample(cli, standin, tmp_path):
-    log = standin(slow_from=200, slow_seconds=0.002)  # each tick 2 ms late on 1 ms
+    # from tick 200 each tick is 22 ms late on 1 ms; the limit is 20 ms, well above the
+    # pauses of a loaded shared machine (a few ms), so only the slow ticks can trip it (and
+    # within the 25 samples the board buffers for that limit, so it is not an overflow)
+    log = standin(slow_from=200, slow_seconds=0.022)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--out", "s.h5", "--duration", "2s"
-    )
+        "step-p", "--backend", "quanser", "--yes", "--json", "--out", "s.h5", "--duration", "2s",
+        "--max-lag", "20ms",
+    )  # fmt: skip
     doc = r.json
     assert r.code == 1 and doc["status"] == "aborted"
     assert re.fullmatch(r"fell behind by \d+ ms at t = 0\.2\d\d s", doc["reason"]), doc["reason"]
     recorded = len(read_run(tmp_path / "s.h5").signals["t"])
     lags = _log(log)["lags"]
-    assert max(lags[:recorded]) <= 0.005  # every sample acted on was fresh
-    assert lags[recorded] > 0.005 and len(lags) == recorded + 1  # the stale one was not used
-    assert doc["timing"]["max_lag"] > 0.005 and _log(log)["last_volts"] == 0.0
+    assert max(lags[:recorded]) <= 0.02  # every sample acted on was fresh
+    assert lags[recorded] > 0.02 and len(lags) == recorded + 1  # the stale one was not used
+    assert doc["timing"]["max_lag"] > 0.02 and _log(log)["last_volts"] == 0.0
 
 
 def test_a_failure_while_the_board_starts_closes_it(cli, standin, tmp_path):
