@@ -495,10 +495,15 @@ def _pooled(
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
+    from labcli.interrupts import uninterruptible
+
     lost: list[int] = []
     pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init)
     try:
-        futures = {pool.submit(_work_many, [tasks[i] for i in c]): c for c in chunks}
+        # a Ctrl-C inside submit() could leave the pool's lock held and the shutdown
+        # below waiting on it for ever: it is held until every chunk is submitted
+        with uninterruptible():
+            futures = {pool.submit(_work_many, [tasks[i] for i in c]): c for c in chunks}
         for future, chunk in futures.items():
             try:
                 for i, rows in zip(chunk, future.result(), strict=True):
