@@ -19,7 +19,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -79,9 +79,34 @@ class RunOptions:
     force: bool = False
     watchdog: bool = True
     max_lag: float = 0.005
-    #: monitor(values): the newest t [s], x [m], theta [rad], u [V] of run 0 as samples
-    #: reach the run file (a live display); called a few times a second at most
-    monitor: Callable[[dict[str, float]], None] | None = None
+    #: a live display of the run (:class:`RunMonitor`); None shows nothing
+    monitor: RunMonitor | None = None
+    #: announce(meta): called once the design is done, before the first prompt and run,
+    #: with the run file's root attributes (``lab``, ``design``, ...): the CLI prints the
+    #: design block here, so that it is on the screen while the run goes
+    announce: Callable[[dict[str, Any]], None] | None = None
+
+
+class RunMonitor(Protocol):
+    """A live display of a run: what :func:`execute` tells it while the loop goes.
+
+    ``begin`` comes before the first run with what is run (``lab``, ``duration`` [s] of
+    one run, ``runs`` one after another, ``rigs`` in all, ``label``, ``modes`` (the
+    names of the controller's modes), ``vmax`` [V], ``paced``); the monitor is then
+    called with the newest values as samples reach the run file, a few times a second
+    at most and never inside a tick's arithmetic: ``elapsed`` (run time of all runs so
+    far) [s], ``run`` (0-based), ``t`` [s], ``x`` [m], ``theta`` [rad], ``u`` [V] and
+    what the controller records of ``mode`` and the raw ``counts``. ``pause`` comes
+    before a prompt at the rig, ``end`` after the last run, with its status and reason.
+    """
+
+    def begin(self, info: dict[str, Any]) -> None: ...
+
+    def __call__(self, values: dict[str, Any]) -> None: ...
+
+    def pause(self) -> None: ...
+
+    def end(self, status: str, reason: str | None) -> None: ...
 
 
 @dataclass
@@ -257,6 +282,8 @@ def ask(opts: RunOptions, job: Job) -> None:
     """Ask the person at the rig to get it ready for ``job`` (on a backend that needs one);
     a stop at the prompt is :class:`~labcli.runner.Interrupted` saying so."""
     if opts.prompt is not None and job.instruction and job.backend.attended:
+        if opts.monitor is not None:
+            opts.monitor.pause()
         try:
             opts.prompt(job.offset, job.instruction)
         except KeyboardInterrupt as exc:
@@ -308,29 +335,44 @@ def reserve_run_file(opts: RunOptions, lab: str) -> Path:
 
 
 class MonitoredSink:
-    """A sink that also hands the newest values of the first stored run to a monitor.
+    """A sink that also hands the newest values of the runs to a :class:`RunMonitor`.
 
     It sees the samples as the loop hands them to the file (a block every 0.25 s, spread
-    over ticks when paced), so the display never runs inside a tick's arithmetic, and
-    calls the monitor at most ``rate`` times a second.
+    over ticks when paced), so the display is drawn after a tick's voltage is written,
+    never inside its arithmetic, and at most ``rate`` times a second. Of a batch it
+    follows the first rig; of runs one after another, the one going.
     """
 
-    NAMES = ("t", "x", "theta", "u")
+    NAMES = ("t", "x", "theta", "u", "mode", "counts")
 
-    def __init__(self, sink: Any, monitor: Callable[[dict[str, float]], None], rate: float = 10.0):
+    def __init__(
+        self,
+        sink: Any,
+        monitor: RunMonitor,
+        firsts: Sequence[int],
+        duration: float,
+        rate: float = 10.0,
+    ):
         self.sink, self.monitor = sink, monitor
         self.path = getattr(sink, "path", None)
+        self.firsts = {offset: i for i, offset in enumerate(firsts)}
+        self.duration = duration
         self.period = 1.0 / rate
-        self.latest: dict[str, float] = {}
-        self.shown = 0.0
+        self.latest: dict[str, Any] = {}
+        self.shown = -math.inf
 
     def append(self, run: int, block: dict[str, Any], start: int | None = None) -> None:
-        """Store the samples, and note the newest values of run 0."""
+        """Store the samples, and note the newest values of the run followed."""
         self.sink.append(run, block, start)
-        if run == 0:
-            for name in self.NAMES:
-                if name in block and len(block[name]):
-                    self.latest[name] = float(np.asarray(block[name][-1]).reshape(-1)[0])
+        job = self.firsts.get(run)
+        if job is None:
+            return
+        for name, values in block.items():
+            if name in self.NAMES and len(values):
+                last = np.asarray(values[-1])
+                self.latest[name] = last.tolist() if last.ndim else float(last)
+        self.latest["run"] = job
+        self.latest["elapsed"] = job * self.duration + self.latest.get("t", 0.0)
 
     def flush(self) -> None:
         """Flush the sink, then show the newest values if it is time."""
@@ -403,6 +445,8 @@ def execute(
     memory: MemorySink | None = None
     if opts.no_save or not store_signals:
         memory = MemorySink()
+    if opts.announce is not None:
+        opts.announce(full_meta)
     # the first prompt comes before the file: a person who does not answer leaves no file
     ask(opts, jobs[0])
     if not opts.no_save:
@@ -428,15 +472,33 @@ def execute(
                 plan.predicted = {}  # written to the file: no need to hold it through the run
     sink: Any = memory if memory is not None else writer
     if opts.monitor is not None:
-        sink = MonitoredSink(sink, opts.monitor)
+        sink = MonitoredSink(sink, opts.monitor, [j.offset for j in jobs], jobs[0].spec.duration)
+        opts.monitor.begin(
+            {
+                "lab": lab,
+                "duration": jobs[0].spec.duration,
+                "runs": len(jobs),
+                "rigs": len(plans),
+                "label": plans[0].label if len(plans) == 1 else f"{len(plans)} runs",
+                "modes": controller.describe().get("modes") or {},
+                "vmax": opts.params.rig.vmax,
+                "paced": bool(jobs[0].backend.paced),
+                "backend": opts.backend,
+                "counts": spec.live_counts,
+            }
+        )
     try:
         outcome = run_jobs(jobs, opts, sink, asked=1)
     except BackendUnavailable:
+        if opts.monitor is not None:
+            opts.monitor.end(INTERRUPTED, "the backend could not start")
         # the backend could not start (no board, no SDK): no run happened, keep no file
         if writer is not None:
             writer.abandon()
             path.unlink(missing_ok=True)  # type: ignore[union-attr]
         raise
+    if opts.monitor is not None:
+        opts.monitor.end(outcome.status, outcome.reason)
     if outcome.status == INTERRUPTED and outcome.stop_time is None and writer is not None:
         # stopped before the first sample (during the board's start-up): nothing to keep
         writer.abandon()

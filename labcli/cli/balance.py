@@ -86,7 +86,10 @@ def _print_place_poles(result: Any) -> None:
             ("velocities", d["velocity"]),
         ]
     )
-    if d.get("ref") == "sine":
+
+
+def _print_place_poles_tables(result: Any) -> None:
+    if result.design.get("ref") == "sine":
         _print_frequency(result)
 
 
@@ -121,7 +124,7 @@ def _print_lqr(result: Any) -> None:
     )
 
 
-@lab_command(summary=_print_place_poles)
+@lab_command(summary=_print_place_poles, tables=_print_place_poles_tables)
 def place_poles(
     common: Common,
     poles: Annotated[

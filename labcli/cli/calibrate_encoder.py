@@ -36,6 +36,9 @@ def _print_design(result: Any) -> None:
             ),
         ]
     )
+
+
+def _print_trials(result: Any) -> None:
     if result.measured and "trials" in result.measured:
         from rich.table import Table
 
@@ -50,7 +53,7 @@ def _print_design(result: Any) -> None:
         console().print(t)
 
 
-@lab_command(summary=_print_design)
+@lab_command(summary=_print_design, tables=_print_trials)
 def calibrate_encoder(
     common: Common,
     length: Annotated[

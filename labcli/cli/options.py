@@ -256,7 +256,9 @@ class Common:
     no_watchdog: bool = False
     max_lag: float = 0.005
     default_rate: float = 1000.0
-    live: Any = None  # the live line of a run at the rig, once made
+    live: Any = None  # the live panel of the run, once made
+    summary: Callable[[Any], None] | None = None  # prints the lab's design block
+    announced: bool = False  # the design block is printed already (before the run)
 
     def run_options(self) -> Any:
         """Validate and turn into the library's :class:`~labcli.experiment.RunOptions`."""
@@ -307,22 +309,28 @@ class Common:
             force=self.force,
             watchdog=not self.no_watchdog,
             max_lag=self.max_lag,
-            monitor=self.live_line(params),
+            monitor=self.live_panel(),
+            announce=None if self.json else self.announce,
         )
 
-    def live_line(self, params: Any) -> Any:
-        """The live display of a run at the rig (or paced to real time) in a terminal;
+    def live_panel(self) -> Any:
+        """The live panel of the run (:class:`~labcli.cli.live.LivePanel`) in a terminal;
         None with --json or when stderr is not a terminal."""
-        from labcli.backends import backend_class
-
         if self.json or not sys.stderr.isatty():
             return None
-        if not (backend_class(self.backend.value).attended or self.realtime):
-            return None
-        from labcli.cli.output import LiveLine
+        from labcli.cli.live import LivePanel
 
-        self.live = LiveLine(params.rig.vmax)
+        self.live = LivePanel()
         return self.live
+
+    def announce(self, meta: dict[str, Any]) -> None:
+        """Print the design block before the run (``meta``: the run file's attributes)."""
+        from labcli.experiment import LabResult
+
+        if self.summary is not None and not self.announced:
+            self.summary(LabResult(meta["lab"], meta.get("design") or {}, None))
+            sys.stdout.flush()
+        self.announced = True
 
 
 def ask_at_the_rig(run: int, instruction: str) -> None:
@@ -532,20 +540,24 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
 
 @dataclass(frozen=True)
 class LabCommand:
-    """A lab's command: ``func(common=..., **own options) -> LabResult`` and the design
-    block it prints (``summary(result)``) before the table of predicted against measured."""
+    """A lab's command: ``func(common=..., **own options) -> LabResult``, the design
+    block it prints (``summary(result)``, from ``result.design`` alone: it is printed
+    before the run starts) and the tables it prints after the run (``tables(result)``),
+    before the table of predicted against measured."""
 
     func: Callable[..., Any]
     summary: Callable[[Any], None] | None = None
+    tables: Callable[[Any], None] | None = None
 
 
 def lab_command(
     summary: Callable[[Any], None] | None = None,
+    tables: Callable[[Any], None] | None = None,
 ) -> Callable[[Callable[..., Any]], LabCommand]:
     """Mark ``func`` as a lab's command (see :func:`register_lab`)."""
 
     def decorate(func: Callable[..., Any]) -> LabCommand:
-        return LabCommand(func, summary)
+        return LabCommand(func, summary, tables)
 
     return decorate
 
@@ -600,9 +612,17 @@ def register_lab(app: typer.Typer, lab: Any) -> None:
     ]
 
     def command(**kwargs: Any) -> None:
-        common = Common(**{key: kwargs.pop(key) for key in options}, default_rate=default_rate)
-        result = func(common=common, **kwargs)
-        finish(result, common, cmd.summary)
+        common = Common(
+            **{key: kwargs.pop(key) for key in options},
+            default_rate=default_rate,
+            summary=cmd.summary,
+        )
+        try:
+            result = func(common=common, **kwargs)
+        finally:
+            if common.live is not None:
+                common.live.pause()
+        finish(result, common, cmd)
 
     params = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own] + shared
     command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
@@ -613,18 +633,20 @@ def register_lab(app: typer.Typer, lab: Any) -> None:
     app.command(lab.name)(command)
 
 
-def finish(result: Any, common: Common, summary: Callable[[Any], None] | None) -> None:
-    """What follows every lab's work: the figure, the design block and the result table
-    (or the JSON), and the exit status of the run."""
+def finish(result: Any, common: Common, cmd: LabCommand) -> None:
+    """What follows every lab's work: the figure, the design block (unless it was printed
+    before the run) and the lab's tables, the result table (or the JSON), and the exit
+    status of the run."""
     from labcli.cli.output import print_result
 
-    if common.live is not None:
-        common.live.end()
     result.extra.setdefault("backend", common.backend.value)
     if common.plot is not None:
         result.notes.append(save_figure(result, common.plot))
-    if not common.json and summary is not None:
-        summary(result)
+    if not common.json:
+        if cmd.summary is not None and not common.announced:
+            cmd.summary(result)
+        if cmd.tables is not None:
+            cmd.tables(result)
     print_result(result, common.json)
 
 

@@ -93,31 +93,3 @@ def print_design(items: list[tuple[str, str]]) -> None:
     for name, value in items:
         table.add_row(name, value)
     console().print(table)
-
-
-class LiveLine:
-    """The run's newest values on one line of stderr while it goes (a terminal only):
-    ``t = 1.25 s  x = +0.1412 m  theta = +0.0021 rad  u = +1.20 V  Ctrl-C stops``."""
-
-    def __init__(self, vmax: float) -> None:
-        self.vmax = vmax
-        self.used = False
-
-    def __call__(self, v: dict[str, float]) -> None:
-        """Show the newest values."""
-        at_limit = "  AT THE VOLTAGE LIMIT" if abs(v.get("u", 0.0)) >= self.vmax - 1e-9 else ""
-        text = (
-            f"t = {v.get('t', 0.0):6.2f} s  x = {v.get('x', 0.0):+.4f} m  "
-            f"theta = {v.get('theta', 0.0):+.4f} rad  u = {v.get('u', 0.0):+5.2f} V{at_limit}"
-            "  (Ctrl-C stops: 0 V)"
-        )
-        sys.stderr.write("\r" + text.ljust(100))
-        sys.stderr.flush()
-        self.used = True
-
-    def end(self) -> None:
-        """Leave the last values on their line."""
-        if self.used:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-            self.used = False

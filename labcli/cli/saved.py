@@ -463,24 +463,23 @@ def _run_tasks(tasks: list[tuple], jobs: int, show: bool) -> list[Any]:
     its worker again is reported by name."""
     import os
 
-    from rich.progress import Progress
+    from labcli.cli.live import progress_bar
 
     jobs = max(1, min(jobs, os.cpu_count() or 1, len(tasks)))
     results: list[list[Any]] = [[] for _ in tasks]
-    with Progress(disable=not show, transient=True, console=_stderr_console()) as progress:
-        bar = progress.add_task("analysing", total=len(tasks))
+    with progress_bar(len(tasks), "analysing", show) as advance:
         if jobs == 1:
             for i, task in enumerate(tasks):
                 results[i] = _work(task)
-                progress.advance(bar)
+                advance(1)
         else:
             size = max(1, len(tasks) // (jobs * 8))
             chunks = [list(range(k, min(k + size, len(tasks)))) for k in range(0, len(tasks), size)]
-            retry = _pooled(tasks, chunks, jobs, results, lambda n: progress.advance(bar, n))
+            retry = _pooled(tasks, chunks, jobs, results, advance)
             for i in retry:  # each alone, so that a file that kills its worker is named
-                if _pooled(tasks, [[i]], 1, results, lambda n: progress.advance(bar, n)):
+                if _pooled(tasks, [[i]], 1, results, advance):
                     results[i] = _died(tasks[i])
-                    progress.advance(bar)
+                    advance(1)
     return [row for rows in results for row in rows]
 
 
@@ -516,12 +515,6 @@ def _pooled(
         raise
     pool.shutdown(wait=True)
     return lost
-
-
-def _stderr_console() -> Any:
-    from labcli.cli.output import console
-
-    return console(stderr=True)
 
 
 def _clean(doc: Any, finite: Any) -> Any:

@@ -102,6 +102,9 @@ def _print_design(result) -> None:
         )
         items.append(("zeta, omega_n", f"{d['zeta']:.4f}, {d['omega_n']:.4f} rad/s"))
     print_design(items)
+
+
+def _print_tables(result) -> None:
     if "sweep" in result.extra:
         _print_sweep(result.extra["sweep"])
 
@@ -132,7 +135,7 @@ def _print_sweep(entries) -> None:
     console().print(table)
 
 
-@lab_command(summary=_print_design)
+@lab_command(summary=_print_design, tables=_print_tables)
 def step_p(
     common: Common,
     k: Annotated[

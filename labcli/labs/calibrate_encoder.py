@@ -31,6 +31,8 @@ if TYPE_CHECKING:
     from labcli.storage import Run
 
 LAB = "calibrate-encoder"
+#: the live panel shows the raw counts while the cart or pendulum is moved by hand
+LIVE_COUNTS = True
 SIGNALS = ("t", "counts")
 HEADLINES = ("counts_per_rev",)
 

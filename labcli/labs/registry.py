@@ -26,7 +26,8 @@ and the module provides, by name:
 - ``HEADLINES``: the metrics a run is summarised by, the first one present wins;
 - ``figure(runs) -> Figure``: its figure of one or several runs;
 - ``describe(design) -> str`` (optional): its main settings, in a few words;
-- ``JUDGED_BY_STEP`` (optional): its runs are judged against step limits.
+- ``JUDGED_BY_STEP`` (optional): its runs are judged against step limits;
+- ``LIVE_COUNTS`` (optional): the live panel of its runs shows the raw encoder counts.
 
 The shipped labs are found from the shipped sheets; :func:`register_sheet` adds one from
 any sheet (a lab kept outside labcli).
@@ -92,6 +93,11 @@ class Lab:
     def headlines(self) -> tuple[str, ...]:
         """The metrics a run is summarised by, in order of preference."""
         return tuple(self.impl.HEADLINES)
+
+    @property
+    def live_counts(self) -> bool:
+        """True if the live panel of a run shows the raw encoder counts (a calibration)."""
+        return bool(getattr(self.impl, "LIVE_COUNTS", False))
 
     @property
     def judged_by_step(self) -> bool:

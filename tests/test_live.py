@@ -1,0 +1,179 @@
+"""The bench view (labcli.cli.live): the live panel in a real terminal (a pty), quiet
+with --json and off a terminal; the panel's content; progress bars."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import pty
+import re
+import select
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from labcli.cli.live import LivePanel, progress
+
+ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+LABCLI = [sys.executable, "-m", "labcli"]
+
+
+def run_in_terminal(args: list[str], cwd: Path, stdout_pipe: bool = False) -> tuple[str, str, int]:
+    """Run labcli with stderr (and stdout unless ``stdout_pipe``) on a pseudo-terminal;
+    returns the terminal's text (escape sequences removed), stdout if piped, and the
+    exit status. Reads until the process ends (a sign, not a fixed wait)."""
+    master, slave = pty.openpty()
+    out = subprocess.PIPE if stdout_pipe else slave
+    env = {**os.environ, "COLUMNS": "100", "LINES": "40", "TERM": "xterm"}
+    proc = subprocess.Popen(
+        [*LABCLI, *args], stdin=slave, stdout=out, stderr=slave, cwd=cwd, env=env
+    )
+    os.close(slave)
+    seen = b""
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([master], [], [], 0.2)
+        if ready:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # the terminal closed: the process ended
+                break
+            if not chunk:
+                break
+            seen += chunk
+        elif proc.poll() is not None:
+            break
+    piped = proc.stdout.read().decode() if stdout_pipe else ""
+    code = proc.wait(timeout=60)
+    os.close(master)
+    return ANSI.sub("", seen.decode(errors="replace")), piped, code
+
+
+def test_a_realtime_run_shows_the_design_then_the_live_panel_from_its_first_second(tmp_path):
+    text, _, code = run_in_terminal(
+        ["lqr", "--realtime", "--duration", "2s", "--no-save"], tmp_path
+    )
+    assert code == 0, text
+    design = text.index("closed-loop poles")  # the design block
+    panel = text.index("labcli lqr on sim (real time)")
+    table = text.index("largest |theta|")  # the result table, after the run
+    assert design < panel < table
+    frames = [float(t) for t in re.findall(r"(\d+\.\d\d) / 2\.00 s", text[panel:table])]
+    # the panel is there from the run's first second, and follows the run
+    assert frames[0] <= 1.0
+    assert min(f for f in frames if f > 0) <= 0.5
+    assert frames[-1] == pytest.approx(2.0)
+    assert sorted(frames) == frames
+    assert "Ctrl-C stops the run: 0 V to the motor" in text[panel:table]
+    assert "x = " in text[panel:table] and "θ = " in text[panel:table]
+    assert "voltage limit ±6 V" in text[panel:table]
+    assert "run complete" in text[panel:table]
+
+
+def test_with_json_only_the_json_reaches_stdout_and_no_panel_is_drawn(tmp_path):
+    args = ["lqr", "--realtime", "--duration", "1s", "--no-save", "--json"]
+    text, stdout, code = run_in_terminal(args, tmp_path, stdout_pipe=True)
+    assert code == 0, text
+    doc = json.loads(stdout)
+    assert doc["lab"] == "lqr" and doc["status"] == "complete"
+    assert "Ctrl-C stops" not in text and "/ 1.00 s" not in text
+    # both streams on the terminal: still nothing but the JSON
+    text, _, code = run_in_terminal(args, tmp_path)
+    assert code == 0
+    assert json.loads(text)["lab"] == "lqr"
+
+
+def test_no_panel_when_stderr_is_not_a_terminal(tmp_path):
+    proc = subprocess.run(
+        [*LABCLI, "step-p", "--realtime", "--duration", "1s", "--no-save"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    # the design block comes before the result table
+    assert proc.stdout.index("loop") < proc.stdout.index("rise time")
+
+
+def test_the_calibration_panel_counts_live(tmp_path):
+    text, _, code = run_in_terminal(
+        ["calibrate-encoder", "--realtime", "--duration", "4s", "--trials", "1", "--no-save"],
+        tmp_path,
+    )
+    assert code == 0, text
+    counts = [int(c) for c in re.findall(r"counts: cart ([+-]\d+), pendulum", text)]
+    # the count grows while the simulated hand moves the cart 11 in (12290 counts)
+    assert counts[0] < 1000 and counts[-1] > 12000
+    assert len(set(counts)) > 3
+
+
+def _panel(info: dict) -> tuple[LivePanel, io.StringIO]:
+    from rich.console import Console
+
+    buffer = io.StringIO()
+    console = Console(file=buffer, force_terminal=True, width=100)
+    panel = LivePanel(console)
+    panel.begin(info)
+    return panel, buffer
+
+
+def _text(panel: LivePanel) -> str:
+    from rich.console import Console
+
+    console = Console(file=io.StringIO(), width=100, color_system=None)
+    with console.capture() as cap:
+        console.print(panel.render())
+    return cap.get()
+
+
+INFO = {
+    "lab": "swingup",
+    "duration": 10.0,
+    "runs": 1,
+    "rigs": 1,
+    "label": "swing-up",
+    "modes": {"0": "pump", "1": "balance (LQR on the observer)"},
+    "vmax": 6.0,
+    "paced": True,
+    "backend": "quanser",
+}
+
+
+def test_the_panel_shows_the_state_the_mode_and_the_voltage_limit():
+    panel, _ = _panel(INFO)
+    panel({"elapsed": 2.5, "t": 2.5, "x": 0.1234, "theta": -3.0, "u": 6.0, "mode": 0.0})
+    text = _text(panel)
+    assert "2.50 / 10.00 s" in text
+    assert "x = +0.1234 m" in text and "θ = -3.0000 rad" in text and "u = +6.00 V" in text
+    assert "mode: pump" in text
+    assert "voltage limit ±6 V: AT THE LIMIT" in text
+    panel({"elapsed": 3.0, "t": 3.0, "x": 0.0, "theta": 0.01, "u": 1.0, "mode": 1.0})
+    text = _text(panel)
+    assert "mode: balance (LQR on the observer)" in text
+    assert "hit in 1 update(s)" in text
+    assert "counts" not in text  # only a calibration shows them
+    panel.end("aborted", "cart past the track limit")
+    assert "run aborted: cart past the track limit" in _text(panel)
+
+
+def test_an_unpaced_run_shows_its_panel_only_once_it_has_taken_a_while():
+    panel, buffer = _panel({**INFO, "paced": False, "runs": 3, "duration": 2.0})
+    panel({"elapsed": 0.5, "run": 0, "t": 0.5})
+    assert buffer.getvalue() == ""  # quick work needs no panel
+    panel.started -= 1.0  # as if the run had gone on for a second
+    panel({"elapsed": 2.5, "run": 1, "t": 0.5})
+    assert "2.50 / 6.00 s" in _text(panel)
+    assert "run 2 of 3" in _text(panel)
+    assert buffer.getvalue() != ""
+    panel.end("complete", None)
+    assert panel.live is None
+
+
+def test_progress_yields_every_item_off_a_terminal():
+    assert list(progress(range(5), 5, "counting")) == [0, 1, 2, 3, 4]
