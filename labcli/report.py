@@ -2,13 +2,21 @@
 
 Per lab, in the order the runs were made: the design, the table of predicted against
 measured metrics that the course put in its reports, and the lab's figure.
+
+The figures are most of the work (about 0.15 s each): they are drawn in worker
+processes, and kept in a cache keyed by the run file's content and the figure code
+(``$LABCLI_CACHE``, default ``~/.cache/labcli``), so that a report made again after a
+few more runs draws only the new ones.
 """
 
 from __future__ import annotations
 
 import base64
+import functools
 import html
 import io
+import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -32,14 +40,84 @@ def _num(value: Any) -> str:
     return html.escape(fmt(value))
 
 
-def _figure(run: Run) -> str:
+#: a figure is drawn again when this changes (as when the figure code changes)
+FIGURE_FORMAT = "report-figure-1"
+
+
+def cache_folder() -> Path:
+    """Where the report keeps the figures it drew: ``$LABCLI_CACHE/figures`` (default
+    ``~/.cache/labcli/figures``)."""
+    root = os.environ.get("LABCLI_CACHE") or Path.home() / ".cache" / "labcli"
+    return Path(root) / "figures"
+
+
+@functools.cache
+def _code_digest(lab: str) -> str:
+    """A digest of the code that draws ``lab``'s figure (the plotting module and the
+    lab's module): a change to either draws the figure again."""
+    import hashlib
+
+    from labcli import plotting
+    from labcli.labs.registry import find_lab
+
+    digest = hashlib.blake2b(FIGURE_FORMAT.encode(), digest_size=16)
+    known = find_lab(lab)
+    for module in (plotting, known.impl if known else None):
+        source = getattr(module, "__file__", None)
+        if source:
+            digest.update(Path(source).read_bytes())
+    return digest.hexdigest()
+
+
+def _figure_key(path: Path, lab: str) -> str:
+    import hashlib
+
+    digest = hashlib.blake2b(_code_digest(lab).encode(), digest_size=20)
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def draw_figure(task: tuple[str, str, str | None]) -> str:
+    """The figure of one run file as base64 PNG, from the cache when it is there.
+
+    ``task`` is (run file, lab, cache folder or None). Runs in a worker process.
+    """
     from labcli.plotting import plot_runs
 
-    buf = io.BytesIO()
-    plot_runs([run], buf)
-    data = base64.b64encode(buf.getvalue()).decode()
+    path, lab, folder = task
+    cached = None
+    if folder is not None:
+        cached = Path(folder) / f"{_figure_key(Path(path), lab)}.png"
+        if cached.is_file():
+            return base64.b64encode(cached.read_bytes()).decode()
+    try:
+        buf = io.BytesIO()
+        plot_runs([read_run(path)], buf)
+    except Exception as exc:  # noqa: BLE001 - a figure must not sink the report
+        return f"error: {type(exc).__name__}: {exc}"
+    png = buf.getvalue()
+    if cached is not None:
+        try:
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            partial = cached.with_suffix(f".{os.getpid()}.part")
+            partial.write_bytes(png)
+            partial.replace(cached)  # whole or not at all, whoever else writes it
+        except OSError:
+            pass  # no cache (read-only home): the figure is drawn next time again
+    return base64.b64encode(png).decode()
+
+
+def _died(task: tuple[str, str, str | None]) -> str:
+    return "error: the process drawing it died"
+
+
+def _img(name: str, data: str) -> str:
+    if data.startswith("error: "):
+        return f"<p>(no figure: {html.escape(data[7:])})</p>"
     return (
-        f'<img class="figure" alt="figure of {html.escape(Path(run.path).name)}" '
+        f'<img class="figure" alt="figure of {html.escape(name)}" '
         f'src="data:image/png;base64,{data}">'
     )
 
@@ -102,18 +180,41 @@ def _metrics_table(
     return f"<table>{head}{''.join(out)}</table>"
 
 
-def write_report(files: list[Path], out: str | Path) -> tuple[Path, list[tuple[str, str]]]:
-    """Write the report of ``files``; returns its path and the files skipped (and why)."""
+def write_report(
+    files: list[Path],
+    out: str | Path,
+    jobs: int = 2,
+    progress: Callable[[int], None] | None = None,
+    cache: Path | None | bool = True,
+) -> tuple[Path, list[tuple[str, str]]]:
+    """Write the report of ``files``; returns its path and the files skipped (and why).
+
+    Parameters
+    ----------
+    jobs
+        Processes drawing the figures (at most one per CPU).
+    progress
+        Called with the number of figures done, as they are (a progress bar); there
+        are as many as readable files.
+    cache
+        Where drawn figures are kept: True for :func:`cache_folder`, a folder, or
+        False/None to draw every figure.
+    """
+    from labcli.parallel import map_tasks
+
     runs: list[Run] = []
     skipped: list[tuple[str, str]] = []
     for f in files:
         try:
-            runs.append(read_run(f))
+            runs.append(read_run(f, load_signals=False))
         except LabcliError as exc:
             skipped.append((str(f), str(exc)))
     if not runs:
         raise LabcliError("no readable runs to report on")
     runs.sort(key=lambda r: str(r.attrs.get("created", "")))
+    folder = cache_folder() if cache is True else (cache or None)
+    tasks = [(str(r.path), r.lab, str(folder) if folder else None) for r in runs]
+    figures = dict(zip(tasks, map_tasks(draw_figure, tasks, jobs, _died, progress), strict=True))
     present = {r.lab for r in runs}
     labs = [lab.name for lab in all_labs() if lab.name in present]
     labs += sorted(present - set(labs))  # runs of labs this labcli does not know
@@ -125,7 +226,7 @@ def write_report(files: list[Path], out: str | Path) -> tuple[Path, list[tuple[s
     for lab in labs:
         known = find_lab(lab)
         parts.append(f"<h2>{html.escape(known.section if known else lab)}</h2>")
-        for r in (r for r in runs if r.lab == lab):
+        for r, task in ((r, t) for r, t in zip(runs, tasks, strict=True) if r.lab == lab):
             parts.append(
                 f"<h3>{html.escape(Path(r.path).name)}</h3>"
                 f"<p class='meta'>{html.escape(str(r.attrs.get('created', '')))} · "
@@ -138,10 +239,7 @@ def write_report(files: list[Path], out: str | Path) -> tuple[Path, list[tuple[s
             design = r.attrs.get("design") or {}
             rows = known.rows(design) if known else []
             parts.append(_metrics_table(r.attrs.get("predicted_metrics"), r.metrics, rows))
-            try:
-                parts.append(_figure(r))
-            except Exception as exc:  # noqa: BLE001 - a figure must not sink the report
-                parts.append(f"<p>(no figure: {html.escape(str(exc))})</p>")
+            parts.append(_img(Path(r.path).name, figures[task]))
     parts.append("</body></html>")
     out = Path(out)
     out.write_text("\n".join(parts), encoding="utf-8")

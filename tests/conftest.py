@@ -63,4 +63,8 @@ def labcli_exe():
 
 
 def pytest_configure(config):
+    import tempfile
+
     os.environ.setdefault("MPLBACKEND", "Agg")
+    # the report's figure cache of a test session is its own, never the user's
+    os.environ["LABCLI_CACHE"] = tempfile.mkdtemp(prefix="labcli-cache-")

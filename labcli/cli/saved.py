@@ -389,19 +389,37 @@ def register(app: typer.Typer) -> None:
         force: Annotated[
             bool, typer.Option("--force", help="Overwrite the report if it exists.")
         ] = False,
+        jobs: Annotated[
+            int,
+            typer.Option("--jobs", "-j", min=1, help="Processes drawing the figures. (default: 2)"),
+        ] = 2,
+        no_cache: Annotated[
+            bool,
+            typer.Option(
+                "--no-cache",
+                help="Draw every figure again (default: reuse those drawn before for the "
+                "same run file, kept in $LABCLI_CACHE or ~/.cache/labcli).",
+            ),
+        ] = False,
     ) -> None:
         """Write a lab report: one self-contained HTML file with, per lab, the design, the
         predicted-against-measured tables and the figures, in the order the runs were
         made.
 
-        Example: labcli report runs/ -o report.html
+        Examples:
+
+          labcli report runs/ -o report.html
+
+          labcli report 'runs/2026-12-*' -o week50.html --force
         """
+        from labcli.cli.live import progress_bar
         from labcli.outputs import check_output
         from labcli.report import write_report
 
         check_output(out, "-o", force)
         files = expand_paths(paths)
-        path, skipped = write_report(files, out)
+        with progress_bar(len(files), "drawing the figures", len(files) > 5) as advance:
+            path, skipped = write_report(files, out, jobs, advance, cache=not no_cache)
         for name, why in skipped:
             typer.echo(f"skipped {name}: {why}", err=True)
         typer.echo(f"report of {len(files) - len(skipped)} run(s) saved to {path}")
@@ -437,20 +455,6 @@ def _settings(run: Any, lab: Any) -> str:
     return lab.describe(design) if lab is not None else ""
 
 
-def _worker_init() -> None:
-    """A worker of ``analyze --jobs`` leaves stopping to labcli: Ctrl-C reaches the whole
-    process group, and only the parent acts on it."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for stop in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(stop, signal.SIG_DFL)
-
-
-def _work_many(tasks: list[tuple]) -> list[list[Any]]:
-    return [_work(task) for task in tasks]
-
-
 def _died(task: tuple) -> list[Any]:
     from labcli.reanalysis import Row
 
@@ -458,63 +462,13 @@ def _died(task: tuple) -> list[Any]:
 
 
 def _run_tasks(tasks: list[tuple], jobs: int, show: bool) -> list[Any]:
-    """Analyse ``tasks`` on ``jobs`` processes (at most one per CPU). A worker that dies
-    costs only the files it was given: they are retried one by one, and a file that kills
-    its worker again is reported by name."""
-    import os
-
+    """Analyse ``tasks`` on ``jobs`` processes (:func:`labcli.parallel.map_tasks`)."""
     from labcli.cli.live import progress_bar
+    from labcli.parallel import map_tasks
 
-    jobs = max(1, min(jobs, os.cpu_count() or 1, len(tasks)))
-    results: list[list[Any]] = [[] for _ in tasks]
     with progress_bar(len(tasks), "analysing", show) as advance:
-        if jobs == 1:
-            for i, task in enumerate(tasks):
-                results[i] = _work(task)
-                advance(1)
-        else:
-            size = max(1, len(tasks) // (jobs * 8))
-            chunks = [list(range(k, min(k + size, len(tasks)))) for k in range(0, len(tasks), size)]
-            retry = _pooled(tasks, chunks, jobs, results, advance)
-            for i in retry:  # each alone, so that a file that kills its worker is named
-                if _pooled(tasks, [[i]], 1, results, advance):
-                    results[i] = _died(tasks[i])
-                    advance(1)
+        results = map_tasks(_work, tasks, jobs, _died, advance)
     return [row for rows in results for row in rows]
-
-
-def _pooled(
-    tasks: list[tuple],
-    chunks: list[list[int]],
-    jobs: int,
-    results: list[list[Any]],
-    advance: Any,
-) -> list[int]:
-    """Run the chunks on a pool; returns the indices of tasks whose worker died."""
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
-
-    from labcli.interrupts import uninterruptible
-
-    lost: list[int] = []
-    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init)
-    try:
-        # a Ctrl-C inside submit() could leave the pool's lock held and the shutdown
-        # below waiting on it for ever: it is held until every chunk is submitted
-        with uninterruptible():
-            futures = {pool.submit(_work_many, [tasks[i] for i in c]): c for c in chunks}
-        for future, chunk in futures.items():
-            try:
-                for i, rows in zip(chunk, future.result(), strict=True):
-                    results[i] = rows
-                advance(len(chunk))
-            except BrokenProcessPool:
-                lost.extend(chunk)
-    except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
-    return lost
 
 
 def _clean(doc: Any, finite: Any) -> Any:

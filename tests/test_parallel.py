@@ -1,0 +1,36 @@
+"""Work in worker processes (labcli.parallel): results in order, and a task that kills
+its worker costs only itself."""
+
+from __future__ import annotations
+
+import os
+
+from labcli.parallel import map_tasks
+
+
+def square(x: int) -> int:
+    return x * x
+
+
+def fragile(x: int) -> int:
+    if x == 7:
+        os._exit(3)  # a crash in native code, as a damaged HDF5 file can cause
+    return x * x
+
+
+def test_results_come_in_the_order_of_the_tasks():
+    done = []
+    assert map_tasks(square, list(range(40)), 2, lambda t: None, done.append) == [
+        x * x for x in range(40)
+    ]
+    assert sum(done) == 40
+
+
+def test_a_task_that_kills_its_worker_is_handed_to_died_and_the_others_finish():
+    out = map_tasks(fragile, list(range(20)), 2, lambda t: f"died on {t}")
+    assert out[7] == "died on 7"
+    assert [v for i, v in enumerate(out) if i != 7] == [x * x for x in range(20) if x != 7]
+
+
+def test_one_job_runs_in_this_process():
+    assert map_tasks(os.getpid().__add__, [0], 1, lambda t: None) == [os.getpid()]

@@ -1,0 +1,80 @@
+"""The lab report (labcli.report): figures drawn in worker processes and reused from the
+cache for the same run file; a figure that fails does not sink the report."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from labcli import report
+from labcli.report import write_report
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory):
+    from labcli.cli.main import main
+
+    folder = tmp_path_factory.mktemp("reportruns")
+    paths = []
+    for i, k in enumerate(("16.2", "29.3")):
+        out = folder / f"{i}.h5"
+        try:
+            main(["step-p", "--k", k, "--duration", "1s", "--out", str(out), "--json"])
+        except SystemExit as exc:
+            assert exc.code == 0
+        paths.append(out)
+    return paths
+
+
+def _figures(page: str) -> list[str]:
+    return re.findall(r'src="data:image/png;base64,([^"]+)"', page)
+
+
+def test_figures_are_drawn_in_workers_once_and_then_reused(two_runs, tmp_path, monkeypatch):
+    cache = tmp_path / "cache"
+    out, skipped = write_report(two_runs, tmp_path / "a.html", jobs=2, cache=cache)
+    assert skipped == []
+    first = _figures(out.read_text())
+    assert len(first) == 2 and first[0] != first[1]
+    assert len(list(cache.glob("*.png"))) == 2
+
+    def no_drawing(*args, **kwargs):
+        raise AssertionError("a cached figure was drawn again")
+
+    monkeypatch.setattr("labcli.plotting.plot_runs", no_drawing)
+    done = []
+    out, _ = write_report(two_runs, tmp_path / "b.html", jobs=1, progress=done.append, cache=cache)
+    assert _figures(out.read_text()) == first
+    assert sum(done) == 2  # the progress callback saw every figure
+
+
+def test_a_changed_run_file_is_drawn_again(two_runs, tmp_path):
+    import shutil
+
+    import h5py
+
+    cache = tmp_path / "cache"
+    copy = tmp_path / "copy.h5"
+    shutil.copy(two_runs[0], copy)
+    write_report([copy], tmp_path / "a.html", jobs=1, cache=cache)
+    with h5py.File(copy, "a") as f:
+        f.attrs["note"] = "changed"
+    write_report([copy], tmp_path / "b.html", jobs=1, cache=cache)
+    assert len(list(cache.glob("*.png"))) == 2
+
+
+def test_a_figure_that_fails_leaves_a_line_not_a_broken_report(two_runs, tmp_path, monkeypatch):
+    def broken(*args, **kwargs):
+        raise ValueError("no such axis")
+
+    monkeypatch.setattr("labcli.plotting.plot_runs", broken)
+    out, _ = write_report(two_runs[:1], tmp_path / "a.html", jobs=1, cache=False)
+    page = out.read_text()
+    assert "(no figure: ValueError: no such axis)" in page
+    assert _figures(page) == []
+
+
+def test_the_cache_folder_follows_labcli_cache(monkeypatch, tmp_path):
+    monkeypatch.setenv("LABCLI_CACHE", str(tmp_path))
+    assert report.cache_folder() == tmp_path / "figures"
