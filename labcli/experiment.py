@@ -129,6 +129,9 @@ class LabResult:
     extra: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     recording: Run | None = None
+    #: with --no-run: what the model predicts, as a run with nothing measured (the
+    #: pre-lab figure; :func:`preview`)
+    preview: Run | None = None
 
     def record(self, ex: Execution) -> None:
         """Take what a run measured, where it was stored, how it ended (and its timing)."""
@@ -173,6 +176,29 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def preview(
+    lab: str,
+    opts: RunOptions,
+    meta: dict[str, Any],
+    predicted: dict[str, Any],
+    limited: dict[str, Any] | None = None,
+) -> Run:
+    """The prediction of a run that was not made, as a :class:`~labcli.storage.Run` with
+    nothing measured: ``meta`` are its attributes (``design``, ``predicted_metrics``,
+    ...), ``predicted`` and ``limited`` the signals the run file would hold under
+    ``/predicted`` and ``/predicted_limited``. Figures draw it as the pre-lab figure."""
+    attrs = json_roundtrip({"lab": lab, "params": opts.params.to_dict(), **meta})
+    return Run(
+        None,
+        attrs,
+        {},
+        {k: np.asarray(v) for k, v in predicted.items()},
+        {},
+        {},
+        predicted_limited={k: np.asarray(v) for k, v in (limited or {}).items()},
+    )
 
 
 def check_track(reference_peak: float, params: Params, option: str = "--step") -> None:

@@ -41,7 +41,7 @@ def _num(value: Any) -> str:
 
 
 #: a figure is drawn again when this changes (as when the figure code changes)
-FIGURE_FORMAT = "report-figure-1"
+FIGURE_FORMAT = "report-figure-2"
 
 
 def cache_folder() -> Path:
@@ -79,46 +79,66 @@ def _figure_key(path: Path, lab: str) -> str:
     return digest.hexdigest()
 
 
-def draw_figure(task: tuple[str, str, str | None]) -> str:
-    """The figure of one run file as base64 PNG, from the cache when it is there.
+def draw_figure(task: tuple[str, str, str | None]) -> list[str] | str:
+    """The figures of one run file (the lab's figure and those it adds, such as a Bode
+    figure) as base64 PNG, from the cache when they are there; a failure is a line
+    ``error: ...``.
 
     ``task`` is (run file, lab, cache folder or None). Runs in a worker process.
     """
-    from labcli.plotting import plot_runs
+    import json
 
     path, lab, folder = task
     cached = None
     if folder is not None:
-        cached = Path(folder) / f"{_figure_key(Path(path), lab)}.png"
-        if cached.is_file():
-            return base64.b64encode(cached.read_bytes()).decode()
+        cached = Path(folder) / f"{_figure_key(Path(path), lab)}.json"
+        try:
+            return list(json.loads(cached.read_text()))
+        except (OSError, ValueError):
+            pass  # not drawn yet (or a damaged entry): draw it
     try:
-        buf = io.BytesIO()
-        plot_runs([read_run(path)], buf)
+        figures = [base64.b64encode(png).decode() for png in _pngs(read_run(path))]
     except Exception as exc:  # noqa: BLE001 - a figure must not sink the report
         return f"error: {type(exc).__name__}: {exc}"
-    png = buf.getvalue()
     if cached is not None:
         try:
             cached.parent.mkdir(parents=True, exist_ok=True)
             partial = cached.with_suffix(f".{os.getpid()}.part")
-            partial.write_bytes(png)
+            partial.write_text(json.dumps(figures))
             partial.replace(cached)  # whole or not at all, whoever else writes it
         except OSError:
-            pass  # no cache (read-only home): the figure is drawn next time again
-    return base64.b64encode(png).decode()
+            pass  # no cache (read-only home): the figures are drawn next time again
+    return figures
+
+
+def _pngs(run: Run) -> list[bytes]:
+    """The lab's figure of ``run`` and the figures it adds (a Bode figure), as PNG."""
+    import matplotlib.pyplot as plt
+
+    from labcli.plotting import extra_figures, plot_runs
+
+    buf = io.BytesIO()
+    plot_runs([run], buf)
+    out = [buf.getvalue()]
+    for fig in extra_figures(run):
+        buf = io.BytesIO()
+        fig.savefig(buf, dpi=110)
+        plt.close(fig)
+        out.append(buf.getvalue())
+    return out
 
 
 def _died(task: tuple[str, str, str | None]) -> str:
     return "error: the process drawing it died"
 
 
-def _img(name: str, data: str) -> str:
-    if data.startswith("error: "):
-        return f"<p>(no figure: {html.escape(data[7:])})</p>"
-    return (
+def _img(name: str, figures: list[str] | str) -> str:
+    if isinstance(figures, str):
+        return f"<p>(no figure: {html.escape(figures.removeprefix('error: '))})</p>"
+    return "".join(
         f'<img class="figure" alt="figure of {html.escape(name)}" '
         f'src="data:image/png;base64,{data}">'
+        for data in figures
     )
 
 

@@ -157,9 +157,25 @@ def test_a_figure_file_matplotlib_cannot_write_is_refused_before_the_run(cli, tm
     assert not (tmp_path / "runs").exists()
 
 
-def test_a_plot_with_no_run_says_so(cli, tmp_path):
-    r = cli("place-poles", "--no-run", "--plot", "pre.png")
-    assert r.code == 0 and "no figure written to pre.png: nothing ran" in r.out
+#: labs whose design predicts no signal over time (the swing-up's energy pumping is not
+#: linear, a calibration predicts counts): --no-run --plot says so
+NO_PRELAB_FIGURE = ("swingup", "calibrate-encoder")
+
+
+@pytest.mark.parametrize("lab", LABS, ids=lambda lab: lab.name)
+def test_a_plot_with_no_run_draws_the_prediction(cli, lab, tmp_path):
+    r = cli(lab.name, "--no-run", "--plot", "pre.png")
+    assert r.code == 0, r.err
+    out = " ".join(r.out.split())  # the note may be wrapped
+    if lab.name in NO_PRELAB_FIGURE:
+        assert (
+            f"no figure written to pre.png: {lab.name} predicts no signals to draw "
+            "before a run" in out
+        )
+        assert not (tmp_path / "pre.png").exists()
+    else:
+        assert "figure of the prediction (nothing ran) saved to pre.png" in out
+        _png(tmp_path / "pre.png")
 
 
 TOY_SHEET = """

@@ -37,7 +37,7 @@ def test_figures_are_drawn_in_workers_once_and_then_reused(two_runs, tmp_path, m
     assert skipped == []
     first = _figures(out.read_text())
     assert len(first) == 2 and first[0] != first[1]
-    assert len(list(cache.glob("*.png"))) == 2
+    assert len(list(cache.glob("*.json"))) == 2
 
     def no_drawing(*args, **kwargs):
         raise AssertionError("a cached figure was drawn again")
@@ -61,7 +61,7 @@ def test_a_changed_run_file_is_drawn_again(two_runs, tmp_path):
     with h5py.File(copy, "a") as f:
         f.attrs["note"] = "changed"
     write_report([copy], tmp_path / "b.html", jobs=1, cache=cache)
-    assert len(list(cache.glob("*.png"))) == 2
+    assert len(list(cache.glob("*.json"))) == 2
 
 
 def test_a_figure_that_fails_leaves_a_line_not_a_broken_report(two_runs, tmp_path, monkeypatch):

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from enum import StrEnum
+from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
@@ -12,6 +13,7 @@ from labcli import units
 from labcli.cli.options import (
     Common,
     allow_unstable_option,
+    check_figure_path,
     flat,
     lab_command,
     push_options,
@@ -175,6 +177,15 @@ def place_poles(
             rich_help_panel=_RUN,
         ),
     ] = None,
+    bode: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="FILE.png",
+            help="Save the Bode figure of the closed loop r1 -> x: the model's gain and "
+            "phase from 0.1 to 100 rad/s, with the measured points of the --ref sine runs.",
+            rich_help_panel=_DESIGN,
+        ),
+    ] = None,
 ) -> LabResult:
     """Full-state feedback by pole placement on the balancing pendulum (Lab 6a).
 
@@ -189,10 +200,13 @@ def place_poles(
 
       labcli place-poles --poles=-1.9+10j,-1.9-10j,-1.6+3j,-1.6-3j --push 3s,6s
 
-      labcli place-poles --ref sine --amp 0.1m --omega 1,2,5
+      labcli place-poles --ref sine --amp 0.1m --omega 1,2,5 --bode bode.png
+
+      labcli place-poles --ref sine --no-run --bode bode.png      (the pre-lab figure)
     """
     from labcli.labs.place_poles import run_place_poles
 
+    check_figure_path(bode, "--bode")
     opts = common.run_options()
     result = run_place_poles(
         opts,
@@ -206,6 +220,11 @@ def place_poles(
         omegas=flat(omega),
         velocity=velocity.value if velocity else None,
     )
+    if bode is not None:
+        from labcli.plotting import save_bode
+
+        save_bode(result.recording or result.preview, bode)
+        result.notes.append(f"Bode figure saved to {bode}")
     return result
 
 

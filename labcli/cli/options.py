@@ -658,6 +658,9 @@ def save_figure(result: Any, path: Path) -> str:
         plot_file(result.run, path)  # the whole stored run, prediction included
     elif result.recording is not None:
         plot_runs([result.recording], path)
+    elif result.preview is not None:
+        plot_runs([result.preview], path)
+        return f"figure of the prediction (nothing ran) saved to {path}"
     else:
-        return f"no figure written to {path}: nothing ran"
+        return f"no figure written to {path}: {result.lab} predicts no signals to draw before a run"
     return f"figure saved to {path}"

@@ -36,7 +36,9 @@ def _rlocus(opts, result, path: Path, grid: list[float] | None) -> None:
     from labcli.model import cart_transfer_function
     from labcli.plotting import root_locus
 
-    gains = np.linspace(0.0, max(grid or [100.0]) * 1.2, 600)
+    # over the gains given (--k-range, --sweep), else from 0 to 100 V/m
+    lo, hi = (min(grid), max(grid)) if grid else (0.0, 100.0)
+    gains = np.linspace(lo, hi if hi > lo else lo + 1.0, 600)
     loop = proportional_loop(opts.params.plant, gains)
     d = result.design
     num, den = cart_transfer_function(opts.params.plant)
@@ -49,8 +51,10 @@ def _rlocus(opts, result, path: Path, grid: list[float] | None) -> None:
         path,
         d.get("zeta_min"),
         d.get("omega_n_min"),
-        title=f"step-p: root locus of {num[0]:.4g} K / (s (s + {den[1]:.4g}))",
+        title=f"step-p: root locus of {num[0]:.4g} K / (s (s + {den[1]:.4g})), "
+        f"K = {gains[0]:g} to {gains[-1]:g} V/m",
         marked=marked,
+        gain_name="K",
     )
     result.notes.append(f"root locus saved to {path}")
 

@@ -91,7 +91,7 @@ def _print_design(result: Any) -> None:
         )
 
 
-def _rlocus(opts, result, path: str, zeros) -> None:
+def _rlocus(opts, result, path: str, zeros, grid: list[float] | None = None) -> None:
     import numpy as np
 
     from labcli.design import pd_loop, second_order_bounds
@@ -100,7 +100,9 @@ def _rlocus(opts, result, path: str, zeros) -> None:
     d = result.design
     a = zeros[0][1] if zeros else d.get("zero", default(LAB, "zero"))
     pole = d.get("pole", default(LAB, "pole"))
-    gains = np.linspace(0.0, 15.0, 800)
+    # over the gains given (--kd-range), else from 0 to 15 V s/m
+    lo, hi = (min(grid), max(grid)) if grid else (0.0, 15.0)
+    gains = np.linspace(lo, hi if hi > lo else lo + 1.0, 800)
     loop = pd_loop(opts.params.plant, gains, a, pole)
     spec = load_sheet(LAB)["specifications"]["lab4"]
     bounds = second_order_bounds(
@@ -114,8 +116,10 @@ def _rlocus(opts, result, path: str, zeros) -> None:
         path,
         bounds["zeta_min"],
         bounds["omega_n_min"],
-        title=f"tune-pd: root locus over Kd, zero at -{a:g}, pole at -{pole:g}",
+        title=f"tune-pd: root locus over Kd = {gains[0]:g} to {gains[-1]:g} V s/m, "
+        f"zero at -{a:g}, pole at -{pole:g}",
         marked=marked,
+        gain_name="Kd",
     )
     result.notes.append(f"root locus saved to {path}")
 
@@ -283,5 +287,5 @@ def tune_pd(
         tr_max=tr_max,
     )
     if rlocus is not None:
-        _rlocus(opts, result, rlocus, zeros)
+        _rlocus(opts, result, rlocus, zeros, grid)
     return result

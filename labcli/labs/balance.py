@@ -146,3 +146,40 @@ def velocity_noise(s: dict[str, np.ndarray], window: float) -> dict[str, dict[st
         out["xdot"]["observer"] = noise(s["x_hat"][:, 1])
         out["thetadot"]["observer"] = noise(s["x_hat"][:, 3])
     return out
+
+
+def predict_run(
+    plant: Any,
+    K: np.ndarray,
+    theta0: float,
+    step: float,
+    t_step: float,
+    duration: float,
+    dt: float = 1e-3,
+) -> dict[str, np.ndarray]:
+    """The run on the linear model, state known, no voltage limit: released at
+    ``theta0`` [rad], then the cart reference steps by ``step`` [m] at ``t_step`` [s];
+    u = -K (x - r e1). Returns ``t`` [s], ``x`` [m], ``theta`` [rad], ``u`` [V] and
+    ``ref`` [m] (exact for a reference held over each ``dt``)."""
+    from scipy.linalg import expm
+
+    from labcli.model import linearise
+
+    A, B = linearise(plant)
+    n = A.shape[0]
+    A_cl = A - B @ K
+    # x' = A_cl x + B K e1 r: the exact discretisation of the augmented system
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = A_cl
+    M[:n, n] = (B @ K)[:, 0]
+    E = expm(M * dt)
+    Phi, Gamma = E[:n, :n], E[:n, n]
+    steps = int(round(duration / dt))
+    t = np.arange(steps) * dt
+    ref = np.where(t >= t_step, step, 0.0)
+    x = np.empty((steps, n))
+    x[0] = (0.0, 0.0, theta0, 0.0)
+    for k in range(1, steps):
+        x[k] = Phi @ x[k - 1] + Gamma * ref[k - 1]
+    u = -((x - np.outer(ref, np.eye(n)[0])) @ K.T)[:, 0]
+    return {"t": t, "x": x[:, 0], "theta": x[:, 2], "u": u, "ref": ref}

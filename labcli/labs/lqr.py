@@ -13,7 +13,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
+from labcli.experiment import (
+    LabResult,
+    RunOptions,
+    check_track,
+    execute,
+    fan_out,
+    preview,
+    rig_request,
+)
 from labcli.labs import balance
 from labcli.labs.registry import MetricRow, describe_scalars
 from labcli.labs.step import step_analysis
@@ -81,15 +89,18 @@ def run_lqr(
         "measured: the run (balance, then the cart step) with the observer and the "
         f"{opts.params.rig.vmax:g} V limit"
     )
-    if opts.no_run:
-        return result
     step = d["step"] if step is None else step
-    check_track(step, opts.params)
     duration = opts.duration or d["duration"]
     t_step = min(d["step_time"], duration / 3)
     design.update(step=step, step_time=t_step)
-    p_obs = balance.poles_from(None, d["observer_poles"], "--observer-poles")
     theta0 = d["theta0"] if theta0 is None else theta0
+    if opts.no_run:
+        signals = balance.predict_run(plant, K, theta0, step, t_step, duration)
+        meta = {"design": design, "predicted_metrics": predicted}
+        result.preview = preview(LAB, opts, meta, signals)
+        return result
+    check_track(step, opts.params)
+    p_obs = balance.poles_from(None, d["observer_poles"], "--observer-poles")
     jobs = fan_out(
         opts,
         1,
@@ -99,7 +110,10 @@ def run_lqr(
         RunSpec(rate=opts.rate, duration=duration, balancing=True),
         instruction=balance.INSTRUCTION,
     )
-    plan = RunPlan(label=f"balance, then a {step:g} m step at {t_step:g} s")
+    plan = RunPlan(
+        label=f"balance, then a {step:g} m step at {t_step:g} s",
+        predicted=balance.predict_run(plant, K, theta0, step, t_step, duration),
+    )
     result.record(
         execute(opts, LAB, jobs, {"design": design, "predicted_metrics": predicted}, [plan])
     )

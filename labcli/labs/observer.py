@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from labcli.design import complex_pairs
-from labcli.experiment import LabResult, RunOptions, execute, fan_out, rig_request
+from labcli.experiment import LabResult, RunOptions, execute, fan_out, preview, rig_request
 from labcli.labs import balance
 from labcli.labs.registry import MetricRow
 from labcli.model import linearise, output_matrix
@@ -98,6 +98,8 @@ def run_observer(
     }
     result = LabResult(LAB, design, predicted, rows=ROWS)
     if opts.no_run:
+        meta = {"design": design, "predicted_metrics": predicted}
+        result.preview = preview(LAB, opts, meta, {"t": t, "estimation_error": err})
         return result
     duration = opts.duration or d["duration"]
     theta0 = d["theta0"] if theta0 is None else theta0

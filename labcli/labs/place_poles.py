@@ -16,7 +16,15 @@ import numpy as np
 
 from labcli.analysis import frequency_response
 from labcli.errors import UsageError
-from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
+from labcli.experiment import (
+    LabResult,
+    RunOptions,
+    check_track,
+    execute,
+    fan_out,
+    preview,
+    rig_request,
+)
 from labcli.labs import balance
 from labcli.labs.balance import BALANCE_ROWS
 from labcli.labs.registry import MetricRow
@@ -97,9 +105,15 @@ def run_place_poles(
     else:
         predicted = {}
     result = LabResult(LAB, design, predicted, rows=rows(design))
-    if opts.no_run:
-        return result
     theta0 = d["theta0"] if theta0 is None else theta0
+    if opts.no_run:
+        meta = {"design": design, "predicted_metrics": predicted}
+        signals = {}
+        if ref == "none":
+            duration = opts.duration or d["duration"]
+            signals = balance.predict_run(plant, K, theta0, 0.0, 0.0, duration)
+        result.preview = preview(LAB, opts, meta, signals)
+        return result
     observer_poles = balance.poles_from(None, d["observer_poles"], "--observer-poles")
     if ref == "sine":
         check_track(
@@ -202,6 +216,49 @@ def figure(runs: list[Run]) -> Any:
     if (runs[0].attrs.get("design") or {}).get("ref") == "sine":
         return sine_figure(runs)
     return balance_figure(runs)
+
+
+#: the Bode figure's span [rad/s], as the lab book's figure
+BODE_SPAN = (0.1, 100.0)
+
+
+def bode_data(run: Run, points: int = 400) -> dict[str, Any]:
+    """The closed loop's frequency response from r1 to x, as the lab book draws it: the
+    model's ``omega`` [rad/s], ``gain_db`` [dB] and ``phase_deg`` [deg] over
+    :data:`BODE_SPAN`, and the ``measured`` points of the sine runs (each ``omega``,
+    ``gain``, ``phase_deg`` and ``excluded``) when the run has them."""
+    from labcli.params import Plant
+
+    design = run.attrs.get("design") or {}
+    plant = Plant(**((run.attrs.get("params") or {}).get("plant") or {}))
+    A, B = linearise(plant)
+    K = np.atleast_2d(np.asarray(design["K"], dtype=float))
+    omega = np.logspace(np.log10(BODE_SPAN[0]), np.log10(BODE_SPAN[1]), points)
+    model = [closed_loop_frequency_response(A, B, K, w) for w in omega]
+    gain = np.array([m["gain"] for m in model])
+    phase = np.unwrap(np.radians([m["phase_deg"] for m in model]))
+    return {
+        "omega": omega,
+        "gain_db": 20 * np.log10(gain),
+        "phase_deg": np.degrees(phase),
+        "measured": list((run.metrics or {}).get("frequency_response") or []),
+    }
+
+
+def extra_figures(run: Run) -> list[Any]:
+    """The Bode figure of a run of sine references (for the report)."""
+    from labcli.plotting import bode_figure
+
+    return [bode_figure(run)] if (run.attrs.get("design") or {}).get("ref") == "sine" else []
+
+
+def preview_figure(runs: list[Run]) -> Any:
+    """The pre-lab figure: the Bode figure of a sine design, else the predicted balance."""
+    from labcli.plotting import bode_figure, prediction_figure
+
+    if (runs[0].attrs.get("design") or {}).get("ref") == "sine":
+        return bode_figure(runs[0])
+    return prediction_figure(runs)
 
 
 def describe(design: dict[str, Any]) -> str:

@@ -26,6 +26,9 @@ and the module provides, by name:
 - ``HEADLINES``: the metrics a run is summarised by, the first one present wins;
 - ``figure(runs) -> Figure``: its figure of one or several runs;
 - ``describe(design) -> str`` (optional): its main settings, in a few words;
+- ``title(design) -> str`` (optional): the same with units, for a figure's title;
+- ``preview_figure(runs) -> Figure`` (optional): its pre-lab figure of a prediction
+  alone (default: each predicted signal over time);
 - ``JUDGED_BY_STEP`` (optional): its runs are judged against step limits;
 - ``LIVE_COUNTS`` (optional): the live panel of its runs shows the raw encoder counts.
 
@@ -145,6 +148,20 @@ class Lab:
         if describe is not None:
             return describe(design or {})
         return describe_scalars(design or {})
+
+    def preview_figure(self, runs: list[Run]) -> Any:
+        """The pre-lab figure of predictions alone (``--no-run --plot``)."""
+        own = getattr(self.impl, "preview_figure", None)
+        if own is not None:
+            return own(runs)
+        from labcli.plotting import prediction_figure
+
+        return prediction_figure(runs)
+
+    def title_of(self, design: dict[str, Any]) -> str:
+        """The design in a few words with units, for a figure's title (``K = 16.2 V/m``)."""
+        title = getattr(self.impl, "title", None)
+        return title(design or {}) if title is not None else self.describe(design)
 
     def load_command(self) -> Any:
         """The CLI command of the lab (see :mod:`labcli.cli.options`)."""

@@ -24,7 +24,15 @@ from labcli.design import (
     step_sweep,
 )
 from labcli.errors import UsageError
-from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
+from labcli.experiment import (
+    LabResult,
+    RunOptions,
+    check_track,
+    execute,
+    fan_out,
+    preview,
+    rig_request,
+)
 from labcli.labs.registry import MetricRow, describe_scalars, mean_of_runs
 from labcli.labs.step import (
     STEP_ROWS,
@@ -157,10 +165,17 @@ def run_step_p(
     limited = limited_prediction(
         result, opts, analyse, ProportionalController(K), reference, duration
     )
+    prediction = predict(loop, Step(step), opts.rate, duration)
+    meta = {
+        "design": design,
+        "reference": reference.to_dict(),
+        "predicted_metrics": result.predicted,
+        "predicted_limited_metrics": result.predicted_limited,
+    }
     if opts.no_run:
+        result.preview = preview(LAB, opts, meta, prediction.signals(), limited.signals())
         return result
     check_track(step, opts.params)
-    prediction = predict(loop, Step(step), opts.rate, duration)
     jobs = fan_out(
         opts,
         1,
@@ -170,12 +185,6 @@ def run_step_p(
         RunSpec(rate=opts.rate, duration=duration),
         instruction=INSTRUCTION,
     )
-    meta = {
-        "design": design,
-        "reference": reference.to_dict(),
-        "predicted_metrics": result.predicted,
-        "predicted_limited_metrics": result.predicted_limited,
-    }
     plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
     del prediction  # the plan holds it until it is written
     result.record(execute(opts, LAB, jobs, meta, [plan]))
@@ -321,9 +330,20 @@ def figure(runs: list[Run]) -> Any:
     return step_figure(runs)
 
 
+preview_figure = figure  # the step figure draws a prediction alone as well
+
+
 def describe(design: dict[str, Any]) -> str:
     """The gain and the step."""
     return describe_scalars(design, ("K", "step"))
+
+
+def title(design: dict[str, Any]) -> str:
+    """``K = 16.2 V/m, 0.15 m step``."""
+    parts = [f"K = {design['K']:g} V/m"] if isinstance(design.get("K"), int | float) else []
+    if isinstance(design.get("step"), int | float):
+        parts.append(f"{design['step']:g} m step")
+    return ", ".join(parts)
 
 
 procedure = run_step_p

@@ -27,7 +27,15 @@ from labcli.design import (
     step_sweep,
 )
 from labcli.errors import UsageError
-from labcli.experiment import LabResult, RunOptions, check_track, execute, fan_out, rig_request
+from labcli.experiment import (
+    LabResult,
+    RunOptions,
+    check_track,
+    execute,
+    fan_out,
+    preview,
+    rig_request,
+)
 from labcli.labs.balance import vmax_of
 from labcli.labs.registry import MetricRow, describe_scalars
 from labcli.labs.step import (
@@ -286,7 +294,14 @@ def run_tune_pd(
     limited = limited_prediction(
         result, opts, analyse, LeadController(Kd, zero, pole), reference, duration
     )
+    meta = {
+        "design": design,
+        "reference": reference.to_dict(),
+        "predicted_metrics": predicted,
+        "predicted_limited_metrics": result.predicted_limited,
+    }
     if opts.no_run:
+        result.preview = preview(LAB, opts, meta, prediction.signals(), limited.signals())
         return result
     check_track(peak(reference, duration), opts.params, "--amp")
     jobs = fan_out(
@@ -298,12 +313,6 @@ def run_tune_pd(
         RunSpec(rate=opts.rate, duration=duration),
         instruction=INSTRUCTION,
     )
-    meta = {
-        "design": design,
-        "reference": reference.to_dict(),
-        "predicted_metrics": predicted,
-        "predicted_limited_metrics": result.predicted_limited,
-    }
     plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
     result.record(execute(opts, LAB, jobs, meta, [plan]))
     if (result.measured or {}).get("excluded"):
@@ -368,11 +377,29 @@ def figure(runs: list[Run]) -> Any:
     return tracking_figure(runs)
 
 
+def preview_figure(runs: list[Run]) -> Any:
+    """The predicted step response (with the markers), or each predicted signal."""
+    from labcli.plotting import prediction_figure, step_figure
+
+    if _input_kind(runs[0].attrs.get("design") or {}) == "step":
+        return step_figure(runs)
+    return prediction_figure(runs)
+
+
 def describe(design: dict[str, Any]) -> str:
     """The controller and the input."""
     text = describe_scalars(design, ("Kd", "zero", "step"))
     kind = _input_kind(design)
     return text if kind == "step" else f"{text} input={kind}"
+
+
+def title(design: dict[str, Any]) -> str:
+    """``Kd = 5.62 V s/m, a = 12 1/s, p = 200 1/s``."""
+    parts = []
+    for key, name, unit in (("Kd", "Kd", "V s/m"), ("zero", "a", "1/s"), ("pole", "p", "1/s")):
+        if isinstance(design.get(key), int | float):
+            parts.append(f"{name} = {design[key]:g} {unit}")
+    return ", ".join(parts)
 
 
 procedure = run_tune_pd
