@@ -207,7 +207,7 @@ def step_markers(ax: Any, t: Any, y: Any, m: dict[str, Any], colour: str = "k") 
         ax.annotate(
             f"Mp = {os_:.3g} %",
             (tp, peak),
-            xytext=(6, 6 if rising else -14),
+            xytext=(8, -12 if rising else 4),
             textcoords="offset points",
             fontsize=8,
         )
@@ -656,7 +656,7 @@ def plot_runs(runs: list[Run], path: str | Path | None = None) -> Any:
             a.grid(alpha=0.3, which="both")
     names = ", ".join(_stem(r) for r in runs[:3]) + (" ..." if len(runs) > 3 else "")
     if all(is_preview(r) for r in runs):
-        names = "the prediction (nothing run)"
+        names = "prediction, nothing run"
     title = design_title(runs[0]) if len(runs) == 1 and not runs[0].runs else ""
     fig.axes[0].set_title(f"{lab}: {title} ({names})" if title else f"{lab}: {names}", fontsize=10)
     if fig.get_layout_engine() is None:
@@ -752,12 +752,29 @@ def root_locus(
     marked: Any = None,
     gain_name: str = "gain",
 ) -> Path:
+    """Save :func:`root_locus_figure` to ``path``."""
+    plt = _pyplot()
+    fig = root_locus_figure(poles, gains, zeta_min, omega_n_min, title, marked, gain_name)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def root_locus_figure(
+    poles: Any,
+    gains: Any,
+    zeta_min: float | None = None,
+    omega_n_min: float | None = None,
+    title: str = "root locus",
+    marked: Any = None,
+    gain_name: str = "gain",
+) -> Any:
     """Closed-loop poles over a gain grid, drawn as the locus's branches, with MATLAB's
     ``sgrid`` lines at the limits and the region they allow shaded.
 
     ``poles`` is ``(gains, order)``; the allowed region is zeta >= zeta_min (a sector
-    about the negative real axis) and omega_n >= omega_n_min (outside a circle).
-    ``marked`` are the poles of the chosen design.
+    about the negative real axis) and omega_n >= omega_n_min [rad/s] (outside a
+    circle). ``marked`` are the poles of the chosen design.
     """
     import numpy as np
 
@@ -829,6 +846,4 @@ def root_locus(
     ax.legend(loc="upper left", fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return fig
