@@ -33,3 +33,19 @@ def fmt(value: Any, unit: str = "", scale: float = 1.0) -> str:
             text = f"{v:.3e}"
         return f"{text} {unit}".rstrip()
     return str(value)
+
+
+def pairs(poles: list[list[float]]) -> str:
+    """Poles stored as ``[re, im]`` pairs, as text.
+
+    Examples
+    --------
+    >>> pairs([[-1.9, 10.0], [-1.9, -10.0], [-4.0, 0.0]])
+    '-1.9+10j, -1.9-10j, -4'
+    """
+    return ", ".join(f"{re:.4g}{im:+.4g}j" if im else f"{re:.4g}" for re, im in poles)
+
+
+def vector(values: list[float]) -> str:
+    """A gain vector, as text: ``[-26.6667, -37.1181]``."""
+    return "[" + ", ".join(f"{v:.4f}" for v in values) + "]"

@@ -142,30 +142,29 @@ def _img(name: str, figures: list[str] | str) -> str:
     )
 
 
-def _design_table(design: dict[str, Any]) -> str:
-    rows = []
-    for k, v in design.items():
-        if isinstance(v, dict) or (isinstance(v, list) and len(str(v)) > 120):
-            continue
-        if isinstance(v, list):
-            v = ", ".join(
-                f"{x[0]:.4g}{x[1]:+.4g}j"
-                if isinstance(x, list) and len(x) == 2
-                else _num(x)
-                if not isinstance(x, list)
-                else str(x)
-                for x in v
-            )
-        text = html.escape(v) if isinstance(v, str) else _num(v)
-        rows.append(f'<tr><td class="name">{html.escape(k)}</td><td>{text}</td></tr>')
+def _design_table(design: dict[str, Any], lab: Any) -> str:
+    """The design block as the terminal prints it (its names, in its order)."""
+    if lab is not None:
+        items = lab.design_items(design)
+    else:
+        items = [(k, str(v)) for k, v in design.items() if isinstance(v, int | float | str)]
+    cell = '<td class="name">{}</td>'
+    rows = [
+        f"<tr>{cell.format(html.escape(name))}{cell.format(html.escape(value))}</tr>"
+        for name, value in items
+    ]
     return "<table><tr><th>design</th><th>value</th></tr>" + "".join(rows) + "</table>"
 
 
 def _metrics_table(
-    predicted: dict[str, Any] | None, measured: dict[str, Any], rows: list[Any]
+    predicted: dict[str, Any] | None,
+    measured: dict[str, Any],
+    rows: list[Any],
+    lab: str | None = None,
 ) -> str:
-    """The lab's metric table (its labels, units and order), then any other scalar."""
-    from labcli.labs.registry import MetricRow
+    """The lab's metric table (its labels, units and order, as the terminal prints it),
+    then any other scalar with its label and unit."""
+    from labcli.labs.registry import MetricRow, metric_row
 
     def scalar(values: dict[str, Any] | None, key: str) -> bool:
         return key in (values or {}) and not isinstance(values[key], dict | list)  # type: ignore[index]
@@ -175,7 +174,7 @@ def _metrics_table(
     for values in (measured, predicted):
         for k in values or {}:
             if k not in listed and scalar(values, k):
-                rows.append(MetricRow(k, k, ""))
+                rows.append(metric_row(k, lab))
                 listed.add(k)
     head = (
         "<tr><th>metric</th>"
@@ -255,10 +254,10 @@ def write_report(
                 + (f" ({html.escape(r.reason)})" if r.reason else "")
                 + "</p>"
             )
-            parts.append(_design_table(r.attrs.get("design") or {}))
             design = r.attrs.get("design") or {}
+            parts.append(_design_table(design, known))
             rows = known.rows(design) if known else []
-            parts.append(_metrics_table(r.attrs.get("predicted_metrics"), r.metrics, rows))
+            parts.append(_metrics_table(r.attrs.get("predicted_metrics"), r.metrics, rows, r.lab))
             parts.append(_img(Path(r.path).name, figures[task]))
     parts.append("</body></html>")
     out = Path(out)

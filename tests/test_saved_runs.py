@@ -233,3 +233,58 @@ def test_to_pandas(lab_runs):
     df = read_run(lab_runs[0]).to_pandas()
     assert isinstance(df, pd.DataFrame) and "counts_1" in df.columns and df.index.name == "t"
     json.dumps(list(df.columns))
+
+
+def test_runs_fits_80_columns_with_whole_file_names(cli, lab_runs, tmp_path, monkeypatch):
+    import shutil as sh
+
+    folder = tmp_path / "runs"
+    folder.mkdir()
+    names = []
+    for i, path in enumerate(lab_runs):
+        lab = read_run(path, load_signals=False).lab
+        name = f"20261214-1604{i:02d}-{lab}.h5"  # as labcli names a run
+        sh.copy(path, folder / name)
+        names.append(name)
+    sh.copy(lab_runs[0], folder / "my step.h5")
+    monkeypatch.setenv("COLUMNS", "80")
+    r = cli("runs", str(folder))
+    assert r.code == 0, r.err
+    lines = r.out.splitlines()
+    assert max(len(line) for line in lines) <= 80
+    for name in [*names, "my step.h5"]:
+        assert any(name in line for line in lines), name  # never cut to 20261214-160…
+    # a name labcli did not give says its lab and date on a second line
+    at = next(i for i, line in enumerate(lines) if "my step.h5" in line)
+    assert "step-p, 2026-12-14" in lines[at + 1]
+    assert "rise time" in r.out and " s" in r.out  # the headline with its unit
+
+
+def test_show_labels_and_units_the_metrics_in_the_lab_table_order(cli, lab_runs, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "100")
+    r = cli("show", str(lab_runs[0]))
+    assert r.code == 0, r.err
+    out = r.out
+    assert "sample rate" in out and "1000 Hz" in out
+    order = [out.index(label) for label in ("rise time (10-90 %)", "settling time", "overshoot")]
+    assert order == sorted(order)
+    m = read_run(lab_runs[0], load_signals=False).metrics
+    assert f"{m['rise_time']:.4g} s" in out
+
+
+def test_analyze_csv_headers_carry_units(cli, lab_runs, tmp_path):
+    r = cli("analyze", *map(str, lab_runs), "--csv", "rows.csv")
+    assert r.code == 0, r.err
+    header = (tmp_path / "rows.csv").read_text().splitlines()[0].split(",")
+    assert header[:5] == ["path", "run", "lab", "status", "pass"]
+    for column in ("rise_time [s]", "overshoot [%]", "x_max [m]", "theta_max [rad]", "u_max [V]"):
+        assert column in header, column
+    assert "settled" in header  # no unit: no brackets
+
+
+def test_the_report_prints_the_design_as_the_terminal_does(cli, lab_runs, tmp_path):
+    r = cli("report", str(lab_runs[0]), "-o", "one.html")
+    assert r.code == 0, r.err
+    page = (tmp_path / "one.html").read_text()
+    assert '<td class="name">loop</td><td class="name">u = K (x_ref - x), K = 16.2 V/m</td>' in page
+    assert "rise time (10-90 %) [s]" in page

@@ -48,14 +48,6 @@ class RefKind(StrEnum):
     sine = "sine"
 
 
-def _pairs(poles: list[list[float]]) -> str:
-    return ", ".join(f"{re:.4g}{im:+.4g}j" if im else f"{re:.4g}" for re, im in poles)
-
-
-def _vector(values: list[float]) -> str:
-    return "[" + ", ".join(f"{v:.4f}" for v in values) + "]"
-
-
 def _print_frequency(result: Any) -> None:
     from rich.table import Table
 
@@ -78,16 +70,9 @@ def _print_frequency(result: Any) -> None:
 
 
 def _print_place_poles(result: Any) -> None:
-    d = result.design
-    print_design(
-        [
-            ("open-loop poles", _pairs(d["open_loop_poles"])),
-            ("ranks", f"controllability {d['ctrb_rank']}, observability {d['obsv_rank']}"),
-            ("K (Ackermann)", _vector(d["K"])),
-            ("closed-loop poles", _pairs(d["closed_loop_poles"])),
-            ("velocities", d["velocity"]),
-        ]
-    )
+    from labcli.labs.place_poles import design_items
+
+    print_design(design_items(result.design))
 
 
 def _print_place_poles_tables(result: Any) -> None:
@@ -96,34 +81,15 @@ def _print_place_poles_tables(result: Any) -> None:
 
 
 def _print_observer(result: Any) -> None:
-    d = result.design
-    rows = [
-        ("ranks", f"controllability {d['ctrb_rank']}, observability {d['obsv_rank']}"),
-        ("method", d["method"]),
-    ]
-    rows += [("L" if i == 0 else "", _vector(r)) for i, r in enumerate(d["L"])]
-    rows += [
-        ("observer poles", _pairs(d["observer_poles"])),
-        ("K (Ackermann)", _vector(d["K"])),
-    ]
-    print_design(rows)
+    from labcli.labs.observer import design_items
+
+    print_design(design_items(result.design))
 
 
 def _print_lqr(result: Any) -> None:
-    d = result.design
-    w = d["weights"]
-    print_design(
-        [
-            ("Q", _vector([d["Q"][i][i] for i in range(4)]) + " (diagonal)"),
-            ("R", f"{d['R'][0][0]:.6g}"),
-            (
-                "weights",
-                f"q = {w['q1']:g}, {w['q2']:g}, {w['q3']:g}, {w['q4']:g}; r = {w['r']:g}",
-            ),
-            ("K", _vector(d["K"])),
-            ("closed-loop poles", _pairs(d["closed_loop_poles"])),
-        ]
-    )
+    from labcli.labs.lqr import design_items
+
+    print_design(design_items(result.design))
 
 
 @lab_command(summary=_print_place_poles, tables=_print_place_poles_tables)

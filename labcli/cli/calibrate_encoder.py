@@ -26,16 +26,9 @@ class Channel(StrEnum):
 
 
 def _print_design(result: Any) -> None:
-    d = result.design
-    print_design(
-        [
-            ("encoder", d["channel"]),
-            (
-                "procedure",
-                f"{d['trials']} trial(s) of {d['duration']:g} s: {d['instruction']}",
-            ),
-        ]
-    )
+    from labcli.labs.calibrate_encoder import design_items
+
+    print_design(design_items(result.design))
 
 
 def _print_trials(result: Any) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import glob
 import json
+import re
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated, Any
@@ -203,35 +204,7 @@ def register(app: typer.Typer) -> None:
             if broken:
                 raise typer.Exit(1)
             return
-        from rich.table import Table
-
-        from labcli.cli.output import console, fmt
-
-        table = Table(
-            "date (UTC)",
-            "lab",
-            "backend",
-            "settings",
-            "status",
-            "headline",
-            "file",
-            title=f"runs in {folder}",
-            title_justify="left",
-        )
-        for it in items:
-            if "error" in it:
-                table.add_row("-", "-", "-", "-", "unreadable", it["error"], it["path"])
-                continue
-            table.add_row(
-                it["created"][:16].replace("T", " "),
-                it["lab"],
-                str(it["backend"]),
-                it["settings"],
-                it["status"],
-                f"{it['headline']} {fmt(it['value'])}" if it["headline"] else "-",
-                Path(it["path"]).name,
-            )
-        console().print(table)
+        _print_runs(items, folder)
         if broken:
             raise typer.Exit(1)
 
@@ -427,6 +400,54 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(1)
 
 
+#: the name labcli gives a run file: the date, the time and the lab
+_DEFAULT_NAME = re.compile(r"^(\d{8})-(\d{6})-(.+?)(-\d+)?\.h5$")
+
+
+def _print_runs(items: list[dict[str, Any]], folder: Path) -> None:
+    """The table of ``labcli runs``, made to fit 80 columns: the file name whole (a name
+    labcli gave says the date, time and lab; another gets them on a second line), the
+    settings and the headline with its unit wrapped at spaces, the backend only when
+    the runs were made on more than one."""
+    from rich import box
+    from rich.table import Table
+    from rich.text import Text
+
+    from labcli.cli.output import console, fmt
+    from labcli.labs.registry import metric_row
+
+    good = [it for it in items if "error" not in it]
+    backends = {str(it["backend"]) for it in good}
+    table = Table(title=f"runs in {folder}", title_justify="left", box=box.SIMPLE_HEAD)
+    table.add_column("file", no_wrap=True)
+    if len(backends) > 1:
+        table.add_column("backend", no_wrap=True)
+    table.add_column("settings", min_width=12)
+    table.add_column("status", no_wrap=True)
+    table.add_column("headline", min_width=12, overflow="fold")
+    for it in items:
+        name = Path(it["path"]).name
+        if "error" in it:
+            row = [name, *(["-"] if len(backends) > 1 else [])]
+            table.add_row(*row, "-", "unreadable", it["error"])
+            continue
+        cell = Text(name)
+        match = _DEFAULT_NAME.match(name)
+        if not (match and match.group(3) == it["lab"]):
+            made = it["created"].replace("T", " ")[:16] or "date unknown"
+            cell.append(f"\n{it['lab']}, {made} UTC", style="dim")
+        headline = "-"
+        if it["headline"]:
+            r = metric_row(it["headline"], it["lab"])
+            value = fmt(it["value"], r.unit, r.scale).replace(" ", "\u00a0")
+            headline = f"{it['headline'].replace('_', ' ')}\n{value}"
+        row: list[Any] = [cell]
+        if len(backends) > 1:
+            row.append(str(it["backend"]))
+        table.add_row(*row, it["settings"], it["status"], headline)
+    console().print(table)
+
+
 def _read_all(paths: list[Path]) -> tuple[list[Any], list[Exception]]:
     """The runs that can be read, and the errors of those that cannot."""
     from labcli.errors import RunFileError
@@ -514,9 +535,13 @@ def _write_csv(path: Path, rows: list[Any], finite: Any) -> None:
         for k in _scalar_items(r.metrics):
             if k not in keys:
                 keys.append(k)
+    from labcli.labs.registry import metric_row
+
+    units = [metric_row(k).unit for k in keys]
+    header = [f"{k} [{unit}]" if unit else k for k, unit in zip(keys, units, strict=True)]
     with open(path, "w", newline="") as f:
         w = csvlib.writer(f)
-        w.writerow(["path", "run", "lab", "status", "pass", *keys])
+        w.writerow(["path", "run", "lab", "status", "pass", *header])
         for r in rows:
             m = _scalar_items(r.metrics)
             w.writerow(

@@ -63,20 +63,29 @@ def register(app: typer.Typer) -> None:
         meta = Table(show_header=False, box=None, title=str(run), title_justify="left")
         meta.add_column(style="bold")
         meta.add_column()
+        units = {"sample_rate": "Hz", "duration": "s"}
         for k in keys:
             if k in r.attrs:
-                meta.add_row(k, str(r.attrs[k]))
+                value = r.attrs[k]
+                text = fmt(value, units[k]) if k in units else str(value)
+                meta.add_row(k.replace("_", " "), text)
         meta.add_row("status", r.status + (f" ({r.reason})" if r.reason else ""))
         if r.units.get("t") is not None or r.runs:
             meta.add_row("recorded", f"{len(r.runs) or 1} run(s)")
         out.print(meta)
-        metrics = Table("metric", "value", title="metrics", title_justify="left")
-        for k, v in r.metrics.items():
-            metrics.add_row(k, fmt(v) if not isinstance(v, dict | list) else json.dumps(v))
+        from labcli.labs.registry import ordered_metrics
+
+        design = r.attrs.get("design") or {}
+        metrics = Table("metric", "value", "key", title="metrics", title_justify="left")
+        metrics.columns[1].justify = "right"
+        metrics.columns[2].style = "dim"
+        for row, v in ordered_metrics(r.metrics, r.lab, design):
+            metrics.add_row(row.label, fmt(v, row.unit, row.scale), row.key)
         out.print(metrics)
         for i, sub in enumerate(r.runs):
             label = sub.attrs.get("label") or f"run {i}"
             line = ", ".join(
-                f"{k}={fmt(v)}" for k, v in sub.metrics.items() if not isinstance(v, dict | list)
+                f"{row.key} = {fmt(v, row.unit, row.scale)}"
+                for row, v in ordered_metrics(sub.metrics, r.lab, design)
             )
             out.print(f"/runs/{i} {label}: {sub.status}  {line}", markup=False)

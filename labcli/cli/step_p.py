@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -59,53 +59,10 @@ def _rlocus(opts, result, path: Path, grid: list[float] | None) -> None:
     result.notes.append(f"root locus saved to {path}")
 
 
-def _print_design(result) -> None:
-    d = result.design
-    items = []
-    if "search" in d:
-        s = d["search"]
-        items.append(
-            (
-                "search",
-                f"K on {s['k_range'][0]:g}..{s['k_range'][1]:g} "
-                f"({s['k_range'][2]} gains), Mp <= {fmt(s['os_max'], '%')}, "
-                f"tr <= {fmt(s['tr_max'], 's')}",
-            )
-        )
-        for key, label in (
-            ("rise_time", "tr limit met for K in"),
-            ("overshoot", "Mp limit met for K in"),
-        ):
-            b = d["bounds"][key]
-            lim = (d.get("limited") or {}).get("bounds", {}).get(key)
-            items.append(
-                (
-                    label,
-                    ("none" if b is None else f"[{b[0]:g}, {b[1]:g}]")
-                    + " (model), "
-                    + ("none" if lim is None else f"[{lim[0]:g}, {lim[1]:g}]")
-                    + " (limited)",
-                )
-            )
-    if d.get("zeta_min") is not None or d.get("omega_n_min") is not None:
-        items.append(
-            (
-                "second-order bounds",
-                f"zeta >= {fmt(d.get('zeta_min'))}, omega_n >= "
-                f"{fmt(d.get('omega_n_min'), 'rad/s')}",
-            )
-        )
-    if d.get("K") is not None:
-        items.append(("loop", f"u = K (x_ref - x), K = {fmt(d['K'], 'V/m')}"))
-        tf = d["closed_loop_tf"]
-        items.append(
-            (
-                "closed loop",
-                f"{tf['num'][0]:.4g} / (s^2 + {tf['den'][1]:.4g} s + {tf['den'][2]:.4g})",
-            )
-        )
-        items.append(("zeta, omega_n", f"{d['zeta']:.4f}, {d['omega_n']:.4f} rad/s"))
-    print_design(items)
+def _print_design(result: Any) -> None:
+    from labcli.labs.step_p import design_items
+
+    print_design(design_items(result.design))
 
 
 def _print_tables(result) -> None:

@@ -18,7 +18,7 @@ from labcli.cli.options import (
     shown,
     weight_option,
 )
-from labcli.cli.output import fmt, print_design
+from labcli.cli.output import print_design
 from labcli.sheets import load_sheet
 
 if TYPE_CHECKING:
@@ -38,33 +38,9 @@ class Law(StrEnum):
 
 
 def _print_design(result: Any) -> None:
-    d = result.design
-    vf = d["velocity_filter"]
-    print_design(
-        [
-            (
-                "law",
-                d["law"]
-                + (
-                    f": a_max {d['pump']['a_max']:g} m/s^2, E_ref {d['pump']['energy_ref']:g} J"
-                    if d["law"] == "track"
-                    else f": +/-{d['vmax']:g} V"
-                ),
-            ),
-            ("energy", f"{d['energy']}; hanging {d['energy_hanging']:.4f} J"),
-            (
-                "velocity filter",
-                f"s / (c s + 1), c = {vf['c']:.5f} s ({vf['lag_deg']:g} deg "
-                f"lag at {vf['at_omega']:.3f} rad/s)",
-            ),
-            (
-                "catch",
-                f"LQR inside {fmt(d['threshold'] * 57.29578, 'deg')}, release "
-                f"outside {fmt(d['release'] * 57.29578, 'deg')}; K = "
-                + ", ".join(f"{k:.3f}" for k in d["K"]),
-            ),
-        ]
-    )
+    from labcli.labs.swingup import design_items
+
+    print_design(design_items(result.design))
 
 
 @lab_command(summary=_print_design)

@@ -20,7 +20,7 @@ from labcli.cli.options import (
     quantity_list,
     tr_max_option,
 )
-from labcli.cli.output import fmt, print_design
+from labcli.cli.output import print_design
 from labcli.errors import UsageError
 from labcli.sheets import default, load_sheet
 
@@ -60,35 +60,9 @@ def parse_zeros(text: str | None) -> list[tuple[str, float]] | None:
 
 
 def _print_design(result: Any) -> None:
-    d = result.design
-    if "search" in d:
-        s = d["search"]
-        print_design(
-            [
-                (
-                    "search",
-                    f"Kd on {s['kd_range'][0]:g}..{s['kd_range'][1]:g} "
-                    f"({s['kd_range'][2]} gains), p = {d['pole']:g}, Mp <= "
-                    f"{fmt(s['os_max'], '%')}, tr <= {fmt(s['tr_max'], 's')}",
-                )
-            ]
-        )
-    else:
-        print_design(
-            [
-                (
-                    "controller",
-                    f"C(s) = {d['Kd']:g} (s + {d['zero']:g}) / "
-                    f"(s/{d['pole']:g} + 1), Kp = {d['Kp']:.4g} V/m",
-                ),
-                (
-                    "closed-loop poles",
-                    ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in d["closed_loop_poles"]),
-                ),
-                ("input", d["input"]["kind"]),
-                ("discretisation", d["discretisation"]),
-            ]
-        )
+    from labcli.labs.tune_pd import design_items
+
+    print_design(design_items(result.design))
 
 
 def _rlocus(opts, result, path: str, zeros, grid: list[float] | None = None) -> None:

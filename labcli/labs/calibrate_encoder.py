@@ -242,4 +242,16 @@ def calibrated_params(opts: RunOptions, result: LabResult) -> Any:
     return opts.params.replace(rig=dataclasses.replace(rig, pendulum_counts_per_rad=value))
 
 
+def design_items(design: dict[str, Any]) -> list[tuple[str, str]]:
+    """The design block: (name, value) lines, as the terminal and the report show them."""
+    d = design
+    return [
+        ("encoder", d["channel"]),
+        (
+            "procedure",
+            f"{d['trials']} trial(s) of {d['duration']:g} s: {d['instruction']}",
+        ),
+    ]
+
+
 procedure = run_calibrate

@@ -22,6 +22,7 @@ from labcli.experiment import (
     preview,
     rig_request,
 )
+from labcli.formatting import pairs, vector
 from labcli.labs import balance
 from labcli.labs.registry import MetricRow, describe_scalars
 from labcli.labs.step import step_analysis
@@ -147,6 +148,22 @@ def describe(design: dict[str, Any]) -> str:
     """The weights."""
     w = design.get("weights") or {}
     return describe_scalars(w, ("q1", "q3", "r"))
+
+
+def design_items(design: dict[str, Any]) -> list[tuple[str, str]]:
+    """The design block: (name, value) lines, as the terminal and the report show them."""
+    d = design
+    w = d["weights"]
+    return [
+        ("Q", vector([d["Q"][i][i] for i in range(4)]) + " (diagonal)"),
+        ("R", f"{d['R'][0][0]:.6g}"),
+        (
+            "weights",
+            f"q = {w['q1']:g}, {w['q2']:g}, {w['q3']:g}, {w['q4']:g}; r = {w['r']:g}",
+        ),
+        ("K", vector(d["K"])),
+        ("closed-loop poles", pairs(d["closed_loop_poles"])),
+    ]
 
 
 procedure = run_lqr

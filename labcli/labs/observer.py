@@ -16,6 +16,7 @@ import numpy as np
 
 from labcli.design import complex_pairs
 from labcli.experiment import LabResult, RunOptions, execute, fan_out, preview, rig_request
+from labcli.formatting import pairs, vector
 from labcli.labs import balance
 from labcli.labs.registry import MetricRow
 from labcli.model import linearise, output_matrix
@@ -151,7 +152,22 @@ def figure(runs: list[Run]) -> Any:
 def describe(design: dict[str, Any]) -> str:
     """The observer poles."""
     poles = design.get("requested_poles") or []
-    return "poles " + ",".join(f"{re:g}{im:+g}j" for re, im in poles)
+    return "poles " + ", ".join(f"{re:g}{im:+g}j" for re, im in poles)
+
+
+def design_items(design: dict[str, Any]) -> list[tuple[str, str]]:
+    """The design block: (name, value) lines, as the terminal and the report show them."""
+    d = design
+    rows = [
+        ("ranks", f"controllability {d['ctrb_rank']}, observability {d['obsv_rank']}"),
+        ("method", d["method"]),
+    ]
+    rows += [("L" if i == 0 else "", vector(r)) for i, r in enumerate(d["L"])]
+    rows += [
+        ("observer poles", pairs(d["observer_poles"])),
+        ("K (Ackermann)", vector(d["K"])),
+    ]
+    return rows
 
 
 procedure = run_observer

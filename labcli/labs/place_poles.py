@@ -25,6 +25,7 @@ from labcli.experiment import (
     preview,
     rig_request,
 )
+from labcli.formatting import pairs, vector
 from labcli.labs import balance
 from labcli.labs.balance import BALANCE_ROWS
 from labcli.labs.registry import MetricRow
@@ -264,7 +265,19 @@ def preview_figure(runs: list[Run]) -> Any:
 def describe(design: dict[str, Any]) -> str:
     """The requested poles."""
     poles = design.get("requested_poles") or []
-    return "poles " + ",".join(f"{re:g}{im:+g}j" for re, im in poles)
+    return "poles " + ", ".join(f"{re:g}{im:+g}j" for re, im in poles)
+
+
+def design_items(design: dict[str, Any]) -> list[tuple[str, str]]:
+    """The design block: (name, value) lines, as the terminal and the report show them."""
+    d = design
+    return [
+        ("open-loop poles", pairs(d["open_loop_poles"])),
+        ("ranks", f"controllability {d['ctrb_rank']}, observability {d['obsv_rank']}"),
+        ("K (Ackermann)", vector(d["K"])),
+        ("closed-loop poles", pairs(d["closed_loop_poles"])),
+        ("velocities", d["velocity"]),
+    ]
 
 
 procedure = run_place_poles

@@ -27,6 +27,8 @@ and the module provides, by name:
 - ``figure(runs) -> Figure``: its figure of one or several runs;
 - ``describe(design) -> str`` (optional): its main settings, in a few words;
 - ``title(design) -> str`` (optional): the same with units, for a figure's title;
+- ``design_items(design) -> list[(name, value)]`` (optional): its design block, as the
+  terminal and the report show it;
 - ``preview_figure(runs) -> Figure`` (optional): its pre-lab figure of a prediction
   alone (default: each predicted signal over time);
 - ``JUDGED_BY_STEP`` (optional): its runs are judged against step limits;
@@ -38,6 +40,7 @@ any sheet (a lab kept outside labcli).
 
 from __future__ import annotations
 
+import functools
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -158,6 +161,18 @@ class Lab:
 
         return prediction_figure(runs)
 
+    def design_items(self, design: dict[str, Any]) -> list[tuple[str, str]]:
+        """The design block, (name, value) lines, as the terminal prints it (default:
+        the design's numbers and words)."""
+        own = getattr(self.impl, "design_items", None)
+        if own is not None:
+            return list(own(design or {}))
+        return [
+            (k, f"{v:g}" if isinstance(v, int | float) and not isinstance(v, bool) else str(v))
+            for k, v in (design or {}).items()
+            if isinstance(v, int | float | str)
+        ]
+
     def title_of(self, design: dict[str, Any]) -> str:
         """The design in a few words with units, for a figure's title (``K = 16.2 V/m``)."""
         title = getattr(self.impl, "title", None)
@@ -222,6 +237,68 @@ def mean_of_runs(per_run: list[dict[str, Any]]) -> dict[str, Any]:
         out[k] = float(np.mean(values)) if values else None
     out["runs"] = len(per_run)
     return out
+
+
+#: labels and units of metrics no lab's table lists (each lab's rows come first)
+OTHER_METRICS = [
+    MetricRow("counts", "counts moved", "counts"),
+    MetricRow("direction", "direction counted (+1 up, -1 down)", ""),
+    MetricRow("balanced_time", "time balanced", "s"),
+    MetricRow("saturated_time", "time at the voltage limit", "s"),
+    MetricRow("saturated_share", "share of the run at the voltage limit", ""),
+    MetricRow("last_catch_time", "time of the last catch", "s"),
+    MetricRow("settled", "settled", ""),
+    MetricRow("outcome", "outcome", ""),
+    MetricRow("runs", "runs", ""),
+]
+
+
+@functools.cache
+def _every_row() -> dict[str, MetricRow]:
+    rows: dict[str, MetricRow] = {}
+    for lab in all_labs():
+        try:
+            found = lab.rows({})
+        except Exception:  # noqa: BLE001 - a lab whose rows need a design
+            found = []
+        for module_rows in ("ROWS", "MC_ROWS"):
+            found += list(getattr(lab.impl, module_rows, []))
+        for r in found:
+            rows.setdefault(r.key, r)
+    for r in OTHER_METRICS:
+        rows.setdefault(r.key, r)
+    return rows
+
+
+def metric_row(key: str, lab: str | None = None, design: dict[str, Any] | None = None) -> MetricRow:
+    """The label and unit of metric ``key``: from ``lab``'s table (for ``design``) if it
+    lists it, else from any lab's, else the key itself without a unit.
+
+    Examples
+    --------
+    >>> metric_row("rise_time").unit
+    's'
+    >>> metric_row("no_such_metric")
+    MetricRow(key='no_such_metric', label='no such metric', unit='', scale=1.0)
+    """
+    known = find_lab(lab) if lab else None
+    if known is not None:
+        for r in known.rows(design or {}):
+            if r.key == key:
+                return r
+    return _every_row().get(key) or MetricRow(key, key.replace("_", " "), "")
+
+
+def ordered_metrics(
+    metrics: dict[str, Any], lab: str | None = None, design: dict[str, Any] | None = None
+) -> list[tuple[MetricRow, Any]]:
+    """The scalar metrics in the order of the lab's table (as the terminal prints them),
+    then the others in their stored order; each with its label and unit."""
+    scalar = {k: v for k, v in metrics.items() if not isinstance(v, dict | list)}
+    known = find_lab(lab) if lab else None
+    first = [r.key for r in known.rows(design or {})] if known is not None else []
+    keys = [k for k in first if k in scalar] + [k for k in scalar if k not in first]
+    return [(metric_row(k, lab, design), scalar[k]) for k in keys]
 
 
 def describe_scalars(design: dict[str, Any], keys: Sequence[str] | None = None) -> str:
@@ -309,9 +386,11 @@ def register_sheet(path: str | Path) -> Lab:
     ordered = sorted(labs.values(), key=lambda lab: lab.order)
     labs.clear()
     labs.update((lab.name, lab) for lab in ordered)
+    _every_row.cache_clear()
     return lab
 
 
 def unregister(name: str) -> None:
     """Remove a lab added with :func:`register_sheet`."""
     _load().pop(name, None)
+    _every_row.cache_clear()

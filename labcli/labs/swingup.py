@@ -22,6 +22,7 @@ from labcli.controllers import BALANCE, LuenbergerObserver, SwingUpController
 from labcli.errors import UsageError
 from labcli.estimation import tau_for_phase_lag
 from labcli.experiment import LabResult, RunOptions, execute, fan_out, rig_request
+from labcli.formatting import fmt
 from labcli.labs import balance
 from labcli.labs.registry import MetricRow
 from labcli.model import linearise, output_matrix, pendulum_energy
@@ -355,6 +356,35 @@ def describe(design: dict[str, Any]) -> str:
     """The pumping law (and the size of a Monte Carlo)."""
     mc = design.get("monte_carlo")
     return f"law={design.get('law')}" + (f" monte-carlo={mc['runs']}" if mc else "")
+
+
+def design_items(design: dict[str, Any]) -> list[tuple[str, str]]:
+    """The design block: (name, value) lines, as the terminal and the report show them."""
+    d = design
+    vf = d["velocity_filter"]
+    return [
+        (
+            "law",
+            d["law"]
+            + (
+                f": a_max {d['pump']['a_max']:g} m/s^2, E_ref {d['pump']['energy_ref']:g} J"
+                if d["law"] == "track"
+                else f": +/-{d['vmax']:g} V"
+            ),
+        ),
+        ("energy", f"{d['energy']}; hanging {d['energy_hanging']:.4f} J"),
+        (
+            "velocity filter",
+            f"s / (c s + 1), c = {vf['c']:.5f} s ({vf['lag_deg']:g} deg "
+            f"lag at {vf['at_omega']:.3f} rad/s)",
+        ),
+        (
+            "catch",
+            f"LQR inside {fmt(d['threshold'] * 57.29578, 'deg')}, release "
+            f"outside {fmt(d['release'] * 57.29578, 'deg')}; K = "
+            + ", ".join(f"{k:.3f}" for k in d["K"]),
+        ),
+    ]
 
 
 procedure = run_swingup

@@ -36,6 +36,7 @@ from labcli.experiment import (
     preview,
     rig_request,
 )
+from labcli.formatting import fmt
 from labcli.labs.balance import vmax_of
 from labcli.labs.registry import MetricRow, describe_scalars
 from labcli.labs.step import (
@@ -400,6 +401,35 @@ def title(design: dict[str, Any]) -> str:
         if isinstance(design.get(key), int | float):
             parts.append(f"{name} = {design[key]:g} {unit}")
     return ", ".join(parts)
+
+
+def design_items(design: dict[str, Any]) -> list[tuple[str, str]]:
+    """The design block: (name, value) lines, as the terminal and the report show them."""
+    d = design
+    if "search" in d:
+        s = d["search"]
+        return [
+            (
+                "search",
+                f"Kd on {s['kd_range'][0]:g}..{s['kd_range'][1]:g} "
+                f"({s['kd_range'][2]} gains), p = {d['pole']:g}, Mp <= "
+                f"{fmt(s['os_max'], '%')}, tr <= {fmt(s['tr_max'], 's')}",
+            )
+        ]
+    else:
+        return [
+            (
+                "controller",
+                f"C(s) = {d['Kd']:g} (s + {d['zero']:g}) / "
+                f"(s/{d['pole']:g} + 1), Kp = {d['Kp']:.4g} V/m",
+            ),
+            (
+                "closed-loop poles",
+                ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in d["closed_loop_poles"]),
+            ),
+            ("input", d["input"]["kind"]),
+            ("discretisation", d["discretisation"]),
+        ]
 
 
 procedure = run_tune_pd
