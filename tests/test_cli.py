@@ -1,6 +1,7 @@
 """The CLI as a user meets it: outputs, JSON keys, exit codes and one-line errors."""
 
 import json
+import re
 import subprocess
 import time
 
@@ -325,3 +326,69 @@ def test_shipped_parameters_by_name_from_any_folder(cli, tmp_path):
 def test_plain_labcli_prints_the_help(cli):
     r = cli()
     assert r.code == 0 and "Usage: labcli" in r.out and r.err == ""
+
+
+def _commands() -> list[list[str]]:
+    from labcli.labs.registry import all_labs
+
+    labs = [[lab.name] for lab in all_labs()]
+    saved = [["analyze"], ["runs"], ["plot"], ["export"], ["import"], ["report"], ["show"]]
+    return [[], *labs, *saved, ["params", "copy"], ["hardware", "check"]]
+
+
+@pytest.mark.parametrize("command", _commands(), ids=lambda c: " ".join(c) or "labcli")
+def test_help_shows_defaults_in_one_style_and_no_type_metavars(cli, command, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "100")
+    r = cli(*command, "--help")
+    assert r.code == 0, r.err
+    for noise in ("[default:", "<bool>", "<int", "<float>", "<text>"):
+        assert noise not in r.out, noise
+
+
+def test_duration_defaults_come_from_each_lab_sheet(cli, monkeypatch):
+    from labcli.labs.registry import all_labs
+    from labcli.sheets import load_sheet
+
+    monkeypatch.setenv("COLUMNS", "200")
+    for lab in all_labs():
+        d = load_sheet(lab.name).get("defaults", {})
+        if "duration" not in d:
+            continue
+        r = cli(lab.name, "--help")
+        flat = " ".join(r.out.split())
+        assert f"Length of the run (e.g. 3s, 500ms). (default: {d['duration']:g}s)" in flat
+
+
+_OPTION_LINE = re.compile(r"^\s+(?:-\w, )?(--[a-z0-9-]+)(?: ([A-Z][^ ]*))?(?:\s|$)")
+
+
+def _shown_defaults(help_text: str) -> list[tuple[str, str]]:
+    """(option, default as shown) of each option with a value and a one-word default."""
+    entries: list[list[str]] = []
+    for line in help_text.splitlines():
+        m = _OPTION_LINE.match(line)
+        if m:
+            entries.append([m.group(1), m.group(2) or "", line])
+        elif entries:
+            entries[-1][2] += " " + line.strip()
+    out = []
+    for option, metavar, text in entries:
+        found = re.search(r"\(default: ([^ ()]+)\)", " ".join(text.split()))
+        if metavar and found:
+            out.append((option, found.group(1)))
+    return out
+
+
+@pytest.mark.parametrize("lab", ["step-p", "tune-pd", "place-poles", "lqr", "swingup"])
+def test_a_default_as_shown_is_accepted_when_typed(cli, lab, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "100")
+    r = cli(lab, "--help")
+    typed = [
+        (option, value)
+        for option, value in _shown_defaults(r.out)
+        if option not in ("--out", "--params", "--backend", "--board", "--board-id")
+    ]
+    assert {"--rate", "--max-lag", "--seed"} <= {o for o, _ in typed}, typed
+    for option, value in typed:
+        run = cli(lab, option, value, "--no-run", "--json")
+        assert run.code == 0, (option, value, run.err)

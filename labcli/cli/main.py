@@ -44,6 +44,7 @@ def build_app() -> typer.Typer:
         no_args_is_help=True,
         add_completion=True,
         pretty_exceptions_enable=False,
+        rich_markup_mode=None,
         context_settings={"help_option_names": ["-h", "--help"]},
     )
 
@@ -65,7 +66,78 @@ def build_app() -> typer.Typer:
     hardware.register(app)
     params.register(app)
     _stoppable(app)
+    _one_default_style(app)
     return app
+
+
+#: the metavar of a value by its type, where the option names none
+_METAVARS = {int: "N", float: "NUMBER", str: "TEXT"}
+#: a default as one would type it, by the option's metavar (the value is in SI)
+_UNITS = {
+    "TIME": lambda v: f"{v * 1000:g}ms" if 0 < v < 1 else f"{v:g}s",
+    "PERCENT": lambda v: f"{v:g}%",  # held in percent
+    "VOLTS": lambda v: f"{v:g}V",
+    "LENGTH": lambda v: f"{v:g}m",
+    "HZ": lambda v: f"{v:g}Hz",
+}
+
+
+def _one_default_style(app: typer.Typer) -> None:
+    """Every option's default in one style, ``(default: 0)`` at the end of its help, and
+    a metavar that names the value (``N``, ``FILE``), none for a flag: Typer's own
+    ``[default: ...]`` shows the value as Python holds it (``0.005`` for 5 ms), which
+    is not always what one would type."""
+    import inspect
+    import typing
+    from enum import Enum
+    from pathlib import Path
+
+    for info in app.registered_commands:
+        func = inspect.unwrap(info.callback)
+        try:
+            hints = typing.get_type_hints(func, include_extras=True)
+        except Exception:  # noqa: BLE001 - a name only imported for type checking
+            hints = {}
+        if hints:
+            # Typer evaluates string annotations again (new option objects): hand it these
+            info.callback.__annotations__ = {**hints}
+            func.__annotations__ = {**hints}
+        for param in inspect.signature(info.callback).parameters.values():
+            annotation = hints.get(param.name, param.annotation)
+            if typing.get_origin(annotation) is not typing.Annotated:
+                continue
+            kind, *extras = typing.get_args(annotation)
+            option = next((e for e in extras if hasattr(e, "show_default")), None)
+            if option is None:
+                continue
+            default = param.default
+            is_option = type(option).__name__ == "OptionInfo"
+            if kind is bool and option.metavar is None and is_option:
+                option.metavar = ""  # a flag takes no value
+            elif option.metavar is None and is_option:
+                base = next((t for t in typing.get_args(kind) if t is not type(None)), kind)
+                if isinstance(base, type) and issubclass(base, Path):
+                    option.metavar = "PATH"
+                elif isinstance(base, type) and issubclass(base, Enum):
+                    option.metavar = "|".join(str(m.value) for m in base)
+                else:
+                    option.metavar = _METAVARS.get(base, option.metavar)
+            help_text = option.help or ""
+            if option.show_default is True:
+                option.show_default = False
+                shown = None
+                if isinstance(default, Enum):
+                    shown = str(default.value)
+                elif isinstance(default, bool):
+                    shown = None  # a flag is off unless given
+                elif isinstance(default, int | float) and option.metavar in _UNITS:
+                    shown = _UNITS[option.metavar](float(default))
+                elif isinstance(default, int | float | str | Path) and default != "":
+                    shown = f"{default:g}" if isinstance(default, float) else str(default)
+                if shown is not None and "(default" not in help_text:
+                    option.help = f"{help_text} (default: {shown})".strip()
+    for group in app.registered_groups:
+        _one_default_style(group.typer_instance)
 
 
 def _stoppable(app: typer.Typer) -> None:
@@ -127,6 +199,9 @@ def main(argv: list[str] | None = None) -> None:
         sys.stderr.write(f"labcli: interrupted{': ' + reason if reason else ''}\n")
         sys.exit(130)
     except Exception as exc:  # noqa: BLE001 - decide below whether it is a usage error
+        if type(exc).__name__ == "NoArgsIsHelpError":  # plain labcli (or a group): its help
+            sys.stdout.write(exc.format_message() + "\n")
+            sys.exit(0)
         if hasattr(exc, "exit_code") and hasattr(exc, "format_message"):
             # Typer's usage errors (bad option value, missing argument, unknown option)
             message = exc.format_message().replace("\n", " ").replace("Value error, ", "")
