@@ -288,3 +288,25 @@ def test_the_report_prints_the_design_as_the_terminal_does(cli, lab_runs, tmp_pa
     page = (tmp_path / "one.html").read_text()
     assert '<td class="name">loop</td><td class="name">u = K (x_ref - x), K = 16.2 V/m</td>' in page
     assert "rise time (10-90 %) [s]" in page
+
+
+def test_import_of_many_files_imports_each_beside_it_and_names_the_failures(
+    cli, lab_runs, tmp_path
+):
+    r = cli("export", str(lab_runs[0]), "--csv", "out")
+    assert r.code == 0, r.err
+    (metrics,) = (tmp_path / "out").glob("*-metrics.csv")
+    (signals,) = set((tmp_path / "out").glob("*.csv")) - {metrics}
+    for name in ("a.csv", "b.csv"):
+        shutil.copy(signals, tmp_path / name)
+    (tmp_path / "c.csv").write_text("x,ref\n0,0\n")  # no time column
+    r = cli("import", "a.csv", "b.csv", "c.csv", "--lab", "step-p")
+    assert r.code == 1
+    assert "imported a.csv as a.h5" in r.out and "imported b.csv as b.h5" in r.out
+    assert r.out.strip().splitlines()[-1] == "imported 2 file(s), 1 failed"
+    assert r.err.startswith("c.csv: ") and "no time column t" in r.err
+    assert read_run(tmp_path / "a.h5").metrics["rise_time"] > 0
+    r = cli("import", "a.csv", "b.csv", "--lab", "step-p", "--out", "one.h5")
+    assert r.code == 2 and "--out names one run file, and 2 files were given" in r.err
+    r = cli("import", "a.csv", "b.csv", "--lab", "step-p")  # a.h5 exists: nothing written
+    assert r.code == 2 and "a.h5" in r.err

@@ -286,10 +286,11 @@ def register(app: typer.Typer) -> None:
 
     @app.command("import")
     def import_(
-        file: Annotated[
-            Path,
+        files: Annotated[
+            list[Path],
             typer.Argument(
-                metavar="FILE", help="A CSV or MATLAB .mat file with time and signal columns."
+                metavar="FILE...",
+                help="CSV or MATLAB .mat files with time and signal columns.",
             ),
         ],
         lab: Annotated[str, typer.Option(help="The lab the recording belongs to.")],
@@ -302,7 +303,10 @@ def register(app: typer.Typer) -> None:
         ] = None,
         out: Annotated[
             Path | None,
-            typer.Option(metavar="RUN.h5", help="Run file to write. (default: next to FILE)"),
+            typer.Option(
+                metavar="RUN.h5",
+                help="Run file to write, for one FILE. (default: each next to its FILE)",
+            ),
         ] = None,
         mapping: Annotated[
             str | None,
@@ -330,26 +334,48 @@ def register(app: typer.Typer) -> None:
           labcli import old/k16.csv --lab step-p --columns t,x,ref
 
           labcli import simout.mat --lab step-p --map x=cart_pos,ref=setpoint
+
+          labcli import old/*.csv --lab step-p      (each to a run file beside it)
         """
-        from labcli.exchange import import_file
-        from labcli.labs.registry import get_lab
+        from labcli.cli.live import progress_bar
+        from labcli.cli.output import fmt
+        from labcli.exchange import import_file, parse_map
+        from labcli.labs.registry import get_lab, ordered_metrics
         from labcli.outputs import check_output
 
         get_lab(lab)
-        if not file.is_file():
-            raise UsageError(f"{file}: no such file")
-        target = check_output(out or file.with_suffix(".h5"), "--out", force)
-        from labcli.exchange import parse_map
-
-        path, metrics = import_file(
-            file, lab, columns.split(",") if columns else None, target, force, parse_map(mapping)
-        )
-        typer.echo(f"imported {file} as {path}")
-        from labcli.cli.output import fmt
-
-        for k, v in metrics.items():
-            if isinstance(v, int | float) or v is None:
-                typer.echo(f"  {k}: {fmt(v)}")
+        if out is not None and len(files) > 1:
+            raise UsageError(
+                f"--out names one run file, and {len(files)} files were given: give one "
+                "FILE, or leave --out out to write each run beside its file"
+            )
+        for file in files:
+            if not file.is_file():
+                raise UsageError(f"{file}: no such file")
+        # every target is checked before anything is written
+        targets = [check_output(out or f.with_suffix(".h5"), "--out", force) for f in files]
+        names = columns.split(",") if columns else None
+        signals = parse_map(mapping)
+        if len(files) == 1:
+            path, metrics = import_file(files[0], lab, names, targets[0], force, signals)
+            typer.echo(f"imported {files[0]} as {path}")
+            for row, v in ordered_metrics(metrics, lab):
+                if isinstance(v, int | float) or v is None:
+                    typer.echo(f"  {row.key}: {fmt(v, row.unit, row.scale)}")
+            return
+        failed = 0
+        with progress_bar(len(files), "importing", len(files) > 5) as advance:
+            for file, target in zip(files, targets, strict=True):
+                try:
+                    path, _ = import_file(file, lab, names, target, force, signals)
+                    typer.echo(f"imported {file} as {path}")
+                except LabcliError as exc:
+                    failed += 1
+                    typer.echo(f"{file}: {exc}", err=True)
+                advance(1)
+        typer.echo(f"imported {len(files) - failed} file(s), {failed} failed")
+        if failed:
+            raise typer.Exit(1)
 
     @app.command("report")
     def report(
