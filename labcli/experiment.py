@@ -96,7 +96,8 @@ class RunMonitor(Protocol):
     called with the newest values as samples reach the run file, a few times a second
     at most and never inside a tick's arithmetic: ``elapsed`` (run time of all runs so
     far) [s], ``run`` (0-based), ``t`` [s], ``x`` [m], ``theta`` [rad], ``u`` [V] and
-    what the controller records of ``mode`` and the raw ``counts``. ``pause`` comes
+    what the controller records of ``mode`` and the raw ``counts``; ``recent`` holds
+    every sample of t, x, theta and u since the last call (a scope). ``pause`` comes
     before a prompt at the rig, ``end`` after the last run, with its status and reason.
     """
 
@@ -370,6 +371,8 @@ class MonitoredSink:
     """
 
     NAMES = ("t", "x", "theta", "u", "mode", "counts")
+    #: the signals handed on whole (``recent``: every sample since the last call)
+    TRACES = ("t", "x", "theta", "u")
 
     def __init__(
         self,
@@ -385,6 +388,7 @@ class MonitoredSink:
         self.duration = duration
         self.period = 1.0 / rate
         self.latest: dict[str, Any] = {}
+        self.recent: dict[str, list[Any]] = {}
         self.shown = -math.inf
 
     def append(self, run: int, block: dict[str, Any], start: int | None = None) -> None:
@@ -397,6 +401,8 @@ class MonitoredSink:
             if name in self.NAMES and len(values):
                 last = np.asarray(values[-1])
                 self.latest[name] = last.tolist() if last.ndim else float(last)
+                if name in self.TRACES:
+                    self.recent.setdefault(name, []).append(np.asarray(values).reshape(-1))
         self.latest["run"] = job
         self.latest["elapsed"] = job * self.duration + self.latest.get("t", 0.0)
 
@@ -408,7 +414,9 @@ class MonitoredSink:
         now = time.monotonic()
         if self.latest and now - self.shown >= self.period:
             self.shown = now
-            self.monitor(dict(self.latest))
+            recent = {k: np.concatenate(v) for k, v in self.recent.items()}
+            self.recent = {}
+            self.monitor({**self.latest, "recent": recent})
 
 
 @dataclass

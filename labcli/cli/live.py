@@ -159,6 +159,29 @@ class LivePanel:
         return Group(*lines)
 
 
+class Monitors:
+    """Several :class:`~labcli.experiment.RunMonitor` as one (the panel and the scope)."""
+
+    def __init__(self, *monitors: Any) -> None:
+        self.monitors = [m for m in monitors if m is not None]
+
+    def begin(self, info: dict[str, Any]) -> None:
+        for m in self.monitors:
+            m.begin(info)
+
+    def __call__(self, values: dict[str, Any]) -> None:
+        for m in self.monitors:
+            m(values)
+
+    def pause(self) -> None:
+        for m in self.monitors:
+            m.pause()
+
+    def end(self, status: str, reason: str | None) -> None:
+        for m in self.monitors:
+            m.end(status, reason)
+
+
 def progress(items: Iterable[T], total: int, what: str, show: bool = True) -> Iterator[T]:
     """``items``, with a transient progress bar of ``what`` on stderr (a terminal only,
     and only when ``show``)."""

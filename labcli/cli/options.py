@@ -256,7 +256,8 @@ class Common:
     no_watchdog: bool = False
     max_lag: float = 0.005
     default_rate: float = 1000.0
-    live: Any = None  # the live panel of the run, once made
+    scope: bool = False
+    live: Any = None  # the live view of the run, once made
     summary: Callable[[Any], None] | None = None  # prints the lab's design block
     announced: bool = False  # the design block is printed already (before the run)
 
@@ -286,6 +287,10 @@ class Common:
         if self.out is not None and self.no_save:
             raise UsageError("--out and --no-save contradict each other: give one")
         check_figure_path(self.plot)
+        if self.scope:
+            from labcli.cli.scope import check_display
+
+            check_display()
         params = load_params(self.params)
         if self.out is not None and not self.no_run:
             check_output(self.out, "--out", self.force, make_parents=True)
@@ -314,13 +319,19 @@ class Common:
         )
 
     def live_panel(self) -> Any:
-        """The live panel of the run (:class:`~labcli.cli.live.LivePanel`) in a terminal;
-        None with --json or when stderr is not a terminal."""
-        if self.json or not sys.stderr.isatty():
-            return None
-        from labcli.cli.live import LivePanel
+        """The live view of the run: the panel (:class:`~labcli.cli.live.LivePanel`) in a
+        terminal, unless --json; the window of ``--scope``; None when neither."""
+        from labcli.cli.live import LivePanel, Monitors
 
-        self.live = LivePanel()
+        panel = None if self.json or not sys.stderr.isatty() else LivePanel()
+        scope = None
+        if self.scope and not self.no_run:
+            from labcli.cli.scope import Scope
+
+            scope = Scope()
+        if panel is None and scope is None:
+            return None
+        self.live = Monitors(panel, scope)
         return self.live
 
     def announce(self, meta: dict[str, Any]) -> None:
@@ -534,6 +545,18 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
             ),
         ],
         None,
+    ),
+    "scope": (
+        Annotated[
+            bool,
+            typer.Option(
+                "--scope",
+                help="Show x, theta and u of the last 5 s in a window while the run goes "
+                "(needs a display).",
+                rich_help_panel=_OUT,
+            ),
+        ],
+        False,
     ),
 }
 

@@ -112,7 +112,7 @@ def run_lqr(
         instruction=balance.INSTRUCTION,
     )
     plan = RunPlan(
-        label=f"balance, then a {step:g} m step at {t_step:g} s",
+        label=f"balance, then a {step:g} m step at {t_step:.3g} s",
         predicted=balance.predict_run(plant, K, theta0, step, t_step, duration),
     )
     result.record(
