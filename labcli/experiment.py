@@ -92,7 +92,7 @@ class RunMonitor(Protocol):
 
     ``begin`` comes before the first run with what is run (``lab``, ``duration`` [s] of
     one run, ``runs`` one after another, ``rigs`` in all, ``label``, ``modes`` (the
-    names of the controller's modes), ``vmax`` [V], ``paced``); the monitor is then
+    names of the controller's modes), ``vmax`` [V], ``rate`` [Hz], ``paced``); the monitor is then
     called with the newest values as samples reach the run file, a few times a second
     at most and never inside a tick's arithmetic: ``elapsed`` (run time of all runs so
     far) [s], ``run`` (0-based), ``t`` [s], ``x`` [m], ``theta`` [rad], ``u`` [V] and
@@ -519,6 +519,7 @@ def execute(
                 "paced": bool(jobs[0].backend.paced),
                 "backend": opts.backend,
                 "counts": spec.live_counts,
+                "rate": jobs[0].spec.rate,
             }
         )
     try:

@@ -155,8 +155,16 @@ def test_the_panel_shows_the_state_the_mode_and_the_voltage_limit():
     assert "voltage limit ±6 V: AT THE LIMIT" in text
     panel({"elapsed": 3.0, "t": 3.0, "x": 0.0, "theta": 0.01, "u": 1.0, "mode": 1.0})
     text = _text(panel)
+    assert "reached, for 1 sample(s) so far" in text
+    # the samples since the last update count, not only the newest
+    import numpy as np
+
+    panel.info["rate"] = 1000.0
+    recent = {"u": np.array([6.0] * 20 + [1.0] * 230)}
+    panel({"elapsed": 3.25, "t": 3.25, "u": 1.0, "mode": 1.0, "recent": recent})
+    text = _text(panel)
+    assert "reached, for 0.021 s so far" in text
     assert "mode: balance (LQR on the observer)" in text
-    assert "hit in 1 update(s)" in text
     assert "counts" not in text  # only a calibration shows them
     panel.end("aborted", "cart past the track limit")
     assert "run aborted: cart past the track limit" in _text(panel)
@@ -177,3 +185,11 @@ def test_an_unpaced_run_shows_its_panel_only_once_it_has_taken_a_while():
 
 def test_progress_yields_every_item_off_a_terminal():
     assert list(progress(range(5), 5, "counting")) == [0, 1, 2, 3, 4]
+
+
+def test_a_monte_carlo_shows_its_progress(tmp_path):
+    text, _, code = run_in_terminal(["swingup", "--monte-carlo", "40", "--no-save"], tmp_path)
+    assert code == 0, text
+    assert "labcli swingup on sim (full speed): 40 runs" in text
+    frames = [float(t) for t in re.findall(r"(\d+\.\d\d) / 20\.00 s", text)]
+    assert frames and frames == sorted(frames)

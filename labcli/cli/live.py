@@ -59,7 +59,7 @@ class LivePanel:
         self.live: Any = None
         self.started = 0.0
         self.shown = False
-        self.at_limit = 0  # updates with |u| at the limit
+        self.at_limit = 0  # samples with |u| at the limit
 
     def begin(self, info: dict[str, Any]) -> None:
         """A run starts: show the panel now if it is paced."""
@@ -72,7 +72,10 @@ class LivePanel:
         """The newest values: draw them (once an unpaced run has run long enough)."""
         self.values = values
         vmax = self.info.get("vmax") or math.inf
-        if abs(values.get("u", 0.0)) >= vmax - 1e-9:
+        recent = (values.get("recent") or {}).get("u")
+        if recent is not None and len(recent):
+            self.at_limit += int((abs(recent) >= vmax - 1e-9).sum())
+        elif abs(values.get("u", 0.0)) >= vmax - 1e-9:
             self.at_limit += 1
         if self.live is not None or time.monotonic() - self.started >= self.show_after:
             self._draw()
@@ -146,7 +149,9 @@ class LivePanel:
         if abs(v.get("u", 0.0)) >= (vmax or math.inf) - 1e-9:
             limit.append("AT THE LIMIT", style="bold red")
         elif self.at_limit:
-            limit.append(f"hit in {self.at_limit} update(s)", style="yellow")
+            rate = float(info.get("rate") or 0.0)
+            held = f"{self.at_limit / rate:.3g} s" if rate else f"{self.at_limit} sample(s)"
+            limit.append(f"reached, for {held} so far", style="yellow")
         else:
             limit.append("not reached", style="green")
         lines = [head, bar, state, limit]
