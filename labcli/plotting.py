@@ -505,9 +505,14 @@ def balance_figure(runs: list[Run], observer: bool = False) -> Any:
 
 
 def swingup_figure(runs: list[Run]) -> Any:
-    """Angle, energy, mode, cart position and voltage of each swing-up."""
+    """Angle, energy, mode, cart position and voltage of each swing-up; a family of
+    many (a Monte Carlo kept with its signals) in a colour map with a colour bar."""
     fig, axes = _new(5, 9.5)
-    _swingup_axes(_subs(runs), axes)
+    subs = _subs(runs)
+    _swingup_axes(subs, axes)
+    if len(subs) > FAMILY:
+        _, key, values = family(subs)
+        colour_bar(fig, axes.tolist(), key, values)
     return fig
 
 

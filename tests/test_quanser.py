@@ -207,7 +207,8 @@ def test_an_exception_in_the_controller_still_ends_with_0_V_and_a_valid_file(
 def test_a_hil_error_at_open_is_one_line_with_quansers_message(cli, standin, tmp_path):
     standin(fail_open=-1)
     r = cli("step-p", "--backend", "quanser", "--yes")
-    assert r.code == 1 and r.out == ""
+    # the design block was printed before the run was tried; no result table follows
+    assert r.code == 1 and r.out.startswith("loop ") and "metric" not in r.out
     assert r.err == (
         "labcli: error: cannot open the q4 board 0: the board could not be found: "
         "no such card type or identifier (HIL error -1)\n"

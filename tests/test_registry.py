@@ -274,7 +274,7 @@ def toy_lab(tmp_path, monkeypatch):
 def test_a_lab_added_from_its_module_and_sheet_runs_is_analysed_and_reported(cli, toy_lab):
     assert registry.lab_names()[-1] == "toy"
     r = cli("toy", "--help")
-    assert r.code == 0 and "--k" in r.out and "(default: 1s)" in r.out
+    assert r.code == 0 and "--k" in r.out and "(default: 1s)" in " ".join(r.out.split())
     r = cli("toy", "--k", "30", "--duration", "0.5s", "--out", "toy.h5", "--json")
     assert r.code == 0, r.err
     doc = r.json
