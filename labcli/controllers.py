@@ -9,12 +9,15 @@ observer needs. Gains may be arrays of shape ``(n,)`` (one per rig, for sweeps).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from labcli.storage import SignalSpec
+
+if TYPE_CHECKING:
+    from labcli.tick import LinearLaw
 
 
 @dataclass
@@ -49,6 +52,10 @@ class Controller(Protocol):
     def describe(self) -> dict[str, Any]:
         """What the controller is, for the run file."""
 
+    def linear_law(self, n: int, dt: float) -> LinearLaw | None:
+        """The controller as a :class:`~labcli.tick.LinearLaw` for the compiled tick
+        (after :meth:`reset`), or None: it runs in Python."""
+
 
 class ZeroController:
     """Commands 0 V: the motor stays unpowered (encoder calibration, hardware checks)."""
@@ -72,6 +79,12 @@ class ZeroController:
     def describe(self) -> dict[str, Any]:
         """The motor is off."""
         return {"type": "none", "law": "u = 0 (motor unpowered)"}
+
+    def linear_law(self, n: int, dt: float) -> LinearLaw:
+        """u = 0."""
+        from labcli.tick import linear_law as make_law
+
+        return make_law(n, np.zeros(5))
 
 
 class ProportionalController:
@@ -105,6 +118,16 @@ class ProportionalController:
     def describe(self) -> dict[str, Any]:
         """The law and its gain."""
         return {"type": "proportional", "law": "u = K (x_ref - x)", "K": self.K.tolist()}
+
+    def linear_law(self, n: int, dt: float) -> LinearLaw:
+        """u = -K x + K ref."""
+        from labcli.tick import linear_law as make_law
+        from labcli.tick import per_rig_gain
+
+        K = per_rig_gain(self.K, n)
+        D = np.zeros((n, 5))
+        D[:, 0], D[:, 4] = -K, K
+        return make_law(n, D)
 
 
 class LeadController:
@@ -149,6 +172,19 @@ class LeadController:
     def record(self) -> dict[str, NDArray]:
         """No extra signals."""
         return {}
+
+    def linear_law(self, n: int, dt: float) -> LinearLaw:
+        """z = (e[k-1], u[k-1]): u = b0 e + b1 z0 - a1 z1 with e = ref - x; z <- (e, u)."""
+        from labcli.tick import linear_law as make_law
+        from labcli.tick import per_rig_gain
+
+        b0, b1, a1 = (per_rig_gain(c, n) for c in (self._b0, self._b1, self._a1))
+        D = np.zeros((n, 5))
+        D[:, 0], D[:, 4] = -b0, b0
+        Cz = np.column_stack([b1, -a1])
+        Bz = np.zeros((2, 5))
+        Bz[0, 0], Bz[0, 4] = -1.0, 1.0
+        return make_law(n, D, 2, Cz=Cz, Bz=Bz, Hz=np.array([0.0, 1.0]))
 
     def describe(self) -> dict[str, Any]:
         """The law, its parameters and the discretisation."""
@@ -262,6 +298,28 @@ class StateFeedbackController:
     def record(self) -> dict[str, NDArray]:
         """The estimate the law used this tick."""
         return {"x_hat": self._used} if self.observer is not None else {}
+
+    def linear_law(self, n: int, dt: float) -> LinearLaw:
+        """On the measured state: u = -K (x, xdot, theta, thetadot) + K0 ref. On the
+        observer (z = x_hat, started at (x, 0, theta, 0)): u = -K z + K0 ref, and
+        z <- Phi z + Gamma_u u + Gamma_y (x, theta)."""
+        from labcli.tick import linear_law as make_law
+
+        K = np.ascontiguousarray(
+            np.broadcast_to(self.K, (n, 4)) if self.K.shape[0] == 1 else self.K
+        )
+        D = np.zeros((n, 5))
+        D[:, 4] = K[:, 0]
+        if self.observer is None:
+            D[:, :4] = -K
+            return make_law(n, D)
+        obs = self.observer
+        g = obs._Gamma
+        Bz = np.zeros((4, 5))
+        Bz[:, 0], Bz[:, 2] = g[:, 1], g[:, 2]
+        S = np.zeros((4, 5))
+        S[0, 0], S[2, 2] = 1.0, 1.0
+        return make_law(n, D, 4, Cz=-K, Az=obs._Phi, Bz=Bz, Gz=g[:, 0], S=S, records="x_hat")
 
     def describe(self) -> dict[str, Any]:
         """The law, K and the state source."""
@@ -455,6 +513,10 @@ class SwingUpController:
     def record(self) -> dict[str, NDArray]:
         """Mode, energy and the estimate used."""
         return {"mode": self.mode.astype(float), "energy": self._energy, "x_hat": self._used}
+
+    def linear_law(self, n: int, dt: float) -> None:
+        """Not linear (a mode supervisor): it runs in Python."""
+        return None
 
     def describe(self) -> dict[str, Any]:
         """Laws, thresholds, gains."""

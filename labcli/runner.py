@@ -139,6 +139,8 @@ class Supervisor:
             ok = ok and worst_theta <= self.rig.pendulum_fallen_angle
         if ok:
             return None
+        from labcli.tick import FALLEN, NON_FINITE, OK, PAST_TRACK
+
         bad_x = np.abs(x) > self.rig.track_limit
         bad_theta = np.abs(theta) > self.rig.pendulum_fallen_angle if self.balancing else None
         finite = np.isfinite(u_cmd)
@@ -146,25 +148,36 @@ class Supervisor:
         reasons: list[str | None] = []
         for i in range(len(x)):
             if not finite[i]:
-                names = [
-                    n
-                    for n, v in (("x", x[i]), ("theta", theta[i]), ("u_cmd", u_cmd[i]))
-                    if not math.isfinite(v)
-                ]
-                reasons.append(f"non-finite value of {', '.join(names)}")
+                code = NON_FINITE
             elif bad_x[i]:
-                reasons.append(
-                    f"cart passed the software track limit: |x| = {abs(x[i]):.3f} m > "
-                    f"{self.rig.track_limit:.3f} m"
-                )
+                code = PAST_TRACK
             elif bad_theta is not None and bad_theta[i]:
-                reasons.append(
-                    f"pendulum fell: |theta| = {math.degrees(abs(theta[i])):.1f} deg > "
-                    f"{math.degrees(self.rig.pendulum_fallen_angle):.1f} deg"
-                )
+                code = FALLEN
             else:
-                reasons.append(None)
+                code = OK
+            reasons.append(self.reason(code, x[i], theta[i], u_cmd[i]))
         return reasons
+
+    def reason(self, code: int, x: float, theta: float, u_cmd: float) -> str | None:
+        """The one line for a verdict of :mod:`labcli.tick` (None for :data:`OK`)."""
+        from labcli.tick import FALLEN, NON_FINITE, PAST_TRACK
+
+        if code == NON_FINITE:
+            names = [
+                n for n, v in (("x", x), ("theta", theta), ("u_cmd", u_cmd)) if not math.isfinite(v)
+            ]
+            return f"non-finite value of {', '.join(names)}"
+        if code == PAST_TRACK:
+            return (
+                f"cart passed the software track limit: |x| = {abs(x):.3f} m > "
+                f"{self.rig.track_limit:.3f} m"
+            )
+        if code == FALLEN:
+            return (
+                f"pendulum fell: |theta| = {math.degrees(abs(theta)):.1f} deg > "
+                f"{math.degrees(self.rig.pendulum_fallen_angle):.1f} deg"
+            )
+        return None
 
 
 class _Recorder:
@@ -346,32 +359,49 @@ def run_loop(
             gc.collect()
             gc.disable()
         controller.reset(n, dt)
+        compiled = _compiled_tick(controller, n, dt, velocity, rig, spec, vmax)
         clock = time.perf_counter
-        for k in range(total):
+        blocks = compiled is not None and getattr(backend, "runs_blocks", False)
+        if blocks:  # the simulator at full speed: whole blocks of ticks, compiled
+            _run_blocks(backend, compiled, reference, rec, total, dt, ends, reasons, active)
+        for k in range(0 if not blocks else total, total):
             t = k * dt
             reading = backend.read()
             sampled = clock()
             x, theta, counts = reading.x, reading.theta, reading.counts
-            xdot, thetadot = velocity.update_pair(x, reading.theta_continuous)
-            meas = Measurement(t, x, xdot, theta, thetadot)
             ref = np.asarray(reference(t), dtype=float)
             if ref.shape != (n,):
                 ref = np.full(n, ref)
-            u_cmd = np.asarray(controller.step(meas, ref), dtype=float)
-            if u_cmd.shape != (n,):
-                u_cmd = np.full(n, u_cmd)
-            stops = supervisor.check(x, theta, u_cmd)
-            if stops is not None:
-                for i, why in enumerate(stops):
-                    if why is not None and active[i]:
-                        active[i] = False
+            if compiled is not None:
+                # the tick's arithmetic, compiled (labcli.tick), shared with the simulator
+                out, verdict = compiled(x, theta, reading.theta_continuous, ref, active)
+                xdot, thetadot, u_cmd, u = out[:, 0], out[:, 1], out[:, 2], out[:, 3]
+                backend.write_volts(u)
+                compute = clock() - sampled
+                if verdict.any():
+                    for i in np.flatnonzero(verdict):
                         ends[i] = k + 1
-                        reasons[i] = why
-            # a non-finite command always stops its rig, so where() never passes a NaN
-            u = np.where(active, np.clip(u_cmd, -vmax, vmax), 0.0)
-            backend.write_volts(u)
-            compute = clock() - sampled
-            controller.applied(u)
+                        reasons[i] = supervisor.reason(int(verdict[i]), x[i], theta[i], u_cmd[i])
+                extra = {compiled.law.records: compiled.used} if compiled.law.records else {}
+            else:
+                xdot, thetadot = velocity.update_pair(x, reading.theta_continuous)
+                meas = Measurement(t, x, xdot, theta, thetadot)
+                u_cmd = np.asarray(controller.step(meas, ref), dtype=float)
+                if u_cmd.shape != (n,):
+                    u_cmd = np.full(n, u_cmd)
+                stops = supervisor.check(x, theta, u_cmd)
+                if stops is not None:
+                    for i, why in enumerate(stops):
+                        if why is not None and active[i]:
+                            active[i] = False
+                            ends[i] = k + 1
+                            reasons[i] = why
+                # a non-finite command always stops its rig, so where() never passes a NaN
+                u = np.where(active, np.clip(u_cmd, -vmax, vmax), 0.0)
+                backend.write_volts(u)
+                compute = clock() - sampled
+                controller.applied(u)
+                extra = controller.record()
             values = {
                 "x": x,
                 "theta": theta,
@@ -383,7 +413,7 @@ def run_loop(
                 "thetadot_est": thetadot,
                 "compute_time": compute,
             }
-            values.update(controller.record())
+            values.update(extra)
             if rec.add(t, values):
                 rec.flush(ends)
             else:
@@ -451,6 +481,109 @@ def run_loop(
         )
     stop_time = rec.now if rec.written else None
     return RunOutcome(status, reason, rigs, error, stop_time, late)
+
+
+def _references(reference: Callable[[float], Any], times: NDArray, n: int) -> NDArray:
+    """``reference`` at ``times``, ``(m, n)``: in one call for a signal of
+    :mod:`labcli.signals` (vectorised), one call per time otherwise."""
+    from labcli.signals import _Described
+
+    if isinstance(getattr(reference, "__self__", None), _Described):
+        return np.ascontiguousarray(
+            np.broadcast_to(np.asarray(reference(times), dtype=float)[:, None], (len(times), n))
+        )
+    out = np.empty((len(times), n))
+    for j, t in enumerate(times):
+        out[j] = np.asarray(reference(float(t)), dtype=float)
+    return out
+
+
+def _run_blocks(
+    backend: Any,
+    compiled: Any,
+    reference: Callable[[float], Any],
+    rec: _Recorder,
+    total: int,
+    dt: float,
+    ends: list[int],
+    reasons: list[str | None],
+    active: NDArray,
+) -> None:
+    """The run of a simulator that takes whole blocks of ticks (``run_block``): each
+    recorder block is one compiled call, the same tick as the Python loop's."""
+    law, n = compiled.law, compiled.n
+    names = ("x", "theta", "u", "u_cmd", "ref", "counts", "xdot_est", "thetadot_est")
+    supervisor = compiled.supervisor
+    k = 0
+    while k < total:
+        m = min(rec.block - rec.fill, total - k)
+        times = (k + np.arange(m)) * dt
+        ref = _references(reference, times, n)
+        f = rec.fill
+        block = {name: rec.buffers[name][f : f + m] for name in names}
+        block["used"] = (
+            rec.buffers[law.records][f : f + m]
+            if law.records
+            else np.zeros((m, n, compiled.used.shape[1]))
+        )
+        block["verdicts"] = np.zeros((m, n), dtype=np.int64)
+        block["active"] = active
+        start = time.perf_counter()
+        done = backend.run_block(m, ref, compiled, block)
+        rec.buffers["compute_time"][f : f + done] = (time.perf_counter() - start) / done
+        rec.t[f : f + done] = times[:done]
+        rec.now = float(times[done - 1])
+        rec.fill += done
+        for j, i in zip(*np.nonzero(block["verdicts"][:done]), strict=True):
+            ends[i] = k + j + 1
+            reasons[i] = supervisor.reason(
+                int(block["verdicts"][j, i]),
+                block["x"][j, i],
+                block["theta"][j, i],
+                block["u_cmd"][j, i],
+            )
+        k += done
+        if rec.fill == rec.block:
+            rec.flush(ends)
+        if not active.any():
+            return
+
+
+def _compiled_tick(
+    controller: Controller,
+    n: int,
+    dt: float,
+    velocity: DerivativeFilter,
+    rig: Rig,
+    spec: RunSpec,
+    vmax: float,
+) -> Any:
+    """The compiled tick of ``controller`` (:class:`labcli.tick.CompiledTick`), or None
+    for a controller that runs in Python."""
+    law_of = getattr(controller, "linear_law", None)
+    if law_of is None:
+        return None
+    # a subclass that changes what a tick does (its own step or applied) is not the law
+    owner = next(c for c in type(controller).__mro__ if "linear_law" in vars(c))
+    for name in ("step", "applied"):
+        if getattr(type(controller), name, None) is not getattr(owner, name, None):
+            return None
+    law = law_of(n, dt)
+    if law is None:
+        return None
+    from labcli.tick import CompiledTick, limits
+
+    consts = limits(
+        velocity._a,
+        velocity._b,
+        vmax,
+        rig.track_limit,
+        rig.pendulum_fallen_angle,
+        spec.balancing,
+    )
+    tick = CompiledTick(law, n, consts)
+    tick.supervisor = Supervisor(rig, spec.balancing)
+    return tick
 
 
 def tick_statistics(compute_time: NDArray, rate: float) -> dict[str, float | int | None]:

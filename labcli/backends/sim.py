@@ -253,6 +253,115 @@ class SimBackend(CountingBackend):
         """Simulated time of the current tick [s]."""
         return self.k * self.dt
 
+    # -- the compiled block loop (labcli.backends.sim_fast) -----------------------------
+
+    @property
+    def runs_blocks(self) -> bool:
+        """True if the run loop may hand this simulator whole blocks of ticks with a
+        compiled tick: at full speed, with no taps and no hand on the rig."""
+        return not self.realtime and not self.pushes and self.hand is None
+
+    def run_block(self, m: int, ref: np.ndarray, tick: object, block: dict) -> int:
+        """Run up to ``m`` ticks with the compiled tick ``tick``
+        (:class:`labcli.tick.CompiledTick`) on references ``ref`` ``(m, n)``, recording
+        into ``block`` (views of the recorder's buffers, ``(m, n, ...)``) and the
+        supervisor's verdicts into ``block["verdicts"]``; returns the ticks run."""
+        from labcli.backends.sim_fast import load
+
+        kernel = load()
+        sim, plant, rig = self.params.sim, self.params.plant, self.rig
+        n = self.n
+        noise = self._noise_rows(m) if self._noisy else np.zeros((n, 1, 2))
+        geometry = np.array(
+            [
+                self._x_zero,
+                self.start.zero_angle,
+                self._kx,
+                self._kt,
+                rig.cart_counts_per_m,
+                rig.pendulum_counts_per_rad,
+                1.0 if self.zero_pose == "hanging" else 0.0,
+            ]
+        )
+        actuator = np.zeros((n, 4))
+        actuator[:, 0] = self._to_dac
+        actuator[:, 1] = math.inf if self._dac_range is None else self._dac_range
+        actuator[:, 2] = self._to_motor
+        actuator[:, 3] = self._amp_limit
+        qpos = np.array([self._qpos], dtype=np.int64)
+        volts = np.array(self._volts, dtype=float)
+        counts = np.empty((m, n, 2))
+        law, state = tick.law, tick.state
+        ran = kernel(
+            m,
+            self.state,
+            self._P,
+            self.dt / self.substeps,
+            self.substeps,
+            self.pendulum,
+            bool(sim.end_stops),
+            float(plant.half_track),
+            geometry,
+            noise,
+            self._noisy,
+            self._quantise,
+            np.ascontiguousarray(np.broadcast_to(np.asarray(sim.cart_noise_counts, float), (n,))),
+            np.ascontiguousarray(
+                np.broadcast_to(np.asarray(sim.pendulum_noise_counts, float), (n,))
+            ),
+            actuator,
+            self._queue,
+            qpos,
+            volts,
+            ref,
+            block["active"],
+            state.prev,
+            state.vel,
+            state.z,
+            state.first,
+            law.D,
+            law.Cz,
+            law.Az,
+            law.Bz,
+            law.Hz,
+            law.Gz,
+            law.S,
+            tick.consts,
+            block["x"],
+            block["theta"],
+            block["u"],
+            block["u_cmd"],
+            block["ref"],
+            counts,
+            block["xdot_est"],
+            block["thetadot_est"],
+            block["used"],
+            block["verdicts"],
+        )
+        done = abs(ran)
+        block["counts"][:done] = counts[:done]
+        self._qpos = int(qpos[0])
+        self._volts = volts
+        # the kernel integrates after every tick but the last of a run that stopped
+        self.k += done if ran > 0 else done - 1
+        return done
+
+    def _noise_rows(self, m: int) -> np.ndarray:
+        """The next ``m`` rows of encoder noise ``(n, m, 2)``, as :meth:`_next_noise`
+        hands them out one tick at a time."""
+        rows = np.empty((self.n, m, 2))
+        at = 0
+        while at < m:
+            if self._noise_at == _NOISE_BLOCK:
+                for i, rng in enumerate(self._rngs):
+                    self._noise[i] = rng.standard_normal((_NOISE_BLOCK, 2))
+                self._noise_at = 0
+            take = min(m - at, _NOISE_BLOCK - self._noise_at)
+            rows[:, at : at + take] = self._noise[:, self._noise_at : self._noise_at + take]
+            self._noise_at += take
+            at += take
+        return rows
+
     def _next_noise(self) -> np.ndarray:
         if self._noise_at == _NOISE_BLOCK:
             for i, rng in enumerate(self._rngs):

@@ -1,0 +1,314 @@
+"""The arithmetic of one control tick, compiled once for every backend.
+
+A tick takes the positions read from the encoders (SI) and the reference, and does what
+:func:`labcli.runner.run_loop` does between reading and writing: the filtered-derivative
+velocities, the controller, the safety supervisor, the clip to the voltage limit, and the
+controller's update with the voltage applied. Written once, compiled by numba, it is
+called per tick by the Python loop (the rig, a simulator paced in real time) and from
+the simulator's compiled loop (:mod:`labcli.backends.sim_fast`), which runs a whole block
+of ticks without returning to Python.
+
+Every linear controller of the labs is one :class:`LinearLaw`: with the measurement
+``w = (x, xdot, theta, thetadot, ref)`` and the controller's state ``z``,
+
+    u_cmd = D w + Cz z
+    z <- Az z + Bz w + Hz u_cmd + Gz u        (u: the voltage applied, after the clip)
+
+and ``z = S w`` at the first tick (an observer started at the first measurement). A
+controller that is not linear (the swing-up's mode supervisor) has no law and runs in
+Python (:meth:`labcli.controllers.Controller.step`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+#: the supervisor's verdicts, per rig
+OK, NON_FINITE, PAST_TRACK, FALLEN = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class LinearLaw:
+    """A linear controller of ``n`` rigs (see the module docstring); arrays per rig.
+
+    Attributes
+    ----------
+    D, Cz, Az, Bz, Hz, Gz, S
+        ``(n, 5)``, ``(n, nz)``, ``(n, nz, nz)``, ``(n, nz, 5)``, ``(n, nz)``,
+        ``(n, nz)``, ``(n, nz, 5)``.
+    records
+        The name of the signal the state used each tick is recorded as (``x_hat``),
+        or None.
+    """
+
+    D: NDArray
+    Cz: NDArray
+    Az: NDArray
+    Bz: NDArray
+    Hz: NDArray
+    Gz: NDArray
+    S: NDArray
+    records: str | None = None
+
+    @property
+    def nz(self) -> int:
+        """The size of the controller's state."""
+        return int(self.Cz.shape[1])
+
+
+def linear_law(
+    n: int,
+    D: NDArray,
+    nz: int = 0,
+    Cz: NDArray | None = None,
+    Az: NDArray | None = None,
+    Bz: NDArray | None = None,
+    Hz: NDArray | None = None,
+    Gz: NDArray | None = None,
+    S: NDArray | None = None,
+    records: str | None = None,
+) -> LinearLaw:
+    """A :class:`LinearLaw` for ``n`` rigs: each matrix given for one rig or per rig
+    (a leading axis of ``n``), the missing ones zero. ``nz = 0`` has a dummy state of
+    one zero (numba wants no empty arrays)."""
+    size = max(nz, 1)
+
+    def per_rig(value: NDArray | None, shape: tuple[int, ...]) -> NDArray:
+        if value is None:
+            return np.zeros((n, *shape))
+        value = np.asarray(value, dtype=float)
+        if value.shape == shape:
+            value = np.broadcast_to(value, (n, *shape))
+        return np.ascontiguousarray(np.broadcast_to(value, (n, *shape)), dtype=float)
+
+    return LinearLaw(
+        per_rig(D, (5,)),
+        per_rig(Cz, (size,)),
+        per_rig(Az, (size, size)),
+        per_rig(Bz, (size, 5)),
+        per_rig(Hz, (size,)),
+        per_rig(Gz, (size,)),
+        per_rig(S, (size, 5)),
+        records,
+    )
+
+
+def per_rig_gain(value: NDArray, n: int) -> NDArray:
+    """A gain given as a scalar or one per rig, as ``(n,)``."""
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=float), (n,)))
+
+
+@dataclass
+class TickState:
+    """What a tick remembers between ticks, for ``n`` rigs: the derivative filter's
+    last positions and velocities, and the controller's state."""
+
+    prev: NDArray
+    vel: NDArray
+    z: NDArray
+    first: NDArray  # (1,) bool: the next tick is the first
+
+    @classmethod
+    def new(cls, n: int, nz: int) -> TickState:
+        """The state before the first tick."""
+        return cls(np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, max(nz, 1))), np.ones(1, bool))
+
+
+def limits(
+    filter_a: float,
+    filter_b: float,
+    vmax: float,
+    track_limit: float,
+    fallen_angle: float,
+    balancing: bool,
+) -> NDArray:
+    """The constants of a tick as one array: the derivative filter's coefficients, the
+    voltage limit [V], the software track limit [m], the fallen angle [rad] (checked when
+    ``balancing``)."""
+    return np.array(
+        [filter_a, filter_b, vmax, track_limit, fallen_angle, 1.0 if balancing else 0.0]
+    )
+
+
+def _tick(  # noqa: PLR0913 - the arrays of one tick, as numba takes them
+    x: NDArray,
+    theta: NDArray,
+    theta_continuous: NDArray,
+    ref: NDArray,
+    active: NDArray,
+    prev: NDArray,
+    vel: NDArray,
+    z: NDArray,
+    first: NDArray,
+    D: NDArray,
+    Cz: NDArray,
+    Az: NDArray,
+    Bz: NDArray,
+    Hz: NDArray,
+    Gz: NDArray,
+    S: NDArray,
+    consts: NDArray,
+    out: NDArray,
+    used: NDArray,
+    verdict: NDArray,
+) -> None:
+    """One tick of ``n`` rigs, in place (see the module docstring).
+
+    ``out`` ``(n, 4)`` gets xdot, thetadot, u_cmd and u; ``used`` ``(n, nz)`` the state
+    the law used; ``verdict`` ``(n,)`` why the supervisor stops a rig that was running
+    (:data:`OK` for the others); ``active`` turns False for a rig it stops.
+    """
+    a, b, vmax = consts[0], consts[1], consts[2]
+    track, fallen, balancing = consts[3], consts[4], consts[5] > 0.5
+    n = x.shape[0]
+    nz = z.shape[1]
+    w = np.empty(5)
+    znew = np.empty(nz)
+    start = first[0]
+    for i in range(n):
+        if start:
+            xd = 0.0
+            td = 0.0
+        else:
+            xd = b * (x[i] - prev[i, 0]) - a * vel[i, 0]
+            td = b * (theta_continuous[i] - prev[i, 1]) - a * vel[i, 1]
+        prev[i, 0] = x[i]
+        prev[i, 1] = theta_continuous[i]
+        vel[i, 0] = xd
+        vel[i, 1] = td
+        w[0] = x[i]
+        w[1] = xd
+        w[2] = theta[i]
+        w[3] = td
+        w[4] = ref[i]
+        # a zero coefficient is no term (0 * NaN would be NaN): a controller that does
+        # not look at theta is not upset by a theta it does not use, as in Python
+        if start:
+            for r in range(nz):
+                acc = 0.0
+                for c in range(5):
+                    if S[i, r, c] != 0.0:
+                        acc += S[i, r, c] * w[c]
+                z[i, r] = acc
+        u_cmd = 0.0
+        for c in range(5):
+            if D[i, c] != 0.0:
+                u_cmd += D[i, c] * w[c]
+        for r in range(nz):
+            if Cz[i, r] != 0.0:
+                u_cmd += Cz[i, r] * z[i, r]
+            used[i, r] = z[i, r]
+        code = OK
+        if not (math.isfinite(x[i]) and math.isfinite(theta[i]) and math.isfinite(u_cmd)):
+            code = NON_FINITE
+        elif abs(x[i]) > track:
+            code = PAST_TRACK
+        elif balancing and abs(theta[i]) > fallen:
+            code = FALLEN
+        # a verdict is news only for a rig still running
+        verdict[i] = code if active[i] else OK
+        if code != OK:
+            active[i] = False
+        u = 0.0
+        if active[i]:
+            u = min(max(u_cmd, -vmax), vmax)
+        for r in range(nz):
+            acc = 0.0
+            if Hz[i, r] != 0.0:
+                acc += Hz[i, r] * u_cmd
+            if Gz[i, r] != 0.0:
+                acc += Gz[i, r] * u
+            for c in range(nz):
+                if Az[i, r, c] != 0.0:
+                    acc += Az[i, r, c] * z[i, c]
+            for c in range(5):
+                if Bz[i, r, c] != 0.0:
+                    acc += Bz[i, r, c] * w[c]
+            znew[r] = acc
+        for r in range(nz):
+            z[i, r] = znew[r]
+        out[i, 0] = xd
+        out[i, 1] = td
+        out[i, 2] = u_cmd
+        out[i, 3] = u
+    first[0] = False
+
+
+def _counts_to_si(
+    counts: NDArray, cart_per_m: float, pendulum_per_rad: float, hanging: bool, si: NDArray
+) -> None:
+    """:func:`labcli.backends.base.counts_to_si`, compiled: ``si`` ``(n, 3)`` gets x,
+    theta (wrapped to (-pi, pi] when zeroed hanging) and theta before wrapping."""
+    two_pi = 2.0 * math.pi
+    for i in range(counts.shape[0]):
+        si[i, 0] = counts[i, 0] / cart_per_m
+        cont = counts[i, 1] / pendulum_per_rad
+        if hanging:
+            cont = cont + math.pi
+            wrapped = ((cont + math.pi) % two_pi) - math.pi
+            si[i, 1] = math.pi if wrapped == -math.pi else wrapped
+        else:
+            si[i, 1] = cont
+        si[i, 2] = cont
+
+
+_kernels: dict[str, object] = {}
+
+
+def kernels() -> dict[str, object]:
+    """The compiled tick and counts conversion (numba, cached on disk), loaded once."""
+    if not _kernels:
+        try:
+            import numba
+        except ImportError:  # pragma: no cover - numba is a dependency; this is a fallback
+            _kernels.update(tick=_tick, counts_to_si=_counts_to_si)
+            return _kernels
+        jit = numba.njit(cache=True)
+        _kernels.update(tick=jit(_tick), counts_to_si=jit(_counts_to_si))
+    return _kernels
+
+
+class CompiledTick:
+    """The compiled tick of a run: the law, its state, the constants and the output
+    arrays, called once per tick from Python (:func:`labcli.runner.run_loop`)."""
+
+    def __init__(self, law: LinearLaw, n: int, consts: NDArray) -> None:
+        self.law = law
+        self.n = n
+        self.consts = consts
+        self.state = TickState.new(n, law.nz)
+        self.out = np.zeros((n, 4))
+        self.used = np.zeros((n, max(law.nz, 1)))
+        self.verdict = np.zeros(n, dtype=np.int64)
+        self._tick = kernels()["tick"]
+
+    def __call__(self, x: NDArray, theta: NDArray, cont: NDArray, ref: NDArray, active: NDArray):
+        """One tick; returns ``out`` (xdot, thetadot, u_cmd, u per rig) and the verdicts."""
+        s, law = self.state, self.law
+        self._tick(
+            np.ascontiguousarray(x, dtype=float),
+            np.ascontiguousarray(theta, dtype=float),
+            np.ascontiguousarray(cont, dtype=float),
+            ref,
+            active,
+            s.prev,
+            s.vel,
+            s.z,
+            s.first,
+            law.D,
+            law.Cz,
+            law.Az,
+            law.Bz,
+            law.Hz,
+            law.Gz,
+            law.S,
+            self.consts,
+            self.out,
+            self.used,
+            self.verdict,
+        )
+        return self.out, self.verdict
