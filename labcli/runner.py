@@ -345,6 +345,10 @@ def run_loop(
     # by reference counting, and a collection pausing the loop for milliseconds would
     # delay the motor's voltage. It is switched back on when the run ends.
     gc_was_on = gc.isenabled()
+    if getattr(controller, "linear_law", None) is not None:
+        from labcli.tick import kernels
+
+        kernels()  # compiled (or loaded) before the board opens: its watchdog then runs
     try:
         try:
             backend.open(spec.rate)  # a device that fails to open raises here
@@ -366,12 +370,13 @@ def run_loop(
             _run_blocks(backend, compiled, reference, rec, total, dt, ends, reasons, active)
         for k in range(0 if not blocks else total, total):
             t = k * dt
-            reading = backend.read()
-            sampled = clock()
-            x, theta, counts = reading.x, reading.theta, reading.counts
+            # the reference is known before the sample comes: not part of the tick's time
             ref = np.asarray(reference(t), dtype=float)
             if ref.shape != (n,):
                 ref = np.full(n, ref)
+            reading = backend.read()
+            sampled = clock()
+            x, theta, counts = reading.x, reading.theta, reading.counts
             if compiled is not None:
                 # the tick's arithmetic, compiled (labcli.tick), shared with the simulator
                 out, verdict = compiled(x, theta, reading.theta_continuous, ref, active)

@@ -269,14 +269,27 @@ def kernels() -> dict[str, object]:
             return _kernels
         jit = numba.njit(cache=True)
         _kernels.update(tick=jit(_tick), counts_to_si=jit(_counts_to_si))
+        _warm(_kernels)
     return _kernels
+
+
+def _warm(k: dict[str, object]) -> None:
+    """Compile (or load from numba's cache) on dummy arrays now: numba compiles on the
+    first call, which must not be a run's first tick (the board's watchdog runs)."""
+    law = linear_law(1, np.zeros(5))
+    CompiledTick(law, 1, limits(0.0, 1.0, 6.0, 1.0, 1.0, False), k)(
+        np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), np.ones(1, bool)
+    )
+    k["counts_to_si"](np.zeros((1, 2)), 1.0, 1.0, True, np.zeros((1, 3)))
 
 
 class CompiledTick:
     """The compiled tick of a run: the law, its state, the constants and the output
     arrays, called once per tick from Python (:func:`labcli.runner.run_loop`)."""
 
-    def __init__(self, law: LinearLaw, n: int, consts: NDArray) -> None:
+    def __init__(
+        self, law: LinearLaw, n: int, consts: NDArray, compiled: dict | None = None
+    ) -> None:
         self.law = law
         self.n = n
         self.consts = consts
@@ -284,15 +297,16 @@ class CompiledTick:
         self.out = np.zeros((n, 4))
         self.used = np.zeros((n, max(law.nz, 1)))
         self.verdict = np.zeros(n, dtype=np.int64)
-        self._tick = kernels()["tick"]
+        self._tick = (compiled or kernels())["tick"]
 
     def __call__(self, x: NDArray, theta: NDArray, cont: NDArray, ref: NDArray, active: NDArray):
-        """One tick; returns ``out`` (xdot, thetadot, u_cmd, u per rig) and the verdicts."""
+        """One tick; returns ``out`` (xdot, thetadot, u_cmd, u per rig) and the verdicts.
+        The arrays are float ``(n,)`` (as the backends read them)."""
         s, law = self.state, self.law
         self._tick(
-            np.ascontiguousarray(x, dtype=float),
-            np.ascontiguousarray(theta, dtype=float),
-            np.ascontiguousarray(cont, dtype=float),
+            x,
+            theta,
+            cont,
             ref,
             active,
             s.prev,
