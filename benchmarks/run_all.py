@@ -2,7 +2,8 @@
 same work, in the same process and on the same inputs, with the answers checked.
 
     python benchmarks/run_all.py            # every figure (a few minutes)
-    python benchmarks/run_all.py --quick    # skip the 10-minute memory run
+    python benchmarks/run_all.py --quick    # skip the 10-minute memory run, shorter
+                                            # hardware-loop runs (10 s and 5 s)
 
 Prints one block per figure with the measured value, its target, and the ratio against
 python-control where there is one. Timings are medians of repeated runs.
@@ -122,6 +123,18 @@ def bench_simulation() -> None:
     one()
     t_one = median_time(one, 5)
 
+    def one_python():  # the same run by the Python loop, the tick compiled (as on the rig)
+        from labcli.backends.sim import SimBackend
+
+        keep = SimBackend.runs_blocks
+        SimBackend.runs_blocks = property(lambda self: False)
+        try:
+            return one()
+        finally:
+            SimBackend.runs_blocks = keep
+
+    t_python = median_time(one_python, 3)
+
     def batch():
         backend, ctl, _ = _lqr_rig(params, n=1000, seeds=list(range(1000)))
         return run_loop(backend, ctl, lambda t: 0.0, spec, params.rig, None)
@@ -152,13 +165,20 @@ def bench_simulation() -> None:
     theirs_x = theirs().states[2]
     diff = float(np.abs(ours_x - theirs_x).max())
     print("closed-loop simulation: 10 s at 1 kHz, LQR on an observer, default realism")
-    line("labcli, one run (N = 1)", f"{t_one * 1e3:.0f} ms", "<= 500 ms", t_one <= 0.5)
+    line(
+        "labcli, one run (N = 1, the compiled loop)",
+        f"{t_one * 1e3:.1f} ms",
+        "<= 60 ms",
+        t_one <= 0.06,
+    )
+    line("labcli, one run (N = 1, the Python loop, compiled tick)", f"{t_python * 1e3:.0f} ms", "-")
     line("labcli, 1000 runs as one batch (total)", f"{t_batch:.2f} s", "<= 5 s", t_batch <= 5)
     line("labcli, per run in the batch", f"{t_batch / 1000 * 1e3:.2f} ms", "-")
     line("python-control input_output_response, one run (ideal)", f"{t_theirs * 1e3:.0f} ms", "-")
     ratio = t_theirs / (t_batch / 1000)
     line("ratio per run (batch against python-control)", f"{ratio:.0f}x", ">= 30x", ratio >= 30)
-    line("ratio per run (N = 1 against python-control)", f"{t_theirs / t_one:.1f}x", "-")
+    one_ratio = t_theirs / t_one
+    line("ratio (N = 1 against python-control)", f"{one_ratio:.1f}x", ">= 2x", one_ratio >= 2)
     # the loops differ on purpose (labcli's is sampled at 1 kHz and its observer starts
     # from the first measurement with zero velocities): allow 10 % of the 0.05 rad start
     line(
@@ -198,8 +218,21 @@ def bench_commands() -> None:
     )
     t_lqr = _wall([LABCLI, "lqr", "--q1", "10", "--no-save"], work)
     t_mc = _wall([LABCLI, "swingup", "--monte-carlo", "50", "--no-save"], work, 1)
+    t_step = _wall([LABCLI, "step-p", "--no-save"], work, 5)
+    rss_step = _peak_rss([LABCLI, "step-p", "--no-save"])
+    t_norun = _wall([LABCLI, "step-p", "--no-run"], work, 5)
+    t_pp = _wall([LABCLI, "place-poles", "--no-run"], work, 5)
     print("commands, end to end (wall time, median)")
-    line("labcli --help", f"{t_help * 1e3:.0f} ms", "<= 500 ms", t_help <= 0.5)
+    line("labcli --help", f"{t_help * 1e3:.0f} ms", "<= 250 ms", t_help <= 0.25)
+    line("labcli step-p --no-save (design + 3 s run)", f"{t_step:.2f} s", "<= 0.8 s", t_step <= 0.8)
+    line(
+        "labcli step-p --no-save, peak resident memory",
+        f"{rss_step:.0f} MB",
+        "<= 150 MB",
+        rss_step <= 150,
+    )
+    line("labcli step-p --no-run", f"{t_norun:.2f} s", "-")
+    line("labcli place-poles --no-run", f"{t_pp:.2f} s", "-")
     line(
         "labcli tune-pd --search ... --no-run (401 designs)",
         f"{t_search:.2f} s",
@@ -264,6 +297,71 @@ def bench_swingup_robustness() -> None:
                 print(f"      failed: {failures}")
 
 
+def bench_hardware(quick: bool) -> None:
+    """The hardware loop on the stand-in board at 1 and 2 kHz (bench_hardware_loop.py)."""
+    sys.path.insert(0, str(HERE))
+    import bench_hardware_loop as hw
+
+    seconds = 10.0 if quick else 60.0
+    hw.report(hw.run(1000.0, seconds, 0.1), line)
+    hw.report(hw.run(2000.0, seconds / 2, 0.1), line)
+
+
+def bench_report() -> None:
+    """labcli report of 301 distinct runs (43 of each lab, copies made distinct): the
+    figures drawn the first time, and reused when the report is made again."""
+    import h5py
+
+    work = Path(tempfile.mkdtemp())
+    labs = [
+        ["calibrate-encoder", "--yes"],
+        ["step-p"],
+        ["tune-pd"],
+        ["place-poles"],
+        ["observer"],
+        ["lqr"],
+        ["swingup"],
+    ]
+    seeds = []
+    for i, args in enumerate(labs):
+        out = work / f"seed{i}.h5"
+        subprocess.run([LABCLI, *args, "--out", str(out)], cwd=work, capture_output=True)
+        seeds.append(out)
+    folder = work / "runs"
+    folder.mkdir()
+    for k in range(301):
+        target = folder / f"run{k:03d}.h5"
+        shutil.copy(seeds[k % len(seeds)], target)
+        with h5py.File(target, "a") as f:  # a different file: its figure is drawn anew
+            f.attrs["bench_copy"] = k
+    env = {**os.environ, "LABCLI_CACHE": str(work / "cache")}
+
+    def report(extra):
+        start = time.perf_counter()
+        subprocess.run(
+            [LABCLI, "report", str(folder), "-o", str(work / "r.html"), "--force", *extra],
+            env=env,
+            capture_output=True,
+            check=True,
+        )
+        return time.perf_counter() - start
+
+    t_one = report(["--jobs", "1", "--no-cache"])
+    t_cold = report([])
+    t_warm = report([])
+    print("report: 301 distinct runs of the seven labs")
+    line("labcli report --jobs 1 --no-cache (as before)", f"{t_one:.1f} s", "-")
+    line("labcli report (2 processes, figures drawn)", f"{t_cold:.1f} s", "-")
+    line("labcli report made again (figures reused)", f"{t_warm:.1f} s", "-")
+    line(
+        "ratio, made again against one process",
+        f"{t_one / t_warm:.0f}x",
+        ">= 5x",
+        t_one / t_warm >= 5,
+    )
+    shutil.rmtree(work, ignore_errors=True)
+
+
 def bench_memory() -> None:
     """Peak memory of a 10-minute simulator run against a 10 s one."""
     work = tempfile.mkdtemp()
@@ -289,8 +387,10 @@ def main() -> None:
     for bench in (
         bench_sweep,
         bench_simulation,
+        lambda: bench_hardware(args.quick),
         bench_commands,
         bench_reanalysis,
+        bench_report,
         bench_swingup_robustness,
     ):
         bench()

@@ -346,7 +346,7 @@ def catch_reach(A: NDArray, B: NDArray, K: NDArray) -> NDArray:
     """``(steps, 4)``: the cart's position along the LQR's linear closed loop
     ``A - B K`` from each unit initial state, every :data:`CATCH_STEP` seconds over
     :data:`CATCH_HORIZON` (row ``k`` times a state is x at ``k * CATCH_STEP``)."""
-    from scipy.linalg import expm
+    from labcli.linear import expm
 
     Phi = expm((np.asarray(A) - np.asarray(B) @ np.atleast_2d(K)) * CATCH_STEP)
     steps = int(round(CATCH_HORIZON / CATCH_STEP)) + 1

@@ -169,7 +169,7 @@ def _late_peaks(
     the slowest oscillation, at most :data:`LATE_PEAK_TIME_CONSTANTS` time constants,
     and a peak larger than the one found on the fine grid replaces it.
     """
-    from scipy.linalg import expm
+    from labcli.linear import expm
 
     sigma = np.array([-np.max(p.real) for p in poles])
     omega_d = np.array(

@@ -13,14 +13,68 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+#: Higham's degree-13 Pade coefficients and the norm up to which they need no scaling
+#: (N. J. Higham, "The scaling and squaring method for the matrix exponential revisited",
+#: SIAM J. Matrix Anal. Appl. 26(4), 2005, table 2.3 and algorithm 2.3)
+_PADE13 = (
+    64764752532480000.0,
+    32382376266240000.0,
+    7771770303897600.0,
+    1187353796428800.0,
+    129060195264000.0,
+    10559470521600.0,
+    670442572800.0,
+    33522128640.0,
+    1323241920.0,
+    40840800.0,
+    960960.0,
+    16380.0,
+    182.0,
+    1.0,
+)
+_THETA13 = 5.371920351148152
+
+
+def expm(A: NDArray) -> NDArray:
+    """The matrix exponential of ``A`` ``(..., n, n)`` (leading axes a batch), by scaling
+    and squaring with the degree-13 Pade approximant: scipy.linalg.expm's method, in
+    numpy, so that a design need not import scipy (0.15 s).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> E = expm(np.array([[0.0, 1.0], [-1.0, 0.0]]))  # a rotation by 1 rad
+    >>> bool(np.allclose(E, [[np.cos(1), np.sin(1)], [-np.sin(1), np.cos(1)]]))
+    True
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[-1]
+    norm = np.abs(A).sum(axis=-2).max(axis=-1)  # the 1-norm of each matrix
+    s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / _THETA13))).astype(int)
+    squarings = int(s.max()) if s.size else 0
+    A = A / np.exp2(s)[..., None, None]
+    b = _PADE13
+    eye = np.broadcast_to(np.eye(n), A.shape)
+    A2 = A @ A
+    A4 = A2 @ A2
+    A6 = A4 @ A2
+    U = A @ (
+        A6 @ (b[13] * A6 + b[11] * A4 + b[9] * A2) + b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * eye
+    )
+    V = A6 @ (b[12] * A6 + b[10] * A4 + b[8] * A2) + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * eye
+    E = np.linalg.solve(V - U, V + U)
+    # each matrix squared as often as it was scaled
+    for k in range(squarings):
+        more = (s > k)[..., None, None]
+        E = np.where(more, E @ E, E)
+    return E
+
 
 def discretise(A: NDArray, B: NDArray, dt: float) -> tuple[NDArray, NDArray]:
     """Exact zero-order-hold discretisation ``(Phi, Gamma)`` of ``x' = A x + B u``.
 
     ``A`` is ``(..., n, n)`` and ``B`` is ``(..., n, m)``; leading axes are a batch.
     """
-    from scipy.linalg import expm
-
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
     n, m = A.shape[-1], B.shape[-1]

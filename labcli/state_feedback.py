@@ -201,7 +201,7 @@ def initial_response(
     A_cl: NDArray, K: NDArray, x0: ArrayLike, horizon: float, dt: float = 1e-3
 ) -> tuple[NDArray, NDArray, NDArray]:
     """Free response of x' = A_cl x from ``x0``: times, states (steps, n), u = -K x."""
-    from scipy.linalg import expm
+    from labcli.linear import expm
 
     steps = int(round(horizon / dt)) + 1
     Phi = expm(A_cl * dt)

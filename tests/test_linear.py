@@ -45,3 +45,17 @@ def test_the_compiled_recursive_filter_is_scipys_lfilter(order):
     ref = lfilter(b, a, x)
     assert np.abs(recursive_filter()(b, a, x) - ref).max() < 1e-10 * np.abs(ref).max()
     assert np.abs(_iir(b, a, x) - ref).max() < 1e-10 * np.abs(ref).max()
+
+
+@pytest.mark.parametrize("scale", [1e-3, 0.1, 1.0, 10.0, 100.0])
+def test_expm_is_scipys(scale):
+    from scipy.linalg import expm as scipy_expm
+
+    from labcli.linear import expm
+
+    rng = np.random.default_rng(7)
+    A = rng.standard_normal((40, 6, 6)) * scale
+    ours = expm(A)
+    theirs = np.array([scipy_expm(a) for a in A])
+    size = np.abs(theirs).max(axis=(-1, -2), keepdims=True)
+    assert np.max(np.abs(ours - theirs) / size) < 1e-10

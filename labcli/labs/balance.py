@@ -161,8 +161,7 @@ def predict_run(
     ``theta0`` [rad], then the cart reference steps by ``step`` [m] at ``t_step`` [s];
     u = -K (x - r e1). Returns ``t`` [s], ``x`` [m], ``theta`` [rad], ``u`` [V] and
     ``ref`` [m] (exact for a reference held over each ``dt``)."""
-    from scipy.linalg import expm
-
+    from labcli.linear import expm
     from labcli.model import linearise
 
     A, B = linearise(plant)
