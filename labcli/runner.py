@@ -349,6 +349,10 @@ def run_loop(
         from labcli.tick import kernels
 
         kernels()  # compiled (or loaded) before the board opens: its watchdog then runs
+    if paced:
+        # a full collection of a large heap takes longer than the board's watchdog allows:
+        # it is made before the board opens, and the collector stays off through the run
+        gc.collect()
     try:
         try:
             backend.open(spec.rate)  # a device that fails to open raises here
@@ -360,7 +364,6 @@ def run_loop(
             ) from exc
         opened = True
         if paced:
-            gc.collect()
             gc.disable()
         controller.reset(n, dt)
         compiled = _compiled_tick(controller, n, dt, velocity, rig, spec, vmax)
