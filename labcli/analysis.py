@@ -150,10 +150,36 @@ def _smoothed(t: NDArray, y: NDArray, amplitude: NDArray) -> NDArray:
     window = min(max(int(round(SMOOTHING_WINDOW / dt)) | 1, 5), (y.shape[-1] - 1) | 1)
     if window < 5:
         return y
-    from scipy.signal import savgol_filter
-
     out = y.copy()
-    out[noisy] = savgol_filter(y[noisy], window, 3, axis=-1, mode="interp")
+    out[noisy] = savgol(y[noisy], window, 3)
+    return out
+
+
+def savgol(y: NDArray, window: int, order: int) -> NDArray:
+    """Savitzky-Golay smoothing of each row of ``y`` (an odd ``window`` of samples, a
+    polynomial of ``order``), as ``scipy.signal.savgol_filter(y, window, order,
+    mode="interp")``: a least-squares polynomial over each window, evaluated at its
+    centre; the first and last half-windows take the polynomial fitted to the first and
+    last whole window. In numpy, so that an analysis need not import scipy.signal (0.6 s
+    in every worker of ``analyze --jobs``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0, 1, 101)
+    >>> bool(np.allclose(savgol(t[None] ** 3, 11, 3), t ** 3))  # a cubic is kept exactly
+    True
+    """
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    y = np.asarray(y, dtype=float)
+    h = window // 2
+    V = np.vander(np.arange(-h, h + 1, dtype=float), order + 1, increasing=True)
+    fit = np.linalg.pinv(V)  # window samples -> the polynomial's coefficients
+    out = np.empty_like(y)
+    out[..., h:-h] = sliding_window_view(y, window, axis=-1) @ fit[0]
+    out[..., :h] = (y[..., :window] @ fit.T) @ V[:h].T
+    out[..., -h:] = (y[..., -window:] @ fit.T) @ V[h + 1 :].T
     return out
 
 

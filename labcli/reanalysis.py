@@ -81,12 +81,16 @@ def analyse_file(path: str | Path, limits: Limits = Limits(), per_run: bool = Fa
     """
     path_s = str(path)
     try:
-        head = read_run(path, load_signals=False)
-        lab = head.lab
+
+        def signals_of(attrs: dict[str, Any]) -> Any:
+            known = find_lab(str(attrs.get("lab", "")))
+            return known.signals if known is not None else False
+
+        run = read_run(path, load_signals=signals_of)  # the file is opened once
+        lab = run.lab
         spec = find_lab(lab)
         if spec is None:
-            return [Row(path_s, lab or "?", head.status, error=f"no analysis for lab {lab!r}")]
-        run = read_run(path, load_signals=spec.signals)
+            return [Row(path_s, lab or "?", run.status, error=f"no analysis for lab {lab!r}")]
     except RunFileError as exc:
         return [Row(path_s, "?", "unreadable", error=str(exc).replace(f"{path_s}: ", ""))]
     except Exception as exc:  # noqa: BLE001 - one bad file must not stop the batch

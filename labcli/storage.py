@@ -21,7 +21,7 @@ import errno
 import json
 import math
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -700,7 +700,10 @@ def _read_group(
     return Run(path, attrs, signals, predicted, metrics, units, predicted_limited=limited)
 
 
-def read_run(path: str | Path, load_signals: bool | Iterable[str] = True) -> Run:
+def read_run(
+    path: str | Path,
+    load_signals: bool | Iterable[str] | Callable[[dict[str, Any]], bool | Iterable[str]] = True,
+) -> Run:
     """Read a run file (format 1), refusing a newer major version.
 
     Parameters
@@ -709,7 +712,9 @@ def read_run(path: str | Path, load_signals: bool | Iterable[str] = True) -> Run
         The ``.h5`` file.
     load_signals
         True reads everything; False only metadata and metrics (fast browsing); a list
-        of names reads only those signals (fast reanalysis).
+        of names reads only those signals (fast reanalysis); a function of the file's
+        root attributes gives one of those (the signals its lab reads, with the file
+        opened once).
 
     Raises
     ------
@@ -733,6 +738,8 @@ def read_run(path: str | Path, load_signals: bool | Iterable[str] = True) -> Run
                 f"{__version__} reads formats 1 to {FORMAT_MAJOR}: upgrade labcli "
                 "(pip install -U labcli)"
             )
+        if callable(load_signals):
+            load_signals = load_signals(attrs)
         try:
             run = _read_group(f, path, attrs, load_signals)
             if "runs" in f:

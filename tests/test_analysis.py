@@ -185,3 +185,16 @@ def test_a_sine_fit_of_a_saturated_or_not_sinusoidal_run_is_excluded_with_its_re
     assert poor["residual"] > 0.1 and "saturated_share" not in poor
     assert poor["excluded"].startswith("fit residual 0.")
     assert poor["excluded"].endswith("of the amplitude (not a sinusoid)")
+
+
+@pytest.mark.parametrize("window", [5, 51, 101])
+def test_savgol_is_scipys_savgol_filter(window):
+    from scipy.signal import savgol_filter
+
+    from labcli.analysis import savgol
+
+    rng = np.random.default_rng(1)
+    y = np.cumsum(rng.standard_normal((4, 2000)), axis=1)
+    ours = savgol(y, window, 3)
+    theirs = savgol_filter(y, window, 3, axis=-1, mode="interp")
+    assert np.max(np.abs(ours - theirs)) / np.max(np.abs(theirs)) < 1e-11
