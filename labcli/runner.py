@@ -369,6 +369,10 @@ def run_loop(
         compiled = _compiled_tick(controller, n, dt, velocity, rig, spec, vmax)
         clock = time.perf_counter
         blocks = compiled is not None and getattr(backend, "runs_blocks", False)
+        # what the compiled tick records beside the base signals (updated in place)
+        recorded = (
+            {compiled.law.records: compiled.used} if compiled and compiled.law.records else {}
+        )
         if blocks:  # the simulator at full speed: whole blocks of ticks, compiled
             _run_blocks(backend, compiled, reference, rec, total, dt, ends, reasons, active)
         for k in range(0 if not blocks else total, total):
@@ -390,7 +394,7 @@ def run_loop(
                     for i in np.flatnonzero(verdict):
                         ends[i] = k + 1
                         reasons[i] = supervisor.reason(int(verdict[i]), x[i], theta[i], u_cmd[i])
-                extra = {compiled.law.records: compiled.used} if compiled.law.records else {}
+                extra = recorded
             else:
                 xdot, thetadot = velocity.update_pair(x, reading.theta_continuous)
                 meas = Measurement(t, x, xdot, theta, thetadot)

@@ -59,6 +59,10 @@ class LinearLaw:
         """The size of the controller's state."""
         return int(self.Cz.shape[1])
 
+    def arrays(self) -> tuple[NDArray, ...]:
+        """D, Cz, Az, Bz, Hz, Gz, S: the law as the compiled tick takes it."""
+        return (self.D, self.Cz, self.Az, self.Bz, self.Hz, self.Gz, self.S)
+
 
 def linear_law(
     n: int,
@@ -111,6 +115,10 @@ class TickState:
     vel: NDArray
     z: NDArray
     first: NDArray  # (1,) bool: the next tick is the first
+
+    def arrays(self) -> tuple[NDArray, ...]:
+        """prev, vel, z, first: the state as the compiled tick takes it."""
+        return (self.prev, self.vel, self.z, self.first)
 
     @classmethod
     def new(cls, n: int, nz: int) -> TickState:
@@ -302,24 +310,14 @@ class CompiledTick:
     def __call__(self, x: NDArray, theta: NDArray, cont: NDArray, ref: NDArray, active: NDArray):
         """One tick; returns ``out`` (xdot, thetadot, u_cmd, u per rig) and the verdicts.
         The arrays are float ``(n,)`` (as the backends read them)."""
-        s, law = self.state, self.law
         self._tick(
             x,
             theta,
             cont,
             ref,
             active,
-            s.prev,
-            s.vel,
-            s.z,
-            s.first,
-            law.D,
-            law.Cz,
-            law.Az,
-            law.Bz,
-            law.Hz,
-            law.Gz,
-            law.S,
+            *self.state.arrays(),
+            *self.law.arrays(),
             self.consts,
             self.out,
             self.used,

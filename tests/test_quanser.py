@@ -86,7 +86,9 @@ def test_every_lab_runs_on_the_standin_and_writes_the_same_kind_of_file(
     assert calls.index("watchdog_set_analog_expiration_state") < calls.index("watchdog_start")
     assert calls.index("watchdog_start") < calls.index("task_start")  # just before the reads
     assert calls[-4:] == ["task_stop", "task_delete", "watchdog_stop", "watchdog_clear"]
-    assert doc["timing"]["max_lag"] < 0.05
+    # the largest lag is this shared machine's longest pause (40-60 ms have been seen),
+    # well inside the 200 ms allowed here; the lag rule itself is tested below
+    assert doc["timing"]["max_lag"] < 0.15
 
 
 def test_a_stalled_loop_lets_the_watchdog_expire(cli, standin, tmp_path):
