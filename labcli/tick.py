@@ -84,10 +84,9 @@ def linear_law(
     def per_rig(value: NDArray | None, shape: tuple[int, ...]) -> NDArray:
         if value is None:
             return np.zeros((n, *shape))
-        value = np.asarray(value, dtype=float)
-        if value.shape == shape:
-            value = np.broadcast_to(value, (n, *shape))
-        return np.ascontiguousarray(np.broadcast_to(value, (n, *shape)), dtype=float)
+        # a writable copy: numba types a read-only array (a broadcast view) apart, and a
+        # new type would be compiled at the run's first tick
+        return np.array(np.broadcast_to(np.asarray(value, dtype=float), (n, *shape)), order="C")
 
     return LinearLaw(
         per_rig(D, (5,)),
