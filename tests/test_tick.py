@@ -182,3 +182,26 @@ def test_the_simulators_compiled_loop_equals_the_python_loop(
             if key == "compute_time":
                 continue
             assert np.array_equal(a[key], b[key], equal_nan=True), key
+
+
+@pytest.mark.parametrize(
+    "name", ["zero", "proportional per rig", "lead", "state feedback", "observer"]
+)
+def test_a_runs_first_tick_compiles_nothing(params, name):
+    """numba compiles a new signature on a call with new argument types; the tick is
+    warmed before a board opens, so a run's first tick must hit that signature (a
+    compile inside the board's watchdog would stop the run)."""
+    controller, balancing = _controllers(params)[name]
+    tick = kernels()["tick"]
+    known = set(tick.signatures)
+    n = 3
+    controller.reset(n, DT)
+    velocity = DerivativeFilter(0.005, DT)
+    consts = limits(velocity._a, velocity._b, 6.0, 0.37, 0.5, balancing)
+    compiled = CompiledTick(controller.linear_law(n, DT), n, consts)
+    # what the run loop hands it: a backend's reading, the reference as run_loop makes it
+    counts = np.array([[100, 7], [-50, 3], [0, 0]], dtype=np.int64)
+    x, theta, cont = counts_to_si(counts, params.rig, "upright")
+    ref = np.full(n, np.asarray(0.1, dtype=float))
+    compiled(x, theta, cont, ref, np.ones(n, dtype=bool))
+    assert set(tick.signatures) == known
