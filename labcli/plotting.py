@@ -96,14 +96,20 @@ def voltage_limit(ax: Any, run: Run) -> None:
     vmax = vmax_of(run)
     if vmax is None:
         return
-    for v in (vmax, -vmax):
-        ax.axhline(v, color="tab:red", lw=0.8, ls=":")
+    edge_lines(ax, (vmax, -vmax), f" ±{vmax:g} V", "tab:red")
+
+
+def edge_lines(ax: Any, levels: Any, label: str, colour: str, lw: float = 0.8) -> None:
+    """Dotted horizontal lines at ``levels``, labelled once at the axis' right edge
+    (outside the plot, where the layout keeps room for it)."""
+    for v in levels:
+        ax.axhline(v, color=colour, lw=lw, ls=":")
     ax.text(
         1.0,
-        vmax,
-        f" ±{vmax:g} V",
+        levels[0],
+        label,
         transform=ax.get_yaxis_transform(),
-        color="tab:red",
+        color=colour,
         fontsize=7,
         va="center",
         ha="left",
@@ -166,17 +172,7 @@ def step_markers(ax: Any, t: Any, y: Any, m: dict[str, Any], colour: str = "k") 
     rising = amp > 0
     levels = {frac: y0 + frac * amp for frac in (0.1, 0.9)}
     for frac, level in levels.items():
-        ax.axhline(level, color="0.55", lw=0.6, ls=":")
-        ax.text(
-            1.0,
-            level,
-            f" {frac:.0%}",
-            transform=ax.get_yaxis_transform(),
-            fontsize=7,
-            color="0.35",
-            va="center",
-            clip_on=False,
-        )
+        edge_lines(ax, (level,), f" {frac:.0%}", "0.45", lw=0.6)
     band = 0.02 * abs(amp)
     ax.axhspan(final - band, final + band, color="tab:green", alpha=0.12, label="2 % band")
     t10, t90 = (_crossing(t, np.asarray(y), levels[f], rising) for f in (0.1, 0.9))
@@ -390,18 +386,7 @@ def _swingup_axes(runs: list[Run], axes: Any) -> None:
                 )
     limit = track_limit_of(runs[0])
     if limit is not None:
-        for v in (limit, -limit):
-            axes[3].axhline(v, color="tab:red", lw=0.8, ls=":")
-        axes[3].text(
-            1.0,
-            limit,
-            f" ±{limit:g} m track limit",
-            transform=axes[3].get_yaxis_transform(),
-            fontsize=7,
-            color="tab:red",
-            va="center",
-            clip_on=False,
-        )
+        edge_lines(axes[3], (limit, -limit), f" ±{limit:g} m track limit", "tab:red")
         axes[3].set_ylim(-1.25 * limit, 1.25 * limit)
     voltage_limit(axes[4], runs[0])
     for a, name in zip(
@@ -712,30 +697,20 @@ def sgrid(ax: Any, reach: float, zeta: float | None, omega_n: float | None) -> N
     over light lines of a few other values."""
     import numpy as np
 
-    for z in (0.2, 0.4, 0.6, 0.8):
+    def rays(z: float, label: str | None = None, **style: Any) -> None:
+        # the two rays of damping z from the origin, into the left half-plane
         angle = np.arccos(z)
-        for sign in (1, -1):
-            ax.plot(
-                [0, -reach * np.cos(angle)],
-                [0, sign * reach * np.sin(angle)],
-                color="0.8",
-                lw=0.5,
-                zorder=0,
-            )
+        x, y = -reach * np.cos(angle), reach * np.sin(angle)
+        ax.plot([0, x], [0, y], label=label, **style)
+        ax.plot([0, x], [0, -y], **style)
+
+    for z in (0.2, 0.4, 0.6, 0.8):
+        rays(z, color="0.8", lw=0.5, zorder=0)
     arc = np.linspace(np.pi / 2, 3 * np.pi / 2, 200)
     for w in np.linspace(reach / 4, reach, 4):
         ax.plot(w * np.cos(arc), w * np.sin(arc), color="0.8", lw=0.5, zorder=0)
     if zeta is not None and 0 < zeta < 1:
-        angle = np.arccos(zeta)
-        for sign in (1, -1):
-            ax.plot(
-                [0, -reach * np.cos(angle)],
-                [0, sign * reach * np.sin(angle)],
-                color="tab:green",
-                lw=1.2,
-                ls="--",
-                label=f"zeta = {zeta:.3g}" if sign == 1 else None,
-            )
+        rays(zeta, f"zeta = {zeta:.3g}", color="tab:green", lw=1.2, ls="--")
     if omega_n is not None and omega_n > 0:
         ax.plot(
             omega_n * np.cos(arc),
@@ -747,19 +722,11 @@ def sgrid(ax: Any, reach: float, zeta: float | None, omega_n: float | None) -> N
         )
 
 
-def root_locus(
-    poles: Any,
-    gains: Any,
-    path: str | Path,
-    zeta_min: float | None = None,
-    omega_n_min: float | None = None,
-    title: str = "root locus",
-    marked: Any = None,
-    gain_name: str = "gain",
-) -> Path:
-    """Save :func:`root_locus_figure` to ``path``."""
+def root_locus(poles: Any, gains: Any, path: str | Path, *args: Any, **kwargs: Any) -> Path:
+    """Save :func:`root_locus_figure` of ``poles`` over ``gains`` (and its other
+    arguments) to ``path``."""
     plt = _pyplot()
-    fig = root_locus_figure(poles, gains, zeta_min, omega_n_min, title, marked, gain_name)
+    fig = root_locus_figure(poles, gains, *args, **kwargs)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
