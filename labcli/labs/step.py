@@ -95,6 +95,17 @@ def limited_prediction(
     return runs
 
 
+def run_meta(result: LabResult, reference: Reference) -> dict[str, Any]:
+    """The run file's attributes of a cart lab's run: its design, reference and both
+    predictions' metrics."""
+    return {
+        "design": result.design,
+        "reference": reference.to_dict(),
+        "predicted_metrics": result.predicted,
+        "predicted_limited_metrics": result.predicted_limited,
+    }
+
+
 def limited_step_sweep(
     opts: RunOptions, controller: Any, step: float, duration: float, n: int
 ) -> dict[str, Any]:

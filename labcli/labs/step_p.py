@@ -40,6 +40,7 @@ from labcli.labs.step import (
     check_limits,
     limited_prediction,
     limited_step_sweep,
+    run_meta,
     step_analysis,
 )
 from labcli.runner import RunSpec
@@ -167,12 +168,7 @@ def run_step_p(
         result, opts, analyse, ProportionalController(K), reference, duration
     )
     prediction = predict(loop, Step(step), opts.rate, duration)
-    meta = {
-        "design": design,
-        "reference": reference.to_dict(),
-        "predicted_metrics": result.predicted,
-        "predicted_limited_metrics": result.predicted_limited,
-    }
+    meta = run_meta(result, reference)
     if opts.no_run:
         result.preview = preview(LAB, opts, meta, prediction.signals(), limited.signals())
         return result

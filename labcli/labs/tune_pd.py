@@ -44,6 +44,7 @@ from labcli.labs.step import (
     check_limits,
     limited_prediction,
     limited_step_sweep,
+    run_meta,
     step_analysis,
 )
 from labcli.runner import RunSpec
@@ -295,12 +296,7 @@ def run_tune_pd(
     limited = limited_prediction(
         result, opts, analyse, LeadController(Kd, zero, pole), reference, duration
     )
-    meta = {
-        "design": design,
-        "reference": reference.to_dict(),
-        "predicted_metrics": predicted,
-        "predicted_limited_metrics": result.predicted_limited,
-    }
+    meta = run_meta(result, reference)
     if opts.no_run:
         result.preview = preview(LAB, opts, meta, prediction.signals(), limited.signals())
         return result
