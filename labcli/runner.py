@@ -374,8 +374,11 @@ def run_loop(
             {compiled.law.records: compiled.used} if compiled and compiled.law.records else {}
         )
         if blocks:  # the simulator at full speed: whole blocks of ticks, compiled
-            _run_blocks(backend, compiled, reference, rec, total, dt, ends, reasons, active)
-        for k in range(0 if not blocks else total, total):
+            _run_blocks(
+                backend, compiled, supervisor, reference, rec, total, dt, ends, reasons, active
+            )
+        # the Python loop, tick by tick (nothing left to do after the compiled blocks)
+        for k in range(total if blocks else 0, total):
             t = k * dt
             # the reference is known before the sample comes: not part of the tick's time
             ref = np.asarray(reference(t), dtype=float)
@@ -513,6 +516,7 @@ def _references(reference: Callable[[float], Any], times: NDArray, n: int) -> ND
 def _run_blocks(
     backend: Any,
     compiled: Any,
+    supervisor: Supervisor,
     reference: Callable[[float], Any],
     rec: _Recorder,
     total: int,
@@ -525,7 +529,6 @@ def _run_blocks(
     recorder block is one compiled call, the same tick as the Python loop's."""
     law, n = compiled.law, compiled.n
     names = ("x", "theta", "u", "u_cmd", "ref", "counts", "xdot_est", "thetadot_est")
-    supervisor = compiled.supervisor
     k = 0
     while k < total:
         m = min(rec.block - rec.fill, total - k)
@@ -593,9 +596,7 @@ def _compiled_tick(
         rig.pendulum_fallen_angle,
         spec.balancing,
     )
-    tick = CompiledTick(law, n, consts)
-    tick.supervisor = Supervisor(rig, spec.balancing)
-    return tick
+    return CompiledTick(law, n, consts)
 
 
 def tick_statistics(compute_time: NDArray, rate: float) -> dict[str, float | int | None]:
