@@ -105,6 +105,77 @@ def _lqr_rig(params, n: int = 1, seeds=None):
     return backend, ctl, K
 
 
+LOAD_PROBE = """
+import resource, sys, time
+def rss():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+import labcli.runner, labcli.backends.sim
+base, start = rss(), time.perf_counter()
+from labcli import jit
+jit.start()
+from labcli.backends.sim_fast import block_loop
+block_loop()
+print(time.perf_counter() - start, rss() - base)
+"""
+
+
+def _tick_cost(how: str, law: bool, ticks: int = 3000) -> float:
+    """Seconds per tick of one simulated rig at full speed, every kernel ``how``
+    (compiled or interpreted): an LQR on an observer (a linear law: the block loop), or a
+    controller in Python (the Python loop, the integrator a kernel)."""
+    from labcli.controllers import ZeroController
+    from labcli.params import load_params
+    from labcli.runner import MemorySink, RunSpec, run_loop
+
+    class PythonZero(ZeroController):  # its own step: it runs in Python
+        def step(self, meas, ref):
+            return np.zeros(1)
+
+    keep = os.environ.get("LABCLI_JIT")
+    os.environ["LABCLI_JIT"] = how
+    params = load_params()
+    spec = RunSpec(rate=1000.0, duration=ticks / 1000.0, balancing=law)
+
+    def run():
+        backend, ctl, _ = _lqr_rig(params)
+        if not law:
+            ctl = PythonZero()
+        run_loop(backend, ctl, lambda t: 0.0, spec, params.rig, MemorySink())
+
+    try:
+        run()
+        return median_time(run, 3) / ticks
+    finally:
+        os.environ["LABCLI_JIT"] = keep or "auto"
+
+
+def bench_tiers() -> None:
+    """What labcli.jit weighs: loading numba's kernels against what compiling saves."""
+    from labcli import jit
+
+    loads = []
+    for _ in range(3):
+        out = subprocess.run(
+            [sys.executable, "-c", LOAD_PROBE], capture_output=True, text=True, check=True
+        )
+        loads.append([float(v) for v in out.stdout.split()])
+    load, memory = statistics.median(v[0] for v in loads), statistics.median(v[1] for v in loads)
+    print("compiled or interpreted (labcli.jit): what loading numba costs, what it saves")
+    line("import numba, load the cached kernels (fresh process)", f"{load:.2f} s", "-")
+    line("  its peak resident memory", f"{memory:.0f} MB", "-")
+    line("  labcli.jit.LOAD_COST", f"{jit.LOAD_COST:.2f} s", "-")
+    for law, name, const in (
+        (True, "a linear law (LQR + observer)", "RIG_TICK"),
+        (False, "a law in Python", "INTEGRATOR_TICK"),
+    ):
+        slow, fast = _tick_cost("interpreted", law), _tick_cost("compiled", law)
+        line(f"one rig-tick, {name}, interpreted", f"{slow * 1e6:.1f} us", "-")
+        line(f"one rig-tick, {name}, compiled", f"{fast * 1e6:.1f} us", "-")
+        line("  saved by compiling", f"{(slow - fast) * 1e6:.1f} us", "-")
+        line(f"  labcli.jit.{const}", f"{getattr(jit, const) * 1e6:.1f} us", "-")
+        line("  break-even: rig-ticks worth loading numba", f"{load / (slow - fast):.0f}", "-")
+
+
 def bench_simulation() -> None:
     """One 10 s run at 1 kHz (LQR, observer, realism); 1000 as one batch; python-control."""
     import control
@@ -113,6 +184,7 @@ def bench_simulation() -> None:
     from labcli.params import load_params
     from labcli.runner import MemorySink, RunSpec, run_loop
 
+    os.environ["LABCLI_JIT"] = "compiled"  # the compiled figures (numba loaded once)
     params = load_params()
     spec = RunSpec(rate=1000.0, duration=10.0, balancing=True)
 
@@ -134,6 +206,9 @@ def bench_simulation() -> None:
             SimBackend.runs_blocks = keep
 
     t_python = median_time(one_python, 3)
+    os.environ["LABCLI_JIT"] = "interpreted"
+    t_interpreted = median_time(one, 3)
+    os.environ["LABCLI_JIT"] = "compiled"
 
     def batch():
         backend, ctl, _ = _lqr_rig(params, n=1000, seeds=list(range(1000)))
@@ -172,6 +247,7 @@ def bench_simulation() -> None:
         t_one <= 0.06,
     )
     line("labcli, one run (N = 1, the Python loop, compiled tick)", f"{t_python * 1e3:.0f} ms", "-")
+    line("labcli, one run (N = 1, interpreted)", f"{t_interpreted * 1e3:.0f} ms", "-")
     line("labcli, 1000 runs as one batch (total)", f"{t_batch:.2f} s", "<= 5 s", t_batch <= 5)
     line("labcli, per run in the batch", f"{t_batch / 1000 * 1e3:.2f} ms", "-")
     line("python-control input_output_response, one run (ideal)", f"{t_theirs * 1e3:.0f} ms", "-")
@@ -189,9 +265,11 @@ def bench_simulation() -> None:
     )
 
 
-def _wall(cmd: list[str], cwd: str | None = None, repeat: int = 3) -> float:
+def _wall(
+    cmd: list[str], cwd: str | None = None, repeat: int = 3, env: dict | None = None
+) -> float:
     def run():
-        subprocess.run(cmd, cwd=cwd, check=False, capture_output=True)
+        subprocess.run(cmd, cwd=cwd, check=False, capture_output=True, env=_env(env))
 
     run()
     return median_time(run, repeat)
@@ -220,6 +298,9 @@ def bench_commands() -> None:
     t_mc = _wall([LABCLI, "swingup", "--monte-carlo", "50", "--no-save"], work, 1)
     t_step = _wall([LABCLI, "step-p", "--no-save"], work, 5)
     rss_step = _peak_rss([LABCLI, "step-p", "--no-save"])
+    compiled = {"LABCLI_JIT": "compiled"}
+    t_step_c = _wall([LABCLI, "step-p", "--no-save"], work, 5, compiled)
+    rss_step_c = _peak_rss([LABCLI, "step-p", "--no-save"], compiled)
     t_norun = _wall([LABCLI, "step-p", "--no-run"], work, 5)
     t_pp = _wall([LABCLI, "place-poles", "--no-run"], work, 5)
     print("commands, end to end (wall time, median)")
@@ -231,6 +312,8 @@ def bench_commands() -> None:
         "<= 150 MB",
         rss_step <= 150,
     )
+    line("  the same, LABCLI_JIT=compiled (as before: numba loaded)", f"{t_step_c:.2f} s", "-")
+    line("  the same, LABCLI_JIT=compiled, peak resident memory", f"{rss_step_c:.0f} MB", "-")
     line("labcli step-p --no-run", f"{t_norun:.2f} s", "-")
     line("labcli place-poles --no-run", f"{t_pp:.2f} s", "-")
     line(
@@ -264,13 +347,21 @@ def bench_reanalysis() -> None:
     shutil.rmtree(work, ignore_errors=True)
 
 
-def _peak_rss(cmd: list[str]) -> float:
+def _env(extra: dict | None) -> dict:
+    """The environment of a command: this one's, labcli choosing its own tier
+    (labcli.jit), and ``extra``."""
+    return {**os.environ, "LABCLI_JIT": "auto", **(extra or {})}
+
+
+def _peak_rss(cmd: list[str], env: dict | None = None) -> float:
     probe = (
         "import resource, subprocess, sys; subprocess.run(sys.argv[1:], "
         "capture_output=True); print(resource.getrusage(resource.RUSAGE_CHILDREN)"
         ".ru_maxrss)"
     )
-    out = subprocess.run([sys.executable, "-c", probe, *cmd], capture_output=True, text=True)
+    out = subprocess.run(
+        [sys.executable, "-c", probe, *cmd], capture_output=True, text=True, env=_env(env)
+    )
     return float(out.stdout.strip()) / 1024.0  # MB (Linux reports kB)
 
 
@@ -385,6 +476,7 @@ def main() -> None:
         f"{time.strftime('%Y-%m-%d')}\n"
     )
     for bench in (
+        bench_tiers,
         bench_sweep,
         bench_simulation,
         lambda: bench_hardware(args.quick),

@@ -114,13 +114,13 @@ def responses(
     NDArray
         ``(batch, p, steps)``: output ``j`` of system ``i`` at ``k dt``.
     """
-    lfilter = recursive_filter()
     Phi, Gamma = discretise(A, B, dt)
     batch = Phi.shape[0]
     C = np.asarray(C, dtype=float)
     D = np.asarray(D, dtype=float)
     p = C.shape[1]
     u = np.asarray(u, dtype=float)
+    lfilter = recursive_filter(batch * p * len(u))
     out = np.full((batch, p, len(u)), np.nan)
     # Each discrete system as a transfer function over det(zI - Phi), then a recursive
     # filter: exact for an input held over each sample.
@@ -150,20 +150,21 @@ def _iir(b: NDArray, a: NDArray, x: NDArray) -> NDArray:
     return y
 
 
+def recursive_filter(samples: int | None = None):  # noqa: ANN201 - a compiled function
+    """:func:`_iir` compiled (numba, cached on disk); for ``samples`` samples of filtering,
+    compiled only when that is worth it or compiling is on already
+    (:func:`labcli.jit.use_for`), else interpreted."""
+    from labcli import jit
+
+    if jit.start() if samples is None else jit.use_for(samples * jit.FILTER_SAMPLE):
+        global _filter
+        if _filter is None:
+            _filter = jit.njit(_iir)
+        return _filter
+    return _iir
+
+
 _filter = None
-
-
-def recursive_filter():  # noqa: ANN201 - a compiled function
-    """The compiled :func:`_iir` (numba, cached on disk; the Python one without numba)."""
-    global _filter
-    if _filter is None:
-        try:
-            import numba
-        except ImportError:  # pragma: no cover - numba is a dependency
-            _filter = _iir
-        else:
-            _filter = numba.njit(cache=True)(_iir)
-    return _filter
 
 
 def _numerator(Phi: NDArray, g: NDArray, c: NDArray, d: float, den: NDArray) -> NDArray:

@@ -25,6 +25,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from labcli import jit
 from labcli.backends.base import Backend, BackendUnavailable
 from labcli.controllers import Controller, Measurement
 from labcli.errors import RunAborted
@@ -345,10 +346,12 @@ def run_loop(
     # by reference counting, and a collection pausing the loop for milliseconds would
     # delay the motor's voltage. It is switched back on when the run ends.
     gc_was_on = gc.isenabled()
-    if getattr(controller, "linear_law", None) is not None:
+    if paced and jit.start():
+        # a paced run's tick has a deadline: compiled, and loaded before the board opens
+        # (whose watchdog then runs)
         from labcli.tick import kernels
 
-        kernels()  # compiled (or loaded) before the board opens: its watchdog then runs
+        kernels()
     if paced:
         # a full collection of a large heap takes longer than the board's watchdog allows:
         # it is made before the board opens, and the collector stays off through the run
@@ -366,7 +369,11 @@ def run_loop(
         if paced:
             gc.disable()
         controller.reset(n, dt)
-        compiled = _compiled_tick(controller, n, dt, velocity, rig, spec, vmax)
+        law = _law(controller, n, dt)
+        if not paced:
+            # compiled if interpreting would take longer than loading numba (labcli.jit)
+            jit.use_for(n * total * (jit.RIG_TICK if law is not None else jit.INTEGRATOR_TICK))
+        compiled = _compiled_tick(law, n, velocity, rig, spec, vmax)
         clock = time.perf_counter
         blocks = compiled is not None and getattr(backend, "runs_blocks", False)
         # what the compiled tick records beside the base signals (updated in place)
@@ -564,17 +571,9 @@ def _run_blocks(
             return
 
 
-def _compiled_tick(
-    controller: Controller,
-    n: int,
-    dt: float,
-    velocity: DerivativeFilter,
-    rig: Rig,
-    spec: RunSpec,
-    vmax: float,
-) -> Any:
-    """The compiled tick of ``controller`` (:class:`labcli.tick.CompiledTick`), or None
-    for a controller that runs in Python."""
+def _law(controller: Controller, n: int, dt: float) -> Any:
+    """The controller as a :class:`labcli.tick.LinearLaw` of ``n`` rigs (after its reset),
+    or None for a controller that runs in Python."""
     law_of = getattr(controller, "linear_law", None)
     if law_of is None:
         return None
@@ -583,10 +582,17 @@ def _compiled_tick(
     for name in ("step", "applied"):
         if getattr(type(controller), name, None) is not getattr(owner, name, None):
             return None
-    law = law_of(n, dt)
+    return law_of(n, dt)
+
+
+def _compiled_tick(
+    law: Any, n: int, velocity: DerivativeFilter, rig: Rig, spec: RunSpec, vmax: float
+) -> Any:
+    """The tick of ``law`` (:class:`labcli.tick.CompiledTick`, compiled or interpreted as
+    :func:`labcli.jit.compiled` says), or None for a controller that runs in Python."""
     if law is None:
         return None
-    from labcli.tick import CompiledTick, limits
+    from labcli.tick import CompiledTick, kernels, limits
 
     consts = limits(
         velocity._a,
@@ -596,7 +602,7 @@ def _compiled_tick(
         rig.pendulum_fallen_angle,
         spec.balancing,
     )
-    return CompiledTick(law, n, consts)
+    return CompiledTick(law, n, consts, kernels(jit.compiled()))
 
 
 def tick_statistics(compute_time: NDArray, rate: float) -> dict[str, float | int | None]:

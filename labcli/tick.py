@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from labcli import jit
+
 #: the supervisor's verdicts, per rig
 OK, NON_FINITE, PAST_TRACK, FALLEN = 0, 1, 2, 3
 
@@ -263,21 +265,21 @@ def _counts_to_si(
         si[i, 2] = cont
 
 
-_kernels: dict[str, object] = {}
+_kernels: dict[bool, dict[str, object]] = {}
 
 
-def kernels() -> dict[str, object]:
-    """The compiled tick and counts conversion (numba, cached on disk), loaded once."""
-    if not _kernels:
-        try:
-            import numba
-        except ImportError:  # pragma: no cover - numba is a dependency; this is a fallback
-            _kernels.update(tick=_tick, counts_to_si=_counts_to_si)
-            return _kernels
-        jit = numba.njit(cache=True)
-        _kernels.update(tick=jit(_tick), counts_to_si=jit(_counts_to_si))
-        _warm(_kernels)
-    return _kernels
+def kernels(compiled: bool = True) -> dict[str, object]:
+    """The tick and counts conversion, compiled (numba, cached on disk, loaded once and
+    warmed) or interpreted (the same functions run by Python); see :mod:`labcli.jit`."""
+    compiled = compiled and jit.start()
+    if compiled not in _kernels:
+        if compiled:
+            k = {"tick": jit.njit(_tick), "counts_to_si": jit.njit(_counts_to_si)}
+            _warm(k)
+        else:
+            k = {"tick": _tick, "counts_to_si": _counts_to_si}
+        _kernels[compiled] = k
+    return _kernels[compiled]
 
 
 def _warm(k: dict[str, object]) -> None:
@@ -291,8 +293,9 @@ def _warm(k: dict[str, object]) -> None:
 
 
 class CompiledTick:
-    """The compiled tick of a run: the law, its state, the constants and the output
-    arrays, called once per tick from Python (:func:`labcli.runner.run_loop`)."""
+    """The tick of a run: the law, its state, the constants and the output arrays, called
+    once per tick from Python (:func:`labcli.runner.run_loop`): compiled, or the
+    kernels ``compiled`` gives (:func:`kernels`)."""
 
     def __init__(
         self, law: LinearLaw, n: int, consts: NDArray, compiled: dict | None = None

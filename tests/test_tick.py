@@ -25,6 +25,13 @@ DT = 1e-3
 TICKS = 1500
 
 
+@pytest.fixture(autouse=True)
+def _compiled(monkeypatch):
+    """Every kernel compiled (labcli.jit): a short run would otherwise be interpreted, and
+    these tests are about the compiled code (test_jit.py compares the two)."""
+    monkeypatch.setenv("LABCLI_JIT", "compiled")
+
+
 def _controllers(params):
     from labcli.state_feedback import design_place
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labcli.backends.base import POSES, BackendRequest, CountingBackend, Push
-from labcli.backends.sim_kernel import advance, load, pack
+from labcli.backends.sim_kernel import advance, kernel, pack
 from labcli.params import Params
 
 
@@ -158,7 +158,7 @@ class SimBackend(CountingBackend):
         """Place the rigs at their start, zero the encoders, apply 0 V."""
         if rate <= 0:
             raise ValueError("rate must be positive")
-        load()  # compile the integrator now, not inside the first tick
+        kernel()  # load the integrator (compiled or not) now, not inside the first tick
         self.dt = 1.0 / rate
         self.substeps = max(1, math.ceil(self.dt / 1e-3 - 1e-9))
         self.k = 0
@@ -266,9 +266,9 @@ class SimBackend(CountingBackend):
         (:class:`labcli.tick.CompiledTick`) on references ``ref`` ``(m, n)``, recording
         into ``block`` (views of the recorder's buffers, ``(m, n, ...)``) and the
         supervisor's verdicts into ``block["verdicts"]``; returns the ticks run."""
-        from labcli.backends.sim_fast import load
+        from labcli.backends.sim_fast import block_loop
 
-        kernel = load()
+        loop = block_loop()
         sim, plant, rig = self.params.sim, self.params.plant, self.rig
         n = self.n
         noise = self._noise_rows(m) if self._noisy else np.zeros((n, 1, 2))
@@ -292,7 +292,7 @@ class SimBackend(CountingBackend):
         volts = np.array(self._volts, dtype=float)
         counts = np.empty((m, n, 2))
         law, state = tick.law, tick.state
-        ran = kernel(
+        ran = loop(
             m,
             self.state,
             self._P,

@@ -7,7 +7,8 @@ the encoders (noise and quantisation as :meth:`SimBackend.read_counts`), calls t
 compiled tick the Python loop calls (:mod:`labcli.tick`), writes the voltage (DAC range,
 amplifier gain and limit, actuation delay as :meth:`SimBackend.write_volts`), records,
 and integrates the period (:func:`labcli.backends.sim_kernel.advance`). Python is back
-between blocks: the run file, the display, a stop signal.
+between blocks: the run file, the display, a stop signal. For short work the same loop is
+interpreted (:mod:`labcli.jit`).
 """
 
 from __future__ import annotations
@@ -15,8 +16,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-_block = None
 
 
 def _sim_block(  # noqa: PLR0913 - the arrays of the rig, the tick and the record
@@ -142,20 +141,28 @@ def _sim_block(  # noqa: PLR0913 - the arrays of the rig, the tick and the recor
     return m
 
 
-def load():  # noqa: ANN201
-    """The compiled block loop (numba, cached on disk), built once."""
-    global _block, _TICK, _C2SI, _ADVANCE
-    if _block is None:
-        import numba
-
-        from labcli.backends import sim_kernel
-        from labcli.tick import kernels
-
-        sim_kernel.load()
-        _ADVANCE = sim_kernel._compiled
-        _TICK, _C2SI = kernels()["tick"], kernels()["counts_to_si"]
-        _block = numba.njit(cache=True)(_sim_block)
-    return _block
+_blocks: dict[bool, object] = {}
 
 
+def block_loop(compiled: bool | None = None):  # noqa: ANN201 - a compiled function
+    """The block loop, compiled (numba, cached on disk, built once) with the compiled
+    tick and integrator, or interpreted with the interpreted ones; by default as
+    :func:`labcli.jit.compiled` says."""
+    from labcli import jit
+    from labcli.backends import sim_kernel
+    from labcli.tick import kernels
+
+    compiled = jit.compiled() if compiled is None else compiled and jit.start()
+    if compiled not in _blocks:
+        k = kernels(compiled)
+        calls = {
+            "_TICK": k["tick"],
+            "_C2SI": k["counts_to_si"],
+            "_ADVANCE": sim_kernel.kernel(compiled),
+        }
+        _blocks[compiled] = (jit.njit if compiled else jit.bind)(_sim_block, **calls)
+    return _blocks[compiled]
+
+
+# the functions the block loop calls, bound by block_loop
 _TICK = _C2SI = _ADVANCE = None

@@ -2,8 +2,8 @@
 
 One function, :func:`advance`, is the only integrator of the simulator. It calls the
 physics of :mod:`labcli.model` (``cart_terms``, ``pendulum_terms``) and is compiled
-together with them by numba when numba is installed (``cache=True``, so only the first run
-on a machine pays for compiling); without numba the same Python runs, slowly. Each rig is
+together with them by numba (``cache=True``, so only the first run on a machine pays for
+compiling) or the same Python is interpreted, as :mod:`labcli.jit` decides. Each rig is
 integrated on its own, so a batch of rigs and the same rigs one by one agree exactly.
 
 Friction (Karnopp): a cart at rest stays at rest while the force on it is within the
@@ -14,8 +14,11 @@ sign stops first.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
+from labcli import jit
 from labcli.model import cart_terms, pendulum_terms
 
 
@@ -120,33 +123,26 @@ def _advance(state, volts, h, substeps, P, pendulum, end_stops, half_track):  # 
         state[i, 0], state[i, 1], state[i, 2], state[i, 3] = x, v, th, w
 
 
-def _compile():  # noqa: ANN202
-    try:
-        import numba
-    except ImportError:  # pragma: no cover - numba is a dependency; this is a fallback
-        return _advance, False
-    jit = numba.njit(cache=True)
-    import labcli.backends.sim_kernel as me
-
-    me.cart_terms = jit(cart_terms)
-    me.pendulum_terms = jit(pendulum_terms)
-    me._derivs = jit(_derivs)
-    return jit(_advance), True
+_kernels: dict[bool, Callable] = {}
 
 
-_compiled = None
-
-
-def load() -> None:
-    """Compile (or load from numba's cache) the kernel now, before a run's first tick."""
-    global _compiled
-    if _compiled is None:
-        kernel = _compile()[0]
-        # numba compiles on the first call: make it here, on a dummy rig, for both models
-        P = np.ones((1, 11))
-        for pendulum in (False, True):
-            kernel(np.zeros((1, 4)), np.zeros(1), 1e-3, 1, P, pendulum, False, 1.0)
-        _compiled = kernel
+def kernel(compiled: bool | None = None) -> Callable:
+    """The integrator :func:`_advance`, compiled (numba, cached on disk; loaded once and
+    warmed on a dummy rig of each model, so that no run's first tick compiles) or
+    interpreted; by default as :func:`labcli.jit.compiled` says."""
+    compiled = jit.compiled() if compiled is None else compiled and jit.start()
+    if compiled not in _kernels:
+        if compiled:
+            cart, pend = jit.njit(cart_terms), jit.njit(pendulum_terms)
+            derivs = jit.njit(_derivs, cart_terms=cart, pendulum_terms=pend)
+            k = jit.njit(_advance, cart_terms=cart, _derivs=derivs)
+            P = np.ones((1, 11))
+            for pendulum in (False, True):
+                k(np.zeros((1, 4)), np.zeros(1), 1e-3, 1, P, pendulum, False, 1.0)
+        else:
+            k = _advance
+        _kernels[compiled] = k
+    return _kernels[compiled]
 
 
 def advance(
@@ -160,9 +156,7 @@ def advance(
     half_track: float,
 ) -> None:
     """Integrate every rig ``substeps`` steps of ``h`` seconds with the voltage held."""
-    if _compiled is None:
-        load()
-    _compiled(
+    kernel()(
         state,
         np.ascontiguousarray(volts, dtype=np.float64),
         float(h),

@@ -1,0 +1,102 @@
+"""Compiled or interpreted: when labcli's numerical kernels run through numba.
+
+The tick, the simulator's integrator and block loop and the recursive filter of the
+predictions are plain Python written so that numba can compile them (``cache=True``).
+Compiling is not free even from the cache: importing numba and loading the kernels costs
+about 0.35 s and 120 MB, which is most of a short command (a 3 s ``step-p`` interprets its
+6000 simulated ticks in 0.2 s). So the same source runs in one of two ways, chosen once:
+
+- **interpreted** while nothing in the process has asked for compiled code;
+- **compiled** from the moment a piece of work would take longer interpreted than loading
+  numba (:func:`use_for`), or must not wait on the interpreter: a run paced to the wall
+  clock, whose tick has a deadline (:func:`start`). Once on, it stays on.
+
+``LABCLI_JIT=compiled`` compiles from the start, ``LABCLI_JIT=interpreted`` never does
+(for profiling the Python, or a machine without numba). The two ways compute the same
+numbers: the tests run both on the same inputs and compare them bit for bit.
+"""
+
+from __future__ import annotations
+
+import os
+import types
+from collections.abc import Callable
+
+#: seconds that importing numba and loading the cached kernels costs
+LOAD_COST = 0.39
+
+#: seconds saved per unit of work by compiling it, for :func:`use_for`; measured on the
+#: two-core machine of benchmarks/README.md ("compiled or interpreted"), as LOAD_COST
+RIG_TICK = 40e-6  # one simulated rig, one tick of a linear law: read, tick, write, integrate
+INTEGRATOR_TICK = 16e-6  # one simulated rig, one tick of a law in Python: the integrator
+FILTER_SAMPLE = 1.5e-6  # one sample of one output of a prediction's recursive filter
+
+_on = False
+
+
+def mode() -> str:
+    """``auto`` (the default), ``compiled`` or ``interpreted``, from ``LABCLI_JIT``."""
+    value = os.environ.get("LABCLI_JIT", "auto").strip().lower() or "auto"
+    return value if value in ("auto", "compiled", "interpreted") else "auto"
+
+
+def compiled() -> bool:
+    """True once the kernels run compiled in this process (see the module docstring);
+    always with ``LABCLI_JIT=compiled``, never with ``LABCLI_JIT=interpreted``."""
+    how = mode()
+    if how == "interpreted":
+        return False
+    if how == "compiled":
+        start()
+    return _on
+
+
+def start() -> bool:
+    """Run the kernels compiled from now on, unless ``LABCLI_JIT=interpreted`` or numba
+    is missing; returns whether they do."""
+    global _on
+    if mode() == "interpreted":
+        return False
+    if _on:
+        return True
+    try:
+        import numba  # noqa: F401
+    except ImportError:  # pragma: no cover - numba is a dependency; this is a fallback
+        return False
+    _on = True
+    return True
+
+
+def use_for(saving: float) -> bool:
+    """Whether the next piece of work runs compiled: it does when compiling is on already,
+    or when compiling it would save more than loading numba costs (:data:`LOAD_COST`).
+
+    Parameters
+    ----------
+    saving
+        What compiling the work would save [s], e.g. ``rigs * ticks * RIG_TICK``.
+    """
+    if compiled():
+        return True
+    if mode() == "auto" and saving > LOAD_COST:
+        return start()
+    return False
+
+
+def bind(fn: Callable, **calls: Callable) -> Callable:
+    """A copy of ``fn`` whose global names ``calls`` are the functions given: one source,
+    calling the interpreted or the compiled versions of the functions it calls."""
+    scope = dict(fn.__globals__)
+    scope.update(calls)
+    copy = types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__, fn.__closure__)
+    copy.__qualname__ = fn.__qualname__
+    copy.__doc__ = fn.__doc__
+    copy.__module__ = fn.__module__
+    return copy
+
+
+def njit(fn: Callable, **calls: Callable) -> Callable:
+    """``fn`` (with ``calls`` bound, see :func:`bind`) compiled by numba, cached on disk."""
+    import numba
+
+    return numba.njit(cache=True)(bind(fn, **calls) if calls else fn)
