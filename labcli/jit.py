@@ -3,8 +3,8 @@
 The tick, the simulator's integrator and block loop and the recursive filter of the
 predictions are plain Python written so that numba can compile them (``cache=True``).
 Compiling is not free even from the cache: importing numba and loading the kernels costs
-about 0.35 s and 120 MB, which is most of a short command (a 3 s ``step-p`` interprets its
-6000 simulated ticks in 0.2 s). So the same source runs in one of two ways, chosen once:
+about 0.4 s and 120 MB, more than a short command needs (a 3 s ``step-p`` interprets its
+run and its prediction, 6000 simulated ticks, in 0.25 s). So the same source runs in one of two ways, chosen once:
 
 - **interpreted** while nothing in the process has asked for compiled code;
 - **compiled** from the moment a piece of work would take longer interpreted than loading
