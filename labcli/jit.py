@@ -4,7 +4,8 @@ The tick, the simulator's integrator and block loop and the recursive filter of 
 predictions are plain Python written so that numba can compile them (``cache=True``).
 Compiling is not free even from the cache: importing numba and loading the kernels costs
 about 0.4 s and 120 MB, more than a short command needs (a 3 s ``step-p`` interprets its
-run and its prediction, 6000 simulated ticks, in 0.25 s). So the same source runs in one of two ways, chosen once:
+run and its prediction, 6000 simulated ticks, in 0.25 s). So the same source runs in one
+of two ways, chosen once:
 
 - **interpreted** while nothing in the process has asked for compiled code;
 - **compiled** from the moment a piece of work would take longer interpreted than loading
@@ -13,14 +14,28 @@ run and its prediction, 6000 simulated ticks, in 0.25 s). So the same source run
 
 ``LABCLI_JIT=compiled`` compiles from the start, ``LABCLI_JIT=interpreted`` never does
 (for profiling the Python, or a machine without numba). The two ways compute the same
-numbers: the tests run both on the same inputs and compare them bit for bit.
+numbers: the tests run both on the same inputs and compare them bit for bit. The
+compiled kernels are cached per version of their sources (:func:`cache_dir`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import types
 from collections.abc import Callable
+from pathlib import Path
+
+#: labcli's files whose functions are compiled: a kernel has every function it calls
+#: compiled into it, so the kernels are cached as one (:func:`cache_dir`)
+KERNEL_SOURCES = (
+    "jit.py",
+    "model.py",
+    "tick.py",
+    "linear.py",
+    "backends/sim_kernel.py",
+    "backends/sim_fast.py",
+)
 
 #: seconds that importing numba and loading the cached kernels costs
 LOAD_COST = 0.39
@@ -32,6 +47,7 @@ INTEGRATOR_TICK = 16e-6  # one simulated rig, one tick of a law in Python: the i
 FILTER_SAMPLE = 1.5e-6  # one sample of one output of a prediction's recursive filter
 
 _on = False
+_PACKAGE = Path(__file__).resolve().parent
 
 
 def mode() -> str:
@@ -60,11 +76,36 @@ def start() -> bool:
     if _on:
         return True
     try:
-        import numba  # noqa: F401
+        import numba
     except ImportError:  # pragma: no cover - numba is a dependency; this is a fallback
         return False
+    numba.config.CACHE_DIR = str(cache_dir(numba.__version__))
     _on = True
     return True
+
+
+def source_digest(folder: Path, numba_version: str) -> str:
+    """A digest of the kernel sources (:data:`KERNEL_SOURCES`) in ``folder`` (labcli's
+    package folder) and of numba's version."""
+    digest = hashlib.sha256(numba_version.encode())
+    for name in KERNEL_SOURCES:
+        digest.update(name.encode() + b"\0" + (folder / name).read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def cache_dir(numba_version: str) -> Path:
+    """Where numba keeps labcli's compiled kernels: ``~/.cache/labcli/numba`` (or
+    ``$NUMBA_CACHE_DIR``), in a folder per version of the kernel sources.
+
+    numba's own cache checks only the timestamp of the compiled function's file, while the
+    functions it calls from other files are compiled into it (numba issue 1833): after a
+    change to ``model.py`` a cached integrator would go on running the old physics. A
+    folder named by a digest of every kernel source is never stale.
+    """
+    root = os.environ.get("NUMBA_CACHE_DIR") or (
+        Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "labcli" / "numba"
+    )
+    return Path(root) / source_digest(_PACKAGE, numba_version)
 
 
 def use_for(saving: float) -> bool:
@@ -99,4 +140,8 @@ def njit(fn: Callable, **calls: Callable) -> Callable:
     """``fn`` (with ``calls`` bound, see :func:`bind`) compiled by numba, cached on disk."""
     import numba
 
+    source = Path(fn.__code__.co_filename).resolve()
+    if source.relative_to(_PACKAGE).as_posix() not in KERNEL_SOURCES:
+        # its changes would not reach the cache (cache_dir)
+        raise ValueError(f"{source.name} compiles a kernel and is not in KERNEL_SOURCES")
     return numba.njit(cache=True)(bind(fn, **calls) if calls else fn)

@@ -129,3 +129,40 @@ def test_a_short_lab_never_loads_numba_and_a_long_batch_does():
     assert _numba_loaded(["swingup", "--no-save", "--json", "--monte-carlo", "60"])
     # the user's word goes
     assert _numba_loaded(["step-p", "--no-save", "--json"], {"LABCLI_JIT": "compiled"})
+
+
+def test_the_kernel_cache_is_a_folder_per_version_of_every_kernel_source(tmp_path, monkeypatch):
+    """numba checks only the compiled function's own file; the integrator has model.py
+    compiled in. A change to any kernel source must give the kernels a new cache."""
+    import shutil
+    from pathlib import Path
+
+    import numba
+
+    import labcli
+
+    package = Path(labcli.__file__).parent
+    copy = tmp_path / "labcli"
+    for name in jit.KERNEL_SOURCES:
+        (copy / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(package / name, copy / name)
+    same = jit.source_digest(copy, numba.__version__)
+    assert same == jit.source_digest(package, numba.__version__)
+    model = copy / "model.py"
+    model.write_text(model.read_text().replace("0.75", "0.7500001", 1))
+    assert jit.source_digest(copy, numba.__version__) != same
+    assert jit.source_digest(package, "0.0.1") != same
+    # where numba keeps them, after compiling is on
+    monkeypatch.setenv("LABCLI_JIT", "compiled")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(jit, "_on", False)
+    monkeypatch.setattr(numba.config, "CACHE_DIR", numba.config.CACHE_DIR)
+    assert jit.start()
+    assert numba.config.CACHE_DIR == str(tmp_path / "cache" / same)
+
+
+def test_a_kernel_outside_the_listed_sources_is_refused():
+    from labcli import analysis
+
+    with pytest.raises(ValueError, match="analysis.py compiles a kernel and is not in"):
+        jit.njit(analysis.savgol)
