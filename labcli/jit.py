@@ -50,10 +50,26 @@ _on = False
 _PACKAGE = Path(__file__).resolve().parent
 
 
+MODES = ("auto", "compiled", "interpreted")
+
+
 def mode() -> str:
-    """``auto`` (the default), ``compiled`` or ``interpreted``, from ``LABCLI_JIT``."""
-    value = os.environ.get("LABCLI_JIT", "auto").strip().lower() or "auto"
-    return value if value in ("auto", "compiled", "interpreted") else "auto"
+    """``auto`` (the default), ``compiled`` or ``interpreted``, from ``LABCLI_JIT``.
+
+    Raises
+    ------
+    UsageError
+        For any other value.
+    """
+    value = os.environ.get("LABCLI_JIT", "").strip().lower() or "auto"
+    if value not in MODES:
+        from labcli.errors import UsageError
+
+        raise UsageError(
+            f"LABCLI_JIT={os.environ['LABCLI_JIT']!r} is not a mode: use auto, compiled or "
+            "interpreted"
+        )
+    return value
 
 
 def compiled() -> bool:

@@ -166,3 +166,12 @@ def test_a_kernel_outside_the_listed_sources_is_refused():
 
     with pytest.raises(ValueError, match="analysis.py compiles a kernel and is not in"):
         jit.njit(analysis.savgol)
+
+
+def test_an_unknown_mode_is_one_line_and_exit_2(cli, monkeypatch):
+    monkeypatch.setenv("LABCLI_JIT", "compile")
+    r = cli("step-p", "--no-save")
+    assert r.code == 2
+    assert r.err == (
+        "labcli: error: LABCLI_JIT='compile' is not a mode: use auto, compiled or interpreted\n"
+    )
