@@ -124,6 +124,14 @@ def cache_dir(numba_version: str) -> Path:
     return Path(root) / source_digest(_PACKAGE, numba_version)
 
 
+def tier(wanted: bool | None) -> bool:
+    """Whether a kernel runs compiled when ``wanted`` is True (then compiling starts,
+    unless ``LABCLI_JIT=interpreted``), False, or None (as :func:`compiled` says)."""
+    if wanted is None:
+        return compiled()
+    return wanted and start()
+
+
 def use_for(saving: float) -> bool:
     """Whether the next piece of work runs compiled: it does when compiling is on already,
     or when compiling it would save more than loading numba costs (:data:`LOAD_COST`).

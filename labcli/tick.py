@@ -271,7 +271,7 @@ _kernels: dict[bool, dict[str, object]] = {}
 def kernels(compiled: bool = True) -> dict[str, object]:
     """The tick and counts conversion, compiled (numba, cached on disk, loaded once and
     warmed) or interpreted (the same functions run by Python); see :mod:`labcli.jit`."""
-    compiled = compiled and jit.start()
+    compiled = jit.tier(compiled)
     if compiled not in _kernels:
         if compiled:
             k = {"tick": jit.njit(_tick), "counts_to_si": jit.njit(_counts_to_si)}

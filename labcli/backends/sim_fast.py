@@ -152,7 +152,7 @@ def block_loop(compiled: bool | None = None):  # noqa: ANN201 - a compiled funct
     from labcli.backends import sim_kernel
     from labcli.tick import kernels
 
-    compiled = jit.compiled() if compiled is None else compiled and jit.start()
+    compiled = jit.tier(compiled)
     if compiled not in _blocks:
         k = kernels(compiled)
         calls = {

@@ -130,7 +130,7 @@ def kernel(compiled: bool | None = None) -> Callable:
     """The integrator :func:`_advance`, compiled (numba, cached on disk; loaded once and
     warmed on a dummy rig of each model, so that no run's first tick compiles) or
     interpreted; by default as :func:`labcli.jit.compiled` says."""
-    compiled = jit.compiled() if compiled is None else compiled and jit.start()
+    compiled = jit.tier(compiled)
     if compiled not in _kernels:
         if compiled:
             cart, pend = jit.njit(cart_terms), jit.njit(pendulum_terms)
