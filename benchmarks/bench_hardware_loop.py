@@ -45,7 +45,7 @@ def run(rate: float, seconds: float, max_lag: float) -> dict:
     writes: list[float] = []
     write = QuanserBackend.write_volts
 
-    def timed(self, volts):  # noqa: ANN001, ANN202 - the benchmark's instrument
+    def timed(self, volts):
         start = time.perf_counter()
         write(self, volts)
         writes.append(time.perf_counter() - start)
@@ -81,7 +81,7 @@ def run(rate: float, seconds: float, max_lag: float) -> dict:
     }
 
 
-def report(figures: dict, line) -> None:  # noqa: ANN001 - run_all's line()
+def report(figures: dict, line) -> None:
     """Print one run's figures with ``line(name, value, target, ok)``."""
     f = figures
     print(

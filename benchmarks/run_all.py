@@ -94,13 +94,13 @@ def bench_sweep() -> None:
 
 def _lqr_rig(params, n: int = 1, seeds=None):
     from labcli.backends.sim import SimBackend, Start
-    from labcli.labs import balance
+    from labcli.labs.kit import pendulum
     from labcli.labs.lqr import weights_from
     from labcli.state_feedback import design_lqr
 
     K, _ = design_lqr(params.plant, weights_from({}))
-    poles = balance.poles_from(None, ["-10+15j", "-10-15j", "-12+17j", "-12-17j"], "x")
-    ctl = balance.controller(params.plant, K, "observer", poles)
+    poles = pendulum.poles_from(None, ["-10+15j", "-10-15j", "-12+17j", "-12-17j"], "x")
+    ctl = pendulum.controller(params.plant, K, "observer", poles)
     backend = SimBackend(params, n=n, start=Start(pendulum="upright", theta=0.05), seeds=seeds)
     return backend, ctl, K
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -19,6 +19,9 @@ from labcli.analysis import STEP_METRICS, StepMetrics, step_metrics_batch
 from labcli.linear import responses, settle_horizon
 from labcli.model import linearise
 from labcli.params import Plant
+
+if TYPE_CHECKING:
+    from labcli.responses import FrequencyResponse
 
 PREDICTION_DT = 1e-3
 
@@ -61,6 +64,30 @@ class Loop:
     def outputs(self, reference: NDArray, dt: float, lengths: NDArray | None = None) -> NDArray:
         """``(batch, outputs, steps)``: x (and u) for a reference sampled on the grid."""
         return responses(self.A, self.B, self.C, self.D, reference, dt, lengths)
+
+    def frequency_response(
+        self, omega: ArrayLike, label: str = "model", design: int = 0
+    ) -> FrequencyResponse:
+        """The model's response of x to the reference at ``omega`` [rad/s], for the
+        design at index ``design`` of the batch: ``C (j w I - A)^-1 B + D``.
+
+        Examples
+        --------
+        >>> from labcli.params import load_params
+        >>> fr = proportional_loop(load_params().plant, 16.2).frequency_response([0.01, 5.0])
+        >>> fr.gain.round(4).tolist(), fr.phase_deg.round(2).tolist()
+        ([1.0, 0.7239], [-0.16, -88.42])
+        """
+        from labcli.responses import FrequencyResponse
+
+        w = np.atleast_1d(np.asarray(omega, dtype=float))
+        A, b = self.A[design], self.B[design][:, 0]
+        c, d = self.C[design, 0], self.D[design, 0]
+        eye = np.eye(len(A))
+        resolvent = (1j * w[:, None, None]) * eye - A
+        h = np.linalg.solve(resolvent, np.broadcast_to(b, (len(w), len(b)))[..., None])[..., 0]
+        h = h @ c + d
+        return FrequencyResponse(w, np.abs(h), np.degrees(np.angle(h)), label=label)
 
 
 def _cart_model(plant: Plant) -> tuple[float, float]:
@@ -115,6 +142,20 @@ def pd_loop(plant: Plant, Kd: ArrayLike, zero: ArrayLike, pole: ArrayLike) -> Lo
     D = np.zeros((n, 2))
     D[:, 1] = g_e
     return Loop(A, B, C, D)
+
+
+def state_feedback_loop(A: NDArray, B: NDArray, K: NDArray) -> Loop:
+    """``u = K (r - z)`` with ``r = (r1, 0, 0, 0)`` around the linear plant ``z' = A z +
+    B u`` (the pendulum on the cart): the closed loop from the cart reference r1."""
+    K = np.atleast_2d(np.asarray(K, dtype=float))
+    n = len(A)
+    A_cl = (A - B @ K)[None]
+    B_cl = (B[:, :1] * K[0, 0]).reshape(1, n, 1)
+    C = np.zeros((1, 2, n))
+    C[0, 0, 0] = 1.0
+    C[0, 1] = -K[0]
+    D = np.array([[0.0, K[0, 0]]])
+    return Loop(A_cl, B_cl, C, D)
 
 
 def step_sweep(loop: Loop, amplitude: float, dt: float = PREDICTION_DT) -> dict[str, NDArray]:

@@ -40,7 +40,7 @@ class Stopped(LabcliError):
     exit_code = 130
 
 
-class RunAborted(Exception):  # noqa: N818 - it is the run that aborts, not an error type
+class RunAborted(Exception):
     """Raised during a run to end it as ``aborted`` with exactly ``reason``
     (e.g. ``watchdog expired``); the loop writes 0 V and keeps every sample."""
 

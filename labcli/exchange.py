@@ -186,7 +186,7 @@ def _read_mat(path: Path, names: list[str] | None) -> dict[str, np.ndarray]:
 
     try:
         m = loadmat(path, squeeze_me=True, struct_as_record=False)
-    except Exception as exc:  # noqa: BLE001 - scipy raises several kinds for a bad file
+    except Exception as exc:
         raise UsageError(f"{path}: not a MATLAB .mat file ({exc})") from None
     found: dict[str, np.ndarray] = {}
     times: dict[str, np.ndarray] = {}

@@ -25,7 +25,7 @@ import numpy as np
 
 from labcli.analysis import AnalysisOptions
 from labcli.backends import DEFAULT_BACKEND, create_backend
-from labcli.backends.base import BackendRequest, BackendUnavailable
+from labcli.backends.base import BackendRequest, BackendUnavailable, merge_diagnostics
 from labcli.controllers import Controller
 from labcli.errors import LabcliError, UsageError
 from labcli.interrupts import uninterruptible
@@ -580,7 +580,7 @@ def _finish(
     timing = _timing(recording, diagnostics, jobs[0].spec.rate) if diagnostics else None
     try:
         metrics, per_run = spec.analyse_run(recording, AnalysisOptions())
-    except Exception as exc:  # noqa: BLE001 - a failed analysis must not lose the run
+    except Exception as exc:
         metrics = {"analysis_error": f"{type(exc).__name__}: {exc}"}
         per_run = [{} for _ in plans]
     if writer is not None:
@@ -632,16 +632,6 @@ def _timing(recording: Run, diagnostics: list[dict[str, Any]], rate: float) -> d
     subs = recording.runs or [recording]
     times = [s.signals["compute_time"] for s in subs if "compute_time" in s.signals]
     timing: dict[str, Any] = tick_statistics(np.concatenate(times) if times else np.zeros(0), rate)
-    for report in diagnostics:  # counts add up (None: unknown), lists and texts gather
-        for key, value in report.items():
-            if key not in timing:
-                timing[key] = value
-            elif isinstance(value, list):
-                timing[key] = [*timing[key], *value]
-            elif isinstance(value, str):
-                timing[key] = f"{timing[key]}; {value}"
-            elif value is None or timing[key] is None:
-                timing[key] = None
-            else:
-                timing[key] = timing[key] + value
+    for key, value in merge_diagnostics(diagnostics).items():
+        timing.setdefault(key, value)
     return timing

@@ -150,7 +150,7 @@ def _iir(b: NDArray, a: NDArray, x: NDArray) -> NDArray:
     return y
 
 
-def recursive_filter(samples: int | None = None):  # noqa: ANN201 - a compiled function
+def recursive_filter(samples: int | None = None):
     """:func:`_iir` compiled (numba, cached on disk); for ``samples`` samples of filtering,
     compiled only when that is worth it or compiling is on already
     (:func:`labcli.jit.use_for`), else interpreted."""

@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike, NDArray
 
 
-def cart_terms(xdot, theta, thetadot, volts, M, m, Lp, g, rotor, b, c, Bp, tau, pendulum):  # noqa: ANN001, ANN201, PLR0913
+def cart_terms(xdot, theta, thetadot, volts, M, m, Lp, g, rotor, b, c, Bp, tau, pendulum):
     """The equations themselves, in plain arithmetic on scalars or arrays.
 
     ``(mass) xddot = drive + F_cart``: returns ``(drive, mass)``. Written once here and
@@ -54,7 +54,7 @@ def cart_terms(xdot, theta, thetadot, volts, M, m, Lp, g, rotor, b, c, Bp, tau, 
     return drive, mass
 
 
-def pendulum_terms(theta, thetadot, xddot, m, Lp, g, Bp, tau):  # noqa: ANN001, ANN201
+def pendulum_terms(theta, thetadot, xddot, m, Lp, g, Bp, tau):
     """Angular acceleration of the rod given the cart's, in plain arithmetic [rad/s^2]."""
     return 0.75 / Lp * (g * np.sin(theta) - np.cos(theta) * xddot) + 0.75 * (
         tau - Bp * thetadot

@@ -93,13 +93,13 @@ def analyse_file(path: str | Path, limits: Limits = Limits(), per_run: bool = Fa
             return [Row(path_s, lab or "?", run.status, error=f"no analysis for lab {lab!r}")]
     except RunFileError as exc:
         return [Row(path_s, "?", "unreadable", error=str(exc).replace(f"{path_s}: ", ""))]
-    except Exception as exc:  # noqa: BLE001 - one bad file must not stop the batch
+    except Exception as exc:
         return [Row(path_s, "?", "unreadable", error=f"{type(exc).__name__}: {exc}")]
     try:
         metrics, per = spec.analyse_run(
             run, AnalysisOptions(settling_band=limits.settling_band, yfinal=limits.yfinal)
         )
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         return [Row(path_s, lab, run.status, error=f"analysis failed: {type(exc).__name__}: {exc}")]
     if per_run and run.runs:
         return [

@@ -53,19 +53,23 @@ def cache_folder() -> Path:
 
 @functools.cache
 def _code_digest(lab: str) -> str:
-    """A digest of the code that draws ``lab``'s figure (the plotting module and the
-    lab's module): a change to either draws the figure again."""
+    """A digest of the code that draws ``lab``'s figure (the plotting package, the labs'
+    kit, the responses and the lab's module): a change to any draws the figure again."""
     import hashlib
 
-    from labcli import plotting
+    from labcli import plotting, responses
+    from labcli.labs import kit
     from labcli.labs.registry import find_lab
 
     digest = hashlib.blake2b(FIGURE_FORMAT.encode(), digest_size=16)
     known = find_lab(lab)
-    for module in (plotting, known.impl if known else None):
-        source = getattr(module, "__file__", None)
-        if source:
-            digest.update(Path(source).read_bytes())
+    sources = [*sorted(Path(plotting.__file__).parent.glob("*.py"))]
+    sources += sorted(Path(kit.__file__).parent.glob("*.py"))
+    sources.append(Path(responses.__file__))
+    if known is not None and getattr(known.impl, "__file__", None):
+        sources.append(Path(known.impl.__file__))
+    for source in sources:
+        digest.update(Path(source).read_bytes())
     return digest.hexdigest()
 
 
@@ -98,7 +102,7 @@ def draw_figure(task: tuple[str, str, str | None]) -> list[str] | str:
             pass  # not drawn yet (or a damaged entry): draw it
     try:
         figures = [base64.b64encode(png).decode() for png in _pngs(read_run(path))]
-    except Exception as exc:  # noqa: BLE001 - a figure must not sink the report
+    except Exception as exc:
         return f"error: {type(exc).__name__}: {exc}"
     if cached is not None:
         try:

@@ -361,7 +361,7 @@ def run_loop(
             backend.open(spec.rate)  # a device that fails to open raises here
         except (KeyboardInterrupt, BackendUnavailable):
             raise
-        except Exception as exc:  # noqa: BLE001 - any failure to start is the backend's
+        except Exception as exc:
             raise BackendUnavailable(
                 f"the {backend.name} backend failed to start: {type(exc).__name__}: {exc}"
             ) from exc
@@ -443,7 +443,7 @@ def run_loop(
             if not active.any():
                 break
             backend.advance()
-    except BaseException as exc:  # noqa: BLE001 - classified below, after the teardown
+    except BaseException as exc:
         failure = exc
     # The teardown cannot be cut short: a second Ctrl-C or a SIGTERM during it is held
     # and acted on once the motor has 0 V, the device is released and every sample is

@@ -228,20 +228,6 @@ def convergence_time(t: NDArray, errors: NDArray, fraction: float = 0.02) -> flo
     return worst
 
 
-def closed_loop_frequency_response(
-    A: NDArray, B: NDArray, K: NDArray, omega: float
-) -> dict[str, float]:
-    """Gain (ratio) and phase [deg, negative for a lag] from r1 to x at ``omega``."""
-    A_cl = A - B @ K
-    b = B[:, 0] * K[0, 0]
-    h = np.linalg.solve(1j * omega * np.eye(len(A)) - A_cl, b)[0]
-    return {
-        "omega": float(omega),
-        "gain": float(abs(h)),
-        "phase_deg": float(math.degrees(np.angle(h))),
-    }
-
-
 _WEIGHT_KEYS = tuple(f.name for f in fields(LqrWeights))
 
 

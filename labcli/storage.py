@@ -413,7 +413,7 @@ class RunWriter:
         """Close without finishing (used only when finishing itself failed)."""
         try:
             self._file.close()
-        except Exception:  # noqa: BLE001 - closing a broken file must not mask the cause
+        except Exception:
             pass
 
 

@@ -143,7 +143,7 @@ def limits(
     )
 
 
-def _tick(  # noqa: PLR0913 - the arrays of one tick, as numba takes them
+def _tick(
     x: NDArray,
     theta: NDArray,
     theta_continuous: NDArray,

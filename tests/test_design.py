@@ -13,6 +13,7 @@ from labcli.design import (
     proportional_loop,
     search_grid,
     second_order_bounds,
+    state_feedback_loop,
     step_sweep,
 )
 from labcli.signals import Step
@@ -79,3 +80,43 @@ def test_unstable_designs_have_no_metrics(params):
 
 def test_complex_pairs_are_sorted_json_pairs():
     assert complex_pairs([1 - 2j, -3 + 0j, 1 + 2j]) == [[-3, 0], [1, -2], [1, 2]]
+
+
+OMEGAS = [0.1, 1.0, 2.0, 5.0, 10.0, 50.0]
+
+
+def _control_response(sys, omegas):
+    mag, phase, _ = control.frequency_response(sys, omegas)
+    return np.asarray(mag).ravel(), np.degrees(np.unwrap(np.asarray(phase).ravel()))
+
+
+@pytest.mark.parametrize("which", ["P", "PD"])
+def test_a_loops_frequency_response_is_python_controls(params, which):
+    from labcli.model import cart_transfer_function
+
+    num, den = cart_transfer_function(params.plant)
+    cart = control.tf(num, den)
+    if which == "P":
+        loop, controller = proportional_loop(params.plant, 16.2), control.tf([16.2], [1])
+    else:
+        loop = pd_loop(params.plant, 5.62, 12.0, 200.0)
+        controller = control.tf([5.62, 5.62 * 12.0], [1 / 200.0, 1])
+    fr = loop.frequency_response(OMEGAS, label=which)
+    gain, phase = _control_response(control.feedback(controller * cart, 1), OMEGAS)
+    assert fr.label == which and not fr.measured
+    np.testing.assert_allclose(fr.gain, gain, rtol=1e-9)
+    np.testing.assert_allclose(np.degrees(np.unwrap(np.radians(fr.phase_deg))), phase, atol=1e-7)
+
+
+def test_the_state_feedback_loop_from_r1_is_python_controls(params):
+    from labcli.model import linearise
+    from labcli.state_feedback import ackermann
+
+    A, B = linearise(params.plant)
+    K = ackermann(A, B, np.array([-1.9 + 10j, -1.9 - 10j, -1.6 + 1.3j, -1.6 - 1.3j]))
+    fr = state_feedback_loop(A, B, K).frequency_response(OMEGAS)
+    sys = control.ss(A - B @ K, B * K[0, 0], [[1, 0, 0, 0]], [[0]])
+    gain, phase = _control_response(sys, OMEGAS)
+    np.testing.assert_allclose(fr.gain, gain, rtol=1e-9)
+    assert fr.gain[0] == pytest.approx(1.0, abs=1e-2)  # the cart follows a slow reference
+    np.testing.assert_allclose(np.degrees(np.unwrap(np.radians(fr.phase_deg))), phase, atol=1e-7)

@@ -60,8 +60,8 @@ def test_a_paced_run_interpreted_is_the_run_compiled(params, monkeypatch):
     """The Python loop, tick by tick (the rig's loop, here a simulator paced in real
     time): the interpreted tick and integrator give the compiled ones' samples."""
     from labcli.backends.sim import SimBackend, Start
-    from labcli.labs.balance import controller as observer_controller
-    from labcli.labs.balance import poles_from
+    from labcli.labs.kit.pendulum import controller as observer_controller
+    from labcli.labs.kit.pendulum import poles_from
     from labcli.runner import MemorySink, RunSpec, run_loop
     from labcli.signals import Step
     from labcli.state_feedback import design_place

@@ -12,10 +12,10 @@ import pytest
 
 matplotlib.use("Agg")
 
-from matplotlib import colors as mcolors  # noqa: E402
+from matplotlib import colors as mcolors
 
-from labcli.plotting import locus_branches, plot_runs  # noqa: E402
-from labcli.storage import read_run  # noqa: E402
+from labcli.plotting import locus_branches, plot_runs
+from labcli.storage import read_run
 
 
 def _run(cli, *args: str) -> Path:
@@ -122,12 +122,13 @@ def test_the_bode_figure_has_the_model_curve_and_the_measured_points(cli, tmp_pa
     image = _image(tmp_path / "bode.png")
     assert _pixels(image, "tab:orange") > 1500  # the model's gain and phase
     assert _pixels(image, "tab:blue") > 150  # the measured points
-    from labcli.plotting import bode_figure
+    from labcli.labs.place_poles import bode
 
     run = read_run(tmp_path / "pp.h5")
-    fig = bode_figure(run)
+    fig = bode(run)
     gain_axis, phase_axis = fig.axes
-    model, points = gain_axis.lines
+    model = gain_axis.lines[0]
+    points = next(line for line in gain_axis.lines if line.get_marker() == "o")
     assert model.get_xdata()[0] == pytest.approx(0.1) and model.get_xdata()[-1] == 100
     measured = run.metrics["frequency_response"]
     assert list(points.get_xdata()) == [2.0, 5.0]

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
-import fit_realism  # noqa: E402
+import fit_realism
 
 
 def test_default_realism_meets_every_hardware_observation(params):

@@ -254,9 +254,10 @@ def test_runs_fits_80_columns_with_whole_file_names(cli, lab_runs, tmp_path, mon
     assert max(len(line) for line in lines) <= 80
     for name in [*names, "my step.h5"]:
         assert any(name in line for line in lines), name  # never cut to 20261214-160…
-    # a name labcli did not give says its lab and date on a second line
+    # a name labcli did not give says its lab and the date the file records on a second line
+    made = read_run(lab_runs[0], load_signals=False).attrs["created"][:10]
     at = next(i for i, line in enumerate(lines) if "my step.h5" in line)
-    assert "step-p, 2026-12-14" in lines[at + 1]
+    assert f"step-p, {made}" in lines[at + 1]
     assert "rise time" in r.out and " s" in r.out  # the headline with its unit
 
 

@@ -9,7 +9,6 @@ from labcli.state_feedback import (
     LqrWeights,
     ackermann,
     check_poles,
-    closed_loop_frequency_response,
     convergence_time,
     ctrb,
     initial_response,
@@ -81,13 +80,6 @@ def test_lqr_nominal_case_matches_the_lab_book(AB):
     assert np.abs(x[:, 0]).max() == pytest.approx(0.3456, rel=5e-3)
     assert np.abs(x[:, 2]).max() == pytest.approx(0.0514, rel=5e-3)
     assert np.abs(u).max() == pytest.approx(17.988, rel=5e-3)
-
-
-def test_frequency_response_of_a_known_loop(AB):
-    A, B = AB
-    K = ackermann(A, B, POLES)
-    low = closed_loop_frequency_response(A, B, K, 1e-4)
-    assert low["gain"] == pytest.approx(1.0, abs=1e-3) and abs(low["phase_deg"]) < 0.1
 
 
 @pytest.mark.parametrize(

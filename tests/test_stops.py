@@ -40,7 +40,7 @@ def _wait_for(predicate, proc, what: str, timeout: float = TIMEOUT) -> None:
 def _samples(path: Path) -> int:
     try:
         return len(read_run(path, load_signals=["t"]).signals.get("t", ()))
-    except Exception:  # noqa: BLE001 - not written yet
+    except Exception:
         return 0
 
 

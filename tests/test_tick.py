@@ -17,7 +17,7 @@ from labcli.controllers import (
     ZeroController,
 )
 from labcli.estimation import DerivativeFilter
-from labcli.labs import balance
+from labcli.labs.kit import pendulum
 from labcli.runner import Supervisor
 from labcli.tick import CompiledTick, kernels, limits
 
@@ -36,15 +36,15 @@ def _controllers(params):
     from labcli.state_feedback import design_place
 
     K, _ = design_place(
-        params.plant, balance.poles_from("-1.9+10j,-1.9-10j,-1.6+1.3j,-1.6-1.3j", (), "--poles")
+        params.plant, pendulum.poles_from("-1.9+10j,-1.9-10j,-1.6+1.3j,-1.6-1.3j", (), "--poles")
     )
-    p_obs = balance.poles_from("-10+15j,-10-15j,-12+17j,-12-17j", (), "--observer-poles")
+    p_obs = pendulum.poles_from("-10+15j,-10-15j,-12+17j,-12-17j", (), "--observer-poles")
     return {
         "zero": (ZeroController(), False),
         "proportional per rig": (ProportionalController([16.2, 29.3, 70.0]), False),
         "lead": (LeadController([5.0, 4.7, 5.62], [12.0, 12.0, 15.0], 200.0), False),
         "state feedback": (StateFeedbackController(K), True),
-        "observer": (balance.controller(params.plant, K, "observer", p_obs), True),
+        "observer": (pendulum.controller(params.plant, K, "observer", p_obs), True),
     }
 
 

@@ -198,6 +198,48 @@ class CountingBackend:
         return None
 
 
+def merge_diagnostics(reports: list[dict[str, Any]]) -> dict[str, Any]:
+    """What the device reported over several runs of one file, key by key.
+
+    Counts add up; a key named ``max_*`` or ``worst_*`` keeps the largest; an unknown
+    count (None) stays unknown; lists join; texts gather (each once); a table (a dict,
+    e.g. the watchdog's set-up) is kept once where every run reported the same, else
+    the list of the distinct ones.
+
+    Examples
+    --------
+    >>> merge_diagnostics([{"late_ticks": 2, "max_lag": 0.004, "watchdog": {"timeout": 0.1}},
+    ...                    {"late_ticks": 1, "max_lag": 0.002, "watchdog": {"timeout": 0.1}}])
+    {'late_ticks': 3, 'max_lag': 0.004, 'watchdog': {'timeout': 0.1}}
+    """
+    merged: dict[str, Any] = {}
+    tables: dict[str, list[dict[str, Any]]] = {}
+    for report in reports:
+        for key, value in report.items():
+            if isinstance(value, dict):
+                seen = tables.setdefault(key, [])
+                if value not in seen:
+                    seen.append(value)
+                continue
+            if key not in merged:
+                merged[key] = value
+                continue
+            old = merged[key]
+            if isinstance(value, list):
+                merged[key] = [*old, *value]
+            elif isinstance(value, str):
+                merged[key] = old if value in old.split("; ") else f"{old}; {value}"
+            elif value is None or old is None:
+                merged[key] = None
+            elif key.startswith(("max_", "worst_")):
+                merged[key] = max(old, value)
+            else:
+                merged[key] = old + value
+    for key, seen in tables.items():  # a table every run reported alike is kept once
+        merged[key] = seen[0] if len(seen) == 1 else seen
+    return merged
+
+
 def counts_to_si(counts: NDArray, rig: Rig, zero_pose: str) -> tuple[NDArray, NDArray, NDArray]:
     """Convert raw counts ``(n, 2)`` to cart position [m] and pendulum angle [rad].
 

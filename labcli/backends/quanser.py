@@ -231,7 +231,7 @@ class QuanserBackend(CountingBackend):
         """Whether the watchdog has expired (the board then refuses every access)."""
         try:
             return self._watchdog_running and bool(self.card.watchdog_is_expired())
-        except Exception:  # noqa: BLE001 - a board that cannot tell: not known to be expired
+        except Exception:
             return False
 
     def _cannot_arm(self, why: str) -> None:
@@ -312,7 +312,7 @@ class QuanserBackend(CountingBackend):
         if self.card is not None and not self._expired():
             try:
                 self._write(0.0)
-            except Exception:  # noqa: BLE001 - the stop must not fail on a failing board
+            except Exception:
                 pass
 
     def close(self) -> None:
@@ -332,7 +332,7 @@ class QuanserBackend(CountingBackend):
         for step in steps:
             try:
                 step()
-            except Exception:  # noqa: BLE001 - carry on: every later step still matters
+            except Exception:
                 pass
 
     def diagnostics(self) -> dict[str, Any]:
@@ -369,7 +369,7 @@ def _write_zero(card: Any, channels: np.ndarray) -> None:
 def _message(exc: Any) -> str:
     try:
         text = exc.get_error_message()
-    except Exception:  # noqa: BLE001 - an odd error object still deserves a message
+    except Exception:
         text = str(exc)
     code = getattr(exc, "error_code", None)
     return f"{text} (HIL error {code})" if code is not None else str(text)

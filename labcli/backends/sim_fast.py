@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 
-def _sim_block(  # noqa: PLR0913 - the arrays of the rig, the tick and the record
+def _sim_block(
     m,
     state,
     P,
@@ -61,7 +61,7 @@ def _sim_block(  # noqa: PLR0913 - the arrays of the rig, the tick and the recor
     btd,
     bused,
     verdicts,
-):  # noqa: ANN001, ANN202
+):
     """Run up to ``m`` ticks of ``n`` rigs in place; returns the ticks run, negative when
     every rig had stopped by the last of them (which is then not integrated)."""
     n = state.shape[0]
@@ -144,7 +144,7 @@ def _sim_block(  # noqa: PLR0913 - the arrays of the rig, the tick and the recor
 _blocks: dict[bool, object] = {}
 
 
-def block_loop(compiled: bool | None = None):  # noqa: ANN201 - a compiled function
+def block_loop(compiled: bool | None = None):
     """The block loop, compiled (numba, cached on disk, built once) with the compiled
     tick and integrator, or interpreted with the interpreted ones; by default as
     :func:`labcli.jit.compiled` says."""

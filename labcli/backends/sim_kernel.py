@@ -22,7 +22,7 @@ from labcli import jit
 from labcli.model import cart_terms, pendulum_terms
 
 
-def _derivs(x, v, th, w, V, M, m, Lp, g, rotor, b, c, Bp, coulomb, Bv, hold, pendulum):  # noqa: ANN001, ANN202
+def _derivs(x, v, th, w, V, M, m, Lp, g, rotor, b, c, Bp, coulomb, Bv, hold, pendulum):
     """(xdot, xddot, thetadot, thetaddot) of one rig for a held voltage and friction."""
     dr, ms = cart_terms(v, th, w, V, M, m, Lp, g, rotor, b, c, Bp, 0.0, pendulum)
     xdd = 0.0 if hold else (dr + coulomb - Bv * v) / ms
@@ -31,7 +31,7 @@ def _derivs(x, v, th, w, V, M, m, Lp, g, rotor, b, c, Bp, coulomb, Bv, hold, pen
     return v, xdd, 0.0, 0.0
 
 
-def _advance(state, volts, h, substeps, P, pendulum, end_stops, half_track):  # noqa: ANN001, ANN202
+def _advance(state, volts, h, substeps, P, pendulum, end_stops, half_track):
     """Integrate ``substeps`` steps of ``h`` seconds for every rig, in place.
 
     ``P`` is ``(n, 11)``: M, m, Lp, g, rotor, b, c, Bp, Fc, Fs, Bv per rig.

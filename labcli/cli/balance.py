@@ -23,7 +23,7 @@ from labcli.cli.options import (
     theta0_option,
     weight_option,
 )
-from labcli.cli.output import console, fmt, print_design
+from labcli.cli.output import print_design, print_frequency_table
 from labcli.sheets import load_sheet
 
 if TYPE_CHECKING:
@@ -49,24 +49,11 @@ class RefKind(StrEnum):
 
 
 def _print_frequency(result: Any) -> None:
-    from rich.table import Table
-
-    pred = (result.predicted or {}).get("frequency_response") or []
-    meas = (result.measured or {}).get("frequency_response") or []
-    table = Table(title="frequency response, r1 -> x", title_justify="left")
-    for col in ("omega", "gain model", "phase model"):
-        table.add_column(col, justify="right")
-    if meas:
-        for col in ("gain run", "phase run", "fit residual", "compared"):
-            table.add_column(col, justify="right")
-    for i, p in enumerate(pred):
-        row = [fmt(p["omega"], "rad/s"), fmt(p["gain"]), fmt(p["phase_deg"], "deg")]
-        if meas:
-            m = meas[i] if i < len(meas) else {}
-            row += [fmt(m.get("gain")), fmt(m.get("phase_deg"), "deg"), fmt(m.get("residual"))]
-            row.append("no" if m.get("excluded") else "yes")  # why: a note below
-        table.add_row(*row)
-    console().print(table)
+    print_frequency_table(
+        (result.predicted or {}).get("frequency_response") or [],
+        (result.measured or {}).get("frequency_response") or [],
+        "frequency response, r1 -> x",
+    )
 
 
 def _print_place_poles(result: Any) -> None:
@@ -187,9 +174,10 @@ def place_poles(
         velocity=velocity.value if velocity else None,
     )
     if bode is not None:
-        from labcli.plotting import save_bode
+        from labcli.labs.place_poles import bode as bode_of
+        from labcli.plotting import save
 
-        save_bode(result.recording or result.preview, bode)
+        save(bode_of(result.recording or result.preview), bode)
         result.notes.append(f"Bode figure saved to {bode}")
     return result
 

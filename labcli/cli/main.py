@@ -96,7 +96,7 @@ def _one_default_style(app: typer.Typer) -> None:
         func = inspect.unwrap(info.callback)
         try:
             hints = typing.get_type_hints(func, include_extras=True)
-        except Exception:  # noqa: BLE001 - a name only imported for type checking
+        except Exception:
             hints = {}
         if hints:
             # Typer evaluates string annotations again (new option objects): hand it these
@@ -198,7 +198,7 @@ def main(argv: list[str] | None = None) -> None:
         reason = getattr(exc, "reason", None)
         sys.stderr.write(f"labcli: interrupted{': ' + reason if reason else ''}\n")
         sys.exit(130)
-    except Exception as exc:  # noqa: BLE001 - decide below whether it is a usage error
+    except Exception as exc:
         if type(exc).__name__ == "NoArgsIsHelpError":  # plain labcli (or a group): its help
             sys.stdout.write(exc.format_message() + "\n")
             sys.exit(0)

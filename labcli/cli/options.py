@@ -623,7 +623,7 @@ def register_lab(app: typer.Typer, lab: Any) -> None:
     # the parameters' annotations are evaluated (Typer reads them); the return annotation
     # may name a type imported only for type checking
     own = [
-        p.replace(annotation=eval(p.annotation, func.__globals__))  # noqa: S307
+        p.replace(annotation=eval(p.annotation, func.__globals__))
         if isinstance(p.annotation, str)
         else p
         for p in inspect.signature(func).parameters.values()

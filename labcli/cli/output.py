@@ -8,7 +8,7 @@ from typing import Any
 
 import typer
 
-from labcli.formatting import fmt  # noqa: F401 - re-exported for the CLI modules
+from labcli.formatting import fmt
 
 EXIT_FOR_STATUS = {"complete": 0, "aborted": 1, "interrupted": 130}
 
@@ -92,4 +92,27 @@ def print_design(items: list[tuple[str, str]]) -> None:
     table.add_column()
     for name, value in items:
         table.add_row(name, value)
+    console().print(table)
+
+
+def print_frequency_table(
+    predicted: list[dict[str, Any]], measured: list[dict[str, Any]], title: str
+) -> None:
+    """The model's gain and phase at each frequency beside the run's (fit residual, and
+    whether the point is compared with the model: why not is a note below the table)."""
+    from rich.table import Table
+
+    table = Table(title=title, title_justify="left")
+    for col in ("omega", "gain model", "phase model"):
+        table.add_column(col, justify="right")
+    if measured:
+        for col in ("gain run", "phase run", "fit residual", "compared"):
+            table.add_column(col, justify="right")
+    for i, p in enumerate(predicted):
+        row = [fmt(p["omega"], "rad/s"), fmt(p["gain"]), fmt(p["phase_deg"], "deg")]
+        if measured:
+            m = measured[i] if i < len(measured) else {}
+            row += [fmt(m.get("gain")), fmt(m.get("phase_deg"), "deg"), fmt(m.get("residual"))]
+            row.append("no" if m.get("excluded") else "yes")
+        table.add_row(*row)
     console().print(table)

@@ -120,7 +120,7 @@ def register(app: typer.Typer) -> None:
         if jobs < 1:
             raise UsageError(f"--jobs: at least one process, got {jobs}")
         # more processes than CPUs only compete: --jobs is capped at the CPU count
-        from labcli.labs.step import check_limits
+        from labcli.labs.kit.step import check_limits
 
         check_limits(os_max, tr_max)
         if not 0 < settling_band < 100:

@@ -105,7 +105,7 @@ def _messages(stream: Any) -> Any:
         body = stream.read(size)
         if len(body) < size:
             return
-        yield pickle.loads(body)  # noqa: S301 - from our own parent process, through a pipe
+        yield pickle.loads(body)
 
 
 def serve(stream: Any, save: str | None = None) -> None:

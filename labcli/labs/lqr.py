@@ -23,9 +23,9 @@ from labcli.experiment import (
     rig_request,
 )
 from labcli.formatting import pairs, vector
-from labcli.labs import balance
+from labcli.labs.kit import pendulum
+from labcli.labs.kit.step import step_analysis
 from labcli.labs.registry import MetricRow, describe_scalars
-from labcli.labs.step import step_analysis
 from labcli.model import linearise
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
@@ -52,6 +52,8 @@ ROWS = [
     MetricRow("steady_state_error", "cart step error", "m"),
     MetricRow("saturated_time", "time at the voltage limit", "s"),
 ]
+#: every row its tables list (the labels of its stored metrics)
+METRIC_ROWS = (*ROWS,)
 
 
 def weights_from(values: dict[str, float | None]) -> LqrWeights:
@@ -96,24 +98,24 @@ def run_lqr(
     design.update(step=step, step_time=t_step)
     theta0 = d["theta0"] if theta0 is None else theta0
     if opts.no_run:
-        signals = balance.predict_run(plant, K, theta0, step, t_step, duration)
+        signals = pendulum.predict_run(plant, K, theta0, step, t_step, duration)
         meta = {"design": design, "predicted_metrics": predicted}
         result.preview = preview(LAB, opts, meta, signals)
         return result
     check_track(step, opts.params)
-    p_obs = balance.poles_from(None, d["observer_poles"], "--observer-poles")
+    p_obs = pendulum.poles_from(None, d["observer_poles"], "--observer-poles")
     jobs = fan_out(
         opts,
         1,
-        rig_request(opts, LAB, theta=balance.release(theta0)),
-        lambda idx: balance.controller(plant, K, "observer", p_obs),
-        balance.references([Step(step, start=t_step)]),
+        rig_request(opts, LAB, theta=pendulum.release(theta0)),
+        lambda idx: pendulum.controller(plant, K, "observer", p_obs),
+        pendulum.references([Step(step, start=t_step)]),
         RunSpec(rate=opts.rate, duration=duration, balancing=True),
-        instruction=balance.INSTRUCTION,
+        instruction=pendulum.INSTRUCTION,
     )
     plan = RunPlan(
         label=f"balance, then a {step:g} m step at {t_step:.3g} s",
-        predicted=balance.predict_run(plant, K, theta0, step, t_step, duration),
+        predicted=pendulum.predict_run(plant, K, theta0, step, t_step, duration),
     )
     result.record(
         execute(opts, LAB, jobs, {"design": design, "predicted_metrics": predicted}, [plan])
@@ -126,7 +128,7 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
     s = run.signals
     if len(s.get("t", ())) == 0:
         return {}
-    m = balance.balance_metrics(s, balance.vmax_of(run))
+    m = pendulum.balance_metrics(s, pendulum.vmax_of(run))
     t_step = float((run.attrs.get("design") or {}).get("step_time", 0.0))
     m.update(step_analysis(run, options, since=t_step))
     return m

@@ -17,7 +17,7 @@ import numpy as np
 from labcli.design import complex_pairs
 from labcli.experiment import LabResult, RunOptions, execute, fan_out, preview, rig_request
 from labcli.formatting import pairs, vector
-from labcli.labs import balance
+from labcli.labs.kit import pendulum
 from labcli.labs.registry import MetricRow
 from labcli.model import linearise, output_matrix
 from labcli.runner import RunSpec
@@ -52,6 +52,8 @@ ROWS = [
     MetricRow("thetadot_noise_derivative", "thetadot noise, derivative", "rad/s"),
     MetricRow("thetadot_noise_observer", "thetadot noise, observer", "rad/s"),
 ]
+#: every row its tables list (the labels of its stored metrics)
+METRIC_ROWS = (*ROWS,)
 
 
 def design_observer(plant: Any, poles: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
@@ -79,8 +81,8 @@ def run_observer(
     """Design L (and K by pole placement), predict the estimation error, run."""
     d = load_sheet(LAB)["defaults"]
     plant = opts.params.plant
-    p_obs = balance.poles_from(poles, d["poles"], "--poles", allow_unstable)
-    p_k = balance.poles_from(k_poles, d["k_poles"], "--k-poles", allow_unstable)
+    p_obs = pendulum.poles_from(poles, d["poles"], "--poles", allow_unstable)
+    p_k = pendulum.poles_from(k_poles, d["k_poles"], "--k-poles", allow_unstable)
     L, design = design_observer(plant, p_obs)
     K, k_design = design_place(plant, p_k)
     design.update(
@@ -108,11 +110,11 @@ def run_observer(
     jobs = fan_out(
         opts,
         1,
-        rig_request(opts, LAB, theta=balance.release(theta0)),
-        lambda idx: balance.controller(plant, K, "observer", p_obs),
-        balance.references([Step(0.0)]),
+        rig_request(opts, LAB, theta=pendulum.release(theta0)),
+        lambda idx: pendulum.controller(plant, K, "observer", p_obs),
+        pendulum.references([Step(0.0)]),
         RunSpec(rate=opts.rate, duration=duration, balancing=True),
-        instruction=balance.INSTRUCTION,
+        instruction=pendulum.INSTRUCTION,
     )
     plan = RunPlan(label="observer-based balance", predicted={"t": t, "estimation_error": err})
     meta = {"design": design, "predicted_metrics": predicted}
@@ -126,10 +128,10 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
     s = run.signals
     if len(s.get("t", ())) == 0:
         return {}
-    m = balance.balance_metrics(s, balance.vmax_of(run))
+    m = pendulum.balance_metrics(s, pendulum.vmax_of(run))
     if len(s["t"]) > 10 and "xdot_est" in s:
         window = (run.attrs.get("design") or {}).get("smoothing")
-        noise = balance.velocity_noise(s, window or load_sheet(LAB)["defaults"]["smoothing"])
+        noise = pendulum.velocity_noise(s, window or load_sheet(LAB)["defaults"]["smoothing"])
         m["velocity_noise"] = noise
         for v in ("xdot", "thetadot"):
             for src, value in noise[v].items():

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from labcli.analysis import frequency_response
+from labcli.design import state_feedback_loop
 from labcli.errors import UsageError
 from labcli.experiment import (
     LabResult,
@@ -26,18 +26,27 @@ from labcli.experiment import (
     rig_request,
 )
 from labcli.formatting import pairs, vector
-from labcli.labs import balance
-from labcli.labs.balance import BALANCE_ROWS
+from labcli.labs.kit import pendulum
+from labcli.labs.kit.pendulum import BALANCE_ROWS
+from labcli.labs.kit.sweep import (
+    excluded_notes,
+    measured_response,
+    omega_of,
+    plan_sweep,
+    sine_point,
+    sweep_points,
+)
 from labcli.labs.registry import MetricRow
 from labcli.model import linearise
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
-from labcli.signals import Sine, Step
-from labcli.state_feedback import closed_loop_frequency_response, design_place
+from labcli.signals import Step
+from labcli.state_feedback import design_place
 from labcli.storage import RunPlan
 
 if TYPE_CHECKING:
     from labcli.analysis import AnalysisOptions
+    from labcli.responses import FrequencyResponse
     from labcli.storage import Run
 
 LAB = "place-poles"
@@ -77,7 +86,7 @@ def run_place_poles(
     """
     sheet = load_sheet(LAB)
     d, sine = sheet["defaults"], sheet["sine"]
-    p = balance.poles_from(poles, d["poles"], "--poles", allow_unstable)
+    p = pendulum.poles_from(poles, d["poles"], "--poles", allow_unstable)
     plant = opts.params.plant
     K, design = design_place(plant, p)
     velocity = velocity or d["velocity"]
@@ -87,22 +96,17 @@ def run_place_poles(
         raise UsageError(f"--ref: use none or sine, got {ref!r}")
     design["ref"] = ref
     if ref == "sine":
-        amp = sine["amp"] if amp is None else amp
-        omegas = list(sine["omegas"] if omegas is None else omegas)
-        for w in omegas:
-            if not 0 < w <= MAX_OMEGA:
-                raise UsageError(
-                    f"--omega: a frequency lies in (0, {MAX_OMEGA:g}] rad/s (the loop samples "
-                    f"it 20 times a period at 1 kHz), got {w:g} rad/s"
-                )
-        if len(omegas) > 20:
-            raise UsageError(f"--omega: at most 20 frequencies in one file, got {len(omegas)}")
-        if amp == 0:
-            raise UsageError("--amp: the amplitude must not be zero")
-        design.update(amp=amp, omegas=omegas, transient=sine["transient"])
-        predicted: dict[str, Any] = {
-            "frequency_response": [closed_loop_frequency_response(A, B, K, w) for w in omegas]
-        }
+        sweep = plan_sweep(
+            sine["amp"] if amp is None else amp,
+            list(sine["omegas"] if omegas is None else omegas),
+            sine["transient"],
+            sine["periods"],
+            MAX_OMEGA,
+            opts.duration,
+        )
+        design.update(amp=sweep.amp, omegas=list(sweep.omegas), transient=sweep.transient)
+        model = state_feedback_loop(A, B, K).frequency_response(sweep.omegas)
+        predicted: dict[str, Any] = {"frequency_response": model.points()}
     else:
         predicted = {}
     result = LabResult(LAB, design, predicted, rows=rows(design))
@@ -112,22 +116,15 @@ def run_place_poles(
         signals = {}
         if ref == "none":
             duration = opts.duration or d["duration"]
-            signals = balance.predict_run(plant, K, theta0, 0.0, 0.0, duration)
+            signals = pendulum.predict_run(plant, K, theta0, 0.0, 0.0, duration)
         result.preview = preview(LAB, opts, meta, signals)
         return result
-    observer_poles = balance.poles_from(None, d["observer_poles"], "--observer-poles")
+    observer_poles = pendulum.poles_from(None, d["observer_poles"], "--observer-poles")
     if ref == "sine":
-        check_track(
-            amp * max(g["gain"] for g in predicted["frequency_response"]) * 1.2,
-            opts.params,
-            "--amp",
-        )
-        refs = [Sine(amp, w) for w in omegas]
-        longest = 2 * np.pi / min(omegas)
-        duration = opts.duration or (sine["transient"] + sine["periods"] * longest + 0.2)
-        plans = [
-            RunPlan(label=f"omega={w:g} rad/s", settings={"omega": w, "amp": amp}) for w in omegas
-        ]
+        check_track(sweep.amp * float(model.gain.max()) * 1.2, opts.params, "--amp")
+        refs = sweep.references
+        duration = sweep.duration
+        plans = sweep.plans()
     else:
         refs = [Step(0.0)]
         duration = opts.duration or d["duration"]
@@ -136,17 +133,17 @@ def run_place_poles(
     request = rig_request(
         opts,
         LAB,
-        theta=balance.release(theta0),
-        pushes=tuple(balance.pushes(push, size, duration)),
+        theta=pendulum.release(theta0),
+        pushes=tuple(pendulum.pushes(push, size, duration)),
     )
     jobs = fan_out(
         opts,
         len(refs),
         request,
-        lambda idx: balance.controller(plant, K, velocity, observer_poles),
-        balance.references(refs),
+        lambda idx: pendulum.controller(plant, K, velocity, observer_poles),
+        pendulum.references(refs),
         RunSpec(rate=opts.rate, duration=duration, balancing=True),
-        instruction=balance.INSTRUCTION,
+        instruction=pendulum.INSTRUCTION,
     )
     meta = {
         "design": design,
@@ -154,24 +151,8 @@ def run_place_poles(
         "reference": [r.to_dict() for r in refs],
     }
     result.record(execute(opts, LAB, jobs, meta, plans))
-    for fr in (result.measured or {}).get("frequency_response") or []:
-        if fr.get("excluded"):
-            result.notes.append(
-                f"omega = {fr['omega']:g} rad/s: left out of the comparison with the model: "
-                + fr["excluded"]
-            )
+    result.notes.extend(excluded_notes((result.measured or {}).get("frequency_response") or []))
     return result
-
-
-def _omega(run: Run) -> float | None:
-    """The frequency of the run's sine reference [rad/s] (None: it balanced)."""
-    settings = run.attrs.get("settings") or {}
-    if "omega" in settings:
-        return float(settings["omega"])
-    refs = run.attrs.get("reference")
-    if isinstance(refs, list) and len(refs) == 1 and refs[0].get("kind") == "sine":
-        return float(refs[0]["omega"])
-    return None
 
 
 def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
@@ -179,13 +160,9 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
     s = run.signals
     if len(s.get("t", ())) == 0:
         return {}
-    out = balance.balance_metrics(s, balance.vmax_of(run))
-    omega = _omega(run)
-    if omega is not None:
-        transient = float((run.attrs.get("design") or {}).get("transient", 4.0))
-        out["frequency_response"] = frequency_response(
-            s["t"], s["ref"], s["x"], omega, transient, s.get("u"), balance.vmax_of(run)
-        )
+    out = pendulum.balance_metrics(s, pendulum.vmax_of(run))
+    if omega_of(run) is not None:
+        out["frequency_response"] = sine_point(run)
     return out
 
 
@@ -196,13 +173,7 @@ def combine(per_run: list[dict[str, Any]], run: Run) -> dict[str, Any]:
     if design.get("ref") != "sine" and not run.runs:
         return per_run[0]
     omegas = design.get("omegas") or [None] * len(per_run)
-    return {
-        "frequency_response": [
-            m.get("frequency_response")
-            or {"omega": w, "gain": None, "phase_deg": None, "residual": None}
-            for m, w in zip(per_run, omegas, strict=False)
-        ]
-    }
+    return {"frequency_response": sweep_points(per_run, omegas)}
 
 
 def rows(design: dict[str, Any]) -> list[MetricRow]:
@@ -223,42 +194,41 @@ def figure(runs: list[Run]) -> Any:
 BODE_SPAN = (0.1, 100.0)
 
 
-def bode_data(run: Run, points: int = 400) -> dict[str, Any]:
-    """The closed loop's frequency response from r1 to x, as the lab book draws it: the
-    model's ``omega`` [rad/s], ``gain_db`` [dB] and ``phase_deg`` [deg] over
-    :data:`BODE_SPAN`, and the ``measured`` points of the sine runs (each ``omega``,
-    ``gain``, ``phase_deg`` and ``excluded``) when the run has them."""
+def model_response(run: Run, omega: Any = None) -> FrequencyResponse:
+    """The model's closed-loop response from r1 to x of the run's design (by default
+    over :data:`BODE_SPAN`), on the plant the run was designed with."""
     from labcli.params import Plant
+    from labcli.responses import log_grid
 
     design = run.attrs.get("design") or {}
     plant = Plant(**((run.attrs.get("params") or {}).get("plant") or {}))
     A, B = linearise(plant)
-    K = np.atleast_2d(np.asarray(design["K"], dtype=float))
-    omega = np.logspace(np.log10(BODE_SPAN[0]), np.log10(BODE_SPAN[1]), points)
-    model = [closed_loop_frequency_response(A, B, K, w) for w in omega]
-    gain = np.array([m["gain"] for m in model])
-    phase = np.unwrap(np.radians([m["phase_deg"] for m in model]))
-    return {
-        "omega": omega,
-        "gain_db": 20 * np.log10(gain),
-        "phase_deg": np.degrees(phase),
-        "measured": list((run.metrics or {}).get("frequency_response") or []),
-    }
+    loop = state_feedback_loop(A, B, np.asarray(design["K"], dtype=float))
+    return loop.frequency_response(log_grid(*BODE_SPAN) if omega is None else omega)
+
+
+def bode(run: Run) -> Any:
+    """The closed loop's Bode figure from r1 to x: the model's response and the measured
+    points of the run's sine runs (hollow where the analysis left one out)."""
+    from labcli.plotting import bode_figure, design_title
+
+    points = (run.metrics or {}).get("frequency_response") or []
+    measured = [measured_response(points, "measured (sine runs)")] if points else []
+    title = f"{LAB}: {design_title(run)}, r1 -> x"
+    return bode_figure(model_response(run), measured, title=title, output="X/R1")
 
 
 def extra_figures(run: Run) -> list[Any]:
     """The Bode figure of a run of sine references (for the report)."""
-    from labcli.plotting import bode_figure
-
-    return [bode_figure(run)] if (run.attrs.get("design") or {}).get("ref") == "sine" else []
+    return [bode(run)] if (run.attrs.get("design") or {}).get("ref") == "sine" else []
 
 
 def preview_figure(runs: list[Run]) -> Any:
     """The pre-lab figure: the Bode figure of a sine design, else the predicted balance."""
-    from labcli.plotting import bode_figure, prediction_figure
+    from labcli.plotting import prediction_figure
 
     if (runs[0].attrs.get("design") or {}).get("ref") == "sine":
-        return bode_figure(runs[0])
+        return bode(runs[0])
     return prediction_figure(runs)
 
 

@@ -1,45 +1,16 @@
 """The lab registry: one record per lab, which the CLI, the saved-run tools and the
 report iterate, so that no other module names a lab.
 
-A lab is its sheet (``labs/<name>.toml``) and its procedure module. The sheet's ``[lab]``
-table says who it is::
-
-    [lab]
-    name = "step-p"
-    title = "Proportional position control of the cart"   # one line, for --help
-    section = "Labs 3 B and 4: proportional position control"   # report heading
-    module = "labcli.labs.step_p"        # the procedure and the analysis
-    command = "labcli.cli.step_p:step_p" # the CLI command (default: the module's command)
-    pendulum = "absent"                  # where the pendulum encoder is zeroed
-    quick = ["--duration", "1s"]         # options of a short run (contract tests, docs)
-    order = 2                            # place in the course (lists, the report)
-
-and the module provides, by name:
-
-- ``procedure(opts, **options) -> LabResult``: design, run, analyse (what the command does);
-- ``SIGNALS``: the signals its analysis reads (``OPTIONAL_SIGNALS``: those it can do
-  without, e.g. the reference of an imported recording);
-- ``analyse(run, options) -> dict``: the one analysis of one stored run, a pure function
-  of the recorded signals and the settings stored with them;
-- ``combine(per_run, run) -> dict`` (optional): the result of a file of several runs;
-- ``rows(design) -> list[MetricRow]``: its metric table, with labels and units;
-- ``HEADLINES``: the metrics a run is summarised by, the first one present wins;
-- ``figure(runs) -> Figure``: its figure of one or several runs;
-- ``describe(design) -> str`` (optional): its main settings, in a few words;
-- ``title(design) -> str`` (optional): the same with units, for a figure's title;
-- ``design_items(design) -> list[(name, value)]`` (optional): its design block, as the
-  terminal and the report show it;
-- ``preview_figure(runs) -> Figure`` (optional): its pre-lab figure of a prediction
-  alone (default: each predicted signal over time);
-- ``JUDGED_BY_STEP`` (optional): its runs are judged against step limits;
-- ``LIVE_COUNTS`` (optional): the live panel of its runs shows the raw encoder counts.
-
-The shipped labs are found from the shipped sheets; :func:`register_sheet` adds one from
-any sheet (a lab kept outside labcli).
+A lab is its sheet (``labs/<name>.toml``, whose ``[lab]`` table says who it is) and its
+procedure module (the hooks). Both are declared once in :mod:`labcli.labs.spec`, which
+checks them: a sheet's keys when it is read, a module's hooks when the lab is first used
+(the shipped labs, so that ``labcli --help`` imports no lab) or registered
+(:func:`register_sheet`, a lab kept outside labcli).
 """
 
 from __future__ import annotations
 
+import difflib
 import functools
 import tomllib
 from collections.abc import Sequence
@@ -50,6 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from labcli.errors import ParamsError, UsageError
+from labcli.labs.spec import SHEET_KEYS, LabSpec
 
 if TYPE_CHECKING:
     from labcli.analysis import AnalysisOptions
@@ -79,54 +51,58 @@ class Lab:
     quick: tuple[str, ...]
     sheet_path: Path
     order: float
+    multi: tuple[tuple[str, ...], ...] = ()
 
     @cached_property
     def impl(self) -> Any:
         """The lab's procedure module (imported on first use)."""
         return import_module(self.module)
 
+    @cached_property
+    def spec(self) -> LabSpec:
+        """The lab's hooks, read from its module and checked (on first use)."""
+        return LabSpec.from_module(self.impl, self.name)
+
     @property
     def procedure(self) -> Any:
         """``procedure(opts, **options) -> LabResult``: what the command does."""
-        return self.impl.procedure
+        return self.spec.procedure
 
     @property
     def signals(self) -> tuple[str, ...]:
         """The signals the analysis reads."""
-        return tuple(self.impl.SIGNALS)
+        return self.spec.SIGNALS
 
     @property
     def headlines(self) -> tuple[str, ...]:
         """The metrics a run is summarised by, in order of preference."""
-        return tuple(self.impl.HEADLINES)
+        return self.spec.HEADLINES
 
     @property
     def live_counts(self) -> bool:
         """True if the live panel of a run shows the raw encoder counts (a calibration)."""
-        return bool(getattr(self.impl, "LIVE_COUNTS", False))
+        return bool(self.spec.LIVE_COUNTS)
 
     @property
     def judged_by_step(self) -> bool:
         """True if the lab's runs are judged against step limits (rise time, overshoot)."""
-        return bool(getattr(self.impl, "JUDGED_BY_STEP", False))
+        return bool(self.spec.JUDGED_BY_STEP)
 
     def analyse(self, run: Run, options: AnalysisOptions) -> dict[str, Any]:
         """The metrics of one stored run."""
-        return self.impl.analyse(run, options)
+        return self.spec.analyse(run, options)
 
     def combine(self, per_run: list[dict[str, Any]], run: Run) -> dict[str, Any]:
         """The metrics of a file from those of its runs (one run: its own metrics)."""
-        combine = getattr(self.impl, "combine", None)
-        if combine is not None:
-            return combine(per_run, run)
+        if self.spec.combine is not None:
+            return self.spec.combine(per_run, run)
         return mean_of_runs(per_run) if run.runs else per_run[0]
 
     def check(self, run: Run) -> None:
         """Refuse a run whose recorded signals this lab cannot analyse or draw
         (:func:`check_recorded` of each stored run)."""
-        optional = tuple(getattr(self.impl, "OPTIONAL_SIGNALS", ()))
         for sub in run.runs or [run]:
-            check_recorded(sub, self.signals, optional)
+            check_recorded(sub, self.signals, self.spec.OPTIONAL_SIGNALS)
 
     def analyse_run(
         self, run: Run, options: AnalysisOptions
@@ -139,24 +115,27 @@ class Lab:
 
     def rows(self, design: dict[str, Any]) -> list[MetricRow]:
         """The metric table of a run with this design."""
-        return list(self.impl.rows(design or {}))
+        return list(self.spec.rows(design or {}))
 
     def figure(self, runs: Sequence[Run]) -> Any:
         """The lab's matplotlib figure of ``runs`` (overlaid)."""
-        return self.impl.figure(list(runs))
+        return self.spec.figure(list(runs))
+
+    def extra_figures(self, run: Run) -> list[Any]:
+        """The figures the report adds after the lab's figure of ``run``."""
+        extra = self.spec.extra_figures
+        return list(extra(run)) if extra is not None else []
 
     def describe(self, design: dict[str, Any]) -> str:
         """The main settings of a run, in a few words (``labcli runs``)."""
-        describe = getattr(self.impl, "describe", None)
-        if describe is not None:
-            return describe(design or {})
+        if self.spec.describe is not None:
+            return self.spec.describe(design or {})
         return describe_scalars(design or {})
 
     def preview_figure(self, runs: list[Run]) -> Any:
         """The pre-lab figure of predictions alone (``--no-run --plot``)."""
-        own = getattr(self.impl, "preview_figure", None)
-        if own is not None:
-            return own(runs)
+        if self.spec.preview_figure is not None:
+            return self.spec.preview_figure(runs)
         from labcli.plotting import prediction_figure
 
         return prediction_figure(runs)
@@ -164,9 +143,8 @@ class Lab:
     def design_items(self, design: dict[str, Any]) -> list[tuple[str, str]]:
         """The design block, (name, value) lines, as the terminal prints it (default:
         the design's numbers and words)."""
-        own = getattr(self.impl, "design_items", None)
-        if own is not None:
-            return list(own(design or {}))
+        if self.spec.design_items is not None:
+            return list(self.spec.design_items(design or {}))
         return [
             (k, f"{v:g}" if isinstance(v, int | float) and not isinstance(v, bool) else str(v))
             for k, v in (design or {}).items()
@@ -175,7 +153,7 @@ class Lab:
 
     def title_of(self, design: dict[str, Any]) -> str:
         """The design in a few words with units, for a figure's title (``K = 16.2 V/m``)."""
-        title = getattr(self.impl, "title", None)
+        title = self.spec.title
         return title(design or {}) if title is not None else self.describe(design)
 
     def load_command(self) -> Any:
@@ -259,10 +237,9 @@ def _every_row() -> dict[str, MetricRow]:
     for lab in all_labs():
         try:
             found = lab.rows({})
-        except Exception:  # noqa: BLE001 - a lab whose rows need a design
+        except Exception:
             found = []
-        for module_rows in ("ROWS", "MC_ROWS"):
-            found += list(getattr(lab.impl, module_rows, []))
+        found += list(lab.spec.METRIC_ROWS)
         for r in found:
             rows.setdefault(r.key, r)
     for r in OTHER_METRICS:
@@ -330,19 +307,31 @@ def _read_sheet(path: Path) -> Lab:
     try:
         sheet = tomllib.loads(path.read_text(encoding="utf-8"))
         head = sheet["lab"]
-        return Lab(
-            name=head["name"],
-            title=head["title"],
-            section=head.get("section", head["title"]),
-            module=head["module"],
-            command=head.get("command"),
-            pose=head.get("pendulum", "absent"),
-            quick=tuple(head.get("quick", ())),
-            sheet_path=path,
-            order=float(head.get("order", 1000)),
-        )
     except (OSError, tomllib.TOMLDecodeError, KeyError) as exc:
         raise ParamsError(f"lab sheet {path}: {type(exc).__name__}: {exc}") from None
+    known = {key for key, _, _ in SHEET_KEYS}
+    for key in head:
+        if key not in known:
+            close = difflib.get_close_matches(key, sorted(known), n=1)
+            raise ParamsError(
+                f"lab sheet {path}: [lab] {key} is not a key of a lab sheet"
+                + (f"; did you mean {close[0]}?" if close else f"; use {', '.join(sorted(known))}")
+            )
+    for key, required, _ in SHEET_KEYS:
+        if required and key not in head:
+            raise ParamsError(f"lab sheet {path}: [lab] has no {key}")
+    return Lab(
+        name=head["name"],
+        title=head["title"],
+        section=head.get("section", head["title"]),
+        module=head["module"],
+        command=head.get("command"),
+        pose=head.get("pendulum", "absent"),
+        quick=tuple(head.get("quick", ())),
+        sheet_path=path,
+        order=float(head.get("order", 1000)),
+        multi=tuple(tuple(options) for options in head.get("multi", ())),
+    )
 
 
 def _load() -> dict[str, Lab]:
@@ -382,6 +371,7 @@ def register_sheet(path: str | Path) -> Lab:
     """Add the lab described by the sheet at ``path`` (its module must be importable)."""
     labs = _load()
     lab = _read_sheet(Path(path))
+    lab.spec  # noqa: B018 - a lab registered from outside is checked now
     labs[lab.name] = lab
     ordered = sorted(labs.values(), key=lambda lab: lab.order)
     labs.clear()

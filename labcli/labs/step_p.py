@@ -34,8 +34,7 @@ from labcli.experiment import (
     rig_request,
 )
 from labcli.formatting import fmt
-from labcli.labs.registry import MetricRow, describe_scalars, mean_of_runs
-from labcli.labs.step import (
+from labcli.labs.kit.step import (
     STEP_ROWS,
     check_limits,
     limited_prediction,
@@ -43,6 +42,7 @@ from labcli.labs.step import (
     run_meta,
     step_analysis,
 )
+from labcli.labs.registry import MetricRow, describe_scalars, mean_of_runs
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
 from labcli.signals import Step

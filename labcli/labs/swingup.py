@@ -23,7 +23,7 @@ from labcli.errors import UsageError
 from labcli.estimation import tau_for_phase_lag
 from labcli.experiment import LabResult, RunOptions, execute, fan_out, rig_request
 from labcli.formatting import fmt
-from labcli.labs import balance
+from labcli.labs.kit import pendulum
 from labcli.labs.registry import MetricRow
 from labcli.model import linearise, output_matrix, pendulum_energy
 from labcli.params import Params
@@ -57,6 +57,8 @@ MC_ROWS = [
     MetricRow("catch_time_p90", "90th percentile catch time", "s"),
     MetricRow("x_extreme", "largest |x| over all runs", "m"),
 ]
+#: every row its tables list (the labels of its stored metrics)
+METRIC_ROWS = (*ROWS, *MC_ROWS)
 
 
 def swingup_metrics(
@@ -209,7 +211,7 @@ def run_swingup(
         return result
     A, B = linearise(plant)
     C = output_matrix()
-    p_obs = balance.poles_from(None, d["observer_poles"], "--observer-poles")
+    p_obs = pendulum.poles_from(None, d["observer_poles"], "--observer-poles")
     L, _ = observer_gain(A, C, p_obs)
 
     def controller() -> SwingUpController:

@@ -14,10 +14,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from labcli.analysis import frequency_response, tracking_metrics
+from labcli.analysis import tracking_metrics
 from labcli.controllers import LeadController
 from labcli.design import (
-    Loop,
     metrics_row,
     pd_design,
     pd_loop,
@@ -37,9 +36,7 @@ from labcli.experiment import (
     rig_request,
 )
 from labcli.formatting import fmt
-from labcli.labs.balance import vmax_of
-from labcli.labs.registry import MetricRow, describe_scalars
-from labcli.labs.step import (
+from labcli.labs.kit.step import (
     STEP_ROWS,
     check_limits,
     limited_prediction,
@@ -47,6 +44,8 @@ from labcli.labs.step import (
     run_meta,
     step_analysis,
 )
+from labcli.labs.kit.sweep import sine_point
+from labcli.labs.registry import MetricRow, describe_scalars
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
 from labcli.signals import ExpSine, Pulse, Reference, Sawtooth, Sine, Step, Triangle, peak
@@ -129,13 +128,6 @@ def make_reference(
         return Sawtooth(amp, d["freq"] if freq is None else freq)
     omega = d["omega"] if freq is None else 2 * math.pi * freq
     return ExpSine(amp, d["decay"], omega)
-
-
-def _frequency_response_model(loop: Loop, omega: float) -> dict[str, float]:
-    """Gain and phase [deg] of x against r of the model at ``omega`` [rad/s]."""
-    A, B, C, D = loop.A[0], loop.B[0], loop.C[0, 0], loop.D[0, 0]
-    h = C @ np.linalg.solve(1j * omega * np.eye(len(A)) - A, B[:, 0]) + D
-    return {"omega": omega, "gain": float(abs(h)), "phase_deg": float(np.degrees(np.angle(h)))}
 
 
 def search_pd(
@@ -289,7 +281,7 @@ def run_tune_pd(
     else:
         predicted = tracking_metrics(prediction.t, prediction.ref, prediction.x)
         if isinstance(reference, Sine):
-            predicted.update(_frequency_response_model(loop, reference.omega))
+            predicted.update(loop.frequency_response([reference.omega]).points()[0])
     if os_max is not None or tr_max is not None:
         design.update(second_order_bounds(os_max, tr_max))
     result = LabResult(LAB, design, predicted, rows=rows(design))
@@ -341,12 +333,7 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
     out: dict[str, Any] = tracking_metrics(s["t"], s["ref"], s["x"])
     if kind == "sine":
         omega = float((design.get("input") or reference)["omega"])
-        transient = design.get(
-            "transient", min(load_sheet(LAB)["defaults"]["transient"], float(s["t"][-1]) / 3)
-        )
-        fr = frequency_response(
-            s["t"], s["ref"], s["x"], omega, float(transient), s.get("u"), vmax_of(run)
-        )
+        fr = sine_point(run, load_sheet(LAB)["defaults"]["transient"], omega)
         out.update(fr or {"gain": None, "phase_deg": None, "residual": None})
     return out
 

@@ -7,7 +7,7 @@ import pytest
 
 from labcli.analysis import AnalysisOptions
 from labcli.errors import UsageError
-from labcli.labs.step import check_limits, step_analysis, step_of
+from labcli.labs.kit.step import check_limits, step_analysis, step_of
 from labcli.storage import Run
 
 

@@ -4,17 +4,17 @@ import numpy as np
 import pytest
 
 from labcli.errors import UsageError
-from labcli.labs import balance
+from labcli.labs.kit import pendulum
 
 
 def test_release_and_pushes():
-    assert balance.release(np.radians(2)) == pytest.approx(np.radians(2))
+    assert pendulum.release(np.radians(2)) == pytest.approx(np.radians(2))
     with pytest.raises(UsageError, match="too far from upright"):
-        balance.release(np.radians(30))
-    p = balance.pushes([3.0, 6.0], 0.5, 10.0)
+        pendulum.release(np.radians(30))
+    p = pendulum.pushes([3.0, 6.0], 0.5, 10.0)
     assert [(x.time, x.delta) for x in p] == [(3.0, 0.5), (6.0, 0.5)]
     with pytest.raises(UsageError, match="outside the run"):
-        balance.pushes([12.0], 0.5, 10.0)
+        pendulum.pushes([12.0], 0.5, 10.0)
 
 
 def test_velocity_noise_separates_noise_from_motion():
@@ -27,7 +27,7 @@ def test_velocity_noise_separates_noise_from_motion():
         "thetadot_est": smooth,
         "x_hat": np.column_stack([0 * t, smooth, 0 * t, smooth]),
     }
-    noise = balance.velocity_noise(s, 0.05)
+    noise = pendulum.velocity_noise(s, 0.05)
     assert noise["xdot"]["derivative"] == pytest.approx(0.01, rel=0.1)
     assert noise["thetadot"]["observer"] < 1e-4
 
@@ -41,6 +41,6 @@ def test_balance_metrics():
         "u": np.clip(10 * np.cos(t), -6, 6),
         "u_cmd": 10 * np.cos(t),
     }
-    m = balance.balance_metrics(s, 6.0)
+    m = pendulum.balance_metrics(s, 6.0)
     assert m["x_max"] == pytest.approx(0.01, rel=1e-3) and m["u_max"] == 6.0
     assert 0 < m["saturated_time"] < 10 and m["balanced_time"] == pytest.approx(10.0)
