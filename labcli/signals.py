@@ -1,5 +1,5 @@
-"""Reference signals for the cart position: step, pulse, sine, triangle, sawtooth and
-decaying sine. Each is a small frozen object with ``values(t)`` in metres."""
+"""Reference signals for the cart position: step, pulse, sine, triangle, sawtooth,
+decaying sine and chirp. Each is a small frozen object with ``values(t)`` in metres."""
 
 from __future__ import annotations
 
@@ -109,7 +109,40 @@ class ExpSine(_Described):
         return self.amplitude * np.exp(-self.decay * t) * np.sin(self.omega * t)
 
 
-Reference = Step | Pulse | Sine | Triangle | Sawtooth | ExpSine
+@dataclass(frozen=True)
+class Chirp(_Described):
+    """A swept sine ``amplitude sin(phi(t))`` [m] whose frequency rises exponentially
+    from ``omega0`` to ``omega1`` [rad/s] over ``sweep`` [s] (the same number of
+    periods per decade), then stays at ``omega1``.
+
+    Examples
+    --------
+    >>> c = Chirp(0.05, 1.0, 10.0, 20.0)
+    >>> round(c.frequency(0.0), 6), round(c.frequency(10.0), 4), round(c.frequency(20.0), 4)
+    (1.0, 3.1623, 10.0)
+    """
+
+    amplitude: float
+    omega0: float
+    omega1: float
+    sweep: float
+    kind: str = "chirp"
+
+    def frequency(self, t: float) -> float:
+        """The instantaneous frequency at ``t`` [s] [rad/s]."""
+        ratio = self.omega1 / self.omega0
+        return float(self.omega0 * ratio ** (min(max(t, 0.0), self.sweep) / self.sweep))
+
+    def values(self, t: ArrayLike) -> NDArray:
+        """Reference [m] at times ``t`` [s]."""
+        tt = np.asarray(t, dtype=float)
+        k = np.log(self.omega1 / self.omega0) / self.sweep
+        inside = np.clip(tt, 0.0, self.sweep)
+        phase = self.omega0 * np.expm1(k * inside) / k + self.omega1 * (tt - inside)
+        return self.amplitude * np.sin(phase)
+
+
+Reference = Step | Pulse | Sine | Triangle | Sawtooth | ExpSine | Chirp
 
 
 def peak(reference: Reference, duration: float) -> float:

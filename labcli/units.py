@@ -136,6 +136,37 @@ def parse_list(text: str, kind: Kind) -> list[float]:
     return out
 
 
+def parse_band(text: str, kind: Kind = NUMBER) -> tuple[float, float]:
+    """Parse ``low:high`` into two increasing positive values; a bare ``low`` takes the
+    unit written after ``high``.
+
+    Examples
+    --------
+    >>> parse_band("0.5:20rad/s", ANGULAR_FREQUENCY)
+    (0.5, 20.0)
+    >>> [round(v, 4) for v in parse_band("1:5Hz", ANGULAR_FREQUENCY)]
+    [6.2832, 31.4159]
+    """
+    parts = str(text).split(":")
+    if len(parts) != 2:
+        raise UsageError(f"{text!r} is not a band; write low:high, e.g. {_band_example(kind)}")
+    low, high = (p.strip() for p in parts)
+    unit = re.sub(r"^[-+0-9.eE]+", "", high)
+    if unit and re.fullmatch(r"[-+0-9.eE]+", low):
+        low += unit
+    lo, hi = parse_quantity(low, kind), parse_quantity(high, kind)
+    if not 0 < lo < hi:
+        raise UsageError(
+            f"{text!r}: the band's low end must be positive and below its high end, "
+            f"e.g. {_band_example(kind)}"
+        )
+    return lo, hi
+
+
+def _band_example(kind: Kind) -> str:
+    return f"0.5:20{kind.si_unit}" if kind.si_unit else "0.5:20"
+
+
 def parse_range(text: str, kind: Kind = NUMBER) -> list[float]:
     """Parse ``start:stop:step`` (inclusive of ``stop``) or a comma list into values.
 

@@ -17,8 +17,8 @@ from labcli.cli.options import (
     flat,
     lab_command,
     push_options,
-    quantity,
-    quantity_list,
+    quantity_list_option,
+    quantity_option,
     shown,
     theta0_option,
     weight_option,
@@ -102,26 +102,20 @@ def place_poles(
             rich_help_panel=_RUN,
         ),
     ] = RefKind.none,
-    amp: Annotated[
-        float | None,
-        typer.Option(
-            parser=quantity(units.LENGTH),
-            metavar="LENGTH",
-            help=f"Sine amplitude. (default: {load_sheet('place-poles')['sine']['amp']:g}m)",
-            rich_help_panel=_RUN,
-        ),
-    ] = None,
-    omega: Annotated[
-        list[float] | None,
-        typer.Option(
-            parser=quantity_list(units.ANGULAR_FREQUENCY),
-            metavar="LIST",
-            help="Sine frequencies, e.g. 1,2,5rad/s. (default: "
-            + ",".join(f"{w:g}" for w in load_sheet("place-poles")["sine"]["omegas"])
-            + "rad/s)",
-            rich_help_panel=_RUN,
-        ),
-    ] = None,
+    amp: quantity_option(
+        "--amp",
+        units.LENGTH,
+        "Sine amplitude.",
+        default=f"{load_sheet('place-poles')['sine']['amp']:g}m",
+        panel=_RUN,
+    ) = None,
+    omega: quantity_list_option(
+        "--omega",
+        units.ANGULAR_FREQUENCY,
+        "Sine frequencies, e.g. 1,2,5rad/s.",
+        load_sheet("place-poles")["sine"]["omegas"],
+        panel=_RUN,
+    ) = None,
     velocity: Annotated[
         Velocity | None,
         typer.Option(
@@ -238,60 +232,18 @@ def lqr(
     q3: weight_option("q3", "theta (over ts^2)", "lqr", _DESIGN) = None,
     q4: weight_option("q4", "thetadot (over ws^2)", "lqr", _DESIGN) = None,
     r: weight_option("r", "u (over us^2)", "lqr", _DESIGN) = None,
-    xs: Annotated[
-        float | None,
-        typer.Option(
-            parser=quantity(units.LENGTH),
-            metavar="LENGTH",
-            help=f"Scale of x. {shown('lqr', 'xs', units.LENGTH)}",
-            rich_help_panel=_DESIGN,
-        ),
-    ] = None,
-    vs: Annotated[
-        float | None,
-        typer.Option(
-            parser=quantity(units.NUMBER),
-            metavar="M/S",
-            help=f"Scale of xdot, in m/s. {shown('lqr', 'vs')}",
-            rich_help_panel=_DESIGN,
-        ),
-    ] = None,
-    ts: Annotated[
-        float | None,
-        typer.Option(
-            parser=quantity(units.ANGLE),
-            metavar="ANGLE",
-            help=f"Scale of theta. {shown('lqr', 'ts', units.ANGLE)}",
-            rich_help_panel=_DESIGN,
-        ),
-    ] = None,
-    ws: Annotated[
-        float | None,
-        typer.Option(
-            parser=quantity(units.ANGULAR_FREQUENCY),
-            metavar="RAD/S",
-            help=f"Scale of thetadot. {shown('lqr', 'ws', units.ANGULAR_FREQUENCY)}",
-            rich_help_panel=_DESIGN,
-        ),
-    ] = None,
-    us: Annotated[
-        float | None,
-        typer.Option(
-            parser=quantity(units.VOLTAGE),
-            metavar="VOLTS",
-            help=f"Scale of u. {shown('lqr', 'us', units.VOLTAGE)}",
-            rich_help_panel=_DESIGN,
-        ),
-    ] = None,
-    step: Annotated[
-        float | None,
-        typer.Option(
-            parser=quantity(units.LENGTH),
-            metavar="LENGTH",
-            help=f"Step of the cart reference during the run. {shown('lqr', 'step', units.LENGTH)}",
-            rich_help_panel=_RUN,
-        ),
-    ] = None,
+    xs: quantity_option("--xs", units.LENGTH, "Scale of x.", "lqr", panel=_DESIGN) = None,
+    vs: quantity_option(
+        "--vs", units.NUMBER, "Scale of xdot, in m/s.", "lqr", metavar="M/S", panel=_DESIGN
+    ) = None,
+    ts: quantity_option("--ts", units.ANGLE, "Scale of theta.", "lqr", panel=_DESIGN) = None,
+    ws: quantity_option(
+        "--ws", units.ANGULAR_FREQUENCY, "Scale of thetadot.", "lqr", panel=_DESIGN
+    ) = None,
+    us: quantity_option("--us", units.VOLTAGE, "Scale of u.", "lqr", panel=_DESIGN) = None,
+    step: quantity_option(
+        "--step", units.LENGTH, "Step of the cart reference during the run.", "lqr", panel=_RUN
+    ) = None,
     theta0: theta0_option("lqr", _RUN) = None,
 ) -> LabResult:
     """The linear-quadratic regulator on the balancing pendulum (Lab 6c).

@@ -60,6 +60,19 @@ def quantity_list(kind: units.Kind) -> Callable[[str], list[float]]:
     return parse
 
 
+def quantity_band(kind: units.Kind) -> Callable[[str], tuple[float, float]]:
+    """A Typer parser for a band ``low:high`` of quantities (``--chirp 0.5:20rad/s``)."""
+
+    def parse(text: str) -> tuple[float, float]:
+        try:
+            return units.parse_band(text, kind)
+        except UsageError as exc:
+            raise typer.BadParameter(str(exc)) from None
+
+    parse.__name__ = f"{kind.name.replace(' ', '_')}_band"
+    return parse
+
+
 def percent() -> Callable[[str], float]:
     """A Typer parser for a percentage (``4.5%`` -> 4.5); a bare number is a ratio
     (``0.045`` -> 4.5), and a bare number above 1 is refused as ambiguous."""
@@ -90,6 +103,74 @@ def flat(values: list | None) -> list[float] | None:
     for v in values:
         out.extend(v if isinstance(v, list) else [v])
     return out
+
+
+#: the metavar of an option by the name of the kind of its quantity
+_KIND_METAVARS = {
+    "length": "LENGTH",
+    "time": "TIME",
+    "angle": "ANGLE",
+    "angular frequency": "RAD/S",
+    "frequency": "HZ",
+    "voltage": "VOLTS",
+    "ratio": "PERCENT",
+    "number": "NUMBER",
+}
+
+
+def quantity_option(
+    flag: str,
+    kind: units.Kind,
+    help: str,
+    lab: str | None = None,
+    key: str | None = None,
+    metavar: str | None = None,
+    panel: str | None = None,
+    default: str | None = None,
+) -> Any:
+    """An option taking one quantity of ``kind`` (``--step 15cm``), None when not given.
+
+    Its help ends with the default: ``default`` as given, else ``lab``'s sheet's
+    ``[defaults] key`` (``key`` defaults to the flag's name) as a user would type it.
+    """
+    if default is not None:
+        help = f"{help} (default: {default})"
+    elif lab is not None:
+        help = f"{help} {shown(lab, key or flag.lstrip('-').replace('-', '_'), kind)}"
+    return Annotated[
+        float | None,
+        typer.Option(
+            flag,
+            parser=quantity(kind),
+            metavar=metavar or _KIND_METAVARS.get(kind.name, "VALUE"),
+            help=help,
+            rich_help_panel=panel,
+        ),
+    ]
+
+
+def quantity_list_option(
+    flag: str,
+    kind: units.Kind,
+    help: str,
+    default: list[float] | None = None,
+    metavar: str = "LIST",
+    panel: str | None = None,
+) -> Any:
+    """An option taking a comma list or ``start:stop:step`` range of quantities of
+    ``kind`` (``--omega 1,2,5rad/s``), its default (SI values) said in the help."""
+    if default is not None:
+        help = f"{help} (default: {','.join(f'{v:g}' for v in default)}{kind.si_unit})"
+    return Annotated[
+        list[float] | None,
+        typer.Option(
+            flag,
+            parser=quantity_list(kind),
+            metavar=metavar,
+            help=help,
+            rich_help_panel=panel,
+        ),
+    ]
 
 
 def os_max_option(note: str, panel: str | None = None) -> Any:

@@ -15,9 +15,8 @@ from labcli.cli.options import (
     flat,
     lab_command,
     os_max_option,
-    quantity,
     quantity_list,
-    shown,
+    quantity_option,
     tr_max_option,
 )
 from labcli.cli.output import console, fmt, print_design
@@ -99,24 +98,10 @@ def _print_sweep(entries) -> None:
 @lab_command(summary=_print_design, tables=_print_tables)
 def step_p(
     common: Common,
-    k: Annotated[
-        float | None,
-        typer.Option(
-            "--k",
-            parser=quantity(units.NUMBER),
-            metavar="V/m",
-            help=f"Proportional gain. {shown(LAB, 'k')}",
-        ),
-    ] = None,
-    step: Annotated[
-        float | None,
-        typer.Option(
-            parser=quantity(units.LENGTH),
-            metavar="LENGTH",
-            help="Step of the cart reference (e.g. 0.15m, 15cm). "
-            f"{shown(LAB, 'step', units.LENGTH)}",
-        ),
-    ] = None,
+    k: quantity_option("--k", units.NUMBER, "Proportional gain.", LAB, metavar="V/m") = None,
+    step: quantity_option(
+        "--step", units.LENGTH, "Step of the cart reference (e.g. 0.15m, 15cm).", LAB
+    ) = None,
     search: Annotated[
         bool,
         typer.Option(

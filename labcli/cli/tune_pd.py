@@ -18,6 +18,7 @@ from labcli.cli.options import (
     percent,
     quantity,
     quantity_list,
+    quantity_option,
     tr_max_option,
 )
 from labcli.cli.output import print_design
@@ -101,15 +102,7 @@ def _rlocus(opts, result, path: str, zeros, grid: list[float] | None = None) -> 
 @lab_command(summary=_print_design)
 def tune_pd(
     common: Common,
-    kd: Annotated[
-        float | None,
-        typer.Option(
-            "--kd",
-            parser=quantity(units.NUMBER),
-            metavar="V*s/m",
-            help=f"Derivative gain Kd. (default: {default(LAB, 'kd')})",
-        ),
-    ] = None,
+    kd: quantity_option("--kd", units.NUMBER, "Derivative gain Kd.", LAB, metavar="V*s/m") = None,
     zero: Annotated[
         str | None,
         typer.Option(
@@ -119,14 +112,9 @@ def tune_pd(
             f"--search a list, e.g. 12,15,25. (default: {default(LAB, 'zero'):g})",
         ),
     ] = None,
-    pole: Annotated[
-        float | None,
-        typer.Option(
-            parser=quantity(units.NUMBER),
-            metavar="P",
-            help=f"Filtering pole p (1/s). (default: {default(LAB, 'pole'):g})",
-        ),
-    ] = None,
+    pole: quantity_option(
+        "--pole", units.NUMBER, "Filtering pole p (1/s).", LAB, metavar="P"
+    ) = None,
     step: Annotated[
         float | None,
         typer.Option(

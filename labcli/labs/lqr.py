@@ -24,6 +24,7 @@ from labcli.experiment import (
 )
 from labcli.formatting import pairs, vector
 from labcli.labs.kit import pendulum
+from labcli.labs.kit.runs import references, vmax_of
 from labcli.labs.kit.step import step_analysis
 from labcli.labs.registry import MetricRow, describe_scalars
 from labcli.model import linearise
@@ -109,7 +110,7 @@ def run_lqr(
         1,
         rig_request(opts, LAB, theta=pendulum.release(theta0)),
         lambda idx: pendulum.controller(plant, K, "observer", p_obs),
-        pendulum.references([Step(step, start=t_step)]),
+        references([Step(step, start=t_step)]),
         RunSpec(rate=opts.rate, duration=duration, balancing=True),
         instruction=pendulum.INSTRUCTION,
     )
@@ -128,7 +129,7 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
     s = run.signals
     if len(s.get("t", ())) == 0:
         return {}
-    m = pendulum.balance_metrics(s, pendulum.vmax_of(run))
+    m = pendulum.balance_metrics(s, vmax_of(run))
     t_step = float((run.attrs.get("design") or {}).get("step_time", 0.0))
     m.update(step_analysis(run, options, since=t_step))
     return m

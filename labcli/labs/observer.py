@@ -18,6 +18,7 @@ from labcli.design import complex_pairs
 from labcli.experiment import LabResult, RunOptions, execute, fan_out, preview, rig_request
 from labcli.formatting import pairs, vector
 from labcli.labs.kit import pendulum
+from labcli.labs.kit.runs import references, vmax_of
 from labcli.labs.registry import MetricRow
 from labcli.model import linearise, output_matrix
 from labcli.runner import RunSpec
@@ -112,7 +113,7 @@ def run_observer(
         1,
         rig_request(opts, LAB, theta=pendulum.release(theta0)),
         lambda idx: pendulum.controller(plant, K, "observer", p_obs),
-        pendulum.references([Step(0.0)]),
+        references([Step(0.0)]),
         RunSpec(rate=opts.rate, duration=duration, balancing=True),
         instruction=pendulum.INSTRUCTION,
     )
@@ -128,7 +129,7 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
     s = run.signals
     if len(s.get("t", ())) == 0:
         return {}
-    m = pendulum.balance_metrics(s, pendulum.vmax_of(run))
+    m = pendulum.balance_metrics(s, vmax_of(run))
     if len(s["t"]) > 10 and "xdot_est" in s:
         window = (run.attrs.get("design") or {}).get("smoothing")
         noise = pendulum.velocity_noise(s, window or load_sheet(LAB)["defaults"]["smoothing"])

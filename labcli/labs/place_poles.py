@@ -28,6 +28,7 @@ from labcli.experiment import (
 from labcli.formatting import pairs, vector
 from labcli.labs.kit import pendulum
 from labcli.labs.kit.pendulum import BALANCE_ROWS
+from labcli.labs.kit.runs import references, vmax_of
 from labcli.labs.kit.sweep import (
     excluded_notes,
     measured_response,
@@ -141,7 +142,7 @@ def run_place_poles(
         len(refs),
         request,
         lambda idx: pendulum.controller(plant, K, velocity, observer_poles),
-        pendulum.references(refs),
+        references(refs),
         RunSpec(rate=opts.rate, duration=duration, balancing=True),
         instruction=pendulum.INSTRUCTION,
     )
@@ -160,7 +161,7 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
     s = run.signals
     if len(s.get("t", ())) == 0:
         return {}
-    out = pendulum.balance_metrics(s, pendulum.vmax_of(run))
+    out = pendulum.balance_metrics(s, vmax_of(run))
     if omega_of(run) is not None:
         out["frequency_response"] = sine_point(run)
     return out

@@ -35,6 +35,7 @@ from labcli.experiment import (
 )
 from labcli.formatting import fmt
 from labcli.labs.kit.step import (
+    CART_INSTRUCTION,
     STEP_ROWS,
     check_limits,
     limited_prediction,
@@ -180,7 +181,7 @@ def run_step_p(
         lambda idx: ProportionalController(K),
         lambda idx: reference.values,
         RunSpec(rate=opts.rate, duration=duration),
-        instruction=INSTRUCTION,
+        instruction=CART_INSTRUCTION,
     )
     plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
     del prediction  # the plan holds it until it is written
@@ -277,7 +278,7 @@ def _sweep(
         lambda idx: ProportionalController(K[idx] if len(idx) > 1 else K[idx[0]]),
         lambda idx: reference.values,
         spec,
-        instruction=INSTRUCTION,
+        instruction=CART_INSTRUCTION,
     )
     ex = execute(opts, LAB, jobs, {"design": design, "reference": reference.to_dict()}, plans)
     for entry, run, outcome in zip(entries, ex.per_run, ex.outcome.rigs, strict=False):
@@ -285,9 +286,6 @@ def _sweep(
         entry["status"] = outcome.status
     result.record(ex)
     return result
-
-
-INSTRUCTION = "centre the cart on the track, with the amplifier on and the emergency stop at hand"
 
 
 def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:

@@ -37,6 +37,7 @@ from labcli.experiment import (
 )
 from labcli.formatting import fmt
 from labcli.labs.kit.step import (
+    CART_INSTRUCTION,
     STEP_ROWS,
     check_limits,
     limited_prediction,
@@ -300,7 +301,7 @@ def run_tune_pd(
         lambda idx: LeadController(Kd, zero, pole),
         lambda idx: reference.values,
         RunSpec(rate=opts.rate, duration=duration),
-        instruction=INSTRUCTION,
+        instruction=CART_INSTRUCTION,
     )
     plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
     result.record(execute(opts, LAB, jobs, meta, [plan]))
@@ -310,9 +311,6 @@ def run_tune_pd(
             + result.measured["excluded"]
         )
     return result
-
-
-INSTRUCTION = "centre the cart on the track, with the amplifier on and the emergency stop at hand"
 
 
 def _input_kind(run_or_design: dict[str, Any]) -> str:

@@ -3,7 +3,7 @@ velocity source, the references of a set of runs, and the balance metrics."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -13,11 +13,10 @@ from labcli.controllers import LuenbergerObserver, StateFeedbackController
 from labcli.errors import UsageError
 from labcli.labs.registry import MetricRow
 from labcli.model import linearise, output_matrix
-from labcli.signals import Reference
 from labcli.state_feedback import check_poles, observer_gain, parse_poles
 
 if TYPE_CHECKING:
-    from labcli.storage import Run
+    pass
 
 #: what a person at the rig does before a balancing run
 INSTRUCTION = (
@@ -80,24 +79,6 @@ def controller(
     C = output_matrix()
     L, _ = observer_gain(A, C, observer_poles)
     return StateFeedbackController(K, LuenbergerObserver(A, B, C, L))
-
-
-def references(refs: Sequence[Reference]) -> Callable[[list[int]], Callable[[float], Any]]:
-    """The reference function of the runs with given indices (one value per run)."""
-
-    def of(idx: list[int]) -> Callable[[float], Any]:
-        if len(idx) == 1:
-            return refs[idx[0]].values
-        chosen = [refs[i] for i in idx]
-        return lambda t: np.array([float(r.values(t)) for r in chosen])
-
-    return of
-
-
-def vmax_of(run: Run) -> float | None:
-    """The voltage limit the run was made with [V] (None: not recorded, e.g. imported)."""
-    vmax = ((run.attrs.get("params") or {}).get("rig") or {}).get("vmax")
-    return float(vmax) if isinstance(vmax, int | float) else None
 
 
 def balance_metrics(

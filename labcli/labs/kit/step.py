@@ -31,6 +31,12 @@ STEP_ROWS = [
 ]
 
 
+#: what the person at a real rig is asked before a run of a cart lab
+CART_INSTRUCTION = (
+    "centre the cart on the track, with the amplifier on and the emergency stop at hand"
+)
+
+
 def check_limits(os_max: float | None, tr_max: float | None) -> None:
     """Overshoot limits are percentages in [0, 100); rise-time limits are positive."""
     if os_max is not None and not 0 <= os_max < 100:

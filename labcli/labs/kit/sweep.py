@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from labcli.analysis import frequency_response
 from labcli.errors import UsageError
-from labcli.labs.kit.pendulum import vmax_of
+from labcli.labs.kit.runs import vmax_of
 from labcli.signals import Sine
 from labcli.storage import RunPlan
 
