@@ -11,7 +11,7 @@ one run per frequency (:meth:`FrequencyResponse.from_points`) or from a chirp ru
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -85,23 +85,24 @@ class FrequencyResponse:
         return found & np.array([e is None for e in self.excluded], dtype=bool)
 
     def bandwidth(self) -> float | None:
-        """The -3 dB bandwidth [rad/s]: the first frequency, interpolated on a log scale,
-        where the gain falls below its low-frequency value over sqrt(2); None when the
-        response never falls that far within its frequencies.
+        """The -3 dB bandwidth [rad/s], as MATLAB's ``bandwidth``: the first frequency,
+        interpolated on a log scale, where the gain falls 3 dB (to 70.79 %) below its
+        value at the lowest frequency (the DC gain of a model drawn from low enough);
+        None when the response never falls that far within its frequencies.
 
         Examples
         --------
         >>> w = np.logspace(-1, 2, 301)
         >>> h = 1 / (1j * w / 10 + 1)
         >>> fr = FrequencyResponse(w, abs(h), np.degrees(np.angle(h)))
-        >>> round(fr.bandwidth(), 2)
-        10.0
+        >>> round(fr.bandwidth(), 2)  # 10 sqrt(10^0.3 - 1) = 9.976: -3 dB, not -3.01 dB
+        9.98
         """
         ok = self.included
         w, g = self.omega[ok], self.gain[ok]
         if len(w) < 2:
             return None
-        level = g[0] / math.sqrt(2.0)
+        level = g[0] * 10 ** (-3 / 20)
         below = np.flatnonzero(g < level)
         if len(below) == 0 or below[0] == 0:
             return None
@@ -217,46 +218,45 @@ def chirp_response(
     points: int = 30,
     label: str = "measured (chirp)",
 ) -> FrequencyResponse:
-    """The response of ``y`` to a swept-sine ``ref`` over ``band`` [rad/s], by the
-    H1 estimate (cross-spectrum over auto-spectrum, Welch's averaging) after ``start``
-    [s], at ``points`` frequencies spaced on a log scale; a point whose coherence falls
-    below :data:`COHERENCE_MIN` is kept but excluded, with its coherence said."""
-    from scipy.signal import csd, welch
+    """The response of ``y`` to a swept-sine ``ref`` over ``band`` [rad/s], after
+    ``start`` [s], at up to ``points`` frequencies spaced on a log scale.
 
+    The H1 estimate smoothed over frequency: the record's spectra ``R`` and ``Y``
+    (one FFT each), and in each band around a frequency ``sum(Y conj(R)) / sum(|R|^2)``;
+    its coherence ``|sum(Y conj(R))|^2 / (sum(|R|^2) sum(|Y|^2))`` says how much of the
+    response the reference explains there. A frequency whose band holds no bin of the
+    record is dropped; one whose coherence is below :data:`COHERENCE_MIN` is kept but
+    excluded, with its coherence said.
+    """
     t = np.asarray(t, dtype=float)
     keep = t >= start
     r = np.asarray(ref, dtype=float)[keep]
     x = np.asarray(y, dtype=float)[keep]
-    dt = float(np.median(np.diff(t)))
-    fs = 1.0 / dt
-    # a segment long enough to resolve the lowest frequency of the band twice over
-    nperseg = int(min(len(r), max(256, 2 ** math.ceil(math.log2(4 * math.pi / band[0] * fs)))))
-    f, prr = welch(r - r.mean(), fs=fs, nperseg=nperseg)
-    _, pxx = welch(x - x.mean(), fs=fs, nperseg=nperseg)
-    _, prx = csd(r - r.mean(), x - x.mean(), fs=fs, nperseg=nperseg)
-    w = 2 * math.pi * f
-    with np.errstate(divide="ignore", invalid="ignore"):
-        h = prx / prr
-        coherence = np.abs(prx) ** 2 / (prr * pxx)
+    if len(r) < 16:
+        raise ValueError("too short a record after the start to estimate a response")
+    dt = float(np.median(np.diff(t[keep])))
+    R = np.fft.rfft(r - r.mean())
+    Y = np.fft.rfft(x - x.mean())
+    w = 2 * math.pi * np.fft.rfftfreq(len(r), dt)
     grid = log_grid(band[0], band[1], points)
-    edges = np.sqrt(grid[:-1] * grid[1:])
-    edges = np.concatenate([[grid[0] / (edges[0] / grid[0])], edges, [grid[-1] ** 2 / edges[-1]]])
-    gains, phases, excluded, extra = [], [], [], []
-    for lo, hi, centre in zip(edges[:-1], edges[1:], grid, strict=True):
-        bins = (w >= lo) & (w < hi) & np.isfinite(h)
-        if not bins.any():  # no bin this narrow: the nearest one
-            bins = np.zeros_like(w, dtype=bool)
-            bins[int(np.argmin(np.abs(w - centre)))] = True
-        hb = np.mean(h[bins])
-        coh = float(np.mean(coherence[bins]))
-        gains.append(abs(hb))
-        phases.append(math.degrees(np.angle(hb)))
-        excluded.append(None if coh >= COHERENCE_MIN else f"coherence {coh:.2f} < {COHERENCE_MIN}")
-        extra.append({"coherence": coh})
-    return FrequencyResponse(grid, gains, phases, tuple(excluded), label, True, tuple(extra))
-
-
-def combined(responses: Sequence[FrequencyResponse], label: str = "measured") -> FrequencyResponse:
-    """One measured response of the points of several (e.g. one sine run each)."""
-    points = [p for r in responses for p in r.points()]
-    return FrequencyResponse.from_points(points, label)
+    ratio = math.sqrt(grid[1] / grid[0]) if len(grid) > 1 else 1.05
+    omega, gains, phases, excluded, extra = [], [], [], [], []
+    for centre in grid:
+        bins = (w >= centre / ratio) & (w < centre * ratio)
+        if not bins.any():
+            continue
+        ry = np.sum(Y[bins] * np.conj(R[bins]))
+        rr = float(np.sum(np.abs(R[bins]) ** 2))
+        yy = float(np.sum(np.abs(Y[bins]) ** 2))
+        if rr == 0:
+            continue
+        h = ry / rr
+        coherence = float(abs(ry) ** 2 / (rr * yy)) if yy > 0 else 0.0
+        omega.append(float(centre))
+        gains.append(abs(h))
+        phases.append(math.degrees(np.angle(h)))
+        excluded.append(
+            None if coherence >= COHERENCE_MIN else f"coherence {coherence:.2f} < {COHERENCE_MIN}"
+        )
+        extra.append({"coherence": coherence})
+    return FrequencyResponse(omega, gains, phases, tuple(excluded), label, True, tuple(extra))

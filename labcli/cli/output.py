@@ -98,21 +98,28 @@ def print_design(items: list[tuple[str, str]]) -> None:
 def print_frequency_table(
     predicted: list[dict[str, Any]], measured: list[dict[str, Any]], title: str
 ) -> None:
-    """The model's gain and phase at each frequency beside the run's (fit residual, and
-    whether the point is compared with the model: why not is a note below the table)."""
+    """The model's gain and phase at each frequency beside the run's at the same
+    frequency: the fit's residual (sine runs) or the coherence (a chirp), and whether
+    the point is compared with the model (why not is a note below the table)."""
     from rich.table import Table
 
+    by_omega = {round(float(m["omega"]), 9): m for m in measured if m.get("omega") is not None}
+    quality = "coherence" if any("coherence" in m for m in measured) else "residual"
     table = Table(title=title, title_justify="left")
     for col in ("omega", "gain model", "phase model"):
         table.add_column(col, justify="right")
     if measured:
-        for col in ("gain run", "phase run", "fit residual", "compared"):
+        label = "coherence" if quality == "coherence" else "fit residual"
+        for col in ("gain run", "phase run", label, "compared"):
             table.add_column(col, justify="right")
-    for i, p in enumerate(predicted):
+    for p in predicted:
         row = [fmt(p["omega"], "rad/s"), fmt(p["gain"]), fmt(p["phase_deg"], "deg")]
         if measured:
-            m = measured[i] if i < len(measured) else {}
-            row += [fmt(m.get("gain")), fmt(m.get("phase_deg"), "deg"), fmt(m.get("residual"))]
-            row.append("no" if m.get("excluded") else "yes")
+            m = by_omega.get(round(float(p["omega"]), 9))
+            if m is None:
+                row += ["-", "-", "-", "no point"]
+            else:
+                row += [fmt(m.get("gain")), fmt(m.get("phase_deg"), "deg"), fmt(m.get(quality))]
+                row.append("no" if m.get("excluded") or m.get("gain") is None else "yes")
         table.add_row(*row)
     console().print(table)
