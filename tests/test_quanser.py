@@ -41,21 +41,23 @@ def _log(path):
     return json.loads(Path(path).read_text())
 
 
-LABS = [
-    ("absent", ["step-p", "--duration", "2s"]),
-    ("absent", ["tune-pd", "--duration", "2s"]),
-    ("absent", ["calibrate-encoder", "--trials", "1", "--duration", "2s"]),
-    ("upright", ["place-poles", "--duration", "2s"]),
-    ("upright", ["observer", "--duration", "2s"]),
-    ("upright", ["lqr", "--duration", "3s"]),
-    ("hanging", ["swingup", "--duration", "2s"]),
-]
+def _board_runs():
+    """Every lab of the registry, by its short run and by each of its runs that store
+    several runs in one file (the sheet's ``quick`` and ``multi``)."""
+    from labcli.labs.registry import all_labs
+
+    cases = []
+    for lab in all_labs():
+        cases.append(pytest.param(lab.pose, [lab.name, *lab.quick], id=lab.name))
+        for i, options in enumerate(lab.multi):
+            cases.append(pytest.param(lab.pose, [lab.name, *options], id=f"{lab.name}-multi{i}"))
+    return cases
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("pose", "args"), LABS, ids=[a[0] for _, a in LABS])
+@pytest.mark.parametrize(("pose", "args"), _board_runs())
 def test_every_lab_runs_on_the_standin_and_writes_the_same_kind_of_file(
-    cli, standin, tmp_path, pose, args
+    cli, standin, tmp_path, pose, args, request
 ):
     log = standin(
         pose=pose,
@@ -76,6 +78,12 @@ def test_every_lab_runs_on_the_standin_and_writes_the_same_kind_of_file(
     assert run.attrs["backend"] == "quanser" and run.status == "complete"
     first = run.runs[0] if run.runs else run
     assert {"t", "x", "theta", "u", "u_cmd", "ref", "counts", "compute_time"} <= set(first.signals)
+    if "-multi" in request.node.callspec.id:
+        # every run of the file was made on the board, and the board's notes of each run
+        # merged into one: counts added, the largest lag the largest, one watchdog set-up
+        assert len(run.runs) >= 2 and all(sub.status == "complete" for sub in run.runs)
+        assert all("compute_time" in sub.signals for sub in run.runs)
+        assert isinstance(doc["timing"]["watchdog"], dict)
     report = _log(log)
     assert report["violations"] == [] and report["zeroed"] and report["last_volts"] == 0.0
     assert report["reloads"] > 0

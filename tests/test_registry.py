@@ -39,19 +39,29 @@ def _png(path: Path) -> np.ndarray:
     return image
 
 
-def test_the_registry_holds_the_seven_labs_in_the_course_order():
-    assert [lab.name for lab in LABS] == [
-        "calibrate-encoder",
-        "step-p",
-        "tune-pd",
-        "place-poles",
-        "observer",
-        "lqr",
-        "swingup",
-    ]
+#: the course's seven labs, in the order the lab book gives them
+COURSE = ["calibrate-encoder", "step-p", "tune-pd", "place-poles", "observer", "lqr", "swingup"]
+
+
+def test_the_registry_holds_every_shipped_sheet_in_the_course_order():
+    from labcli.resources import lab_sheet_folder
+
+    shipped = sorted(p.stem for p in lab_sheet_folder().glob("*.toml"))
+    assert sorted(lab.name for lab in LABS) == shipped
+    assert [lab.order for lab in LABS] == sorted(lab.order for lab in LABS)
+    # the lab book's seven labs are all there, in the lab book's order
+    assert [lab.name for lab in LABS if lab.name in COURSE] == COURSE
     for lab in LABS:
         assert lab.title and lab.section and lab.signals and lab.headlines
         assert lab.pose in ("absent", "hanging", "upright")
+
+
+def test_the_python_api_has_a_function_per_registered_lab():
+    import labcli
+
+    names = [lab.name.replace("-", "_") for lab in LABS]
+    assert set(names) <= set(labcli.__all__) and set(names) <= set(dir(labcli))
+    assert all(callable(getattr(labcli, n)) for n in names)
 
 
 @pytest.mark.parametrize("lab", LABS, ids=lambda lab: lab.name)
