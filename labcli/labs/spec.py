@@ -131,7 +131,7 @@ class LabSpec:
                 hint = _misspelt(module, f.name)
                 raise ParamsError(
                     f"{where}: no hook {f.name} ({f.metadata['doc'].split(':')[0]})"
-                    + (f"; {hint!r} looks like it misspelt" if hint else "")
+                    + (f"; is {hint} a misspelling of it?" if hint else "")
                 )
             if not present:
                 continue
