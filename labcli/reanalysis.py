@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -126,3 +127,43 @@ def finite(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def list_runs(
+    folder: str | Path, lab: str | None = None, since: datetime | None = None
+) -> list[dict[str, Any]]:
+    """The runs below ``folder`` (``*.h5``, recursively, in name order), of ``lab`` only
+    and made at or after ``since`` if given: each its ``path``, ``created``, ``lab``,
+    ``backend``, ``settings`` (as its lab describes them), ``status``, ``headline`` (the
+    metric it is summarised by) and its ``value``; a file that cannot be read is listed
+    with its ``error``."""
+    from labcli.errors import LabcliError
+
+    items: list[dict[str, Any]] = []
+    for f in sorted(Path(folder).rglob("*.h5")):
+        try:
+            r = read_run(f, load_signals=False)
+            created = str(r.attrs.get("created", ""))
+            if lab and r.lab != lab:
+                continue
+            when = datetime.fromisoformat(created.replace("Z", "+00:00")) if created else None
+            if since and when and when < since:
+                continue
+            known = find_lab(r.lab)
+            key = headline(r.lab, r.metrics)
+            items.append(
+                {
+                    "path": str(f),
+                    "created": created,
+                    "lab": r.lab,
+                    "backend": r.attrs.get("backend"),
+                    "settings": known.describe(r.attrs.get("design") or {}) if known else "",
+                    "status": r.status,
+                    "headline": key,
+                    "value": r.metrics.get(key) if key else None,
+                }
+            )
+        except (LabcliError, ValueError, TypeError, AttributeError, KeyError) as exc:
+            text = str(exc) if isinstance(exc, LabcliError) else f"{f}: {exc}"
+            items.append({"path": str(f), "error": text})
+    return items

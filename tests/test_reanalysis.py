@@ -1,5 +1,7 @@
 """Reanalysis of stored runs, file by file."""
 
+from pathlib import Path
+
 import pytest
 
 from labcli.experiment import RunOptions
@@ -37,3 +39,29 @@ def test_headline_falls_back_to_what_a_run_has():
 def test_finite_turns_missing_values_into_none():
     assert finite(float("nan")) is None and finite(float("inf")) is None
     assert finite(0.25) == 0.25 and finite("x") == "x"
+
+
+def test_list_runs_says_each_runs_lab_settings_and_headline_and_filters(params, tmp_path):
+    from datetime import UTC, datetime, timedelta
+
+    from labcli.reanalysis import list_runs
+    from labcli.storage import read_run
+
+    folder = tmp_path / "runs"
+    (folder / "week1").mkdir(parents=True)
+    run_step_p(RunOptions(params=params, out=folder / "week1" / "a.h5", duration=1.0), K=20.0)
+    (folder / "broken.h5").write_text("not a run")
+    items = list_runs(folder)
+    assert [Path(it["path"]).name for it in items] == ["broken.h5", "a.h5"]
+    assert "error" in items[0] and "error" not in items[1]
+    a = items[1]
+    assert a["lab"] == "step-p" and a["status"] == "complete" and a["backend"] == "sim"
+    assert a["settings"].startswith("K=20") and a["headline"] == "rise_time"
+    assert (
+        a["value"] == read_run(folder / "week1" / "a.h5", load_signals=False).metrics["rise_time"]
+    )
+    assert list_runs(folder, lab="lqr") == [items[0]]  # an unreadable file is always listed
+    made = datetime.fromisoformat(a["created"].replace("Z", "+00:00"))
+    assert len(list_runs(folder, since=made - timedelta(seconds=1))) == 2
+    assert len(list_runs(folder, since=made + timedelta(days=1))) == 1
+    assert made.tzinfo is not None and made <= datetime.now(UTC)

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 import typer
 
 from labcli import units
-from labcli.cli.options import quantity
+from labcli.cli.options import force_option, json_option, quantity
 
 
 def register(app: typer.Typer) -> None:
@@ -61,9 +61,9 @@ def register(app: typer.Typer) -> None:
                 metavar="FILE", help="Write the parameters with every wrong sign corrected."
             ),
         ] = None,
-        force: Annotated[bool, typer.Option("--force", help="Overwrite --save-params.")] = False,
+        force: force_option("the --save-params file") = False,
         yes: Annotated[bool, typer.Option("--yes", "-y", help="Do not wait for Enter.")] = False,
-        json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+        json_out: json_option() = False,
     ) -> None:
         """Check a rig before its first closed-loop run: the board, its watchdog, the
         direction of each encoder, and (with --pulse) the direction of the motor.

@@ -173,6 +173,23 @@ def quantity_list_option(
     ]
 
 
+def force_option(what: str) -> Any:
+    """``--force``: replace ``what`` if it exists (without it an existing file is kept)."""
+    return Annotated[bool, typer.Option("--force", help=f"Overwrite {what} if it exists.")]
+
+
+def json_option(what: str = "JSON") -> Any:
+    """``--json``: print ``what`` on standard output instead of the tables."""
+    return Annotated[bool, typer.Option("--json", help=f"Print {what}.")]
+
+
+def jobs_option(what: str, default: int) -> Any:
+    """``--jobs``/``-j``: how many processes do ``what``."""
+    return Annotated[
+        int, typer.Option("--jobs", "-j", min=1, help=f"Processes {what}. (default: {default})")
+    ]
+
+
 def os_max_option(note: str, panel: str | None = None) -> Any:
     """The ``--os-max`` overshoot limit, with a note on its default or its effect."""
     return Annotated[

@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from labcli.cli.options import force_option
+
 
 def register(app: typer.Typer) -> None:
     """Add the ``params`` command group to the app."""
@@ -42,7 +44,7 @@ def register(app: typer.Typer) -> None:
     def copy(
         name: Annotated[str, typer.Argument(help="A shipped file's name, e.g. ip02.")],
         file: Annotated[Path, typer.Argument(metavar="FILE", help="Where to write the copy.")],
-        force: Annotated[bool, typer.Option("--force", help="Overwrite FILE.")] = False,
+        force: force_option("FILE") = False,
     ) -> None:
         """Copy a shipped parameter file, to edit for a rig.
 

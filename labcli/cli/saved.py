@@ -12,7 +12,14 @@ from typing import Annotated, Any
 
 import typer
 
-from labcli.cli.options import os_max_option, percent, tr_max_option
+from labcli.cli.options import (
+    force_option,
+    jobs_option,
+    json_option,
+    os_max_option,
+    percent,
+    tr_max_option,
+)
 from labcli.errors import LabcliError, UsageError
 
 
@@ -65,365 +72,341 @@ def _scalar_items(metrics: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in metrics.items() if v is None or isinstance(v, int | float | str)}
 
 
-def register(app: typer.Typer) -> None:
-    """Add the saved-run commands to the app."""
+def analyze(
+    paths: Annotated[
+        list[str],
+        typer.Argument(
+            metavar="PATH...", help="Run files, folders (searched recursively) or globs."
+        ),
+    ],
+    os_max: os_max_option("Adds a pass/fail column.") = None,
+    tr_max: tr_max_option("Adds a pass/fail column.") = None,
+    settling_band: Annotated[
+        float, typer.Option(parser=percent(), metavar="PERCENT", help="Settling band.")
+    ] = 2.0,
+    yfinal: Annotated[
+        str | None,
+        typer.Option(
+            metavar="ref|VALUE",
+            help="Final value step metrics are measured against, as MATLAB's "
+            "stepinfo(y, t, yfinal): 'ref' (the run's reference step) or a position "
+            "(0.15m). Default: the mean of the last 10 % of the run, if it settled.",
+        ),
+    ] = None,
+    per_run: Annotated[
+        bool, typer.Option("--per-run", help="One row per stored run of multi-run files.")
+    ] = False,
+    csv: Annotated[
+        Path | None,
+        typer.Option(metavar="FILE", help="Also write the rows of good files as CSV."),
+    ] = None,
+    json_out: json_option("a JSON list, one object per row") = False,
+    jobs: Annotated[int, typer.Option(metavar="N", help="Parallel processes.")] = 1,
+) -> None:
+    """Re-analyse saved runs: each lab's metrics recomputed from the stored signals.
 
-    @app.command("analyze")
-    def analyze(
-        paths: Annotated[
-            list[str],
-            typer.Argument(
-                metavar="PATH...", help="Run files, folders (searched recursively) or globs."
-            ),
-        ],
-        os_max: os_max_option("Adds a pass/fail column.") = None,
-        tr_max: tr_max_option("Adds a pass/fail column.") = None,
-        settling_band: Annotated[
-            float, typer.Option(parser=percent(), metavar="PERCENT", help="Settling band.")
-        ] = 2.0,
-        yfinal: Annotated[
-            str | None,
-            typer.Option(
-                metavar="ref|VALUE",
-                help="Final value step metrics are measured against, as MATLAB's "
-                "stepinfo(y, t, yfinal): 'ref' (the run's reference step) or a position "
-                "(0.15m). Default: the mean of the last 10 % of the run, if it settled.",
-            ),
-        ] = None,
-        per_run: Annotated[
-            bool, typer.Option("--per-run", help="One row per stored run of multi-run files.")
-        ] = False,
-        csv: Annotated[
-            Path | None,
-            typer.Option(metavar="FILE", help="Also write the rows of good files as CSV."),
-        ] = None,
-        json_out: Annotated[
-            bool, typer.Option("--json", help="Print a JSON list, one object per row.")
-        ] = False,
-        jobs: Annotated[int, typer.Option(metavar="N", help="Parallel processes.")] = 1,
-    ) -> None:
-        """Re-analyse saved runs: each lab's metrics recomputed from the stored signals.
+    A file that is not a run, is truncated or is of a newer format is listed with its
+    reason while the others are still analysed; the exit status is 1 if any failed.
 
-        A file that is not a run, is truncated or is of a newer format is listed with its
-        reason while the others are still analysed; the exit status is 1 if any failed.
+    Examples:
 
-        Examples:
+      labcli analyze runs/
 
-          labcli analyze runs/
+      labcli analyze 'runs/**/*step-p*.h5' --os-max 5% --tr-max 0.2s --csv lab4.csv
 
-          labcli analyze 'runs/**/*step-p*.h5' --os-max 5% --tr-max 0.2s --csv lab4.csv
+      labcli analyze runs/ --jobs 2 --json
+    """
+    from labcli.reanalysis import Limits, finite, headline
 
-          labcli analyze runs/ --jobs 2 --json
-        """
-        from labcli.reanalysis import Limits, finite, headline
+    if jobs < 1:
+        raise UsageError(f"--jobs: at least one process, got {jobs}")
+    # more processes than CPUs only compete: --jobs is capped at the CPU count
+    from labcli.labs.kit.step import check_limits
 
-        if jobs < 1:
-            raise UsageError(f"--jobs: at least one process, got {jobs}")
-        # more processes than CPUs only compete: --jobs is capped at the CPU count
-        from labcli.labs.kit.step import check_limits
+    check_limits(os_max, tr_max)
+    if not 0 < settling_band < 100:
+        raise UsageError(f"--settling-band: a band in (0, 100) %, got {settling_band:g} %")
+    files = expand_paths(paths)
+    limits = Limits(os_max, tr_max, settling_band / 100.0, parse_yfinal(yfinal))
+    tasks = [(str(f), limits, per_run) for f in files]
+    rows = _run_tasks(tasks, jobs, show=len(files) > 5 and not json_out)
+    bad = [r for r in rows if r.error]
+    if json_out:
+        typer.echo(json.dumps([_clean(r.to_json(), finite) for r in rows], indent=2))
+    else:
+        _print_rows(rows, limits, headline)
+    if csv is not None:
+        _write_csv(csv, [r for r in rows if not r.error], finite)
+    failed_files = len({r.path for r in bad})
+    summary = f"analysed {len(files) - failed_files} file(s), {failed_files} failed"
+    typer.echo(summary, err=json_out)
+    if bad:
+        raise typer.Exit(1)
 
-        check_limits(os_max, tr_max)
-        if not 0 < settling_band < 100:
-            raise UsageError(f"--settling-band: a band in (0, 100) %, got {settling_band:g} %")
-        files = expand_paths(paths)
-        limits = Limits(os_max, tr_max, settling_band / 100.0, parse_yfinal(yfinal))
-        tasks = [(str(f), limits, per_run) for f in files]
-        rows = _run_tasks(tasks, jobs, show=len(files) > 5 and not json_out)
-        bad = [r for r in rows if r.error]
-        if json_out:
-            typer.echo(json.dumps([_clean(r.to_json(), finite) for r in rows], indent=2))
-        else:
-            _print_rows(rows, limits, headline)
-        if csv is not None:
-            _write_csv(csv, [r for r in rows if not r.error], finite)
-        failed_files = len({r.path for r in bad})
-        summary = f"analysed {len(files) - failed_files} file(s), {failed_files} failed"
-        typer.echo(summary, err=json_out)
-        if bad:
-            raise typer.Exit(1)
 
-    @app.command("runs")
-    def runs(
-        folder: Annotated[Path, typer.Argument(help="Folder of runs.")] = Path("runs"),
-        lab: Annotated[str | None, typer.Option(help="Only this lab.")] = None,
-        since: Annotated[
-            str | None,
-            typer.Option(metavar="DATE", help="Only runs made on or after this date (YYYY-MM-DD)."),
-        ] = None,
-        json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
-    ) -> None:
-        """List saved runs: date, lab, backend, main settings, status, headline metric.
+def runs(
+    folder: Annotated[Path, typer.Argument(help="Folder of runs.")] = Path("runs"),
+    lab: Annotated[str | None, typer.Option(help="Only this lab.")] = None,
+    since: Annotated[
+        str | None,
+        typer.Option(metavar="DATE", help="Only runs made on or after this date (YYYY-MM-DD)."),
+    ] = None,
+    json_out: json_option() = False,
+) -> None:
+    """List saved runs: date, lab, backend, main settings, status, headline metric.
 
-        Example: labcli runs runs/ --lab step-p --since 2026-12-01
-        """
-        from labcli.labs.registry import find_lab, get_lab
-        from labcli.reanalysis import headline
-        from labcli.storage import read_run
+    Example: labcli runs runs/ --lab step-p --since 2026-12-01
+    """
+    from labcli.labs.registry import get_lab
+    from labcli.reanalysis import list_runs
 
-        if lab is not None:
-            get_lab(lab)
-        cutoff = None
-        if since is not None:
-            try:
-                cutoff = datetime.fromisoformat(since).replace(tzinfo=UTC)
-            except ValueError:
-                raise UsageError(f"--since: {since!r} is not a date; write YYYY-MM-DD") from None
-        if not folder.is_dir():
-            raise UsageError(f"{folder}: no such folder")
-        from labcli.experiment import jsonable
+    if lab is not None:
+        get_lab(lab)
+    cutoff = None
+    if since is not None:
+        try:
+            cutoff = datetime.fromisoformat(since).replace(tzinfo=UTC)
+        except ValueError:
+            raise UsageError(f"--since: {since!r} is not a date; write YYYY-MM-DD") from None
+    if not folder.is_dir():
+        raise UsageError(f"{folder}: no such folder")
+    from labcli.experiment import jsonable
 
-        items = []
-        for f in sorted(folder.rglob("*.h5")):
-            try:
-                r = read_run(f, load_signals=False)
-                created = str(r.attrs.get("created", ""))
-                if lab and r.lab != lab:
-                    continue
-                when = datetime.fromisoformat(created.replace("Z", "+00:00")) if created else None
-                if cutoff and when and when < cutoff:
-                    continue
-                key = headline(r.lab, r.metrics)
-                items.append(
-                    {
-                        "path": str(f),
-                        "created": created,
-                        "lab": r.lab,
-                        "backend": r.attrs.get("backend"),
-                        "settings": _settings(r, find_lab(r.lab)),
-                        "status": r.status,
-                        "headline": key,
-                        "value": r.metrics.get(key) if key else None,
-                    }
-                )
-            except (LabcliError, ValueError, TypeError, AttributeError, KeyError) as exc:
-                text = str(exc) if isinstance(exc, LabcliError) else f"{f}: {exc}"
-                items.append({"path": str(f), "error": text})
-        broken = sum("error" in it for it in items)
-        if json_out:
-            typer.echo(json.dumps(jsonable(items), indent=2))
-            if broken:
-                raise typer.Exit(1)
-            return
-        _print_runs(items, folder)
+    items = list_runs(folder, lab, cutoff)
+    broken = sum("error" in it for it in items)
+    if json_out:
+        typer.echo(json.dumps(jsonable(items), indent=2))
         if broken:
             raise typer.Exit(1)
+        return
+    _print_runs(items, folder)
+    if broken:
+        raise typer.Exit(1)
 
-    @app.command("plot")
-    def plot(
-        runs: Annotated[list[Path], typer.Argument(metavar="RUN...", help="Run files.")],
-        out: Annotated[
-            Path | None,
-            typer.Option("-o", "--out", metavar="FILE", help="Figure file (.png, .svg or .pdf)."),
-        ] = None,
-        force: Annotated[bool, typer.Option("--force", help="Overwrite the figure.")] = False,
-    ) -> None:
-        """Draw each lab's figure of a run; several runs are overlaid.
 
-        Without -o the figure is saved next to the (first) run as RUN.png.
+def plot(
+    runs: Annotated[list[Path], typer.Argument(metavar="RUN...", help="Run files.")],
+    out: Annotated[
+        Path | None,
+        typer.Option("-o", "--out", metavar="FILE", help="Figure file (.png, .svg or .pdf)."),
+    ] = None,
+    force: force_option("the figure") = False,
+) -> None:
+    """Draw each lab's figure of a run; several runs are overlaid.
 
-        Example: labcli plot runs/a.h5 runs/b.h5 -o compare.png
-        """
-        from labcli.cli.options import check_figure_path
-        from labcli.outputs import check_output
-        from labcli.plotting import plot_runs
+    Without -o the figure is saved next to the (first) run as RUN.png.
 
-        target = out or runs[0].with_suffix(".png")
-        check_figure_path(target, "-o")
-        check_output(target, "-o", force)
-        loaded, failed = _read_all(runs)
-        if not loaded:
-            raise failed[0]
-        for exc in failed:
-            typer.echo(f"labcli: error: {exc}", err=True)
-        plot_runs(loaded, target)
-        typer.echo(f"figure saved to {target}")
-        if failed:
-            raise typer.Exit(1)
+    Example: labcli plot runs/a.h5 runs/b.h5 -o compare.png
+    """
+    from labcli.cli.options import check_figure_path
+    from labcli.outputs import check_output
+    from labcli.plotting import plot_runs
 
-    @app.command("export")
-    def export(
-        run: Annotated[Path, typer.Argument(metavar="RUN", help="A run file.")],
-        csv: Annotated[
-            Path | None,
-            typer.Option(
-                metavar="FOLDER",
-                help="Write CSV files (one per stored run) with a header of names and units.",
-            ),
-        ] = None,
-        mat: Annotated[
-            Path | None,
-            typer.Option(
-                metavar="FILE",
-                help="Write a MATLAB .mat file: one variable per signal, plus the metadata.",
-            ),
-        ] = None,
-        force: Annotated[bool, typer.Option("--force", help="Overwrite files that exist.")] = False,
-    ) -> None:
-        """Export a run for MATLAB, a spreadsheet or pandas.
+    target = out or runs[0].with_suffix(".png")
+    check_figure_path(target, "-o")
+    check_output(target, "-o", force)
+    loaded, failed = _read_all(runs)
+    if not loaded:
+        raise failed[0]
+    for exc in failed:
+        typer.echo(f"labcli: error: {exc}", err=True)
+    plot_runs(loaded, target)
+    typer.echo(f"figure saved to {target}")
+    if failed:
+        raise typer.Exit(1)
 
-        Examples:
 
-          labcli export runs/a.h5 --csv exported/
+def export(
+    run: Annotated[Path, typer.Argument(metavar="RUN", help="A run file.")],
+    csv: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="FOLDER",
+            help="Write CSV files (one per stored run) with a header of names and units.",
+        ),
+    ] = None,
+    mat: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="FILE",
+            help="Write a MATLAB .mat file: one variable per signal, plus the metadata.",
+        ),
+    ] = None,
+    force: force_option("the files") = False,
+) -> None:
+    """Export a run for MATLAB, a spreadsheet or pandas.
 
-          labcli export runs/a.h5 --mat a.mat
-        """
-        from labcli.exchange import export_csv, export_mat
-        from labcli.outputs import check_output
-        from labcli.storage import read_run
+    Examples:
 
-        if csv is None and mat is None:
-            raise UsageError("give --csv FOLDER or --mat FILE (or both)")
-        if csv is not None:
-            check_output(csv, "--csv", folder=True)
-        if mat is not None:
-            check_output(mat, "--mat", force)
-        r = read_run(run)
-        if csv is not None:
-            for f in export_csv(r, csv, force):
-                typer.echo(f"wrote {f}")
-        if mat is not None:
-            typer.echo(f"wrote {export_mat(r, mat)}")
+      labcli export runs/a.h5 --csv exported/
 
-    @app.command("import")
-    def import_(
-        files: Annotated[
-            list[Path],
-            typer.Argument(
-                metavar="FILE...",
-                help="CSV or MATLAB .mat files with time and signal columns.",
-            ),
-        ],
-        lab: Annotated[str, typer.Option(help="The lab the recording belongs to.")],
-        columns: Annotated[
-            str | None,
-            typer.Option(
-                metavar="NAMES",
-                help="Names of the file's columns in order, e.g. t,x,ref (default: the header).",
-            ),
-        ] = None,
-        out: Annotated[
-            Path | None,
-            typer.Option(
-                metavar="RUN.h5",
-                help="Run file to write, for one FILE. (default: each next to its FILE)",
-            ),
-        ] = None,
-        mapping: Annotated[
-            str | None,
-            typer.Option(
-                "--map",
-                metavar="NAME=VAR,...",
-                help="Which variable (or column) each signal is, e.g. x=cart_pos,theta=pend.",
-            ),
-        ] = None,
-        force: Annotated[
-            bool, typer.Option("--force", help="Overwrite the run file if it exists.")
-        ] = False,
-    ) -> None:
-        """Bring a response recorded elsewhere (a CSV, or MATLAB: Simulink's or QUARC's
-        To Workspace variables) in as a run.
+      labcli export runs/a.h5 --mat a.mat
+    """
+    from labcli.exchange import export_csv, export_mat
+    from labcli.outputs import check_output
+    from labcli.storage import read_run
 
-        Columns are named by the CSV header (a unit in brackets, "t [s]", is allowed) or by
-        --columns; a time column t is required, x (cart position, m) and ref are used
-        by the step analysis. From a .mat file: each Structure With Time variable (its
-        time and signals.values), plain vectors by their names, or an N-by-k array whose
-        columns --columns names; --map says which variable each signal is.
+    if csv is None and mat is None:
+        raise UsageError("give --csv FOLDER or --mat FILE (or both)")
+    if csv is not None:
+        check_output(csv, "--csv", folder=True)
+    if mat is not None:
+        check_output(mat, "--mat", force)
+    r = read_run(run)
+    if csv is not None:
+        for f in export_csv(r, csv, force):
+            typer.echo(f"wrote {f}")
+    if mat is not None:
+        typer.echo(f"wrote {export_mat(r, mat)}")
 
-        Examples:
 
-          labcli import old/k16.csv --lab step-p --columns t,x,ref
+def import_(
+    files: Annotated[
+        list[Path],
+        typer.Argument(
+            metavar="FILE...",
+            help="CSV or MATLAB .mat files with time and signal columns.",
+        ),
+    ],
+    lab: Annotated[str, typer.Option(help="The lab the recording belongs to.")],
+    columns: Annotated[
+        str | None,
+        typer.Option(
+            metavar="NAMES",
+            help="Names of the file's columns in order, e.g. t,x,ref (default: the header).",
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="RUN.h5",
+            help="Run file to write, for one FILE. (default: each next to its FILE)",
+        ),
+    ] = None,
+    mapping: Annotated[
+        str | None,
+        typer.Option(
+            "--map",
+            metavar="NAME=VAR,...",
+            help="Which variable (or column) each signal is, e.g. x=cart_pos,theta=pend.",
+        ),
+    ] = None,
+    force: force_option("the run file") = False,
+) -> None:
+    """Bring a response recorded elsewhere (a CSV, or MATLAB: Simulink's or QUARC's
+    To Workspace variables) in as a run.
 
-          labcli import simout.mat --lab step-p --map x=cart_pos,ref=setpoint
+    Columns are named by the CSV header (a unit in brackets, "t [s]", is allowed) or by
+    --columns; a time column t is required, x (cart position, m) and ref are used
+    by the step analysis. From a .mat file: each Structure With Time variable (its
+    time and signals.values), plain vectors by their names, or an N-by-k array whose
+    columns --columns names; --map says which variable each signal is.
 
-          labcli import old/*.csv --lab step-p      (each to a run file beside it)
-        """
-        from labcli.cli.live import progress_bar
-        from labcli.cli.output import fmt
-        from labcli.exchange import import_file, parse_map
-        from labcli.labs.registry import get_lab, ordered_metrics
-        from labcli.outputs import check_output
+    Examples:
 
-        get_lab(lab)
-        if out is not None and len(files) > 1:
-            raise UsageError(
-                f"--out names one run file, and {len(files)} files were given: give one "
-                "FILE, or leave --out out to write each run beside its file"
-            )
-        for file in files:
-            if not file.is_file():
-                raise UsageError(f"{file}: no such file")
-        # every target is checked before anything is written
-        targets = [check_output(out or f.with_suffix(".h5"), "--out", force) for f in files]
-        names = columns.split(",") if columns else None
-        signals = parse_map(mapping)
-        if len(files) == 1:
-            path, metrics = import_file(files[0], lab, names, targets[0], force, signals)
-            typer.echo(f"imported {files[0]} as {path}")
-            for row, v in ordered_metrics(metrics, lab):
-                if isinstance(v, int | float) or v is None:
-                    typer.echo(f"  {row.key}: {fmt(v, row.unit, row.scale)}")
-            return
-        failed = 0
-        with progress_bar(len(files), "importing", len(files) > 5) as advance:
-            for file, target in zip(files, targets, strict=True):
-                try:
-                    path, _ = import_file(file, lab, names, target, force, signals)
-                    typer.echo(f"imported {file} as {path}")
-                except LabcliError as exc:
-                    failed += 1
-                    typer.echo(f"{file}: {exc}", err=True)
-                advance(1)
-        typer.echo(f"imported {len(files) - failed} file(s), {failed} failed")
-        if failed:
-            raise typer.Exit(1)
+      labcli import old/k16.csv --lab step-p --columns t,x,ref
 
-    @app.command("report")
-    def report(
-        paths: Annotated[
-            list[str], typer.Argument(metavar="PATH...", help="Runs, folders or globs.")
-        ],
-        out: Annotated[
-            Path, typer.Option("-o", "--out", metavar="FILE.html", help="The report to write.")
-        ] = Path("report.html"),
-        force: Annotated[
-            bool, typer.Option("--force", help="Overwrite the report if it exists.")
-        ] = False,
-        jobs: Annotated[
-            int,
-            typer.Option("--jobs", "-j", min=1, help="Processes drawing the figures. (default: 2)"),
-        ] = 2,
-        no_cache: Annotated[
-            bool,
-            typer.Option(
-                "--no-cache",
-                help="Draw every figure again (default: reuse those drawn before for the "
-                "same run file, kept in $LABCLI_CACHE or ~/.cache/labcli).",
-            ),
-        ] = False,
-    ) -> None:
-        """Write a lab report: one self-contained HTML file with, per lab, the design, the
-        predicted-against-measured tables and the figures, in the order the runs were
-        made.
+      labcli import simout.mat --lab step-p --map x=cart_pos,ref=setpoint
 
-        Examples:
+      labcli import old/*.csv --lab step-p      (each to a run file beside it)
+    """
+    from labcli.cli.live import progress_bar
+    from labcli.cli.output import fmt
+    from labcli.exchange import import_file, parse_map
+    from labcli.labs.registry import get_lab, ordered_metrics
+    from labcli.outputs import check_output
 
-          labcli report runs/ -o report.html
+    get_lab(lab)
+    if out is not None and len(files) > 1:
+        raise UsageError(
+            f"--out names one run file, and {len(files)} files were given: give one "
+            "FILE, or leave --out out to write each run beside its file"
+        )
+    for file in files:
+        if not file.is_file():
+            raise UsageError(f"{file}: no such file")
+    # every target is checked before anything is written
+    targets = [check_output(out or f.with_suffix(".h5"), "--out", force) for f in files]
+    names = columns.split(",") if columns else None
+    signals = parse_map(mapping)
+    if len(files) == 1:
+        path, metrics = import_file(files[0], lab, names, targets[0], force, signals)
+        typer.echo(f"imported {files[0]} as {path}")
+        for row, v in ordered_metrics(metrics, lab):
+            if isinstance(v, int | float) or v is None:
+                typer.echo(f"  {row.key}: {fmt(v, row.unit, row.scale)}")
+        return
+    failed = 0
+    with progress_bar(len(files), "importing", len(files) > 5) as advance:
+        for file, target in zip(files, targets, strict=True):
+            try:
+                path, _ = import_file(file, lab, names, target, force, signals)
+                typer.echo(f"imported {file} as {path}")
+            except LabcliError as exc:
+                failed += 1
+                typer.echo(f"{file}: {exc}", err=True)
+            advance(1)
+    typer.echo(f"imported {len(files) - failed} file(s), {failed} failed")
+    if failed:
+        raise typer.Exit(1)
 
-          labcli report 'runs/2026-12-*' -o week50.html --force
-        """
-        from labcli.cli.live import progress_bar
-        from labcli.outputs import check_output
-        from labcli.report import write_report
 
-        check_output(out, "-o", force)
-        files = expand_paths(paths)
-        with progress_bar(len(files), "drawing the figures", len(files) > 5) as advance:
-            path, skipped = write_report(files, out, jobs, advance, cache=not no_cache)
-        for name, why in skipped:
-            typer.echo(f"skipped {name}: {why}", err=True)
-        typer.echo(f"report of {len(files) - len(skipped)} run(s) saved to {path}")
-        if skipped:
-            raise typer.Exit(1)
+def report(
+    paths: Annotated[list[str], typer.Argument(metavar="PATH...", help="Runs, folders or globs.")],
+    out: Annotated[
+        Path, typer.Option("-o", "--out", metavar="FILE.html", help="The report to write.")
+    ] = Path("report.html"),
+    force: force_option("the report") = False,
+    jobs: jobs_option("drawing the figures", 2) = 2,
+    no_cache: Annotated[
+        bool,
+        typer.Option(
+            "--no-cache",
+            help="Draw every figure again (default: reuse those drawn before for the "
+            "same run file, kept in $LABCLI_CACHE or ~/.cache/labcli).",
+        ),
+    ] = False,
+) -> None:
+    """Write a lab report: one self-contained HTML file with, per lab, the design, the
+    predicted-against-measured tables and the figures, in the order the runs were
+    made.
+
+    Examples:
+
+      labcli report runs/ -o report.html
+
+      labcli report 'runs/2026-12-*' -o week50.html --force
+    """
+    from labcli.cli.live import progress_bar
+    from labcli.outputs import check_output
+    from labcli.report import write_report
+
+    check_output(out, "-o", force)
+    files = expand_paths(paths)
+    with progress_bar(len(files), "drawing the figures", len(files) > 5) as advance:
+        path, skipped = write_report(files, out, jobs, advance, cache=not no_cache)
+    for name, why in skipped:
+        typer.echo(f"skipped {name}: {why}", err=True)
+    typer.echo(f"report of {len(files) - len(skipped)} run(s) saved to {path}")
+    if skipped:
+        raise typer.Exit(1)
+
+
+#: the saved-run commands: (name, function)
+COMMANDS = (
+    ("analyze", analyze),
+    ("runs", runs),
+    ("plot", plot),
+    ("export", export),
+    ("import", import_),
+    ("report", report),
+)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the saved-run commands to the app."""
+    for name, command in COMMANDS:
+        app.command(name)(command)
 
 
 #: the name labcli gives a run file: the date, the time and the lab
@@ -494,12 +477,6 @@ def _read_all(paths: list[Path]) -> tuple[list[Any], list[Exception]]:
         except RunFileError as exc:
             failed.append(exc)
     return loaded, failed
-
-
-def _settings(run: Any, lab: Any) -> str:
-    """The run's main settings, as its lab describes them."""
-    design = run.attrs.get("design") or {}
-    return lab.describe(design) if lab is not None else ""
 
 
 def _died(task: tuple) -> list[Any]:

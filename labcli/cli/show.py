@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from labcli.cli.options import json_option
+
 
 def register(app: typer.Typer) -> None:
     """Add the command to the app."""
@@ -14,7 +16,7 @@ def register(app: typer.Typer) -> None:
     @app.command("show")
     def show(
         run: Annotated[Path, typer.Argument(metavar="RUN.h5", help="A run file.")],
-        json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+        json_out: json_option() = False,
     ) -> None:
         """Print a run's metadata and metrics.
 
