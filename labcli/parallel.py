@@ -1,8 +1,8 @@
 """Work on many files in worker processes (``analyze --jobs``, the report's figures).
 
 A worker that dies (a file that crashes the HDF5 library, memory) costs only the tasks
-it was given: they are retried one by one, and a task that kills its worker again is
-handed to ``died``. Stopping is left to the parent: the workers ignore Ctrl-C, which
+it had not finished: they are retried in order on one worker, and a task that kills its
+worker again is handed to ``died``. Stopping is left to the parent: the workers ignore Ctrl-C, which
 reaches the whole process group.
 """
 
@@ -56,11 +56,17 @@ def map_tasks(
         return results
     size = max(1, len(tasks) // (jobs * 8))
     chunks = [list(range(k, min(k + size, len(tasks)))) for k in range(0, len(tasks), size)]
-    retry = _pooled(work, tasks, chunks, jobs, results, advance)
-    for i in retry:  # each alone, so that a task that kills its worker is named
-        if _pooled(work, tasks, [[i]], 1, results, advance):
-            results[i] = died(tasks[i])
-            advance(1)
+    pending = _pooled(work, tasks, chunks, jobs, results, advance)
+    # the tasks of a broken pool again, one at a time on one worker: it runs them in
+    # order, so the first that is not done when it dies is the one that killed it; only
+    # a death costs a new process (a pool per task cost a start-up of labcli per task)
+    while pending:
+        lost = _pooled(work, tasks, [[i] for i in pending], 1, results, advance)
+        if not lost:
+            break
+        results[lost[0]] = died(tasks[lost[0]])
+        advance(1)
+        pending = lost[1:]
     return results
 
 

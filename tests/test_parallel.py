@@ -34,3 +34,18 @@ def test_a_task_that_kills_its_worker_is_handed_to_died_and_the_others_finish():
 
 def test_one_job_runs_in_this_process():
     assert map_tasks(os.getpid().__add__, [0], 1, lambda t: None) == [os.getpid()]
+
+
+def pid_or_crash(x: int) -> int:
+    if x in (50, 120):
+        os._exit(3)
+    return os.getpid()
+
+
+def test_the_tasks_a_death_left_undone_are_retried_on_one_worker_not_one_each():
+    out = map_tasks(pid_or_crash, list(range(200)), 2, lambda t: f"died on {t}")
+    assert out[50] == "died on 50" and out[120] == "died on 120"
+    pids = {v for v in out if isinstance(v, int)}
+    # two workers first, then one worker for the retry and one more after each death;
+    # a process per retried task (the old retry) started over a hundred
+    assert len(out) == 200 and len(pids) <= 2 + 1 + 2

@@ -228,6 +228,8 @@ def test_a_hil_error_at_open_is_one_line_with_quansers_message(cli, standin, tmp
 
 def test_board_options_override_the_rig(cli, standin, tmp_path):
     log = standin()
+    # about the options reaching the board, not this machine's scheduler: the lag rule
+    # has tests of its own, and a pause of a loaded machine must not fail this one
     r = cli(
         "step-p",
         "--backend",
@@ -240,8 +242,11 @@ def test_board_options_override_the_rig(cli, standin, tmp_path):
         "--duration",
         "1s",
         "--no-save",
+        "--max-lag",
+        "200ms",
     )
-    assert r.code == 0 and _log(log)["card"] == ["q8_usb", "1"]
+    assert r.code == 0, r.err
+    assert _log(log)["card"] == ["q8_usb", "1"]
 
 
 def test_the_track_limit_stops_the_motor(cli, standin, tmp_path):
