@@ -19,6 +19,7 @@ RUNS = [
     ("step-p", ["step-p", "--k", "16.2"]),
     ("step-p-locus", ["step-p", "--search", "--k-range", "1:40:0.5", "--no-run"]),
     ("tune-pd", ["tune-pd"]),
+    ("freq-resp", ["freq-resp", "--kd", "5.62", "--zero", "12", "--chirp", "0.5:20rad/s"]),
     ("place-poles", ["place-poles", "--push", "3s,6s"]),
     ("place-poles-bode", ["place-poles", "--ref", "sine", "--omega", "1,2,5,8"]),
     ("observer", ["observer"]),
