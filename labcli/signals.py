@@ -149,3 +149,28 @@ def peak(reference: Reference, duration: float) -> float:
     """Largest |reference| over ``[0, duration]`` [m], sampled at 1 ms."""
     t = np.arange(0.0, duration + 1e-3, 1e-3)
     return float(np.max(np.abs(reference.values(t)))) if len(t) else 0.0
+
+
+def sine_omega(attrs: dict[str, Any]) -> float | None:
+    """The frequency [rad/s] of a stored run's sine reference, from its attributes: the
+    run's ``settings`` (a run of a sweep), else its one stored ``reference`` of kind
+    ``sine``; None for a run of another reference.
+
+    Examples
+    --------
+    >>> sine_omega({"settings": {"omega": 2.0}})
+    2.0
+    >>> sine_omega({"reference": [Sine(0.1, 5.0).to_dict()]})
+    5.0
+    >>> sine_omega({"reference": ExpSine().to_dict()}) is None
+    True
+    """
+    settings = attrs.get("settings") or {}
+    if settings.get("omega"):
+        return float(settings["omega"])
+    refs = attrs.get("reference")
+    if isinstance(refs, list) and len(refs) == 1:
+        refs = refs[0]
+    if isinstance(refs, dict) and refs.get("kind") == "sine" and refs.get("omega"):
+        return float(refs["omega"])
+    return None

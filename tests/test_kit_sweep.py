@@ -12,7 +12,6 @@ from labcli.labs.kit.sweep import (
     MAX_RUNS,
     excluded_notes,
     measured_response,
-    omega_of,
     plan_sweep,
     sine_point,
     sweep_points,
@@ -65,7 +64,7 @@ def test_a_sine_run_gives_its_gain_and_phase():
     assert point["gain"] == pytest.approx(0.7, rel=1e-6)
     assert point["phase_deg"] == pytest.approx(-60.0, abs=1e-4)
     # the frequency from the one stored sine reference when the settings do not say it
-    assert omega_of(_run(5.0, 0.7, -60.0, settings=False)) == 5.0
+    assert sine_point(_run(5.0, 0.7, -60.0, settings=False))["omega"] == 5.0
 
 
 def test_a_saturated_run_is_left_out_and_said():

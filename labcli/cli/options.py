@@ -32,45 +32,38 @@ from labcli.errors import UsageError
 FIGURE_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
 
 
-def quantity(kind: units.Kind) -> Callable[[str], float]:
-    """A Typer parser for a quantity of ``kind`` (``--step 15cm`` -> 0.15)."""
+def _parser(parse_text: Callable[[str, units.Kind], Any], kind: units.Kind, suffix: str) -> Any:
+    """A Typer parser: ``parse_text(text, kind)``, a UsageError as Typer's BadParameter."""
 
-    def parse(text: str) -> float:
-        if isinstance(text, int | float):  # a default, already SI
-            return float(text)
+    def parse(text: str) -> Any:
         try:
-            return units.parse_quantity(text, kind)
+            return parse_text(text, kind)
         except UsageError as exc:
             raise typer.BadParameter(str(exc)) from None
 
-    parse.__name__ = kind.name.replace(" ", "_")
+    parse.__name__ = kind.name.replace(" ", "_") + suffix
     return parse
+
+
+def quantity(kind: units.Kind) -> Callable[[str], float]:
+    """A Typer parser for a quantity of ``kind`` (``--step 15cm`` -> 0.15)."""
+
+    def parse_one(text: str, kind: units.Kind) -> float:
+        if isinstance(text, int | float):  # a default, already SI
+            return float(text)
+        return units.parse_quantity(text, kind)
+
+    return _parser(parse_one, kind, "")
 
 
 def quantity_list(kind: units.Kind) -> Callable[[str], list[float]]:
     """A Typer parser for a comma list or ``start:stop:step`` range of quantities."""
-
-    def parse(text: str) -> list[float]:
-        try:
-            return units.parse_range(text, kind)
-        except UsageError as exc:
-            raise typer.BadParameter(str(exc)) from None
-
-    parse.__name__ = f"{kind.name.replace(' ', '_')}_list"
-    return parse
+    return _parser(units.parse_range, kind, "_list")
 
 
 def quantity_band(kind: units.Kind) -> Callable[[str], tuple[float, float]]:
     """A Typer parser for a band ``low:high`` of quantities (``--chirp 0.5:20rad/s``)."""
-
-    def parse(text: str) -> tuple[float, float]:
-        try:
-            return units.parse_band(text, kind)
-        except UsageError as exc:
-            raise typer.BadParameter(str(exc)) from None
-
-    parse.__name__ = f"{kind.name.replace(' ', '_')}_band"
-    return parse
+    return _parser(units.parse_band, kind, "_band")
 
 
 def percent() -> Callable[[str], float]:

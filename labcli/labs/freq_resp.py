@@ -31,7 +31,6 @@ from labcli.labs.kit.sweep import (
     check_omegas,
     excluded_notes,
     measured_response,
-    omega_of,
     plan_sweep,
     sine_point,
     sweep_points,
@@ -41,7 +40,7 @@ from labcli.params import Plant
 from labcli.responses import chirp_response, log_grid
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
-from labcli.signals import Chirp
+from labcli.signals import Chirp, sine_omega
 from labcli.storage import RunPlan
 
 if TYPE_CHECKING:
@@ -198,7 +197,7 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
         if "u" in s and vmax_of(run) is not None:
             _mark_saturated(points, band, float(design["sweep"]), s["t"], s["u"], vmax_of(run))
         return {**measured_response(points).summary(), "frequency_response": points}
-    if omega_of(run) is None:  # neither a sine nor a chirp: nothing to fit
+    if sine_omega(run.attrs) is None:  # neither a sine nor a chirp: nothing to fit
         return {}
     return {"frequency_response": sine_point(run, load_sheet(LAB)["sine"]["transient"])}
 

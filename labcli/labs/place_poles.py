@@ -32,7 +32,6 @@ from labcli.labs.kit.runs import references, vmax_of
 from labcli.labs.kit.sweep import (
     excluded_notes,
     measured_response,
-    omega_of,
     plan_sweep,
     sine_point,
     sweep_points,
@@ -41,7 +40,7 @@ from labcli.labs.registry import MetricRow
 from labcli.model import linearise
 from labcli.runner import RunSpec
 from labcli.sheets import load_sheet
-from labcli.signals import Step
+from labcli.signals import Step, sine_omega
 from labcli.state_feedback import design_place
 from labcli.storage import RunPlan
 
@@ -162,7 +161,7 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
     if len(s.get("t", ())) == 0:
         return {}
     out = pendulum.balance_metrics(s, vmax_of(run))
-    if omega_of(run) is not None:
+    if sine_omega(run.attrs) is not None:
         out["frequency_response"] = sine_point(run)
     return out
 

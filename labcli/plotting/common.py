@@ -165,19 +165,6 @@ def stem(run: Run) -> str:
     return Path(run.path).stem if run.path else "not saved"
 
 
-def omega_of(run: Run) -> float | None:
-    """The frequency of a run's sine reference [rad/s], wherever the lab stored it."""
-    settings = run.attrs.get("settings") or {}
-    if settings.get("omega"):
-        return float(settings["omega"])
-    ref = run.attrs.get("reference")
-    if isinstance(ref, list) and len(ref) == 1:
-        ref = ref[0]
-    if isinstance(ref, dict) and ref.get("omega"):
-        return float(ref["omega"])
-    return None
-
-
 def save(fig: Any, path: str | Path, dpi: int = 110) -> Path:
     """Save ``fig`` to ``path`` and close it."""
     plt = pyplot()

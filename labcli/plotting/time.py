@@ -14,7 +14,6 @@ from labcli.plotting.common import (
     family,
     fit_voltage_axis,
     new_figure,
-    omega_of,
     pyplot,
     stem,
     subs_of,
@@ -22,6 +21,7 @@ from labcli.plotting.common import (
     vmax_of,
     voltage_limit,
 )
+from labcli.signals import sine_omega
 
 if TYPE_CHECKING:
     from labcli.storage import Run
@@ -167,7 +167,7 @@ def _sine_axes(runs: list[Run], axes: Any) -> None:
         s = sub.signals
         ax_x.plot(s["t"], s["ref"], "k--", lw=0.8)
         (line,) = ax_x.plot(s["t"], s["x"], lw=1.1, label=f"x ({sub.attrs.get('label') or 'run'})")
-        omega = omega_of(sub)
+        omega = sine_omega(sub.attrs)
         if omega:
             # the fit the analysis made: over whole periods after the same transient
             design = sub.attrs.get("design") or {}

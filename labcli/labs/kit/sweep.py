@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 from labcli.analysis import frequency_response
 from labcli.errors import UsageError
 from labcli.labs.kit.runs import vmax_of
-from labcli.signals import Sine
+from labcli.signals import Sine, sine_omega
 from labcli.storage import RunPlan
 
 if TYPE_CHECKING:
@@ -86,20 +86,6 @@ def plan_sweep(
     return SinePlan(float(amp), tuple(float(w) for w in omegas), float(duration), transient)
 
 
-def omega_of(run: Run) -> float | None:
-    """The frequency of the run's sine reference [rad/s] (its settings, or its one stored
-    sine reference), None for a run of another reference."""
-    settings = run.attrs.get("settings") or {}
-    if settings.get("omega"):
-        return float(settings["omega"])
-    refs = run.attrs.get("reference")
-    if isinstance(refs, list) and len(refs) == 1:
-        refs = refs[0]
-    if isinstance(refs, dict) and refs.get("kind") == "sine" and refs.get("omega"):
-        return float(refs["omega"])
-    return None
-
-
 def transient_of(run: Run, default: float) -> float:
     """The part of the run left out of the fit [s]: the design's, else ``default``, at
     most a third of the record."""
@@ -115,10 +101,10 @@ def sine_point(
     run: Run, default_transient: float = 4.0, omega: float | None = None
 ) -> dict[str, Any] | None:
     """The gain and phase of x against the reference of one sine run at ``omega``
-    [rad/s] (default: :func:`omega_of` the run; see
+    [rad/s] (default: the run's, :func:`labcli.signals.sine_omega`; see
     :func:`labcli.analysis.frequency_response`), None when it has no sine reference or
     too short a record."""
-    omega = omega_of(run) if omega is None else omega
+    omega = sine_omega(run.attrs) if omega is None else omega
     s = run.signals
     if omega is None or len(s.get("t", ())) < 2 or "ref" not in s:
         return None
