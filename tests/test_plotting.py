@@ -236,3 +236,20 @@ def test_the_pre_lab_figure_draws_the_prediction(cli, tmp_path, args):
     assert image.std() > 0.05
     coloured = sum(_pixels(image, c) for c in ("tab:orange", "tab:purple", "C0", "C3"))
     assert coloured > 300
+
+
+def test_no_plotting_module_imports_a_lab():
+    import ast
+
+    import labcli.plotting
+
+    folder = Path(labcli.plotting.__file__).parent
+    modules = sorted(folder.glob("*.py"))
+    assert {m.stem for m in modules} >= {"common", "time", "bode", "locus", "runs"}
+    for module in modules:
+        for node in ast.walk(ast.parse(module.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                # the registry is how a figure finds a lab's hooks; no lab or kit module
+                assert not node.module.startswith("labcli.labs.") or node.module == (
+                    "labcli.labs.registry"
+                ), (module.name, node.module)
