@@ -364,9 +364,9 @@ def reserve_run_file(opts: RunOptions, lab: str) -> Path:
 class MonitoredSink:
     """A sink that also hands the newest values of the runs to a :class:`RunMonitor`.
 
-    It sees the samples as the loop hands them to the file (a block every 0.25 s, spread
-    over ticks when paced), so the display is drawn after a tick's voltage is written,
-    never inside its arithmetic, and at most ``rate`` times a second. Of a batch it
+    It sees the samples as the loop hands them to the file (a block every 0.25 s; on a
+    paced run from the writer thread, :mod:`labcli.writer_thread`), so the display is
+    drawn outside the loop's ticks, at most ``rate`` times a second. Of a batch it
     follows the first rig; of runs one after another, the one going.
     """
 

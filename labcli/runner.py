@@ -33,6 +33,7 @@ from labcli.estimation import DerivativeFilter
 from labcli.interrupts import uninterruptible
 from labcli.params import Rig
 from labcli.storage import BASE_SIGNALS, SignalSpec
+from labcli.writer_thread import BackgroundSink
 
 COMPLETE, INTERRUPTED, ABORTED = "complete", "interrupted", "aborted"
 
@@ -182,12 +183,9 @@ class Supervisor:
 
 
 class _Recorder:
-    """Collects samples in blocks and hands each rig's valid part to the sink.
-
-    With ``spread`` (a loop paced in real time) a full block is not written in one tick:
-    its datasets are queued and written one or a few per tick, so that no tick is held up
-    by a whole block's disk writes; the queue is empty again well before the next block.
-    """
+    """Collects samples in blocks and hands each rig's valid part to the sink (on a
+    paced loop a :class:`~labcli.writer_thread.BackgroundSink`, which writes it from a
+    thread of its own)."""
 
     def __init__(
         self,
@@ -197,7 +195,6 @@ class _Recorder:
         sink: Sink | None,
         offset: int,
         counts_dtype: str,
-        spread: bool = False,
     ) -> None:
         self.n, self.block, self.sink, self.offset = n, block, sink, offset
         self.specs = [s for s in specs if s.name != "t"]
@@ -206,9 +203,7 @@ class _Recorder:
         self.t = np.zeros(block)
         self.fill = 0
         self.written = 0
-        self.spread = spread and sink is not None
         self.pending: list[tuple[int, dict[str, NDArray], int]] = []
-        self.per_tick = 1
         self.failure: str | None = None  # why the sink stopped taking samples
         self.now = 0.0  # time of the newest tick [s]
 
@@ -234,7 +229,7 @@ class _Recorder:
         return self.fill == self.block
 
     def flush(self, ends: Sequence[int], final: bool = False) -> None:
-        """Hand the block to the sink (queued when spreading, unless ``final``)."""
+        """Hand the block to the sink (``final``: the last, maybe partial, block)."""
         if self.sink is not None and self.fill and getattr(self.sink, "takes_rigs", False):
             # a sink that takes every rig's samples at once: one piece per signal
             m = self.fill
@@ -253,22 +248,19 @@ class _Recorder:
                 self.pending.append((self.offset + rig, {"t": self.t[:m].copy()}, at))
                 for name, values in self.buffers.items():
                     self.pending.append((self.offset + rig, {name: values[:m, rig].copy()}, at))
-            self.per_tick = max(1, -(-len(self.pending) // max(1, self.block // 4)))
         self.written += self.fill
         self.fill = 0
-        if final or not self.spread:
-            self.drain(len(self.pending))
+        self.drain()
 
-    def drain(self, count: int | None = None) -> None:
-        """Write up to ``count`` queued pieces (default: this tick's share)."""
+    def drain(self) -> None:
+        """Hand every queued piece to the sink."""
         if not self.pending or self.sink is None:
             return
         if self.failure is not None:  # nothing more reaches a sink that failed
             self.pending.clear()
             return
-        count = self.per_tick if count is None else count
         try:
-            for _ in range(min(count, len(self.pending))):
+            while self.pending:
                 run, piece, at = self.pending[0]
                 self.sink.append(run, piece, at)
                 self.pending.pop(0)  # only once it is written
@@ -278,6 +270,16 @@ class _Recorder:
             self.pending.clear()
             self.failure = _storage_failure(exc, self.sink, self.now)
             raise RunAborted(self.failure) from None
+
+
+def _close_background(background: BackgroundSink, rec: _Recorder) -> None:
+    """Wait for the writer thread to write every sample queued; a failure of the file
+    it met becomes the recorder's (the run ends aborted with its one line)."""
+    try:
+        background.close()
+    except OSError as exc:
+        if rec.failure is None:
+            rec.failure = _storage_failure(exc, background, rec.now)
 
 
 def _storage_failure(exc: OSError, sink: Any, t: float) -> str:
@@ -332,7 +334,10 @@ def run_loop(
     specs = (*BASE_SIGNALS, *controller.signals)
     block = max(1, min(total, int(round(spec.flush_interval * spec.rate))))
     paced = backend.paced
-    rec = _Recorder(n, block, specs, sink, offset, backend.counts_dtype, spread=paced)
+    # a paced loop hands the file and the panel to a thread: only the tick runs between
+    # a sample and its voltage, and nothing of theirs delays the next read
+    background = BackgroundSink(sink) if paced and sink is not None else None
+    rec = _Recorder(n, block, specs, background or sink, offset, backend.counts_dtype)
     velocity = DerivativeFilter(spec.velocity_tau, dt)
     supervisor = Supervisor(rig, spec.balancing)
     ends = [total] * n
@@ -374,6 +379,7 @@ def run_loop(
             # compiled if interpreting would take longer than loading numba (labcli.jit)
             jit.use_for(n * total * (jit.RIG_TICK if law is not None else jit.INTEGRATOR_TICK))
         compiled = _compiled_tick(law, n, velocity, rig, spec, vmax)
+        held = np.zeros(n)  # the voltage on each motor: 0 V from the open
         clock = time.perf_counter
         blocks = compiled is not None and getattr(backend, "runs_blocks", False)
         # what the compiled tick records beside the base signals (updated in place)
@@ -394,11 +400,21 @@ def run_loop(
             reading = backend.read()
             sampled = clock()
             x, theta, counts = reading.x, reading.theta, reading.counts
+            # a sample too old to act on (after a pause) goes through the filters and
+            # the controller with the voltage the motor keeps, and is not acted on
+            stale = reading.stale
             if compiled is not None:
                 # the tick's arithmetic, compiled (labcli.tick), shared with the simulator
-                out, verdict = compiled(x, theta, reading.theta_continuous, ref, active)
+                out, verdict = compiled(
+                    x, theta, reading.theta_continuous, ref, active, held if stale else None
+                )
                 xdot, thetadot, u_cmd, u = out[:, 0], out[:, 1], out[:, 2], out[:, 3]
-                backend.write_volts(u)
+                if not stale or verdict.any():  # a stop is always written: 0 V
+                    if backend.write_volts(u) is False:
+                        stale = True  # held up since the read: the motor kept its voltage
+                        u[:] = held
+                    else:
+                        held[:] = u
                 compute = clock() - sampled
                 if verdict.any():
                     for i in np.flatnonzero(verdict):
@@ -419,8 +435,13 @@ def run_loop(
                             ends[i] = k + 1
                             reasons[i] = why
                 # a non-finite command always stops its rig, so where() never passes a NaN
-                u = np.where(active, np.clip(u_cmd, -vmax, vmax), 0.0)
-                backend.write_volts(u)
+                u = np.where(active, held if stale else np.clip(u_cmd, -vmax, vmax), 0.0)
+                if not stale or stops is not None:
+                    if backend.write_volts(u) is False:
+                        stale = True  # held up since the read: the motor kept its voltage
+                        u = held.copy()
+                    else:
+                        held[:] = u
                 compute = clock() - sampled
                 controller.applied(u)
                 extra = controller.record()
@@ -434,12 +455,12 @@ def run_loop(
                 "xdot_est": xdot,
                 "thetadot_est": thetadot,
                 "compute_time": compute,
+                "sample_age": reading.age,
+                "acted": 0.0 if stale else 1.0,
             }
             values.update(extra)
             if rec.add(t, values):
                 rec.flush(ends)
-            else:
-                rec.drain()
             if not active.any():
                 break
             backend.advance()
@@ -457,7 +478,11 @@ def run_loop(
             finally:
                 if failure is not None:
                     ends = [min(e, rec.written + rec.fill) for e in ends]
-                rec.flush(ends, final=True)
+                try:
+                    rec.flush(ends, final=True)
+                finally:
+                    if background is not None:
+                        _close_background(background, rec)
                 if gc_was_on:
                     gc.enable()
         late = None  # a signal held during the teardown is raised as it ends: here
@@ -553,6 +578,7 @@ def _run_blocks(
         start = time.perf_counter()
         done = backend.run_block(m, ref, compiled, block)
         rec.buffers["compute_time"][f : f + done] = (time.perf_counter() - start) / done
+        rec.buffers["acted"][f : f + done] = 1.0  # the simulator acts on every sample
         rec.t[f : f + done] = times[:done]
         rec.now = float(times[done - 1])
         rec.fill += done

@@ -63,6 +63,12 @@ BASE_SIGNALS: tuple[SignalSpec, ...] = (
     SignalSpec("xdot_est", "m/s", "cart velocity, filtered derivative of x"),
     SignalSpec("thetadot_est", "rad/s", "pendulum rate, filtered derivative of theta"),
     SignalSpec("compute_time", "s", "time from reading the sample to writing the output"),
+    SignalSpec(
+        "sample_age",
+        "s",
+        "how long the sample waited in the board's buffer before it was read (0: at once)",
+    ),
+    SignalSpec("acted", "", "1 if the loop acted on the sample, 0 if it was too old (a pause)"),
 )
 
 

@@ -149,6 +149,7 @@ def _tick(
     theta_continuous: NDArray,
     ref: NDArray,
     active: NDArray,
+    held: NDArray,
     prev: NDArray,
     vel: NDArray,
     z: NDArray,
@@ -169,7 +170,10 @@ def _tick(
 
     ``out`` ``(n, 4)`` gets xdot, thetadot, u_cmd and u; ``used`` ``(n, nz)`` the state
     the law used; ``verdict`` ``(n,)`` why the supervisor stops a rig that was running
-    (:data:`OK` for the others); ``active`` turns False for a rig it stops.
+    (:data:`OK` for the others); ``active`` turns False for a rig it stops. ``held``
+    ``(n,)`` is NaN for a rig whose voltage this tick sets, else the voltage its motor
+    keeps (a sample the loop does not act on): the controller's state then advances with
+    the voltage really applied, which is what ``u`` records (0 V for a rig stopped).
     """
     a, b, vmax = consts[0], consts[1], consts[2]
     track, fallen, balancing = consts[3], consts[4], consts[5] > 0.5
@@ -224,7 +228,7 @@ def _tick(
             active[i] = False
         u = 0.0
         if active[i]:
-            u = min(max(u_cmd, -vmax), vmax)
+            u = min(max(u_cmd, -vmax), vmax) if math.isnan(held[i]) else held[i]
         for r in range(nz):
             acc = 0.0
             if Hz[i, r] != 0.0:
@@ -287,7 +291,7 @@ def _warm(k: dict[str, object]) -> None:
     first call, which must not be a run's first tick (the board's watchdog runs)."""
     law = linear_law(1, np.zeros(5))
     CompiledTick(law, 1, limits(0.0, 1.0, 6.0, 1.0, 1.0, False), k)(
-        np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), np.ones(1, bool)
+        np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), np.ones(1, bool), np.zeros(1)
     )
     k["counts_to_si"](np.zeros((1, 2)), 1.0, 1.0, True, np.zeros((1, 3)))
 
@@ -307,17 +311,28 @@ class CompiledTick:
         self.out = np.zeros((n, 4))
         self.used = np.zeros((n, max(law.nz, 1)))
         self.verdict = np.zeros(n, dtype=np.int64)
+        self.acting = np.full(n, np.nan)  # ``held`` of a tick the loop acts on
         self._tick = (compiled or kernels())["tick"]
 
-    def __call__(self, x: NDArray, theta: NDArray, cont: NDArray, ref: NDArray, active: NDArray):
+    def __call__(
+        self,
+        x: NDArray,
+        theta: NDArray,
+        cont: NDArray,
+        ref: NDArray,
+        active: NDArray,
+        held: NDArray | None = None,
+    ):
         """One tick; returns ``out`` (xdot, thetadot, u_cmd, u per rig) and the verdicts.
-        The arrays are float ``(n,)`` (as the backends read them)."""
+        The arrays are float ``(n,)`` (as the backends read them); ``held`` the voltage
+        each motor keeps on a tick the loop does not act on (None: it acts)."""
         self._tick(
             x,
             theta,
             cont,
             ref,
             active,
+            self.acting if held is None else held,
             *self.state.arrays(),
             *self.law.arrays(),
             self.consts,

@@ -2,7 +2,9 @@
 tests/quanser_standin (the real SDK is not available to the tests)."""
 
 import json
+import os
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -124,23 +126,125 @@ def test_a_stalled_loop_lets_the_watchdog_expire(cli, standin, tmp_path):
     assert "watchdog_clear" in report["calls"]  # cleared in the teardown, then 0 V
 
 
-def test_a_slow_loop_ends_before_acting_on_a_stale_sample(cli, standin, tmp_path):
-    # from tick 200 each tick is 22 ms late on 1 ms; the limit is 20 ms, well above the
-    # pauses of a loaded shared machine (a few ms), so only the slow ticks can trip it (and
-    # within the 25 samples the board buffers for that limit, so it is not an overflow)
+def test_a_loop_that_stops_keeping_up_acts_on_no_stale_sample_and_the_watchdog_ends_it(
+    cli, standin, tmp_path
+):
+    # from sample 200 every read is 22 ms late: each sample is older than the 20 ms
+    # allowed, so none is acted on, the watchdog is not reloaded, and it ends the run
     log = standin(slow_from=200, slow_seconds=0.022)
     r = cli(
         "step-p", "--backend", "quanser", "--yes", "--json", "--out", "s.h5", "--duration", "2s",
         "--max-lag", "20ms",
     )  # fmt: skip
     doc = r.json
-    assert r.code == 1 and doc["status"] == "aborted"
-    assert re.fullmatch(r"fell behind by \d+ ms at t = 0\.2\d\d s", doc["reason"]), doc["reason"]
-    recorded = len(read_run(tmp_path / "s.h5").signals["t"])
-    lags = _log(log)["lags"]
-    assert max(lags[:recorded]) <= 0.02  # every sample acted on was fresh
-    assert lags[recorded] > 0.02 and len(lags) == recorded + 1  # the stale one was not used
-    assert doc["timing"]["max_lag"] > 0.02 and _log(log)["last_volts"] == 0.0
+    assert r.code == 1 and doc["status"] == "aborted" and doc["reason"] == "watchdog expired"
+    report = _log(log)
+    assert report["max_acted_age"] <= 0.02  # no voltage went out on a stale sample
+    assert report["expired"] and report["last_volts"] == 0.0 and report["violations"] == []
+    run = read_run(tmp_path / "s.h5")
+    acted = run.signals["acted"]
+    assert acted[:200].all() and not acted[-1]  # the late samples recorded, not acted on
+    assert run.signals["sample_age"][-1] > 0.02
+    assert doc["timing"]["stale_ticks"] >= 1 and doc["timing"]["max_lag"] > 0.02
+
+
+def test_a_pause_shorter_than_the_watchdog_is_ridden_out(cli, standin, tmp_path):
+    # the program stops for 40 ms at sample 300 (a scheduler's hiccup): at the default
+    # 5 ms the run goes on; the samples that waited too long are recorded, not acted on
+    log = standin(stall_at=300, stall_seconds=0.04)
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--out", "p.h5", "--duration", "1s",
+    )  # fmt: skip
+    doc = r.json
+    assert r.code == 0 and doc["status"] == "complete", doc["reason"]
+    report = _log(log)
+    assert report["max_acted_age"] <= 0.005 and report["violations"] == []
+    timing = doc["timing"]
+    assert timing["late_ticks"] >= 30 and 30 <= timing["stale_ticks"] <= timing["late_ticks"]
+    # the stall starts in the read, a little before the sample is due
+    assert 0.035 <= timing["max_lag"] < 0.1 and timing["max_acted_lag"] <= 0.005
+    assert re.match(r"\d+ late ticks, worst \d+(\.\d+)? ms; \d+ not acted on", timing["summary"])
+    run = read_run(tmp_path / "p.h5")
+    skipped = np.flatnonzero(run.signals["acted"] == 0)
+    # the samples the stall left waiting more than 5 ms (less the 1 ms margin) are
+    # recorded and not acted on (this machine may pause on its own too)
+    assert set(range(300, 330)) <= set(skipped) and len(skipped) == timing["stale_ticks"]
+    # (the age recorded is the age when read: a write withheld just before it went out
+    # had a sample a little younger when read)
+    assert np.all(run.signals["sample_age"][skipped] > 0.003)
+    assert len(run.signals["t"]) == 1000  # every sample recorded
+    r = cli("step-p", "--backend", "quanser", "--yes", "--no-save", "--duration", "1s")
+    assert "tick timing" in r.out
+
+
+def test_a_slow_panel_delays_no_tick(standin, tmp_path):
+    from labcli.cli.panel_process import PanelProcess
+    from labcli.experiment import RunOptions
+    from labcli.labs.step_p import run_step_p
+    from labcli.params import load_params
+
+    drawn = tmp_path / "drawn"
+    # the panel's process, each of its draws made 50 ms slower (busy): a slow terminal
+    slow = [
+        sys.executable, "-c",
+        "import sys; from labcli.cli.panel_process import main; "
+        "open(sys.argv[1], 'w').write(str(main(draw_delay=0.05)))", str(drawn),
+    ]  # fmt: skip
+    timings = {}
+    for name, panel in (("none", None), ("slow", PanelProcess(slow))):
+        if panel is not None:
+            panel.start()  # as the CLI does, before the run
+        standin(log=str(tmp_path / f"{name}.json"))
+        opts = RunOptions(
+            params=load_params(), backend="quanser", yes=True, duration=2.0,
+            out=tmp_path / f"{name}.h5", monitor=panel,
+        )  # fmt: skip
+        r = run_step_p(opts)
+        if panel is not None:
+            panel.close()
+        assert r.status == "complete", r.reason
+        timings[name] = r.extra["timing"]
+        assert _log(tmp_path / f"{name}.json")["max_acted_age"] <= 0.005
+    assert int(drawn.read_text()) >= 5  # it drew, slowly, a few times a second
+    slow, none = timings["slow"], timings["none"]
+    # drawn by the loop (or by a thread beside it) each 50 ms draw stalled it for tens of
+    # ms (36 ms worst seen from a thread); drawn by a process of its own, the worst is
+    # this machine's own pauses, as without a panel
+    assert slow["max_lag"] <= none["max_lag"] + 0.015, (slow["summary"], none["summary"])
+    assert slow["stale_ticks"] <= none["stale_ticks"] + 100  # 5 % of the run at most
+
+
+@pytest.mark.parametrize("rate", ["100Hz", "1kHz", "2kHz"])
+def test_a_first_sample_one_period_after_the_start_is_fresh(cli, standin, rate):
+    log = standin(first_sample_after=1)
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "1s",
+        "--rate", rate,
+    )  # fmt: skip
+    assert r.code == 0 and r.json["status"] == "complete", r.json["reason"]
+    assert _log(log)["max_acted_age"] <= 0.005
+
+
+@pytest.mark.slow
+def test_a_board_clock_half_a_percent_slow_or_fast_for_a_minute(labcli_exe, tmp_path):
+    # the two runs at once: a minute of run time, not two
+    runs = {}
+    for name, drift in (("slow", 0.005), ("fast", -0.005)):
+        cfg = {"clock_drift": drift, "log": str(tmp_path / f"{name}.json")}
+        env = {**os.environ, "PYTHONPATH": str(STANDIN), "QUANSER_STANDIN": json.dumps(cfg)}
+        runs[name] = subprocess.Popen(
+            [labcli_exe, "step-p", "--backend", "quanser", "--yes", "--json", "--no-save",
+             "--duration", "60s"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
+        )  # fmt: skip
+    for name, proc in runs.items():
+        out, err = proc.communicate(timeout=240)
+        doc = json.loads(out)
+        assert proc.returncode == 0 and doc["status"] == "complete", (name, doc["reason"], err)
+        report = _log(tmp_path / f"{name}.json")
+        # every voltage went out on a sample no older than --max-lag, by the board's clock
+        assert report["max_acted_age"] <= 0.005, name
+        assert report["samples"] == 60_000 and report["violations"] == []
 
 
 def test_a_failure_while_the_board_starts_closes_it(cli, standin, tmp_path):

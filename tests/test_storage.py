@@ -35,6 +35,8 @@ def _block(n, start=0.0):
         "xdot_est": t,
         "thetadot_est": t,
         "compute_time": 0 * t,
+        "sample_age": 0 * t,
+        "acted": 0 * t + 1,
     }
 
 

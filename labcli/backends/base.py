@@ -68,12 +68,21 @@ class Reading:
         angle jumps by 2 pi each time the pendulum passes hanging).
     counts
         Raw encoder counts ``(n, 2)``: cart, pendulum (recorded, never computed on).
+    age
+        How long the sample waited in the board's buffer before it was read [s] (0 for
+        a backend that is not paced by a board).
+    stale
+        The sample was older than the backend allows (``--max-lag``) when it was read:
+        the loop carries it through the filters, the observer and the file, with the
+        voltage the motor still has, but does not act on it (a pause ridden out).
     """
 
     x: NDArray
     theta: NDArray
     theta_continuous: NDArray
     counts: NDArray
+    age: float = 0.0
+    stale: bool = False
 
 
 @dataclass(frozen=True)
@@ -112,7 +121,8 @@ class BackendRequest:
     watchdog
         Hardware: arm the watchdog (False: ``--no-watchdog``).
     max_lag
-        Hardware: a sample older than this [s] when it is read ends the run.
+        Hardware: the loop never acts on a sample older than this [s] (by the board's
+        count: see docs/hardware.md, "Timing").
     """
 
     params: Params
@@ -157,11 +167,13 @@ class Backend(Protocol):
     def read(self) -> Reading:
         """This tick's measurement in SI units (and the raw counts)."""
 
-    def write_volts(self, volts: NDArray) -> None:
-        """Apply motor voltages [V], shape ``(n,)``."""
+    def write_volts(self, volts: NDArray) -> bool | None:
+        """Apply motor voltages [V], shape ``(n,)`` (not called for a stale reading);
+        False if the backend withheld them (the sample grew too old before the write)."""
 
     def advance(self) -> None:
-        """Let one sample period pass (simulate it, or keep the watchdog alive)."""
+        """Let one sample period pass (simulate it, or keep the watchdog alive once the
+        tick's voltage is written)."""
 
     def safe_stop(self) -> None:
         """Write 0 V to every rig now; must not raise."""
@@ -188,10 +200,17 @@ class CountingBackend:
         raise NotImplementedError
 
     def read(self) -> Reading:
-        """This tick's counts converted to x [m] and theta [rad]."""
+        """This tick's counts converted to x [m] and theta [rad], with the sample's age
+        (:meth:`sample_age`)."""
         counts = self.read_counts()
         x, theta, continuous = counts_to_si(counts, self.rig, self.zero_pose)
-        return Reading(x, theta, continuous, counts)
+        age, stale = self.sample_age()
+        return Reading(x, theta, continuous, counts, age, stale)
+
+    def sample_age(self) -> tuple[float, bool]:
+        """The age [s] of the sample just read, and whether it is too old to act on
+        (a backend not paced by a board: 0 and False)."""
+        return 0.0, False
 
     def diagnostics(self) -> dict[str, Any] | None:
         """Nothing to report by default."""
@@ -237,7 +256,34 @@ def merge_diagnostics(reports: list[dict[str, Any]]) -> dict[str, Any]:
                 merged[key] = old + value
     for key, seen in tables.items():  # a table every run reported alike is kept once
         merged[key] = seen[0] if len(seen) == 1 else seen
+    timed = {"late_ticks", "max_lag", "stale_ticks", "max_lag_allowed"}
+    if len(reports) > 1 and timed <= set(merged):  # the summary of the runs together
+        merged["summary"] = timing_summary(
+            merged["late_ticks"],
+            merged["max_lag"],
+            merged["stale_ticks"],
+            merged["max_lag_allowed"],
+        )
     return merged
+
+
+def timing_summary(late: int, worst: float, stale: int, max_lag: float) -> str:
+    """``12 late ticks, worst 9 ms; 4 not acted on (older than 5 ms)``: how the loop kept
+    up with the board, for the summary.
+
+    Examples
+    --------
+    >>> timing_summary(0, 0.00002, 0, 0.005)
+    'every sample read as it came (worst 0.02 ms)'
+    >>> timing_summary(12, 0.009, 4, 0.005)
+    '12 late ticks, worst 9 ms; 4 not acted on (older than 5 ms)'
+    """
+    if late == 0:
+        return f"every sample read as it came (worst {worst * 1000:.2g} ms)"
+    text = f"{late} late tick{'s' if late != 1 else ''}, worst {worst * 1000:.3g} ms"
+    if stale:
+        text += f"; {stale} not acted on (older than {max_lag * 1000:g} ms)"
+    return text
 
 
 def counts_to_si(counts: NDArray, rig: Rig, zero_pose: str) -> tuple[NDArray, NDArray, NDArray]:

@@ -25,8 +25,10 @@ from labcli.backends.base import (
     FellBehind,
     WatchdogExpired,
     check_pose,
+    timing_summary,
 )
 from labcli.backends.boards import board
+from labcli.backends.sample_age import SampleAge
 from labcli.errors import RunAborted, UsageError
 from labcli.params import Params
 
@@ -51,11 +53,14 @@ class QuanserBackend(CountingBackend):
     watchdog_timeout
         Seconds without a reload after which the board writes 0 V by itself.
     samples_in_buffer
-        Depth of the task's sample buffer (default: ``max_lag`` + 5 ms of samples, at
-        least 4): how far the program may fall behind before the board reports an
-        overflow.
+        Depth of the task's sample buffer (default: the watchdog's timeout, ``max_lag``
+        and 20 ms of samples, at least 8): how far the program may fall behind before the
+        board reports an overflow.
     max_lag
-        A sample older than this [s] when it is read ends the run.
+        The loop never acts on a sample older than this [s], judged by the board's
+        count (:mod:`labcli.backends.sample_age`) with a margin of a quarter of it (at
+        most 1 ms): after a pause the samples that waited longer are read, carried
+        through the filters and recorded, not acted on.
     use_watchdog
         Arm the watchdog (refuse to run if it cannot put 0 V on the motor); False is
         ``--no-watchdog``.
@@ -102,6 +107,10 @@ class QuanserBackend(CountingBackend):
         self.watchdog_timeout = watchdog_timeout
         self._buffer = samples_in_buffer
         self.max_lag = max_lag
+        # what the age's judgment may miss: the latency of the freshest read it is judged
+        # against (a loaded PC answers late for tens of samples) and the clocks' drift
+        # over the window
+        self.margin = min(0.001, max_lag / 4)
         self.use_watchdog = use_watchdog
         self.lag = 0.0  # the largest seen [s]
         self.notes: list[str] = []
@@ -110,7 +119,13 @@ class QuanserBackend(CountingBackend):
         self.task: Any = None
         self.warnings: list[str] = []
         self._watchdog_running = False
-        self._late = 0
+        self._late = 0  # samples that waited more than a period
+        self._stale = 0  # samples older than max_lag: not acted on
+        self._worst_acted = 0.0  # the oldest sample a voltage was written for [s]
+        self._withheld = 0  # writes not made: the sample had grown too old
+        self._age = 0.0
+        self._read_at = 0.0
+        self._written = False
         self._overran = False
         self.ticks = 0
 
@@ -222,10 +237,14 @@ class QuanserBackend(CountingBackend):
             except (self._HILError, AttributeError) as exc:
                 text = _message(exc) if isinstance(exc, self._HILError) else "not in this binding"
                 self.notes.append(f"the digital outputs' expiration state was not set ({text})")
-        # room for a few ticks beyond the lag allowed: the lag check, not an overflow, is
-        # what ends a run that falls behind
-        buffer = self._buffer or max(4, math.ceil((self.max_lag + 0.005) * self.rate))
-        self.task = card.task_create_encoder_reader(buffer, self._enc, len(self._enc))
+        # room for a pause as long as the watchdog allows (and a little): a pause is ridden
+        # out, the samples it left waiting read and not acted on; the watchdog, not the
+        # buffer, ends a loop that stops
+        self._depth = self._buffer or max(
+            8, math.ceil((self.watchdog_timeout + self.max_lag + 0.02) * self.rate)
+        )
+        self.task = card.task_create_encoder_reader(self._depth, self._enc, len(self._enc))
+        self._ages = SampleAge(self.rate)
 
     def _expired(self) -> bool:
         """Whether the watchdog has expired (the board then refuses every access)."""
@@ -252,15 +271,11 @@ class QuanserBackend(CountingBackend):
         # HIL.INFINITE is missing in older releases of the Python binding
         infinite = getattr(self._HIL, "INFINITE", 0x7FFFFFFF)
         self.card.task_start(self.task, self._Clock.HARDWARE_CLOCK_0, self.rate, infinite)
-        self._t0 = time.perf_counter()
         self._started = True
 
     def read_counts(self) -> np.ndarray:
-        """Wait for the board's next sample and return both encoders' counts.
-
-        A sample older than ``max_lag`` when it is read ends the run (``FellBehind``)
-        before the controller acts on it.
-        """
+        """Wait for the board's next sample and return both encoders' counts; its age is
+        judged by the board's count (:mod:`labcli.backends.sample_age`)."""
         if not self._started:
             self._start()
         try:
@@ -269,36 +284,55 @@ class QuanserBackend(CountingBackend):
             if self._expired():
                 raise WatchdogExpired() from None
             self._overran = True
+            depth = self._depth
             raise FellBehind(
-                f"fell behind: the board's buffer overflowed at t = {self.ticks / self.rate:.3f} s "
+                f"fell behind: more than {depth} samples ({depth / self.rate * 1000:.0f} ms) "
+                f"waited in the board's buffer at t = {self.ticks / self.rate:.3f} s "
                 f"({_message(exc)})"
             ) from None
-        now = time.perf_counter()
-        due = self._t0 + self.ticks / self.rate
-        lag = now - due
-        if lag > self.lag:
-            self.lag = lag
-        if lag > self.max_lag:
-            raise FellBehind(
-                f"fell behind by {lag * 1000:.0f} ms at t = {self.ticks / self.rate:.3f} s"
-            )
-        self._due = due + 1.0 / self.rate
+        self._read_at = time.perf_counter()
+        self._age = self._ages.read(self.ticks, self._read_at)
+        self.lag = self._ages.worst
+        self._written = False
+        if self._age > 1.0 / self.rate:
+            self._late += 1
         return self._counts.astype(np.int64).reshape(1, 2)
 
-    def write_volts(self, volts: np.ndarray) -> None:
-        """Write the motor voltage through the amplifier's gain."""
+    def sample_age(self) -> tuple[float, bool]:
+        """The age of the sample just read [s], and whether it is too old to act on:
+        older than ``max_lag`` less :attr:`margin` (the loop then does not act on it)."""
+        stale = self._age + self.margin > self.max_lag
+        if stale:
+            self._stale += 1
+        return self._age, stale
+
+    def write_volts(self, volts: np.ndarray) -> bool:
+        """Write the motor voltage through the amplifier's gain, unless the sample it was
+        computed from has grown older than ``max_lag`` since it was read (the program
+        was held up between the two: the motor keeps its voltage). Returns whether it
+        was written."""
+        age = self._age + time.perf_counter() - self._read_at
+        if age + self.margin > self.max_lag and self._started:
+            self._withheld += 1
+            return False
         try:
             self._write(float(np.asarray(volts).reshape(-1)[0]))
         except self._HILError as exc:
             if self._expired():
                 raise WatchdogExpired() from None
             raise RunAborted(f"board error writing the motor voltage: {_message(exc)}") from None
-        if time.perf_counter() > self._due:
-            self._late += 1
+        self._written = True
+        if age > self._worst_acted:
+            self._worst_acted = age
+        return True
 
     def advance(self) -> None:
-        """Keep the watchdog alive; an expired watchdog ends the run."""
+        """Keep the watchdog alive once a voltage is written: on a tick not acted on it
+        runs on, so that a loop that stops acting for longer than its timeout ends at 0 V
+        by the board's hand; an expired watchdog ends the run."""
         self.ticks += 1
+        if not self._written and self.use_watchdog:
+            return
         try:
             alive = self.card.watchdog_reload()
         except self._HILError as exc:
@@ -336,20 +370,23 @@ class QuanserBackend(CountingBackend):
                 pass
 
     def diagnostics(self) -> dict[str, Any]:
-        """Late writes, missed samples (unknown after a buffer overrun), the largest lag
-        of a sample, the watchdog's set-up and the board's notes."""
+        """Late and stale samples, missed samples (unknown after a buffer overrun), the
+        largest age of a sample and of one acted on, the watchdog's set-up and the
+        board's notes."""
         # the board buffers samples: none is missed unless the buffer overran, which ends
         # the run
         missed = None if self._overran else 0
         return {
             "late_ticks": self._late,
+            "stale_ticks": self._stale + self._withheld,
+            "withheld_writes": self._withheld,
             "missed_samples": missed,
             "max_lag": self.lag,
+            "max_acted_lag": self._worst_acted,
+            "max_lag_allowed": self.max_lag,
             "watchdog": dict(self.watchdog_setup),
             "warnings": list(self.warnings) + list(self.notes),
-            "summary": f"largest sample lag {self.lag * 1000:.2f} ms; missed samples "
-            f"{'unknown (buffer overrun)' if missed is None else 0}; "
-            f"{self._late} write(s) after the next sample was due",
+            "summary": timing_summary(self._late, self.lag, self._stale, self.max_lag),
         }
 
     # -- helpers -----------------------------------------------------------------------

@@ -73,6 +73,7 @@ def _sim_block(
     out = np.empty((n, 4))
     used = np.empty(z.shape)
     verdict = np.empty(n, dtype=np.int64)
+    acted = np.full(n, np.nan)  # the simulator acts on every sample: nothing held
     depth = queue.shape[0]
     for j in range(m):
         for i in range(n):
@@ -96,6 +97,7 @@ def _sim_block(
             si[:, 2],
             ref[j],
             active,
+            acted,
             prev,
             vel,
             z,

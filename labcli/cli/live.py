@@ -3,10 +3,11 @@
 The panel (rich) shows a progress bar of run time, the newest x, theta, u (and the
 controller's mode, or the raw encoder counts of a calibration), whether the voltage limit
 is being hit, and how to stop. It is drawn from :class:`~labcli.experiment.RunMonitor`
-calls, which come as the samples reach the run file (a few times a second, after a
-tick's voltage is written), never from a thread of its own, so it cannot take the
-interpreter from the loop at a bad moment. It is quiet with ``--json`` and when stderr
-is not a terminal (the CLI does not make one then).
+calls, which come as the samples reach the run file (a few times a second); on a paced
+run they come from the writer thread (:mod:`labcli.writer_thread`), never from the loop,
+so that a slow draw delays no tick (the loop takes the interpreter back within 0.1 ms).
+It is quiet with ``--json`` and when stderr is not a terminal (the CLI does not make one
+then).
 
 Example of the panel of ``labcli lqr --realtime``::
 
@@ -185,6 +186,13 @@ class Monitors:
     def end(self, status: str, reason: str | None) -> None:
         for m in self.monitors:
             m.end(status, reason)
+
+    def close(self) -> None:
+        """Release what a monitor holds (the panel's process)."""
+        for m in self.monitors:
+            close = getattr(m, "close", None)
+            if close is not None:
+                close()
 
 
 def progress(items: Iterable[T], total: int, what: str, show: bool = True) -> Iterator[T]:

@@ -412,9 +412,19 @@ class Common:
     def live_panel(self) -> Any:
         """The live view of the run: the panel (:class:`~labcli.cli.live.LivePanel`) in a
         terminal, unless --json; the window of ``--scope``; None when neither."""
+        from labcli.backends import backend_class
         from labcli.cli.live import LivePanel, Monitors
 
-        panel = None if self.json or not sys.stderr.isatty() else LivePanel()
+        panel = None
+        if not self.json and sys.stderr.isatty():
+            paced = self.realtime or getattr(backend_class(self.backend.value), "paced", False)
+            if paced:  # drawn by a process of its own: nothing competes with the loop
+                from labcli.cli.panel_process import PanelProcess
+
+                panel = PanelProcess()
+                panel.start()
+            else:
+                panel = LivePanel()
         scope = None
         if self.scope and not self.no_run:
             from labcli.cli.scope import Scope
@@ -736,6 +746,7 @@ def register_lab(app: typer.Typer, lab: Any) -> None:
         finally:
             if common.live is not None:
                 common.live.pause()
+                common.live.close()
         finish(result, common, cmd)
 
     params = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own] + shared

@@ -26,6 +26,10 @@ Configured with the environment variable QUANSER_STANDIN, a JSON object:
 - ``slow_from``, ``slow_seconds``: from that sample on, every read takes that long (a
   program that cannot keep up)
 - ``overrun_at``: raise a buffer-overflow HILError at that sample
+- ``clock_drift``: the board's crystal is off by this fraction (0.005: 0.5 % slow, each
+  period 1.005 of the nominal; negative: fast), as every board's is by 50-100 ppm
+- ``first_sample_after``: the first sample is taken this many periods after
+  ``task_start`` (0, the default: at once; boards differ)
 - ``reverse_motor``: the motor is wired backwards (a positive voltage moves toward -x)
 - ``reverse_cart_encoder``, ``reverse_pendulum_encoder``: that encoder counts backwards
 - ``hand``: {"cart": m, "pendulum": rad} moves them by hand from 0.3 s to 1.3 s after
@@ -189,6 +193,9 @@ class HIL(metaclass=_HILMeta):
         self.samples = 0
         self.max_lag = 0.0
         self.lags: list[float] = []
+        self.last_due = 0.0
+        self.max_acted_age = 0.0
+        self.acted_ages: list[float] = []
 
     # -- checks -------------------------------------------------------------------------
 
@@ -281,6 +288,7 @@ class HIL(metaclass=_HILMeta):
             buffer[i] = int(counts[int(ch)])
 
     def write_analog(self, channels, num_channels, buffer) -> None:
+        arrived = time.perf_counter()  # when the voltage reached the board
         self._check(channels, np.uint32, "channels")
         self._check(buffer, np.float64, "analog buffer")
         self._protected("write_analog")
@@ -289,6 +297,12 @@ class HIL(metaclass=_HILMeta):
             self.violations.append(f"{volts:g} V asked of a +/-10 V converter")
         self.volts = volts
         self.writes.append(volts)
+        if self.task is not None and self.task.get("started") and self.samples:
+            # how old the newest sample read was when this voltage went out: what the
+            # motor was driven on (the board's clock is the judge)
+            age = arrived - self.last_due
+            self.acted_ages.append(age)
+            self.max_acted_age = max(self.max_acted_age, age)
         sign = -1.0 if self.cfg.get("reverse_motor") else 1.0
         self.sim.write_volts(np.array([sign * volts * self.rig.amplifier_gain]))
 
@@ -317,7 +331,15 @@ class HIL(metaclass=_HILMeta):
             self.violations.append("the task started before the encoders were zeroed")
         # [hil.h] a hardware-timed task samples from task_start on, whether or not the
         # program reads; a read returns the oldest unread samples
-        task.update(started=True, period=1.0 / frequency, t0=time.perf_counter())
+        # the board's own clock: its period is off by its crystal's error, and its first
+        # sample comes when the board takes it, not when the program asks
+        drift = float(self.cfg.get("clock_drift", 0.0))
+        task.update(
+            started=True,
+            period=(1.0 + drift) / frequency,
+            t0=time.perf_counter()
+            + float(self.cfg.get("first_sample_after", 0)) * (1.0 + drift) / frequency,
+        )
         self.sim.dt = 1.0 / frequency
         self.sim.substeps = max(1, int(np.ceil(self.sim.dt / 1e-3 - 1e-9)))
 
@@ -347,6 +369,7 @@ class HIL(metaclass=_HILMeta):
         lag = time.perf_counter() - due
         self.max_lag = max(self.max_lag, lag)
         self.lags.append(lag)
+        self.last_due = due  # when the sample now read was taken, on the board's clock
         self.samples += 1
         if self.samples == 100:
             _mark(cfg, "sampling")
@@ -448,6 +471,8 @@ class HIL(metaclass=_HILMeta):
                 "digital_expiration": {str(k): v for k, v in self.digital_expiration.items()},
                 "max_lag": self.max_lag if math.isfinite(self.max_lag) else None,
                 "lags": self.lags[:20_000],
+                "max_acted_age": self.max_acted_age,
+                "acted_ages": self.acted_ages[:100_000],
             }
             with open(self.cfg["log"], "w") as f:
                 json.dump(report, f)

@@ -1,0 +1,60 @@
+"""How old a board's sample is when the program reads it, judged by the board's count.
+
+A hardware-timed task takes sample ``k`` at ``T0 + k P`` on the board's crystal (``P`` its
+period); the program's read of it returns at ``t_k`` on the PC's clock. The offset
+``t_k - k P`` is the sample's arrival time plus how long it waited in the board's buffer.
+Over a short span of samples the two clocks agree to their drift (50-100 ppm on real
+boards, 0.5 % at worst), so the smallest offset among the last samples is the arrival
+time of a sample read as soon as it came, and
+
+    age_k = (t_k - k P) - min over the last W samples of (t_j - j P)
+
+is how long sample ``k`` waited: 0 for a sample read at once, the length of a pause for
+the first sample read after it. Neither the board's start time, nor when it takes its
+first sample, nor the drift over the run enters (the old estimate, ``t_k - (t_0 + k P)``,
+took all three); the drift enters only over the window, ``W P`` seconds (50 ms: 0.25 ms
+at 0.5 %).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+#: the span of samples the arrival time is judged over [s]
+WINDOW = 0.05
+
+
+class SampleAge:
+    """The age of each sample read from a task running at ``rate`` [Hz].
+
+    Examples
+    --------
+    >>> ages = SampleAge(1000.0)
+    >>> [round(ages.read(k, 0.5 + k * 1e-3) * 1e3, 3) for k in range(3)]  # read as they come
+    [0.0, 0.0, 0.0]
+    >>> round(ages.read(3, 0.5 + 3e-3 + 0.030) * 1e3, 3)  # read 30 ms late: a pause
+    30.0
+    >>> round(ages.read(4, 0.5 + 3e-3 + 0.0301) * 1e3, 3)  # the next, already waiting
+    29.1
+    """
+
+    def __init__(self, rate: float, window: float = WINDOW) -> None:
+        self.period = 1.0 / rate
+        self.span = max(4, int(round(window * rate)))
+        self._low: deque[tuple[int, float]] = deque()  # (k, offset), offsets increasing
+        self.worst = 0.0  # the largest age seen [s]
+
+    def read(self, k: int, t: float) -> float:
+        """Note that sample ``k`` (the board's count from 0) was read at ``t`` [s, the
+        PC's clock]; return its age [s]."""
+        offset = t - k * self.period
+        low = self._low
+        while low and low[-1][1] >= offset:
+            low.pop()
+        low.append((k, offset))
+        while low[0][0] <= k - self.span:
+            low.popleft()
+        age = offset - low[0][1]
+        if age > self.worst:
+            self.worst = age
+        return age
