@@ -12,16 +12,19 @@ time of a sample read as soon as it came, and
 is how long sample ``k`` waited: 0 for a sample read at once, the length of a pause for
 the first sample read after it. Neither the board's start time, nor when it takes its
 first sample, nor the drift over the run enters (the old estimate, ``t_k - (t_0 + k P)``,
-took all three); the drift enters only over the window, ``W P`` seconds (50 ms: 0.25 ms
-at 0.5 %).
+took all three); the drift enters only over the window, 0.2 s: at most 1 ms at 0.5 %,
+20 us at a real board's 100 ppm, and only ever as an age too large (a board slower than
+its nominal rate), the safe side.
 """
 
 from __future__ import annotations
 
 from collections import deque
 
-#: the span of samples the arrival time is judged over [s]
-WINDOW = 0.05
+#: the span of samples the arrival time is judged over [s]: longer than any pause that is
+#: ridden out and its catching up (the watchdog ends a longer one at 0.1 s), so that the
+#: window always holds a sample read as it came
+WINDOW = 0.2
 
 
 class SampleAge:
