@@ -488,8 +488,8 @@ def run_loop(
         late = None  # a signal held during the teardown is raised as it ends: here
     except KeyboardInterrupt as exc:
         late = exc
-    if isinstance(failure, BackendUnavailable) and not opened:
-        raise failure
+    if isinstance(failure, BackendUnavailable) and (not opened or not rec.written):
+        raise failure  # nothing ran (a board that refused to start): no run file
     if isinstance(failure, KeyboardInterrupt):
         status = INTERRUPTED
         reason = (

@@ -169,9 +169,10 @@ def test_a_pause_shorter_than_the_watchdog_is_ridden_out(cli, standin, tmp_path)
     # the samples the stall left waiting more than 5 ms (less the 1 ms margin) are
     # recorded and not acted on (this machine may pause on its own too)
     assert set(range(300, 330)) <= set(skipped) and len(skipped) == timing["stale_ticks"]
-    # (the age recorded is the age when read: a write withheld just before it went out
-    # had a sample a little younger when read)
-    assert np.all(run.signals["sample_age"][skipped] > 0.003)
+    # every sample older than 5 ms less the 1 ms margin when read was not acted on (a
+    # write is also withheld for a younger one when the PC held it up before the write)
+    old = run.signals["sample_age"] > 0.004
+    assert old.any() and not run.signals["acted"][old].any()
     assert len(run.signals["t"]) == 1000  # every sample recorded
     r = cli("step-p", "--backend", "quanser", "--yes", "--no-save", "--duration", "1s")
     assert "tick timing" in r.out
@@ -404,8 +405,69 @@ def test_a_fallen_pendulum_stops_the_motor(cli, standin, tmp_path):
 def test_a_buffer_overrun_ends_the_run_cleanly(cli, standin):
     log = standin(overrun_at=100)
     r = cli("step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "1s")
-    assert r.code == 1 and "fell behind" in r.json["reason"]
+    assert r.code == 1
+    assert re.fullmatch(
+        r"fell behind: more than \d+ samples \(\d+ ms\) waited in the board's buffer at "
+        r"t = 0\.100 s \(the task buffer overflowed: .* \(HIL error -111\)\)",
+        r.json["reason"],
+    ), r.json["reason"]
     assert _log(log)["last_volts"] == 0.0
+
+
+def test_a_pulled_cable_is_named_and_the_samples_before_it_are_kept(cli, standin, tmp_path):
+    log = standin(unplug_at=500)
+    r = cli("step-p", "--backend", "quanser", "--yes", "--out", "u.h5", "--duration", "2s")
+    assert r.code == 1 and "Traceback" not in r.err
+    # the write of the 500th sample is the first call to fail
+    assert r.err.splitlines()[-1] == (
+        "run aborted: board disconnected at t = 0.499 s (the device is no longer connected "
+        "(HIL error -1029)): its watchdog puts 0 V on the motor; check the board's cable and "
+        "power"
+    )
+    run = read_run(tmp_path / "u.h5")
+    assert run.status == "aborted" and run.reason.startswith("board disconnected")
+    assert len(run.signals["t"]) == 499  # every tick before the failed write, kept
+    report = _log(log)
+    assert report["unplugged"] and report["last_volts"] == 0.0
+
+
+@pytest.mark.parametrize(
+    ("call", "what"), [("watchdog_start", "watchdog"), ("task_start", "sampling clock")]
+)
+def test_a_board_that_refuses_to_start_says_so_and_keeps_no_file(
+    cli, standin, tmp_path, call, what
+):
+    log = standin(fail_start=call)
+    r = cli("step-p", "--backend", "quanser", "--yes", "--out", "f.h5", "--duration", "1s")
+    assert r.code == 1 and r.err.count("\n") == 1, r.err
+    assert r.err == (
+        f"labcli: error: the q4 board 0 refused to start its {what}: this board does not "
+        "support that operation (HIL error -1101)\n"
+    )
+    assert not (tmp_path / "f.h5").exists()
+    report = _log(log)
+    assert report["violations"] == [] and report["last_volts"] == 0.0
+
+
+def test_after_an_expiry_the_watchdog_is_cleared_before_the_task_is_stopped(cli, standin):
+    log = standin(stall_at=300, stall_seconds=0.3)
+    r = cli("step-p", "--backend", "quanser", "--yes", "--no-save", "--duration", "2s")
+    assert r.code == 1
+    calls = _log(log)["calls"]
+    # [hil.h] the board refuses every access until hil_watchdog_clear
+    assert calls.index("watchdog_clear") < calls.index("task_stop") < calls.index("task_delete")
+    assert _log(log)["violations"] == []
+
+
+def test_a_task_refused_by_its_handle_is_stopped_with_every_task(cli, standin):
+    log = standin(refuse=["task_stop"])
+    r = cli("step-p", "--backend", "quanser", "--yes", "--no-save", "--duration", "0.5s")
+    assert r.code == 0, r.err
+    report = _log(log)
+    assert report["calls"][-5:] == [
+        "task_stop", "task_stop_all", "task_delete_all", "watchdog_stop", "watchdog_clear"
+    ]  # fmt: skip
+    assert report["violations"] == []
 
 
 def test_a_board_whose_watchdog_cannot_zero_the_motor_is_refused(cli, standin):

@@ -334,7 +334,7 @@ def test_ctrl_c_while_the_figure_is_drawn_leaves_the_stored_run_whole(labcli_exe
         try:
             with h5py.File(out, "r", locking=False) as f:
                 return f.attrs.get("status") == "complete" and "rise_time" in f["metrics"].attrs
-        except OSError:
+        except (OSError, KeyError):  # a file still being written can read either way
             return False
 
     _wait_for(stored, proc, "the run stored with its metrics")

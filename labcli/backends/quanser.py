@@ -32,6 +32,10 @@ from labcli.backends.sample_age import SampleAge
 from labcli.errors import RunAborted, UsageError
 from labcli.params import Params
 
+#: [qerr] the codes labcli names (the binding raises them negative, -QERR_...)
+BUFFER_OVERFLOW = 111  # QERR_BUFFER_OVERFLOW: the task's buffer overflowed
+DEVICE_DISCONNECTED = 1029  # the board is gone (a USB cable pulled)
+
 INSTALL_HINT = (
     "--backend quanser needs Quanser's HIL SDK for Python (module quanser.hardware): install "
     "Quanser's runtime (QUARC or the Quanser SDK) and its Python package, e.g. "
@@ -127,6 +131,7 @@ class QuanserBackend(CountingBackend):
         self._read_at = 0.0
         self._written = False
         self._overran = False
+        self._gone = False  # the board was disconnected
         self.ticks = 0
 
     # -- Backend interface -------------------------------------------------------------
@@ -263,14 +268,24 @@ class QuanserBackend(CountingBackend):
         )
 
     def _start(self) -> None:
-        """Start the watchdog and the board's clock, just before the first read."""
-        if self.use_watchdog:
-            self.card.watchdog_start(self.watchdog_timeout)
-            self._watchdog_running = True
-            self.watchdog_setup["armed"] = True
-        # HIL.INFINITE is missing in older releases of the Python binding
-        infinite = getattr(self._HIL, "INFINITE", 0x7FFFFFFF)
-        self.card.task_start(self.task, self._Clock.HARDWARE_CLOCK_0, self.rate, infinite)
+        """Start the watchdog and the board's clock, just before the first read. A board
+        that refuses either has not run: its message, and no run file (BackendUnavailable
+        before the first sample)."""
+        what = "watchdog"
+        try:
+            if self.use_watchdog:
+                self.card.watchdog_start(self.watchdog_timeout)
+                self._watchdog_running = True
+                self.watchdog_setup["armed"] = True
+            what = "sampling clock"
+            # HIL.INFINITE is missing in older releases of the Python binding
+            infinite = getattr(self._HIL, "INFINITE", 0x7FFFFFFF)
+            self.card.task_start(self.task, self._Clock.HARDWARE_CLOCK_0, self.rate, infinite)
+        except self._HILError as exc:
+            raise BackendUnavailable(
+                f"the {self.board_type} board {self.board_id} refused to start its {what}: "
+                f"{_message(exc)}"
+            ) from None
         self._started = True
 
     def read_counts(self) -> np.ndarray:
@@ -279,17 +294,14 @@ class QuanserBackend(CountingBackend):
         if not self._started:
             self._start()
         try:
-            self.card.task_read_encoder(self.task, 1, self._counts)
+            got = self.card.task_read_encoder(self.task, 1, self._counts)
         except self._HILError as exc:
-            if self._expired():
-                raise WatchdogExpired() from None
-            self._overran = True
-            depth = self._depth
-            raise FellBehind(
-                f"fell behind: more than {depth} samples ({depth / self.rate * 1000:.0f} ms) "
-                f"waited in the board's buffer at t = {self.ticks / self.rate:.3f} s "
-                f"({_message(exc)})"
-            ) from None
+            raise self._failure(exc, "reading the encoders") from None
+        if got is not None and got < 1:
+            raise RunAborted(
+                f"the board returned no sample at t = {self.ticks / self.rate:.3f} s "
+                f"(task_read_encoder read {got})"
+            )
         self._read_at = time.perf_counter()
         self._age = self._ages.read(self.ticks, self._read_at)
         self.lag = self._ages.worst
@@ -297,6 +309,27 @@ class QuanserBackend(CountingBackend):
         if self._age > 1.0 / self.rate:
             self._late += 1
         return self._counts.astype(np.int64).reshape(1, 2)
+
+    def _failure(self, exc: Any, doing: str) -> RunAborted:
+        """The run's end for a board error met while ``doing``: each its own line."""
+        if self._expired():
+            return WatchdogExpired()
+        code = abs(int(getattr(exc, "error_code", 0) or 0))
+        t = self.ticks / self.rate
+        if code == BUFFER_OVERFLOW:
+            self._overran = True
+            depth = self._depth
+            return FellBehind(
+                f"fell behind: more than {depth} samples ({depth / self.rate * 1000:.0f} ms) "
+                f"waited in the board's buffer at t = {t:.3f} s ({_message(exc)})"
+            )
+        if code == DEVICE_DISCONNECTED:
+            self._gone = True
+            return RunAborted(
+                f"board disconnected at t = {t:.3f} s ({_message(exc)}): its watchdog puts 0 V "
+                "on the motor; check the board's cable and power"
+            )
+        return RunAborted(f"board error {doing} at t = {t:.3f} s: {_message(exc)}")
 
     def sample_age(self) -> tuple[float, bool]:
         """The age of the sample just read [s], and whether it is too old to act on:
@@ -318,9 +351,7 @@ class QuanserBackend(CountingBackend):
         try:
             self._write(float(np.asarray(volts).reshape(-1)[0]))
         except self._HILError as exc:
-            if self._expired():
-                raise WatchdogExpired() from None
-            raise RunAborted(f"board error writing the motor voltage: {_message(exc)}") from None
+            raise self._failure(exc, "writing the motor voltage") from None
         self._written = True
         if age > self._worst_acted:
             self._worst_acted = age
@@ -336,7 +367,7 @@ class QuanserBackend(CountingBackend):
         try:
             alive = self.card.watchdog_reload()
         except self._HILError as exc:
-            raise RunAborted(f"board error at the watchdog: {_message(exc)}") from None
+            raise self._failure(exc, "reloading the watchdog") from None
         if not alive:
             raise WatchdogExpired()
 
@@ -350,19 +381,32 @@ class QuanserBackend(CountingBackend):
                 pass
 
     def close(self) -> None:
-        """0 V, stop and delete the task, stop and clear the watchdog, close the board."""
+        """0 V, stop and delete the task, stop and clear the watchdog, close the board.
+
+        After an expiry the board refuses every access until the watchdog is cleared
+        (hil.h, ``hil_watchdog_clear``): the clear comes first then. A task that cannot
+        be stopped or deleted by its handle is stopped and deleted with every task of the
+        board (``task_stop_all``, ``task_delete_all``). A board that is gone (a pulled
+        cable) is only closed."""
         if self.card is None:
             return
         expired = self._expired()
         card, self.card = self.card, None
-        steps = [] if expired else [lambda: _write_zero(card, self._ao)]
+        steps: list[Any] = []
+        if expired and self._watchdog_running:  # access again, before anything else
+            steps += [card.watchdog_stop, card.watchdog_clear]
+            self._watchdog_running = False
+        if not expired:
+            steps.append(lambda: _write_zero(card, self._ao))
         if self.task is not None:
             task, self.task = self.task, None
-            steps += [lambda: card.task_stop(task), lambda: card.task_delete(task)]
+            steps.append(lambda: _stop_task(card, task))
         if self._watchdog_running:
             steps += [card.watchdog_stop, card.watchdog_clear]
             self._watchdog_running = False
         steps += [lambda: _write_zero(card, self._ao), card.close]
+        if self._gone:
+            steps = [card.close]
         for step in steps:
             try:
                 step()
@@ -397,6 +441,16 @@ class QuanserBackend(CountingBackend):
         dac = rig.motor_sign * motor_volts / rig.amplifier_gain
         self._volts[0] = min(max(dac, -rig.dac_range), rig.dac_range)
         self.card.write_analog(self._ao, len(self._ao), self._volts)
+
+
+def _stop_task(card: Any, task: Any) -> None:
+    """Stop and delete ``task``; by every task of the board if its handle is refused."""
+    try:
+        card.task_stop(task)
+        card.task_delete(task)
+    except Exception:
+        card.task_stop_all()
+        card.task_delete_all()
 
 
 def _write_zero(card: Any, channels: np.ndarray) -> None:

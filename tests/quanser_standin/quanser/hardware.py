@@ -26,6 +26,9 @@ Configured with the environment variable QUANSER_STANDIN, a JSON object:
 - ``slow_from``, ``slow_seconds``: from that sample on, every read takes that long (a
   program that cannot keep up)
 - ``overrun_at``: raise a buffer-overflow HILError at that sample
+- ``unplug_at``: the USB cable is pulled at that sample: every call from then on raises
+  -1029 (the board's own watchdog then puts the outputs to their expiration states)
+- ``fail_start``: "watchdog_start" or "task_start" is refused (NOT_SUPPORTED)
 - ``clock_drift``: the board's crystal is off by this fraction (0.005: 0.5 % slow, each
   period 1.005 of the nominal; negative: fast), as every board's is by 50-100 ppm
 - ``first_sample_after``: the first sample is taken this many periods after
@@ -50,7 +53,7 @@ import time
 import numpy as np
 
 # [qerr] the codes of the errors labcli can meet
-CARD_NOT_FOUND = -1  # the stand-in's own: any code the test asks for is raised at open
+CARD_NOT_FOUND = 1  # the stand-in's own: any code the test asks for is raised at open
 BUFFER_OVERFLOW = 111  # QERR_BUFFER_OVERFLOW
 ANALOG_EXPIRATION_NOT_SUPPORTED = 591
 ANALOG_EXPIRATION_MUST_BE_ZERO = 601
@@ -58,9 +61,10 @@ ANALOG_EXPIRATIONS_NOT_CONFIGURED = 604
 DIGITAL_EXPIRATIONS_NOT_CONFIGURED = 605
 Q8_SERIES_EXPIRATIONS_NOT_CONFIGURED = 614
 WATCHDOG_EXPIRED = 1100  # the stand-in's code for a write refused after expiry
-INVALID_BUFFER = -4  # the stand-in's code for a buffer of the wrong dtype
+INVALID_BUFFER = 4  # the stand-in's code for a buffer of the wrong dtype
 NOT_SUPPORTED = 1101  # the stand-in's code for an optional call a board refuses
 INVALID_ARGUMENT = 1102  # the stand-in's code for an out-of-range argument
+DEVICE_DISCONNECTED = 1029  # a USB board whose cable was pulled (the issue's -1029)
 
 ERRORS = {
     CARD_NOT_FOUND: "the board could not be found: no such card type or identifier",
@@ -76,6 +80,7 @@ ERRORS = {
     INVALID_BUFFER: "invalid buffer: wrong data type",
     NOT_SUPPORTED: "this board does not support that operation",
     INVALID_ARGUMENT: "an argument is out of range",
+    DEVICE_DISCONNECTED: "the device is no longer connected",
 }
 
 # boards the stand-in plays: analog outputs, digital outputs, Q8 series [q4]
@@ -83,14 +88,15 @@ BOARDS = {"q4": (4, 16, False), "q8": (8, 32, True), "q8_usb": (8, 8, True)}
 
 
 class HILError(Exception):
-    """HIL error with a numeric code, as Quanser's."""
+    """HIL error with a numeric code, as Quanser's: [hil.h] every function returns a
+    negative error code (-QERR_...), and the binding raises it as it is."""
 
     def __init__(self, error_code: int) -> None:
-        super().__init__(error_code)
-        self.error_code = error_code
+        super().__init__(-abs(error_code))
+        self.error_code = -abs(error_code)
 
     def get_error_message(self) -> str:
-        return ERRORS.get(self.error_code, f"HIL error {self.error_code}")
+        return ERRORS.get(abs(self.error_code), f"HIL error {self.error_code}")
 
 
 class Clock:
@@ -199,8 +205,15 @@ class HIL(metaclass=_HILMeta):
 
     # -- checks -------------------------------------------------------------------------
 
+    def _unplugged(self) -> None:
+        if self.cfg.get("unplug_at") is not None and self.samples >= int(self.cfg["unplug_at"]):
+            self.volts = self.analog_expiration.get(int(self.rig.motor_output_channel), 0.0)
+            self.sim.write_volts(np.array([self.volts]))
+            raise HILError(DEVICE_DISCONNECTED)
+
     def _call(self, name: str) -> None:
         self.calls.append(name)
+        self._unplugged()
         if self.closed:
             self.violations.append(f"{name} after close")
         if name in self.cfg.get("refuse", []):
@@ -289,6 +302,7 @@ class HIL(metaclass=_HILMeta):
 
     def write_analog(self, channels, num_channels, buffer) -> None:
         arrived = time.perf_counter()  # when the voltage reached the board
+        self._unplugged()
         self._check(channels, np.uint32, "channels")
         self._check(buffer, np.float64, "analog buffer")
         self._protected("write_analog")
@@ -323,6 +337,8 @@ class HIL(metaclass=_HILMeta):
 
     def task_start(self, task, clock, frequency, num_samples) -> None:
         self._call("task_start")
+        if self.cfg.get("fail_start") == "task_start":
+            raise HILError(NOT_SUPPORTED)
         # [hil.h] hil_task_start(t_task, t_clock, t_double frequency, t_uint32 num_samples):
         # the count of samples is unsigned (INFINITE is 0x7fffffff)
         if not 0 < int(num_samples) < 2**32:
@@ -344,6 +360,7 @@ class HIL(metaclass=_HILMeta):
         self.sim.substeps = max(1, int(np.ceil(self.sim.dt / 1e-3 - 1e-9)))
 
     def task_read_encoder(self, task, num_samples, buffer) -> int:
+        self._unplugged()
         self._check(buffer, np.int32, "encoder counts")
         self._protected("task_read_encoder")
         cfg = self.cfg
@@ -380,10 +397,25 @@ class HIL(metaclass=_HILMeta):
 
     def task_stop(self, task) -> None:
         self._call("task_stop")
+        self._protected("task_stop")  # [hil.h] no access until hil_watchdog_clear
         task["started"] = False
 
     def task_delete(self, task) -> None:
         self._call("task_delete")
+        self._protected("task_delete")
+        self.task = None
+
+    def task_stop_all(self) -> None:
+        """[hil.h] hil_task_stop_all: stops every task of the board."""
+        self._call("task_stop_all")
+        self._protected("task_stop_all")
+        if self.task is not None:
+            self.task["started"] = False
+
+    def task_delete_all(self) -> None:
+        """[hil.h] hil_task_delete_all: deletes every task of the board."""
+        self._call("task_delete_all")
+        self._protected("task_delete_all")
         self.task = None
 
     # -- watchdog -----------------------------------------------------------------------
@@ -409,6 +441,8 @@ class HIL(metaclass=_HILMeta):
 
     def watchdog_start(self, timeout) -> None:
         self._call("watchdog_start")
+        if self.cfg.get("fail_start") == "watchdog_start":
+            raise HILError(NOT_SUPPORTED)
         # [hil.h] hil_watchdog_start: "It should only be called after the expiration
         # states have been configured"; [q4] QUARC sets all analog outputs' states
         missing = set(range(self.analog_outputs)) - set(self.analog_expiration)
@@ -425,6 +459,7 @@ class HIL(metaclass=_HILMeta):
         self.watchdog = {"timeout": float(timeout), "last": time.perf_counter()}
 
     def watchdog_reload(self) -> bool:
+        self._unplugged()
         if self.watchdog is None:
             self.violations.append("watchdog reloaded before it was started")
             return True
@@ -446,6 +481,12 @@ class HIL(metaclass=_HILMeta):
 
     def close(self) -> None:
         _mark(self.cfg, "closing")
+        unplugged = self.cfg.get("unplug_at") is not None and self.samples >= int(
+            self.cfg["unplug_at"]
+        )
+        if unplugged:  # a board that is gone: nothing of it can be set in order any more
+            self.task = self.watchdog = None
+            self.expired = False
         if self.volts != 0.0:
             self.violations.append("the board was closed with a non-zero output")
         if self.task is not None:
@@ -466,6 +507,7 @@ class HIL(metaclass=_HILMeta):
                 "writes": len(self.writes),
                 "max_abs_volts": max((abs(v) for v in self.writes), default=0.0),
                 "card": [self.card_type, self.card_identifier],
+                "unplugged": unplugged,
                 "calls": self.calls,
                 "analog_expiration": {str(k): v for k, v in self.analog_expiration.items()},
                 "digital_expiration": {str(k): v for k, v in self.digital_expiration.items()},
