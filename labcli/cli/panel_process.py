@@ -14,13 +14,13 @@ when the pipe closes.
 from __future__ import annotations
 
 import os
-import pickle
 import signal
-import struct
 import subprocess
 import sys
 import time
 from typing import Any
+
+from labcli.cli.pipe import frame, messages
 
 #: at most this much waits for the panel's process; beyond it frames are dropped [bytes]
 MAX_PENDING = 1 << 16
@@ -83,20 +83,19 @@ class PanelProcess:
     def _send(self, message: tuple[Any, ...], wait: bool = False) -> None:
         if self.proc is None or self.proc.poll() is not None:
             return
-        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
-        frame = struct.pack("<I", len(data)) + data
+        data = frame(message)
         stdin = self.proc.stdin
         try:
             if wait:  # this one must arrive: written whole, then its answer awaited
                 os.set_blocking(stdin.fileno(), True)
-                stdin.write(self.pending + frame)
+                stdin.write(self.pending + data)
                 self.pending = b""
                 os.set_blocking(stdin.fileno(), False)
                 self._ack()
                 return
-            if len(self.pending) + len(frame) > MAX_PENDING:
+            if len(self.pending) + len(data) > MAX_PENDING:
                 return  # the panel is behind: this frame is dropped
-            self.pending += frame
+            self.pending += data
             written = os.write(stdin.fileno(), self.pending)
             self.pending = self.pending[written:]
         except BlockingIOError:
@@ -113,19 +112,6 @@ class PanelProcess:
             self.proc.stdout.read(1)
 
 
-def _messages(stream: Any):
-    """The messages on ``stream``, until it closes."""
-    while True:
-        head = stream.read(4)
-        if len(head) < 4:
-            return
-        (size,) = struct.unpack("<I", head)
-        data = stream.read(size)
-        if len(data) < size:
-            return
-        yield pickle.loads(data)
-
-
 def main(draw_delay: float = 0.0) -> int:
     """The panel's process: draw what comes on standard input (``draw_delay`` [s] makes
     each draw that much slower, busy: how a test plays a slow terminal). Returns the
@@ -140,7 +126,7 @@ def main(draw_delay: float = 0.0) -> int:
     answer.write(b"r")  # ready
     answer.flush()
     drawn = 0
-    for message in _messages(sys.stdin.buffer):
+    for message in messages(sys.stdin.buffer):
         kind = message[0]
         if kind == "begin":
             panel.begin(message[1])

@@ -13,12 +13,11 @@ when the run ends (tests, and a record of what the scope showed).
 from __future__ import annotations
 
 import os
-import pickle
-import struct
 import subprocess
 import sys
 from typing import Any
 
+from labcli.cli.pipe import frame, messages
 from labcli.errors import UsageError
 
 #: the span of the window [s]
@@ -83,9 +82,8 @@ class Scope:
     def _send(self, message: dict[str, Any]) -> None:
         if self.proc is None or self.proc.stdin is None:
             return
-        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
         if len(self.pending) < MAX_PENDING:
-            self.pending += struct.pack("<I", len(data)) + data
+            self.pending += frame(message)
         try:
             written = os.write(self.proc.stdin.fileno(), self.pending)
             self.pending = self.pending[written:]
@@ -93,19 +91,6 @@ class Scope:
             pass  # the window is behind: it gets the rest later
         except (BrokenPipeError, OSError):
             self.proc.stdin = None  # the window was closed: the run goes on
-
-
-def _messages(stream: Any) -> Any:
-    """The messages on ``stream`` until it closes."""
-    while True:
-        head = stream.read(4)
-        if len(head) < 4:
-            return
-        (size,) = struct.unpack("<I", head)
-        body = stream.read(size)
-        if len(body) < size:
-            return
-        yield pickle.loads(body)
 
 
 def serve(stream: Any, save: str | None = None) -> None:
@@ -134,7 +119,7 @@ def serve(stream: Any, save: str | None = None) -> None:
     lock = threading.Lock()
 
     def read() -> None:
-        for message in _messages(stream):
+        for message in messages(stream):
             with lock:
                 if "info" in message:
                     info = message["info"]
