@@ -519,7 +519,7 @@ def test_hardware_check_passes_a_correct_rig_without_driving_the_motor(cli, stan
 
 
 def test_hardware_check_pulse_moves_a_correct_rig_toward_plus_x(cli, standin):
-    log = standin(hand=HAND)
+    log = standin(hand=HAND, hand_sessions=[0])  # the person's hand, before the pulse
     r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
     assert r.code == 0, r.err
     pulse = r.json["pulse"]
@@ -528,8 +528,76 @@ def test_hardware_check_pulse_moves_a_correct_rig_toward_plus_x(cli, standin):
     assert _log(log)["max_abs_volts"] == pytest.approx(1.0)
 
 
+def _check_at_a_person_s_pace(tmp_path, cfg):
+    """``labcli hardware check --pulse 1V`` in a terminal, without --yes, each prompt
+    answered once it is on the screen and a person's 0.3 s later (three watchdog
+    timeouts); returns the terminal's text and the exit status."""
+    import pty
+    import select
+    import time
+
+    env = {**os.environ, "PYTHONPATH": str(STANDIN), "QUANSER_STANDIN": json.dumps(cfg)}
+    exe = str(Path(sys.executable).parent / "labcli")
+    master, slave = pty.openpty()
+    proc = subprocess.Popen(
+        [exe, "hardware", "check", "--pulse", "1V"],
+        stdin=slave, stdout=slave, stderr=slave, cwd=tmp_path, env=env,
+    )  # fmt: skip
+    os.close(slave)
+    seen, answered = b"", 0
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([master], [], [], 0.2)
+        if ready:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            seen += chunk
+        elif proc.poll() is not None:
+            break
+        if seen.count(b"press Enter to start") > answered:
+            time.sleep(0.3)  # the person reads the instruction
+            os.write(master, b"\n")
+            answered += 1
+    code = proc.wait(timeout=60)
+    os.close(master)
+    return seen.decode(errors="replace"), answered, code
+
+
+def test_hardware_check_answered_by_a_person_passes_a_correct_rig(tmp_path):
+    log = tmp_path / "hil.json"
+    cfg = {"hand": HAND, "hand_sessions": [0], "log": str(log)}
+    text, answered, code = _check_at_a_person_s_pace(tmp_path, cfg)
+    assert answered == 2 and code == 0, text
+    assert "WatchdogExpired" not in text and "internal error" not in text
+    report = _log(log)  # the pulse's session: its watchdog started after the answer
+    assert report["violations"] == [] and not report["expired"]
+    assert report["max_abs_volts"] == pytest.approx(1.0)
+
+
+def test_hardware_check_answered_by_a_person_names_a_reversed_motor(tmp_path):
+    cfg = {"hand": HAND, "hand_sessions": [0], "reverse_motor": True}
+    text, answered, code = _check_at_a_person_s_pace(tmp_path, cfg)
+    assert answered == 2 and code == 1, text
+    assert "set rig.motor_sign = -1 in the parameters file" in " ".join(text.split())
+
+
+def test_the_check_pulse_stops_at_the_track_limit(cli, standin, tmp_path):
+    short = tmp_path / "short.toml"
+    short.write_text(params_path().read_text().replace("value = 0.37, unit", "value = 0.002, unit"))
+    log = standin(hand=HAND, hand_sessions=[0], params=str(short))
+    r = cli("hardware", "check", "--yes", "--json", "--pulse", "2V", "--params", str(short))
+    assert r.code == 1
+    assert any("stopped at the 0.002 m track limit" in p for p in r.json["problems"])
+    assert _log(log)["last_volts"] == 0.0 and _log(log)["violations"] == []
+
+
 def test_hardware_check_finds_a_reversed_motor_and_names_the_key(cli, standin, tmp_path):
-    standin(hand=HAND, reverse_motor=True)
+    # two checks, each a session for the encoders (moved by hand) and one for the pulse
+    standin(hand=HAND, hand_sessions=[0, 2], reverse_motor=True)
     r = cli("hardware", "check", "--yes", "--pulse", "1V", "--save-params", "fixed.toml")
     assert r.code == 1
     assert "the motor is wired backwards; set rig.motor_sign = -1 in the parameters file" in r.err

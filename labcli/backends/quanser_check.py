@@ -176,12 +176,17 @@ def check_hardware(
         f"during the next {duration:g} s, move the cart by hand toward +x and tilt the "
         "pendulum so that its top moves toward +x"
     )
-    backend = QuanserBackend(
-        params, pose="absent", board_type=board_type, board_id=board_id, max_lag=0.1
-    )
-    backend.open(RATE)
+
+    def session() -> Any:
+        backend = QuanserBackend(
+            params, pose="absent", board_type=board_type, board_id=board_id, max_lag=0.1
+        )
+        backend.open(RATE)
+        return backend
+
+    backend = session()
     try:
-        counts = _watch(backend, duration, 0.0, 0.0)
+        counts, _ = _watch(backend, duration, 0.0, 0.0)
         result = CheckResult(
             backend.board_type,
             backend.board_id,
@@ -189,26 +194,40 @@ def check_hardware(
             _encoders(counts, params),
         )
         result.notes.extend(backend.notes + backend.warnings)
-        for enc in result.encoders.values():
-            _judge_encoder(enc, params, result)
-        if pulse is not None:
-            ask("centre the cart on the track and keep your hands off it; the motor will move it")
-            result.centre = {"method": "by hand", "at": "the encoder zero of the pulse"}
-            result.pulse = _pulse(backend, params, pulse, pulse_duration, result)
     finally:
         backend.close()
+    for enc in result.encoders.values():
+        _judge_encoder(enc, params, result)
+    if pulse is not None:
+        # the board is closed while the person answers (a watchdog armed through a prompt
+        # expires); the pulse's session opens after it, its encoders zeroed at the centre
+        ask("centre the cart on the track and keep your hands off it; the motor will move it")
+        result.centre = {"method": "by hand", "at": "the encoder zero of the pulse"}
+        backend = session()
+        try:
+            result.pulse = _pulse(backend, params, pulse, pulse_duration, result)
+        finally:
+            backend.close()
     return result
 
 
-def _watch(backend: Any, seconds: float, volts: float, hold: float) -> np.ndarray:
+def _watch(
+    backend: Any, seconds: float, volts: float, hold: float, limit: float | None = None
+) -> tuple[np.ndarray, bool]:
     """Read both encoders for ``seconds`` [s], writing ``volts`` for the first ``hold``
-    seconds and 0 V after."""
+    seconds and 0 V after; 0 V at once, for good, once the cart is ``limit`` [m] from the
+    encoders' zero (the track limit, from where the cart was centred). Returns the counts
+    and whether the limit stopped it."""
     samples = []
+    per_m = backend.rig.cart_counts_per_m
+    stopped = False
     for k in range(max(1, int(round(seconds * RATE)))):
         samples.append(backend.read_counts()[0].copy())
-        backend.write_volts(np.array([volts if k / RATE < hold else 0.0]))
+        if limit is not None and abs(samples[-1][0] / per_m) > limit:
+            stopped = True
+        backend.write_volts(np.array([volts if k / RATE < hold and not stopped else 0.0]))
         backend.advance()
-    return np.array(samples)
+    return np.array(samples), stopped
 
 
 def _encoders(counts: np.ndarray, params: Params) -> dict[str, EncoderCheck]:
@@ -257,9 +276,14 @@ def _pulse(
     """Drive ``volts`` for ``duration`` and judge the cart's move against the model."""
     rig = params.rig
     settle = 0.6
-    counts = _watch(backend, settle + 0.1, 0.0, 0.0)[-1:]  # at rest before the pulse
+    counts = _watch(backend, settle + 0.1, 0.0, 0.0)[0][-1:]  # at rest before the pulse
     start = counts[0, 0]
-    after = _watch(backend, settle, volts, duration)
+    after, stopped = _watch(backend, settle, volts, duration, limit=rig.track_limit)
+    if stopped:
+        result.problems.append(
+            f"the pulse was stopped at the {rig.track_limit:g} m track limit (the cart was "
+            "not centred, or the pulse is too strong for this rig)"
+        )
     per_m = rig.cart_counts_per_m
     if "rig.cart_counts_per_m" in result.fixes:  # judge with the encoder's true direction
         per_m = result.fixes["rig.cart_counts_per_m"]

@@ -36,7 +36,9 @@ Configured with the environment variable QUANSER_STANDIN, a JSON object:
 - ``reverse_motor``: the motor is wired backwards (a positive voltage moves toward -x)
 - ``reverse_cart_encoder``, ``reverse_pendulum_encoder``: that encoder counts backwards
 - ``hand``: {"cart": m, "pendulum": rad} moves them by hand from 0.3 s to 1.3 s after
-  the board opens (sample time); the old form {"channel": ..., "distance": ...} too
+  the board opens (sample time); the old form {"channel": ..., "distance": ...} too;
+  ``hand_sessions``: the sessions of this process it does so in (0 the first open;
+  default every one: a calibration's trials)
 - ``log``: a file where a JSON report of the session is written at close
 - ``marks``: a folder where the stand-in leaves a file as it reaches a phase ("opening"
   as the task is created, "sampling" after the 100th sample, "closing"), so that a test
@@ -140,6 +142,10 @@ def _hand_path(distance: float, start: float = 0.3, move: float = 1.0):
     return path
 
 
+#: the boards opened by this process so far
+_SESSIONS = 0
+
+
 class _HILMeta(type):
     """``HIL.INFINITE`` exists unless the configuration asks for an older binding."""
 
@@ -160,7 +166,11 @@ class HIL(metaclass=_HILMeta):
         self.card_type, self.card_identifier = card_type, card_identifier
         self.analog_outputs, self.digital_outputs, self.q8 = BOARDS.get(card_type, BOARDS["q4"])
         params = load_params(cfg.get("params"))
+        global _SESSIONS
+        session, _SESSIONS = _SESSIONS, _SESSIONS + 1
         hand = cfg.get("hand") or {}
+        if cfg.get("hand_sessions") is not None and session not in cfg["hand_sessions"]:
+            hand = {}
         if "channel" in hand:  # the older form
             hand = {hand["channel"]: hand["distance"]}
         self.pendulum_hand = _hand_path(float(hand["pendulum"])) if "pendulum" in hand else None
