@@ -68,3 +68,42 @@ def pytest_configure(config):
     os.environ.setdefault("MPLBACKEND", "Agg")
     # the report's figure cache of a test session is its own, never the user's
     os.environ["LABCLI_CACHE"] = tempfile.mkdtemp(prefix="labcli-cache-")
+
+
+def run_in_pty(cmd, cwd, env, stdout_pipe=False, answer=None):
+    """Run ``cmd`` with stdin and stderr (and stdout unless ``stdout_pipe``) on a
+    pseudo-terminal, reading until the process ends (a sign, not a fixed wait).
+
+    ``answer(seen, write)``, if given, is called after each read with everything the
+    terminal showed so far and a function that types into it (a person at the prompt).
+    Returns the terminal's bytes, stdout if piped, and the exit status.
+    """
+    import pty
+    import select
+    import subprocess
+    import time
+
+    master, slave = pty.openpty()
+    out = subprocess.PIPE if stdout_pipe else slave
+    proc = subprocess.Popen(cmd, stdin=slave, stdout=out, stderr=slave, cwd=cwd, env=env)
+    os.close(slave)
+    seen = b""
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([master], [], [], 0.2)
+        if ready:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # the terminal closed: the process ended
+                break
+            if not chunk:
+                break
+            seen += chunk
+        elif proc.poll() is not None:
+            break
+        if answer is not None:
+            answer(seen, lambda data: os.write(master, data))
+    piped = proc.stdout.read().decode() if stdout_pipe else ""
+    code = proc.wait(timeout=60)
+    os.close(master)
+    return seen, piped, code

@@ -6,15 +6,13 @@ from __future__ import annotations
 import io
 import json
 import os
-import pty
 import re
-import select
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from conftest import run_in_pty
 
 from labcli.cli.live import LivePanel, progress
 
@@ -26,30 +24,8 @@ def run_in_terminal(args: list[str], cwd: Path, stdout_pipe: bool = False) -> tu
     """Run labcli with stderr (and stdout unless ``stdout_pipe``) on a pseudo-terminal;
     returns the terminal's text (escape sequences removed), stdout if piped, and the
     exit status. Reads until the process ends (a sign, not a fixed wait)."""
-    master, slave = pty.openpty()
-    out = subprocess.PIPE if stdout_pipe else slave
     env = {**os.environ, "COLUMNS": "100", "LINES": "40", "TERM": "xterm"}
-    proc = subprocess.Popen(
-        [*LABCLI, *args], stdin=slave, stdout=out, stderr=slave, cwd=cwd, env=env
-    )
-    os.close(slave)
-    seen = b""
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([master], [], [], 0.2)
-        if ready:
-            try:
-                chunk = os.read(master, 65536)
-            except OSError:  # the terminal closed: the process ended
-                break
-            if not chunk:
-                break
-            seen += chunk
-        elif proc.poll() is not None:
-            break
-    piped = proc.stdout.read().decode() if stdout_pipe else ""
-    code = proc.wait(timeout=60)
-    os.close(master)
+    seen, piped, code = run_in_pty([*LABCLI, *args], cwd, env, stdout_pipe)
     return ANSI.sub("", seen.decode(errors="replace")), piped, code
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import IDEAL
+from conftest import IDEAL, run_in_pty
 
 from labcli.backends.quanser import QuanserBackend
 from labcli.controllers import ProportionalController
@@ -532,38 +532,22 @@ def _check_at_a_person_s_pace(tmp_path, cfg):
     """``labcli hardware check --pulse 1V`` in a terminal, without --yes, each prompt
     answered once it is on the screen and a person's 0.3 s later (three watchdog
     timeouts); returns the terminal's text and the exit status."""
-    import pty
-    import select
     import time
 
     env = {**os.environ, "PYTHONPATH": str(STANDIN), "QUANSER_STANDIN": json.dumps(cfg)}
     exe = str(Path(sys.executable).parent / "labcli")
-    master, slave = pty.openpty()
-    proc = subprocess.Popen(
-        [exe, "hardware", "check", "--pulse", "1V"],
-        stdin=slave, stdout=slave, stderr=slave, cwd=tmp_path, env=env,
-    )  # fmt: skip
-    os.close(slave)
-    seen, answered = b"", 0
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([master], [], [], 0.2)
-        if ready:
-            try:
-                chunk = os.read(master, 65536)
-            except OSError:
-                break
-            if not chunk:
-                break
-            seen += chunk
-        elif proc.poll() is not None:
-            break
+    answered = 0
+
+    def answer(seen, write):
+        nonlocal answered
         if seen.count(b"press Enter to start") > answered:
             time.sleep(0.3)  # the person reads the instruction
-            os.write(master, b"\n")
+            write(b"\n")
             answered += 1
-    code = proc.wait(timeout=60)
-    os.close(master)
+
+    seen, _, code = run_in_pty(
+        [exe, "hardware", "check", "--pulse", "1V"], tmp_path, env, answer=answer
+    )
     return seen.decode(errors="replace"), answered, code
 
 
