@@ -79,6 +79,8 @@ class RunOptions:
     force: bool = False
     watchdog: bool = True
     max_lag: float = 0.005
+    #: centre the cart before each run on a rig that has a person at it (``--centre``)
+    centre: bool = False
     #: a live display of the run (:class:`RunMonitor`); None shows nothing
     monitor: RunMonitor | None = None
     #: announce(meta): called once the design is done, before the first prompt and run,
@@ -325,6 +327,8 @@ def run_jobs(jobs: Sequence[Job], opts: RunOptions, sink: Any, asked: int = 0) -
     status, reason, error = COMPLETE, None, None
     stop_time = None
     for i, job in enumerate(jobs):
+        if opts.centre and job.backend.attended:
+            job.backend.centre()  # before the prompt: the person then readies the rest
         if i >= asked:
             try:
                 ask(opts, job)

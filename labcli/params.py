@@ -107,6 +107,51 @@ class Rig:
             "wiring; `labcli hardware check --pulse` finds it)",
         },
     )
+    braking_time: float = field(
+        default=math.nan,
+        metadata={
+            "unit": "s",
+            "doc": "time constant of the cart coasting at 0 V: a run stops a cart whose rest "
+            "point at 0 V (x + braking_time * xdot) would pass coast_limit (default: the "
+            "model's, M_eq / (B_eq + sim.cart_viscous_damping) of the cart alone)",
+        },
+    )
+    braking_friction: float = field(
+        default=math.nan,
+        metadata={
+            "unit": "m/s^2",
+            "doc": "the deceleration the cart's Coulomb friction gives it as it coasts "
+            "(default: sim.cart_coulomb_friction over the model's equivalent mass; 0 "
+            "counts the viscous braking alone)",
+        },
+    )
+    coast_limit: float = field(
+        default=math.nan,
+        metadata={
+            "unit": "m",
+            "doc": "the farthest from the centre a stopped cart may coast: a cart whose rest "
+            "point at 0 V would pass it is stopped (default: 10 mm inside the end stops)",
+        },
+    )
+    stall_volts: float = field(
+        default=2.0,
+        metadata={
+            "unit": "V",
+            "doc": "a motor driven with at least this while its cart does not move for "
+            "stall_time ends the run (an end stop or a blocked cart)",
+        },
+    )
+    stall_time: float = field(
+        default=0.3, metadata={"unit": "s", "doc": "how long a stall lasts before it ends a run"}
+    )
+    amplifier_enable_channel: int = field(
+        default=-1,
+        metadata={
+            "unit": "",
+            "doc": "digital output that enables the amplifier (a VoltPAQ-X2/X4's enable "
+            "line), driven high during a run and low on every exit; -1: none",
+        },
+    )
 
 
 @dataclass(frozen=True)
@@ -246,6 +291,15 @@ def load_params(path: str | Path | None = None) -> Params:
         if section not in data:
             raise ParamsError(f"{where}: missing table [{section}]")
     built = {name: _build(name, data[name], where) for name in _SECTIONS}
+    if math.isnan(built["rig"].braking_time):
+        braking = model_braking_time(built["plant"], built["sim"].cart_viscous_damping)
+        built["rig"] = dataclasses.replace(built["rig"], braking_time=braking)
+    if math.isnan(built["rig"].braking_friction):
+        friction = built["sim"].cart_coulomb_friction / equivalent_mass(built["plant"])
+        built["rig"] = dataclasses.replace(built["rig"], braking_friction=friction)
+    if math.isnan(built["rig"].coast_limit):
+        coast = built["plant"].half_track - COAST_MARGIN
+        built["rig"] = dataclasses.replace(built["rig"], coast_limit=coast)
     _validate(built, where)
     return Params(plant=built["plant"], rig=built["rig"], sim=built["sim"], source=where)
 
@@ -273,6 +327,12 @@ RANGES: dict[str, tuple[float, float, bool, bool]] = {
     "rig.dac_range": (0, 10, True, False),
     "rig.track_limit": (0, 5, True, False),
     "rig.pendulum_fallen_angle": (0, math.pi, True, False),
+    "rig.braking_time": (0, 10, True, False),
+    "rig.coast_limit": (0, 5, True, False),
+    "rig.braking_friction": (0, 100, False, False),
+    "rig.stall_volts": (0, 100, True, False),
+    "rig.stall_time": (0, 60, True, False),
+    "rig.amplifier_enable_channel": (-1, 63, False, False),
     "sim.cart_viscous_damping": (0, 1e3, False, False),
     "sim.cart_coulomb_friction": (0, 1e3, False, False),
     "sim.cart_static_friction": (0, 1e3, False, False),
@@ -283,6 +343,52 @@ RANGES: dict[str, tuple[float, float, bool, bool]] = {
     "sim.actuator_gain": (0, 10, True, False),
     "sim.amplifier_limit": (0, 100, True, False),
 }
+
+
+#: how far inside the end stops a stopped cart must come to rest by default [m]
+COAST_MARGIN = 0.01
+
+
+def model_braking_time(plant: Plant, viscous: float = 0.0) -> float:
+    """The time constant [s] of the cart alone coasting at 0 V: its equivalent mass over
+    its back-EMF damping (the linear model's ``-A[1, 1]``) and ``viscous`` friction
+    [N s/m] (the rig's ``sim.cart_viscous_damping``). Coulomb friction only shortens the
+    coast, so ``braking_time * v`` bounds the distance a cart at ``v`` needs to stop."""
+    from labcli.model import linearise
+
+    A, _ = linearise(plant, pendulum=False)
+    return float(1.0 / (-A[1, 1] + viscous / equivalent_mass(plant)))
+
+
+def equivalent_mass(plant: Plant) -> float:
+    """The cart's mass with the motor's rotor seen through the gears [kg]: the force per
+    volt over the linear model's ``B[1]`` (the acceleration per volt)."""
+    from labcli.model import linearise
+
+    _, B = linearise(plant, pendulum=False)
+    return float(plant.Kg * plant.Kt / (plant.Rm * plant.r) / B[1, 0])
+
+
+def coast_distance(speed: Any, braking_time: float, friction: float) -> Any:
+    """How far a cart at ``speed`` [m/s] coasts at 0 V before it stops [m]: viscous
+    braking of time constant ``braking_time`` [s] and a constant ``friction``
+    deceleration [m/s^2], ``tau |v| - a tau^2 ln(1 + |v| / (a tau))`` (``tau |v|`` with
+    no friction). Signed like ``speed``; works on arrays.
+
+    Examples
+    --------
+    >>> round(coast_distance(1.0, 0.1, 0.0), 6)
+    0.1
+    >>> round(coast_distance(-1.0, 0.1, 0.5), 4)
+    -0.0848
+    """
+    import numpy as np
+
+    v = np.abs(speed)
+    if friction <= 0.0:
+        return braking_time * np.asarray(speed, dtype=float)
+    scale = friction * braking_time
+    return np.sign(speed) * (braking_time * v - scale * braking_time * np.log1p(v / scale))
 
 
 def _interval(low: float, high: float, low_open: bool, high_open: bool) -> str:
@@ -325,6 +431,12 @@ def _validate(built: dict[str, Any], where: str) -> None:
         raise ParamsError(
             f"{where}: rig.track_limit = {rig.track_limit:g} m must lie inside the end stops "
             f"at {plant.half_track:g} m (plant.track_length / 2)"
+        )
+    if not rig.track_limit <= rig.coast_limit <= plant.half_track:
+        raise ParamsError(
+            f"{where}: rig.coast_limit = {rig.coast_limit:g} m must lie between "
+            f"rig.track_limit = {rig.track_limit:g} m and the end stops at "
+            f"{plant.half_track:g} m"
         )
 
 

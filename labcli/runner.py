@@ -31,7 +31,7 @@ from labcli.controllers import Controller, Measurement
 from labcli.errors import RunAborted
 from labcli.estimation import DerivativeFilter
 from labcli.interrupts import uninterruptible
-from labcli.params import Rig
+from labcli.params import Rig, coast_distance
 from labcli.storage import BASE_SIGNALS, SignalSpec
 from labcli.writer_thread import BackgroundSink
 
@@ -123,47 +123,93 @@ class RunOutcome:
     late: KeyboardInterrupt | None = None
 
 
-class Supervisor:
-    """Safety checks shared by every backend; returns why each rig must stop."""
+#: a cart that moves less than this [m] while its motor pushes hard is not moving
+STALL_BAND = 1e-3
 
-    def __init__(self, rig: Rig, balancing: bool) -> None:
+
+class Supervisor:
+    """Safety checks shared by every backend; returns why each rig must stop.
+
+    A rig stops when its cart passes the software track limit, or would coast past
+    ``rig.coast_limit`` (just inside the end stops) at 0 V (its rest point, by
+    :func:`~labcli.params.coast_distance`); when its motor is driven with
+    at least ``rig.stall_volts`` for ``rig.stall_time`` while the cart stays within
+    :data:`STALL_BAND` (an end stop, a blocked cart); when the pendulum has fallen in a
+    balancing lab; or on any value that is not finite. The compiled tick
+    (:mod:`labcli.tick`) makes the same judgments.
+    """
+
+    def __init__(self, rig: Rig, balancing: bool, rate: float = 500.0) -> None:
         self.rig = rig
         self.balancing = balancing
+        self.stall_ticks = stall_ticks(rig, rate)
+        self._anchor: NDArray | None = None
+        self._held: NDArray | None = None
 
-    def check(self, x: NDArray, theta: NDArray, u_cmd: NDArray) -> list[str | None] | None:
-        """Reasons to stop, one per rig; None when every rig may carry on (the fast path)."""
+    def check(
+        self,
+        x: NDArray,
+        theta: NDArray,
+        u_cmd: NDArray,
+        xdot: NDArray | None = None,
+        volts: NDArray | None = None,
+    ) -> list[str | None] | None:
+        """Reasons to stop, one per rig; None when every rig may carry on (the fast path).
+        ``xdot`` [m/s] is the cart's estimated velocity, ``volts`` [V] what its motor gets
+        this tick (default: ``u_cmd`` clipped to the voltage limit)."""
+        rig = self.rig
+        xdot = np.zeros_like(x) if xdot is None else xdot
+        volts = np.clip(u_cmd, -rig.vmax, rig.vmax) if volts is None else volts
+        if self._anchor is None or len(self._anchor) != len(x):
+            self._anchor, self._held = np.array(x, dtype=float), np.zeros(len(x))
+        pushing = (np.abs(volts) >= rig.stall_volts) & (np.abs(x - self._anchor) < STALL_BAND)
+        self._held = np.where(pushing, self._held + 1, 0)
+        self._anchor = np.where(pushing, self._anchor, x)
+        rest = x + coast_distance(xdot, rig.braking_time, rig.braking_friction)
         # one reduction for the common case: |x| and u within bounds (NaN fails both tests)
         worst_x = np.max(np.abs(x))
         worst_u = np.max(np.abs(u_cmd))
         worst_theta = np.max(np.abs(theta))
-        ok = worst_x <= self.rig.track_limit and worst_u < np.inf and worst_theta < np.inf
+        ok = worst_x <= rig.track_limit and worst_u < np.inf and worst_theta < np.inf
+        ok = ok and np.max(np.abs(rest)) <= rig.coast_limit
+        ok = ok and (self.stall_ticks == 0 or np.max(self._held) < self.stall_ticks)
         if self.balancing:
-            ok = ok and worst_theta <= self.rig.pendulum_fallen_angle
+            ok = ok and worst_theta <= rig.pendulum_fallen_angle
         if ok:
             return None
-        from labcli.tick import FALLEN, NON_FINITE, OK, PAST_TRACK
+        from labcli.tick import FALLEN, NON_FINITE, OK, PAST_TRACK, STALLED, WOULD_PASS_TRACK
 
-        bad_x = np.abs(x) > self.rig.track_limit
-        bad_theta = np.abs(theta) > self.rig.pendulum_fallen_angle if self.balancing else None
-        finite = np.isfinite(u_cmd)
-        finite = finite & np.isfinite(x) & np.isfinite(theta)
+        finite = np.isfinite(u_cmd) & np.isfinite(x) & np.isfinite(theta)
         reasons: list[str | None] = []
         for i in range(len(x)):
             if not finite[i]:
                 code = NON_FINITE
-            elif bad_x[i]:
+            elif abs(x[i]) > rig.track_limit:
                 code = PAST_TRACK
-            elif bad_theta is not None and bad_theta[i]:
+            elif abs(rest[i]) > rig.coast_limit:
+                code = WOULD_PASS_TRACK
+            elif self.balancing and abs(theta[i]) > rig.pendulum_fallen_angle:
                 code = FALLEN
+            elif self.stall_ticks and self._held[i] >= self.stall_ticks:
+                code = STALLED
             else:
                 code = OK
-            reasons.append(self.reason(code, x[i], theta[i], u_cmd[i]))
+            reasons.append(self.reason(code, x[i], theta[i], u_cmd[i], xdot[i], volts[i]))
         return reasons
 
-    def reason(self, code: int, x: float, theta: float, u_cmd: float) -> str | None:
+    def reason(
+        self,
+        code: int,
+        x: float,
+        theta: float,
+        u_cmd: float,
+        xdot: float = 0.0,
+        volts: float = 0.0,
+    ) -> str | None:
         """The one line for a verdict of :mod:`labcli.tick` (None for :data:`OK`)."""
-        from labcli.tick import FALLEN, NON_FINITE, PAST_TRACK
+        from labcli.tick import FALLEN, NON_FINITE, PAST_TRACK, STALLED, WOULD_PASS_TRACK
 
+        rig = self.rig
         if code == NON_FINITE:
             names = [
                 n for n, v in (("x", x), ("theta", theta), ("u_cmd", u_cmd)) if not math.isfinite(v)
@@ -172,14 +218,34 @@ class Supervisor:
         if code == PAST_TRACK:
             return (
                 f"cart passed the software track limit: |x| = {abs(x):.3f} m > "
-                f"{self.rig.track_limit:.3f} m"
+                f"{rig.track_limit:.3f} m"
+            )
+        if code == WOULD_PASS_TRACK:
+            return (
+                f"cart stopped short of the end stop: at x = {x:+.3f} m and {xdot:+.2f} m/s "
+                f"it would coast to "
+                f"{x + coast_distance(xdot, rig.braking_time, rig.braking_friction):+.3f} m "
+                "at 0 V, past "
+                f"±{rig.coast_limit:.3f} m (rig.coast_limit)"
             )
         if code == FALLEN:
             return (
                 f"pendulum fell: |theta| = {math.degrees(abs(theta)):.1f} deg > "
-                f"{math.degrees(self.rig.pendulum_fallen_angle):.1f} deg"
+                f"{math.degrees(rig.pendulum_fallen_angle):.1f} deg"
+            )
+        if code == STALLED:
+            pushing = min(abs(volts), rig.vmax)
+            return (
+                f"cart stalled: end stop or blocked (the motor at {pushing:.1f} V or more "
+                f"for {rig.stall_time:g} s, the cart within {STALL_BAND * 1000:g} mm of "
+                f"x = {x:+.3f} m): centre the cart and check that nothing holds it"
             )
         return None
+
+
+def stall_ticks(rig: Rig, rate: float) -> int:
+    """The ticks at ``rate`` [Hz] a stall must last to end a run (``rig.stall_time``)."""
+    return max(1, int(round(rig.stall_time * rate)))
 
 
 class _Recorder:
@@ -339,7 +405,7 @@ def run_loop(
     background = BackgroundSink(sink) if paced and sink is not None else None
     rec = _Recorder(n, block, specs, background or sink, offset, backend.counts_dtype)
     velocity = DerivativeFilter(spec.velocity_tau, dt)
-    supervisor = Supervisor(rig, spec.balancing)
+    supervisor = Supervisor(rig, spec.balancing, spec.rate)
     ends = [total] * n
     reasons: list[str | None] = [None] * n
     active = np.ones(n, dtype=bool)
@@ -419,7 +485,9 @@ def run_loop(
                 if verdict.any():
                     for i in np.flatnonzero(verdict):
                         ends[i] = k + 1
-                        reasons[i] = supervisor.reason(int(verdict[i]), x[i], theta[i], u_cmd[i])
+                        reasons[i] = supervisor.reason(
+                            int(verdict[i]), x[i], theta[i], u_cmd[i], xdot[i], u_cmd[i]
+                        )
                 extra = recorded
             else:
                 xdot, thetadot = velocity.update_pair(x, reading.theta_continuous)
@@ -427,7 +495,8 @@ def run_loop(
                 u_cmd = np.asarray(controller.step(meas, ref), dtype=float)
                 if u_cmd.shape != (n,):
                     u_cmd = np.full(n, u_cmd)
-                stops = supervisor.check(x, theta, u_cmd)
+                volts = held if stale else np.clip(u_cmd, -vmax, vmax)
+                stops = supervisor.check(x, theta, u_cmd, xdot, volts)
                 if stops is not None:
                     for i, why in enumerate(stops):
                         if why is not None and active[i]:
@@ -589,6 +658,8 @@ def _run_blocks(
                 block["x"][j, i],
                 block["theta"][j, i],
                 block["u_cmd"][j, i],
+                block["xdot_est"][j, i],
+                block["u_cmd"][j, i],
             )
         k += done
         if rec.fill == rec.block:
@@ -627,6 +698,12 @@ def _compiled_tick(
         rig.track_limit,
         rig.pendulum_fallen_angle,
         spec.balancing,
+        rig.braking_time,
+        rig.stall_volts,
+        stall_ticks(rig, spec.rate),
+        STALL_BAND,
+        rig.coast_limit,
+        rig.braking_friction,
     )
     return CompiledTick(law, n, consts, kernels(jit.compiled()))
 

@@ -29,8 +29,9 @@ from numpy.typing import NDArray
 
 from labcli import jit
 
-#: the supervisor's verdicts, per rig
-OK, NON_FINITE, PAST_TRACK, FALLEN = 0, 1, 2, 3
+#: the supervisor's verdicts, per rig: ``WOULD_PASS_TRACK`` a cart too fast to stop at 0 V
+#: before the track limit, ``STALLED`` a motor driven hard with the cart not moving
+OK, NON_FINITE, PAST_TRACK, FALLEN, WOULD_PASS_TRACK, STALLED = 0, 1, 2, 3, 4, 5
 
 
 @dataclass(frozen=True)
@@ -116,15 +117,23 @@ class TickState:
     vel: NDArray
     z: NDArray
     first: NDArray  # (1,) bool: the next tick is the first
+    stall: NDArray  # (n, 2): where each cart was when its motor began to push hard [m],
+    # and the ticks since, without it moving
 
     def arrays(self) -> tuple[NDArray, ...]:
-        """prev, vel, z, first: the state as the compiled tick takes it."""
-        return (self.prev, self.vel, self.z, self.first)
+        """prev, vel, z, first, stall: the state as the compiled tick takes it."""
+        return (self.prev, self.vel, self.z, self.first, self.stall)
 
     @classmethod
     def new(cls, n: int, nz: int) -> TickState:
         """The state before the first tick."""
-        return cls(np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, max(nz, 1))), np.ones(1, bool))
+        return cls(
+            np.zeros((n, 2)),
+            np.zeros((n, 2)),
+            np.zeros((n, max(nz, 1))),
+            np.ones(1, bool),
+            np.zeros((n, 2)),
+        )
 
 
 def limits(
@@ -134,12 +143,52 @@ def limits(
     track_limit: float,
     fallen_angle: float,
     balancing: bool,
+    braking_time: float = 0.0,
+    stall_volts: float = math.inf,
+    stall_ticks: int = 0,
+    stall_band: float = 0.0,
+    coast_limit: float = math.inf,
+    braking_friction: float = 0.0,
 ) -> NDArray:
-    """The constants of a tick as one array: the derivative filter's coefficients, the
-    voltage limit [V], the software track limit [m], the fallen angle [rad] (checked when
-    ``balancing``)."""
+    """The constants of a tick as one array.
+
+    Parameters
+    ----------
+    filter_a, filter_b
+        The derivative filter's coefficients.
+    vmax
+        The voltage limit [V].
+    track_limit
+        The software track limit [m]: the cart may not pass it.
+    fallen_angle
+        The fallen angle [rad], checked when ``balancing``.
+    braking_time
+        The cart's braking time constant at 0 V [s] (0: the position alone is judged).
+    coast_limit
+        Where the cart would come to rest at 0 V may not pass this [m]: ``x`` and
+        :func:`labcli.params.coast_distance` at ``xdot``.
+    braking_friction
+        The Coulomb friction's deceleration of the coasting cart [m/s^2].
+    stall_volts, stall_ticks, stall_band
+        A rig stalls when its motor is driven with at least ``stall_volts`` [V] for
+        ``stall_ticks`` ticks while its cart stays within ``stall_band`` [m] (0 ticks:
+        never).
+    """
     return np.array(
-        [filter_a, filter_b, vmax, track_limit, fallen_angle, 1.0 if balancing else 0.0]
+        [
+            filter_a,
+            filter_b,
+            vmax,
+            track_limit,
+            fallen_angle,
+            1.0 if balancing else 0.0,
+            braking_time,
+            stall_volts,
+            float(stall_ticks),
+            stall_band,
+            coast_limit,
+            braking_friction,
+        ]
     )
 
 
@@ -154,6 +203,7 @@ def _tick(
     vel: NDArray,
     z: NDArray,
     first: NDArray,
+    stall: NDArray,
     D: NDArray,
     Cz: NDArray,
     Az: NDArray,
@@ -177,6 +227,8 @@ def _tick(
     """
     a, b, vmax = consts[0], consts[1], consts[2]
     track, fallen, balancing = consts[3], consts[4], consts[5] > 0.5
+    braking, stall_volts, stall_ticks, stall_band = consts[6], consts[7], consts[8], consts[9]
+    coast, friction = consts[10], consts[11]
     n = x.shape[0]
     nz = z.shape[1]
     w = np.empty(5)
@@ -216,19 +268,28 @@ def _tick(
                 u_cmd += Cz[i, r] * z[i, r]
             used[i, r] = z[i, r]
         code = OK
+        # the voltage the motor gets this tick (unless a verdict stops it)
+        v = min(max(u_cmd, -vmax), vmax) if math.isnan(held[i]) else held[i]
+        if stall_ticks > 0.0 and abs(v) >= stall_volts and abs(x[i] - stall[i, 0]) < stall_band:
+            stall[i, 1] += 1.0
+        else:
+            stall[i, 0] = x[i]
+            stall[i, 1] = 0.0
         if not (math.isfinite(x[i]) and math.isfinite(theta[i]) and math.isfinite(u_cmd)):
             code = NON_FINITE
         elif abs(x[i]) > track:
             code = PAST_TRACK
+        elif abs(x[i] + math.copysign(_coast(abs(xd), braking, friction), xd)) > coast:
+            code = WOULD_PASS_TRACK
         elif balancing and abs(theta[i]) > fallen:
             code = FALLEN
+        elif stall_ticks > 0.0 and stall[i, 1] >= stall_ticks:
+            code = STALLED
         # a verdict is news only for a rig still running
         verdict[i] = code if active[i] else OK
         if code != OK:
             active[i] = False
-        u = 0.0
-        if active[i]:
-            u = min(max(u_cmd, -vmax), vmax) if math.isnan(held[i]) else held[i]
+        u = v if active[i] else 0.0
         for r in range(nz):
             acc = 0.0
             if Hz[i, r] != 0.0:
@@ -249,6 +310,14 @@ def _tick(
         out[i, 2] = u_cmd
         out[i, 3] = u
     first[0] = False
+
+
+def _coast(speed: float, braking: float, friction: float) -> float:
+    """:func:`labcli.params.coast_distance` of a speed >= 0 [m/s], for the tick."""
+    if friction <= 0.0:
+        return braking * speed
+    scale = friction * braking
+    return braking * speed - scale * braking * math.log1p(speed / scale)
 
 
 def _counts_to_si(
@@ -278,7 +347,10 @@ def kernels(compiled: bool = True) -> dict[str, object]:
     compiled = jit.tier(compiled)
     if compiled not in _kernels:
         if compiled:
-            k = {"tick": jit.njit(_tick), "counts_to_si": jit.njit(_counts_to_si)}
+            k = {
+                "tick": jit.njit(_tick, _coast=jit.njit(_coast)),
+                "counts_to_si": jit.njit(_counts_to_si),
+            }
             _warm(k)
         else:
             k = {"tick": _tick, "counts_to_si": _counts_to_si}

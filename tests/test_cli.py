@@ -295,10 +295,10 @@ def test_swingup_course_law_aborts_in_one_line_with_json(cli):
     r = cli("swingup", "--law", "course", "--params", str(IDEAL), "--json")
     doc = json.loads(r.out)
     assert r.code == 1 and doc["status"] == "aborted"
-    assert "software track limit" in doc["reason"] and doc["run"]
+    assert "end stop" in doc["reason"] and doc["run"]
     plain = cli("swingup", "--law", "course", "--params", str(IDEAL), "--no-save")
     assert plain.code == 1 and plain.err.count("\n") == 1
-    assert plain.err.startswith("run aborted: cart passed the software track limit")
+    assert plain.err.startswith("run aborted: cart stopped short of the end stop")
 
 
 def test_swingup_no_run_shows_the_filter(cli):

@@ -1,9 +1,11 @@
+import dataclasses
 import math
+import tomllib
 
 import pytest
 
 from labcli.errors import ParamsError
-from labcli.params import dump_params, load_params
+from labcli.params import coast_distance, dump_params, load_params
 from labcli.resources import params_path
 
 
@@ -36,7 +38,11 @@ def test_ideal_rig_has_every_realism_term_off(ideal, params):
     assert s.pivot_damping == 0 and s.actuation_delay == 0
     assert s.cart_noise_counts == s.pendulum_noise_counts == 0
     assert not (s.encoder_quantisation or s.output_saturation or s.end_stops)
-    assert ideal.plant == params.plant and ideal.rig == params.rig
+    assert ideal.plant == params.plant
+    # the rig is the same but for how its cart brakes: the ideal has no friction
+    same = {k: getattr(params.rig, k) for k in ("braking_time", "braking_friction")}
+    assert dataclasses.replace(ideal.rig, **same) == params.rig
+    assert ideal.rig.braking_time > params.rig.braking_time and ideal.rig.braking_friction == 0
 
 
 def test_derived_values(params):
@@ -93,3 +99,43 @@ def test_dump_round_trips(tmp_path, params):
     again = load_params(f)
     assert again.plant == params.plant and again.rig == params.rig and again.sim == params.sim
     assert math.isclose(again.plant.Jm, 3.9e-7)
+
+
+@pytest.mark.parametrize(
+    ("name", "speed", "coast"), [("ip02", 0.84, 78), ("ip02-ideal", 1.34, 187)]
+)
+def test_the_coast_limit_leaves_the_braking_distance_from_full_speed(name, speed, coast):
+    """The figures in rig.coast_limit's source are the simulator's: the cart's full speed
+    at 6 V and how far it coasts from there at 0 V; the braking bound the supervisor
+    uses (braking_time, braking_friction) is that distance, so a cart at full speed is
+    stopped where it still comes to rest inside the coast limit, short of the end stop."""
+    import numpy as np
+
+    from labcli.backends.sim import SimBackend, Start
+
+    p = load_params(name)
+    free = p.replace(sim=dataclasses.replace(p.sim, end_stops=False))
+    sim = SimBackend(free, start=Start(x=-5.0))
+    sim.open(1000.0)
+    for volts, ticks in ((6.0, 4000), (0.0, 0)):
+        for _ in range(ticks):
+            sim.read()
+            sim.write_volts(np.array([volts]))
+            sim.advance()
+    top, start = float(sim.state[0, 1]), float(sim.state[0, 0])
+    for _ in range(4000):
+        sim.read()
+        sim.write_volts(np.zeros(1))
+        sim.advance()
+    coasted = float(sim.state[0, 0]) - start
+    rig = p.rig
+    bound = coast_distance(top, rig.braking_time, rig.braking_friction)
+    assert top == pytest.approx(speed, abs=0.005) and coasted * 1000 == pytest.approx(
+        coast, abs=0.5
+    )
+    assert bound >= coasted - 1e-4  # the supervisor's braking never promises a shorter coast
+    stopped_by = rig.coast_limit - bound  # where a cart at full speed is stopped
+    assert stopped_by + coasted <= rig.coast_limit + 1e-4 < p.plant.half_track
+    source = tomllib.loads(params_path(name).read_text())["rig"]["coast_limit"]["source"]
+    for figure in (f"{speed:.2f} m/s", f"{coast:.0f} mm", f"{stopped_by:.3f} m"):
+        assert figure in source, figure

@@ -569,6 +569,45 @@ def test_hardware_check_answered_by_a_person_names_a_reversed_motor(tmp_path):
     assert "set rig.motor_sign = -1 in the parameters file" in " ".join(text.split())
 
 
+def test_the_check_measures_the_actuators_gain_with_friction_cancelled(cli, standin):
+    """Pulses of 1 V and 0.5 V both ways: a correct rig's gain is the parameters' to a few
+    per cent, though its Coulomb friction takes 0.45 N off every move."""
+    standin(hand=HAND, hand_sessions=[0])
+    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
+    assert r.code == 0, r.err
+    gain = r.json["pulse"]["gain"]
+    assert gain["ok"] and gain["ratio"] == pytest.approx(1.0, abs=0.05)
+    assert gain["friction_offset"] < 0  # friction shortens each move: fitted, not ignored
+    assert [p["volts"] for p in r.json["pulse"]["pulses"]] == [1.0, -1.0, 0.5, -0.5]
+
+
+@pytest.mark.parametrize(
+    ("wrong", "ratio", "key", "says"),
+    [
+        ({"amplifier_gain": 3.0}, 3.0, "rig.amplifier_gain", "set rig.amplifier_gain = 3 "),
+        ({"cart_counts_scale": 0.5}, 0.5, "rig.cart_counts_per_m", "off by a factor 2 "),
+        ({"cart_counts_scale": 2.0}, 2.0, "rig.cart_counts_per_m", "off by a factor 2 "),
+        ({"cart_counts_scale": 0.25}, 0.25, "rig.cart_counts_per_m", "off by a factor 4 "),
+        ({"cart_counts_scale": 4.0}, 4.0, "rig.cart_counts_per_m", "off by a factor 4 "),
+    ],
+)
+def test_the_check_fails_a_gain_the_parameters_do_not_have(cli, standin, wrong, ratio, key, says):
+    """An amplifier at gain 3 where the file says 1 (a VoltPAQ-X2's switch), or counts per
+    metre off by 2 or 4 (an encoder decoded in 2X or 1X): the check fails naming the key."""
+    standin(hand=HAND, hand_sessions=[0], **wrong)
+    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
+    assert r.code == 1, r.err
+    doc = r.json
+    assert doc["status"] == "fail"
+    assert doc["pulse"]["gain_ratio"] == pytest.approx(ratio, rel=0.05)
+    (problem,) = [p for p in doc["problems"] if "times as far per volt" in p]
+    assert key in problem and says in problem
+    if key == "rig.amplifier_gain":
+        assert doc["fixes"] == {"rig.amplifier_gain": 3.0}
+    else:  # ambiguous between the two: nothing is changed for the person
+        assert "rig.amplifier_gain" in problem and doc["fixes"] == {}
+
+
 def test_the_check_pulse_stops_at_the_track_limit(cli, standin, tmp_path):
     short = tmp_path / "short.toml"
     short.write_text(params_path().read_text().replace("value = 0.37, unit", "value = 0.002, unit"))
@@ -634,3 +673,244 @@ def test_constructing_the_backend_touches_no_hardware(params, monkeypatch):
     backend = QuanserBackend(params)  # no import, no open
     with pytest.raises(LabcliError, match="needs Quanser's HIL SDK"):
         backend.open(1000.0)
+
+
+def _sessions(log):
+    """Every session's report, in order (the stand-in appends one line per session)."""
+    return [json.loads(line) for line in Path(f"{log}.all").read_text().splitlines()]
+
+
+def test_a_runaway_is_stopped_where_it_can_still_brake_before_the_end_stop(cli, standin):
+    """A motor wired backwards runs the cart away at full voltage; the supervisor stops it
+    where it would still coast to rest inside rig.coast_limit at 0 V, and the cart, coasting
+    on after the board let go, never reaches the end stop."""
+    log = standin(reverse_motor=True)
+    r = cli("step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--max-lag", "50ms")
+    assert r.code == 1 and r.json["status"] == "aborted"
+    assert r.json["reason"].startswith("cart stopped short of the end stop")
+    report = _log(log)
+    assert report["last_volts"] == 0.0 and report["violations"] == []
+    assert not report["end_stop_hit"]
+    assert report["coast_max_abs_x"] < 0.397 + 0.002  # at the coast limit, one tick at most
+
+
+def test_judged_on_its_position_alone_the_same_runaway_coasts_into_the_end_stop(
+    cli, standin, tmp_path
+):
+    """The defect the braking rule fixes: stopped at the limit itself, the cart at full
+    speed coasts into the end stop after 0 V (the stand-in's cart runs on after the last
+    read)."""
+    blind = tmp_path / "blind.toml"
+    text = params_path("ip02").read_text()
+    blind.write_text(text.replace("[rig]\n", "[rig]\nbraking_time = 1e-6\n"))
+    log = standin(reverse_motor=True)
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--max-lag", "50ms",
+        "--params", str(blind),
+    )  # fmt: skip
+    assert r.code == 1 and r.json["reason"].startswith("cart passed the software track limit")
+    assert _log(log)["end_stop_hit"]
+
+
+def test_a_cart_started_off_centre_and_pinned_on_the_end_stop_ends_the_run(cli, standin):
+    """Nobody centred the cart: 0.3 m off centre, a step toward the near end stop pins it
+    there, and the motor pushing hard without motion ends the run at 0 V."""
+    log = standin(start_x=0.3)
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--max-lag", "50ms",
+        "--k", "100",
+    )  # fmt: skip
+    assert r.code == 1, r.err
+    assert r.json["reason"].startswith("cart stalled: end stop or blocked")
+    report = _log(log)
+    assert report["end_stop_hit"] and report["last_volts"] == 0.0
+
+
+@pytest.mark.parametrize("start", [0.3, -0.35])
+def test_centre_drives_an_off_centre_cart_to_the_centre_before_the_run(cli, standin, start):
+    """--centre: the cart creeps to the -x end stop and back to the centre in a session of
+    its own, then the run's session opens (its encoder zeroed at the centre) and the lab
+    runs as from a centred cart."""
+    log = standin(start_x=start)
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--out", "c.h5", "--centre",
+        "--max-lag", "50ms",
+    )  # fmt: skip
+    assert r.code == 0, (r.err, r.json and r.json.get("reason"))
+    centring, run = _sessions(log)
+    assert centring["start_x"] == pytest.approx(start, abs=1e-9)
+    assert centring["end_stop_hit"] and centring["max_abs_volts"] <= 1.2 + 1e-9
+    assert run["start_x"] == pytest.approx(0.0, abs=0.005) and not run["end_stop_hit"]
+    moved = r.json["timing"]["centring"]  # and in the run file's results
+    assert moved["start"] == pytest.approx(start, abs=2e-3)
+    assert abs(moved["error"]) < 0.005
+
+
+def test_centre_goes_with_the_board_only(cli):
+    r = cli("step-p", "--centre", "--no-save")
+    assert r.code == 2
+    assert r.err == (
+        "labcli: error: --centre drives the cart of a real rig to the track's centre: it goes "
+        "with --backend quanser (the simulator starts centred)\n"
+    )
+
+
+def test_an_unknown_board_is_refused_naming_the_supported_ones(cli, standin):
+    r = cli("step-p", "--backend", "quanser", "--yes", "--board", "q9", "--no-save")
+    assert r.code == 2
+    assert r.err == (
+        "labcli: error: unknown board type 'q9' (rig.board_type or --board): labcli supports "
+        "q2_usb, q4, q8, q8_usb, qpid, qpid_e\n"
+    )
+
+
+@pytest.mark.parametrize("name", ["q2_usb", "q4", "q8", "q8_usb", "qpid", "qpid_e"])
+def test_every_output_of_every_supported_board_gets_its_expiration_state(cli, standin, name):
+    """The board table drives the watchdog's set-up: every analog output 0 V and every
+    digital output tristate on expiry, before the watchdog starts (the stand-in refuses the
+    watchdog otherwise, as QUARC's start-up code and hil.h require)."""
+    from labcli.backends.boards import board
+
+    known = board(name)
+    log = standin()
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "0.5s",
+        "--board", name, "--max-lag", "50ms",
+    )  # fmt: skip
+    assert r.code == 0, r.err
+    report = _log(log)
+    assert report["card"][0] == name and report["violations"] == []
+    assert report["analog_expiration"] == {str(c): 0.0 for c in range(known.analog_outputs)}
+    assert report["digital_expiration"] == {str(c): 2 for c in range(known.digital_outputs)}
+
+
+def test_a_q8_usb_above_1_khz_sets_its_fast_update_rate(cli, standin):
+    """The Q8-USB's clock goes to 1 kHz at its normal update rate and to 8 kHz at the fast
+    one (its HIL SDK page): at 2 kHz labcli sets update_rate=fast first."""
+    log = standin()
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "0.5s",
+        "--board", "q8_usb", "--rate", "2kHz", "--max-lag", "50ms",
+    )  # fmt: skip
+    assert r.code == 0, r.err
+    report = _log(log)
+    assert report["card_options"] == "update_rate=fast" and report["samples"] == 1000
+    calls = report["calls"]
+    assert calls.index("set_card_specific_options") < calls.index("task_start")
+
+
+def test_the_standin_q8_usb_refuses_2_khz_at_its_normal_update_rate(standin):
+    standin()
+    from quanser.hardware import HIL, Clock, HILError
+
+    card = HIL("q8_usb", "0")
+    channels = np.array([0, 1], dtype=np.uint32)
+    card.set_encoder_counts(channels, 2, np.zeros(2, dtype=np.int32))
+    task = card.task_create_encoder_reader(100, channels, 2)
+    with pytest.raises(HILError) as exc:
+        card.task_start(task, Clock.HARDWARE_CLOCK_0, 2000.0, HIL.INFINITE)
+    assert "too high for the board's update rate" in exc.value.get_error_message()
+    card.set_card_specific_options("update_rate=fast", 17)
+    card.task_start(task, Clock.HARDWARE_CLOCK_0, 2000.0, HIL.INFINITE)
+
+
+def _enabled(tmp_path, channel=2):
+    file = tmp_path / "enabled.toml"
+    text = params_path("ip02").read_text()
+    file.write_text(text.replace("[rig]\n", f"[rig]\namplifier_enable_channel = {channel}\n"))
+    return str(file)
+
+
+@pytest.mark.parametrize(("name", "expiry"), [("q4", 0), ("q8_usb", 2)])
+def test_the_amplifiers_enable_line_is_high_during_a_run_and_low_after(
+    cli, standin, tmp_path, name, expiry
+):
+    """rig.amplifier_enable_channel (a VoltPAQ-X2/X4's enable): high from just before the
+    first sample, low on the way out, and low (tristate on a Q8-series board, which allows
+    no other) on the watchdog's expiry."""
+    log = standin(enable_channel=2)
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--board", name,
+        "--params", _enabled(tmp_path), "--max-lag", "50ms",
+    )  # fmt: skip
+    assert r.code == 0, r.err
+    report = _log(log)
+    assert report["enabled_writes"] > 100 and report["violations"] == []
+    assert report["digital"]["2"] == 0  # low at the end
+    assert report["digital_expiration"]["2"] == expiry
+    calls = report["calls"]  # enabled (written high) once the watchdog runs
+    assert "write_digital" in calls[calls.index("watchdog_start") : calls.index("task_start")]
+
+
+def test_the_enable_line_goes_low_on_an_aborted_run_too(cli, standin, tmp_path):
+    log = standin(enable_channel=2, overrun_at=200)
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save",
+        "--params", _enabled(tmp_path), "--max-lag", "50ms",
+    )  # fmt: skip
+    assert r.code == 1 and r.json["reason"].startswith("fell behind")
+    assert _log(log)["digital"]["2"] == 0 and _log(log)["last_volts"] == 0.0
+
+
+def test_an_amplifier_wired_to_an_enable_line_the_file_does_not_name_never_moves(cli, standin):
+    """The motor never moves while its amplifier is not enabled: the cart does not follow
+    the step, and the motor pushing without motion ends the run as a stall."""
+    standin(enable_channel=2)
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--k", "100",
+        "--max-lag", "50ms",
+    )  # fmt: skip
+    assert r.code == 1 and r.json["reason"].startswith("cart stalled: end stop or blocked")
+
+
+def test_an_enable_line_the_board_does_not_have_is_refused(cli, standin, tmp_path):
+    standin()
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--no-save", "--board", "q2_usb",
+        "--params", _enabled(tmp_path, channel=9),
+    )  # fmt: skip
+    assert r.code == 2
+    assert r.err == (
+        "labcli: error: rig.amplifier_enable_channel = 9: the q2_usb board has digital "
+        "outputs 0 to 7\n"
+    )
+
+
+def test_the_standins_cart_coasts_on_after_the_last_read(standin):
+    """The stand-in's cart does not stop when the program does: after the board closes it
+    runs on at the outputs' last voltage (0 V) with its friction, so a stop that comes too
+    late shows as an end-stop hit."""
+    log = standin(start_x=0.2)
+    from quanser.hardware import HIL, Clock
+
+    card = HIL("q4", "0")
+    enc, ao = np.array([0, 1], dtype=np.uint32), np.array([0], dtype=np.uint32)
+    card.set_encoder_counts(enc, 2, np.zeros(2, dtype=np.int32))
+    task = card.task_create_encoder_reader(1000, enc, 2)
+    card.task_start(task, Clock.HARDWARE_CLOCK_0, 1000.0, HIL.INFINITE)
+    counts = np.zeros(2, dtype=np.int32)
+    for _ in range(150):
+        card.task_read_encoder(task, 1, counts)
+        card.write_analog(ao, 1, np.array([6.0]))
+    card.write_analog(ao, 1, np.array([0.0]))
+    last = counts[0] / 43958.84
+    card.task_stop(task)
+    card.task_delete(task)
+    card.close()
+    report = _log(log)
+    assert report["start_x"] == 0.2
+    assert report["rest_x"] > 0.2 + last + 0.02  # it coasted on well past the last read
+    assert report["coast_max_abs_x"] == pytest.approx(report["rest_x"])
+
+
+def test_the_standins_amplifier_has_the_gain_it_is_given(standin):
+    """A VoltPAQ-X2 set to gain 3 where the file says 1: 1 V from the board is 3 V at the
+    motor."""
+    standin(amplifier_gain=3.0)
+    from quanser.hardware import HIL
+
+    card = HIL("q4", "0")
+    motor = []
+    card.sim.write_volts = lambda volts: motor.append(float(volts[0]))
+    card.write_analog(np.array([0], dtype=np.uint32), 1, np.array([1.0]))
+    assert motor == [3.0]

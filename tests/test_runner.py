@@ -1,5 +1,7 @@
 """The one run loop: supervisor stops, failures and interrupts end with 0 V and a file."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -96,10 +98,12 @@ def test_output_is_clipped_to_vmax_and_commanded_value_kept(params):
 
 
 def test_supervisor_stops_at_the_track_limit_with_0_V(ideal):
+    """The position alone: a cart pushed past the limit is stopped there with 0 V."""
     sink = MemorySink()
-    backend = SpyBackend(ideal)
+    backend = SpyBackend(ideal, start=Start(x=0.0))
+    rig = dataclasses.replace(ideal.rig, braking_time=1e-9)  # judge the position only
     out = run_loop(
-        backend, Constant(6.0), lambda t: 0.0, RunSpec(rate=1000, duration=5.0), ideal.rig, sink
+        backend, Constant(6.0), lambda t: 0.0, RunSpec(rate=1000, duration=5.0), rig, sink
     )
     assert out.status == ABORTED
     assert "software track limit" in out.reason and "0.370 m" in out.reason
@@ -107,6 +111,76 @@ def test_supervisor_stops_at_the_track_limit_with_0_V(ideal):
     assert abs(s["x"][-1]) > ideal.rig.track_limit
     assert s["u"][-1] == 0.0 and backend.written[-1][0] == 0.0
     assert len(s["t"]) == out.rigs[0].samples < 5000
+
+
+def _coast(backend: SimBackend, seconds: float) -> float:
+    """Let the cart run on at 0 V after a run; returns where it comes to rest [m] (from
+    the encoder's zero)."""
+    for _ in range(int(seconds / backend.dt)):
+        backend.write_volts(np.zeros(1))
+        backend.advance()
+    return float(backend.read().x[0])
+
+
+@pytest.mark.parametrize("name", ["ideal", "params"])
+def test_a_fast_cart_is_stopped_where_it_can_still_brake_before_the_limit(name, request):
+    """At full voltage the cart is stopped once it would coast past rig.coast_limit (10 mm
+    inside the end stops) at 0 V (its rest point x + braking_time * xdot), so it comes to
+    rest short of the end stop: on the book's model exactly (viscous braking), on the
+    course's rig sooner (its Coulomb friction)."""
+    p = request.getfixturevalue(name)
+    sink = MemorySink()
+    backend = SpyBackend(p)
+    out = run_loop(
+        backend, Constant(6.0), lambda t: 0.0, RunSpec(rate=1000, duration=5.0), p.rig, sink
+    )
+    assert out.status == ABORTED
+    assert out.reason.startswith("cart stopped short of the end stop: at x = +")
+    assert "past ±0.397 m (rig.coast_limit)" in out.reason
+    s = sink.signals(0)
+    assert s["x"][-1] < p.rig.track_limit - 0.04  # stopped before the track limit
+    assert s["u"][-1] == 0.0 and backend.written[-1][0] == 0.0
+    rest = _coast(backend, 2.0)
+    assert rest <= p.rig.coast_limit + 0.002  # one tick's travel at most
+    assert rest < p.plant.half_track  # short of the end stop
+    assert rest > s["x"][-1] + 0.02  # it did coast
+
+
+def test_a_cart_pinned_on_an_end_stop_ends_the_run_as_stalled(params):
+    """Started 0.3 m off centre, a step toward the near end stop pins the cart there: the
+    motor pushing with the cart not moving for rig.stall_time ends the run at 0 V."""
+    sink = MemorySink()
+    backend = SpyBackend(params, start=Start(x=0.3))  # 0.107 m from the +x end stop
+    out = run_loop(
+        backend,
+        ProportionalController(100.0),  # 4.3 V on the end stop
+        lambda t: 0.15,
+        RunSpec(rate=500, duration=4.0),
+        params.rig,
+        sink,
+    )
+    assert out.status == ABORTED
+    assert out.reason.startswith("cart stalled: end stop or blocked")
+    s = sink.signals(0)
+    assert s["x"][-1] == pytest.approx(params.plant.half_track - 0.3, abs=2e-4)
+    pinned = np.flatnonzero(np.abs(s["x"] - s["x"][-1]) < 1e-3)
+    # ended rig.stall_time after the cart stopped against it, with 0 V
+    assert (len(s["t"]) - pinned[0]) / 500 == pytest.approx(params.rig.stall_time, abs=0.01)
+    assert s["u"][-1] == 0.0 and s["u"][-2] > 4.0
+
+
+def test_a_gently_driven_cart_at_rest_is_not_a_stall(params):
+    """Below rig.stall_volts a cart held by its friction is a cart at rest, not a stall."""
+    sink = MemorySink()
+    out = run_loop(
+        SpyBackend(params, start=Start(x=0.3)),
+        Constant(params.rig.stall_volts * 0.9),
+        lambda t: 0.0,
+        RunSpec(rate=500, duration=2.0),
+        dataclasses.replace(params.rig, track_limit=0.4),
+        sink,
+    )
+    assert out.status == "complete", out.reason
 
 
 def test_supervisor_stops_a_balancing_run_when_the_pendulum_falls(ideal):

@@ -8,7 +8,7 @@ from conftest import IDEAL
 
 from labcli.experiment import RunOptions
 from labcli.labs.swingup import run_swingup
-from labcli.params import load_params
+from labcli.params import coast_distance, load_params
 from labcli.storage import read_run
 
 
@@ -56,10 +56,14 @@ def test_knocked_down_pendulum_is_swung_up_again(params):
 def test_course_law_on_the_ideal_rig_is_stopped_at_the_track_limit(tmp_path):
     path = tmp_path / "course.h5"
     r = run_swingup(RunOptions(params=load_params(IDEAL), out=path), law="course")
-    assert r.status == "aborted" and "software track limit" in r.reason
+    assert r.status == "aborted" and "end stop" in r.reason
     run = read_run(path)
-    assert run.status == "aborted" and "software track limit" in run.reason
-    assert run.signals["u"][-1] == 0.0 and abs(run.signals["x"][-1]) > 0.37
+    assert run.status == "aborted" and "end stop" in run.reason
+    # stopped where it would coast past the coast limit at 0 V, short of the end stop
+    s, rig = run.signals, load_params(IDEAL).rig
+    assert s["u"][-1] == 0.0 and abs(s["x"][-1]) < rig.track_limit
+    coasts = coast_distance(s["xdot_est"][-1], rig.braking_time, rig.braking_friction)
+    assert abs(s["x"][-1] + coasts) > rig.coast_limit
 
 
 def test_monte_carlo_50_runs_succeed_at_least_45_times(params, tmp_path):

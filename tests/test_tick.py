@@ -18,7 +18,8 @@ from labcli.controllers import (
 )
 from labcli.estimation import DerivativeFilter
 from labcli.labs.kit import pendulum
-from labcli.runner import Supervisor
+from labcli.params import coast_distance
+from labcli.runner import STALL_BAND, Supervisor, stall_ticks
 from labcli.tick import CompiledTick, kernels, limits
 
 DT = 1e-3
@@ -59,6 +60,10 @@ def _inputs(n: int, balancing: bool):
     theta[1100, 1] = math.nan
     if balancing:
         theta[1300:, 2] = 0.6  # fallen
+    else:
+        x[400:, 2] = x[400, 2]  # held still short of its reference: a stall if driven hard
+    if n > 3:  # heading for the limit at 1.5 m/s: stopped before it, where it can brake
+        x[:, 3] = np.minimum(0.0 + 1.5 * t, 0.36)
     ref = np.where(t >= 0.2, 0.15, 0.0)[:, None] * np.ones(n)
     return t, x, theta, ref
 
@@ -68,13 +73,13 @@ def _inputs(n: int, balancing: bool):
 )
 def test_the_compiled_tick_equals_the_python_tick(params, name):
     controller, balancing = _controllers(params)[name]
-    rig, n = params.rig, 3
+    rig, n = params.rig, 4 if name in ("zero", "state feedback", "observer") else 3
     t, x, theta, ref = _inputs(n, balancing)
     vmax = rig.vmax
 
     # the Python reference: what run_loop did before the tick was compiled
     velocity = DerivativeFilter(0.005, DT)
-    supervisor = Supervisor(rig, balancing)
+    supervisor = Supervisor(rig, balancing, 1 / DT)
     controller.reset(n, DT)
     active = np.ones(n, bool)
     py = {k: np.zeros((TICKS, n)) for k in ("xdot", "thetadot", "u_cmd", "u")}
@@ -83,7 +88,7 @@ def test_the_compiled_tick_equals_the_python_tick(params, name):
         xd, td = velocity.update_pair(x[k], theta[k])
         meas = Measurement(t[k], x[k], xd, theta[k], td)
         u_cmd = np.broadcast_to(np.asarray(controller.step(meas, ref[k]), float), (n,))
-        stops = supervisor.check(x[k], theta[k], u_cmd)
+        stops = supervisor.check(x[k], theta[k], u_cmd, xd)
         for i, why in enumerate(stops or []):
             if why is not None and active[i]:
                 active[i] = False
@@ -98,7 +103,18 @@ def test_the_compiled_tick_equals_the_python_tick(params, name):
     controller.reset(n, DT)
     velocity = DerivativeFilter(0.005, DT)
     consts = limits(
-        velocity._a, velocity._b, vmax, rig.track_limit, rig.pendulum_fallen_angle, balancing
+        velocity._a,
+        velocity._b,
+        vmax,
+        rig.track_limit,
+        rig.pendulum_fallen_angle,
+        balancing,
+        rig.braking_time,
+        rig.stall_volts,
+        stall_ticks(rig, 1 / DT),
+        STALL_BAND,
+        rig.coast_limit,
+        rig.braking_friction,
     )
     tick = CompiledTick(controller.linear_law(n, DT), n, consts)
     active = np.ones(n, bool)
@@ -107,7 +123,12 @@ def test_the_compiled_tick_equals_the_python_tick(params, name):
     for k in range(TICKS):
         out, verdict = tick(x[k], theta[k], theta[k], ref[k], active)
         for i in np.flatnonzero(verdict):
-            c_stops[i] = (k, supervisor.reason(int(verdict[i]), x[k, i], theta[k, i], out[i, 2]))
+            c_stops[i] = (
+                k,
+                supervisor.reason(
+                    int(verdict[i]), x[k, i], theta[k, i], out[i, 2], out[i, 0], out[i, 2]
+                ),
+            )
         for j, key in enumerate(("xdot", "thetadot", "u_cmd", "u")):
             c[key][k] = out[:, j]
         if tick.law.records:
@@ -118,6 +139,15 @@ def test_the_compiled_tick_equals_the_python_tick(params, name):
     assert c_stops == py_stops
     assert c_stops[0][0] == 900 and "track limit" in c_stops[0][1]
     assert c_stops[1][0] == 1100 and c_stops[1][1].startswith("non-finite value of theta")
+    if n > 3:  # stopped where 1.5 m/s still coasts to the coast limit at 0 V
+        k, why = c_stops[3]
+        assert why.startswith("cart stopped short of the end stop")
+        coasts = coast_distance(1.5, rig.braking_time, rig.braking_friction)
+        assert x[k, 3] == pytest.approx(rig.coast_limit - coasts, abs=2e-3)
+    if name == "proportional per rig":  # 70 V/m against a held cart: 4 V
+        k, why = c_stops[2]
+        assert why.startswith("cart stalled: end stop or blocked")
+        assert k == 400 + stall_ticks(rig, 1 / DT) - 1
 
 
 def test_the_compiled_counts_conversion_is_the_python_one(params):
@@ -148,7 +178,7 @@ def test_the_compiled_counts_conversion_is_the_python_one(params):
         ("observer", "upright", 3.0, 0.1),
         ("state feedback", "upright", 3.0, 0.1),
         ("proportional per rig", "absent", 2.0, 0.1),
-        ("proportional per rig", "absent", 2.0, 0.36),  # K = 70 overshoots the track limit
+        ("proportional per rig", "absent", 2.0, 0.36),  # K = 70 overshoots: stopped short
     ],
 )
 def test_the_simulators_compiled_loop_equals_the_python_loop(
@@ -178,7 +208,10 @@ def test_the_simulators_compiled_loop_equals_the_python_loop(
     slow, slow_signals = run(False)
     fast, fast_signals = run(True)
     if step > 0.3:
-        assert fast.rigs[2].status == "aborted" and "track limit" in fast.rigs[2].reason
+        reason = fast.rigs[2].reason
+        assert fast.rigs[2].status == "aborted" and (
+            "track limit" in reason or "end stop" in reason
+        )
     assert (fast.status, fast.reason) == (slow.status, slow.reason)
     assert [(r.status, r.reason, r.samples) for r in fast.rigs] == [
         (r.status, r.reason, r.samples) for r in slow.rigs

@@ -27,7 +27,7 @@ from labcli.backends.base import (
     check_pose,
     timing_summary,
 )
-from labcli.backends.boards import board
+from labcli.backends.boards import board, supported
 from labcli.backends.sample_age import SampleAge
 from labcli.errors import RunAborted, UsageError
 from labcli.params import Params
@@ -108,6 +108,21 @@ class QuanserBackend(CountingBackend):
         self.zero_pose = check_pose(pose)
         self.board_type = board_type or rig.board_type
         self.board_id = str(board_id if board_id is not None else rig.board_id)
+        known = board(self.board_type)
+        if known is None:
+            raise UsageError(
+                f"unknown board type {self.board_type!r} (rig.board_type or --board): labcli "
+                f"supports {supported()}"
+            )
+        self.board = known
+        self.enable_line = (
+            rig.amplifier_enable_channel if rig.amplifier_enable_channel >= 0 else None
+        )
+        if self.enable_line is not None and self.enable_line >= known.digital_outputs:
+            raise UsageError(
+                f"rig.amplifier_enable_channel = {self.enable_line}: the {known.name} board has "
+                f"digital outputs 0 to {known.digital_outputs - 1}"
+            )
         self.watchdog_timeout = watchdog_timeout
         self._buffer = samples_in_buffer
         self.max_lag = max_lag
@@ -133,6 +148,7 @@ class QuanserBackend(CountingBackend):
         self._overran = False
         self._gone = False  # the board was disconnected
         self.ticks = 0
+        self.centring: dict[str, Any] | None = None  # the move before the run, if made
 
     # -- Backend interface -------------------------------------------------------------
 
@@ -178,6 +194,30 @@ class QuanserBackend(CountingBackend):
             raise
         self._started = False
 
+    def centre(self) -> dict[str, Any]:
+        """Centre the cart before the run, in a session of its own (the run's open then
+        zeroes the encoder at the centre): :func:`labcli.backends.centring.centre_cart`.
+        Returns where the cart was and was left; a cart that cannot be centred is a
+        run that cannot start (:class:`BackendUnavailable`, its one line)."""
+        from labcli.backends.centring import RATE, centre_cart
+
+        session = QuanserBackend(
+            self.params,
+            pose="absent",
+            board_type=self.board_type,
+            board_id=self.board_id,
+            max_lag=0.1,
+            use_watchdog=self.use_watchdog,
+        )
+        session.open(RATE)
+        try:
+            self.centring = centre_cart(session, self.params).to_dict()
+        except RunAborted as exc:
+            raise BackendUnavailable(exc.reason) from None
+        finally:
+            session.close()
+        return self.centring
+
     def _optional(self, what: str, call: Any) -> None:
         """A setting the board may not support: a note, not a failure."""
         try:
@@ -190,7 +230,7 @@ class QuanserBackend(CountingBackend):
         from quanser import hardware
 
         card = self.card
-        known = board(self.board_type)
+        known = self.board
         self.watchdog_setup = {"analog": [], "digital": [], "armed": False}
         if not self.use_watchdog:
             self.warnings.append(
@@ -199,6 +239,12 @@ class QuanserBackend(CountingBackend):
             )
             print(f"labcli: warning: {self.warnings[-1]}", file=sys.stderr)
         self._optional("a watchdog clear", card.watchdog_clear)  # left expired by another run
+        if known.normal_rate is not None and self.rate > known.normal_rate:
+            # the board's clock goes no faster than normal_rate unless told (its page in
+            # the HIL SDK): a refusal is a failure to start, not a note
+            option = known.fast_option or ""
+            card.set_card_specific_options(option, len(option) + 1)
+            self.watchdog_setup["card_options"] = option
         modes = getattr(hardware, "EncoderQuadratureMode", None)
         if modes is not None:
             self._optional(
@@ -207,21 +253,25 @@ class QuanserBackend(CountingBackend):
                     self._enc, len(self._enc), np.full(2, modes.X4, dtype=np.int32)
                 ),
             )
-        outputs = (
-            np.arange(known.analog_outputs, dtype=np.uint32) if known is not None else self._ao
+        outputs = np.arange(known.analog_outputs, dtype=np.uint32)
+        self._optional(
+            f"the +/-{known.dac_range:g} V analog output range",
+            lambda: card.set_analog_output_ranges(
+                outputs,
+                len(outputs),
+                np.full(len(outputs), -known.dac_range),
+                np.full(len(outputs), known.dac_range),
+            ),
         )
-        if known is not None:
-            self._optional(
-                f"the +/-{known.dac_range:g} V analog output range",
-                lambda: card.set_analog_output_ranges(
-                    outputs,
-                    len(outputs),
-                    np.full(len(outputs), -known.dac_range),
-                    np.full(len(outputs), known.dac_range),
-                ),
-            )
         card.set_encoder_counts(self._enc, len(self._enc), np.zeros(2, dtype=np.int32))
         self._write(0.0)
+        if self.enable_line is not None:  # an output, and low (the amplifier off) until the run
+            line = np.array([self.enable_line], dtype=np.uint32)
+            self._optional(
+                "the amplifier's enable line as an output",
+                lambda: card.set_digital_directions(np.zeros(0, dtype=np.uint32), 0, line, 1),
+            )
+            self._enable(False)
         try:  # every analog output returns to 0 V on expiry, as QUARC's start-up code does
             card.watchdog_set_analog_expiration_state(
                 outputs, len(outputs), np.zeros(len(outputs), dtype=np.float64)
@@ -232,15 +282,22 @@ class QuanserBackend(CountingBackend):
                 f"it cannot set the analog outputs' expiration state ({_message(exc)})"
             )
         states = getattr(hardware, "DigitalState", None)
-        if known is not None and known.digital_outputs and states is not None:
+        if known.digital_outputs and states is not None:
             lines = np.arange(known.digital_outputs, dtype=np.uint32)
+            expiry = np.full(len(lines), states.TRISTATE, dtype=np.int32)
+            if self.enable_line is not None and not known.q8_series:
+                # the amplifier is switched off on expiry (a Q8-series board allows only
+                # tristate: the amplifier's own pull-down then disables it)
+                expiry[self.enable_line] = states.LOW
             try:
-                card.watchdog_set_digital_expiration_state(
-                    lines, len(lines), np.full(len(lines), states.TRISTATE, dtype=np.int32)
-                )
+                card.watchdog_set_digital_expiration_state(lines, len(lines), expiry)
                 self.watchdog_setup["digital"] = [int(c) for c in lines]
             except (self._HILError, AttributeError) as exc:
                 text = _message(exc) if isinstance(exc, self._HILError) else "not in this binding"
+                if known.q8_series or self.enable_line is not None:
+                    self._cannot_arm(
+                        f"it cannot set the digital outputs' expiration state ({text})"
+                    )
                 self.notes.append(f"the digital outputs' expiration state was not set ({text})")
         # room for a pause as long as the watchdog allows (and a little): a pause is ridden
         # out, the samples it left waiting read and not acted on; the watchdog, not the
@@ -277,6 +334,9 @@ class QuanserBackend(CountingBackend):
                 self.card.watchdog_start(self.watchdog_timeout)
                 self._watchdog_running = True
                 self.watchdog_setup["armed"] = True
+            what = "amplifier's enable line"
+            if self.enable_line is not None:
+                self._enable(True)
             what = "sampling clock"
             # HIL.INFINITE is missing in older releases of the Python binding
             infinite = getattr(self._HIL, "INFINITE", 0x7FFFFFFF)
@@ -379,6 +439,10 @@ class QuanserBackend(CountingBackend):
                 self._write(0.0)
             except Exception:
                 pass
+            try:
+                self._enable(False)
+            except Exception:
+                pass
 
     def close(self) -> None:
         """0 V, stop and delete the task, stop and clear the watchdog, close the board.
@@ -404,7 +468,10 @@ class QuanserBackend(CountingBackend):
         if self._watchdog_running:
             steps += [card.watchdog_stop, card.watchdog_clear]
             self._watchdog_running = False
-        steps += [lambda: _write_zero(card, self._ao), card.close]
+        steps.append(lambda: _write_zero(card, self._ao))
+        if self.enable_line is not None:
+            steps.append(lambda: _write_line(card, self.enable_line, False))
+        steps.append(card.close)
         if self._gone:
             steps = [card.close]
         for step in steps:
@@ -429,11 +496,16 @@ class QuanserBackend(CountingBackend):
             "max_acted_lag": self._worst_acted,
             "max_lag_allowed": self.max_lag,
             "watchdog": dict(self.watchdog_setup),
+            "centring": self.centring,
             "warnings": list(self.warnings) + list(self.notes),
             "summary": timing_summary(self._late, self.lag, self._stale, self.max_lag),
         }
 
     # -- helpers -----------------------------------------------------------------------
+
+    def _enable(self, on: bool) -> None:
+        if self.enable_line is not None and self.card is not None:
+            _write_line(self.card, self.enable_line, on)
 
     def _write(self, motor_volts: float) -> None:
         rig = self.params.rig
@@ -451,6 +523,10 @@ def _stop_task(card: Any, task: Any) -> None:
     except Exception:
         card.task_stop_all()
         card.task_delete_all()
+
+
+def _write_line(card: Any, line: int, high: bool) -> None:
+    card.write_digital(np.array([line], dtype=np.uint32), 1, np.array([int(high)], dtype=np.int8))
 
 
 def _write_zero(card: Any, channels: np.ndarray) -> None:

@@ -7,9 +7,13 @@ rules kept):
 2. the encoders: a person moves the cart toward +x and tilts the pendulum's top toward
    +x; the direction each encoder counted is compared with the sign of its conversion in
    the parameters (``rig.cart_counts_per_m``, ``rig.pendulum_counts_per_rad``);
-3. the motor, only with ``pulse`` (opt-in): with the cart centred, a short pulse of a
-   small voltage (at most 2 V, 50 ms by default) must move the cart toward +x, by about
-   the distance the linear model predicts (``rig.motor_sign`` otherwise).
+3. the motor, only with ``pulse`` (opt-in): with the cart centred, short pulses of a
+   small voltage (at most 2 V, 50 ms by default) must move the cart toward +x
+   (``rig.motor_sign`` otherwise); pulses of two sizes both ways (+V, -V, +V/2, -V/2)
+   measure the actuator's gain against the parameters' (the amplifier's gain and the
+   cart's counts per metre scale the move alike): the move at each pulse's end is fitted
+   as ``a V + c sign(V)``, so the cart's Coulomb friction (``c``) cancels, and ``a`` is
+   compared with the simulator's on the parameters without friction.
 
 A wrong sign is named with the key to change and its corrected value; ``fixes`` holds
 them for a corrected parameters file. The motor sees only 0 V outside the pulse.
@@ -17,6 +21,7 @@ them for a corrected parameters file. The motor sees only 0 V outside the pulse.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,6 +37,8 @@ MAX_PULSE, PULSE_DURATION = 2.0, 0.05
 MIN_COUNTS = 20
 #: the smallest displacement that shows the motor moved the cart [m]
 MIN_MOVE = 2e-4
+#: the measured over the expected actuator gain a correct rig lies within
+GAIN_BAND = (0.7, 1.4)
 RATE = 500.0
 
 
@@ -273,47 +280,133 @@ def _judge_encoder(enc: EncoderCheck, params: Params, result: CheckResult) -> No
 def _pulse(
     backend: Any, params: Params, volts: float, duration: float, result: CheckResult
 ) -> dict[str, Any]:
-    """Drive ``volts`` for ``duration`` and judge the cart's move against the model."""
+    """Drive pulses of ``volts`` and half of it both ways, each ``duration`` long: the
+    first must move the cart toward +x; together they measure the actuator's gain."""
     rig = params.rig
     settle = 0.6
-    counts = _watch(backend, settle + 0.1, 0.0, 0.0)[0][-1:]  # at rest before the pulse
-    start = counts[0, 0]
-    after, stopped = _watch(backend, settle, volts, duration, limit=rig.track_limit)
-    if stopped:
-        result.problems.append(
-            f"the pulse was stopped at the {rig.track_limit:g} m track limit (the cart was "
-            "not centred, or the pulse is too strong for this rig)"
-        )
     per_m = rig.cart_counts_per_m
     if "rig.cart_counts_per_m" in result.fixes:  # judge with the encoder's true direction
         per_m = result.fixes["rig.cart_counts_per_m"]
-    moved = float((after[-1, 0] - start) / per_m)
+    start = _watch(backend, settle + 0.1, 0.0, 0.0)[0][-1, 0]  # at rest before the pulse
+    at_end = round(duration * RATE)  # the sample at the end of the pulse
+    pulses = []
+    for v in (volts, -volts, volts / 2, -volts / 2):
+        after, stopped = _watch(backend, settle, v, duration, limit=rig.track_limit)
+        pulses.append(
+            {
+                "volts": v,
+                "at_end": float((after[min(at_end, len(after) - 1), 0] - start) / per_m),
+                "moved": float((after[-1, 0] - start) / per_m),
+            }
+        )
+        start = after[-1, 0]
+        if stopped:
+            result.problems.append(
+                f"the pulse was stopped at the {rig.track_limit:g} m track limit (the cart "
+                "was not centred, or the pulse is too strong for this rig)"
+            )
+            break
+    moved = pulses[0]["moved"]
     predicted = predicted_move(params, volts, duration, settle)
-    ratio = moved / predicted if predicted else None
     direction_ok = abs(moved) >= MIN_MOVE and np.sign(moved) == np.sign(volts)
+    gain = None
     if abs(moved) < MIN_MOVE:
         result.problems.append(
             f"a {volts:g} V pulse of {duration * 1000:g} ms did not move the cart "
             f"({moved * 1000:.2f} mm; the model predicts {predicted * 1000:.1f} mm): is the "
             "amplifier on and the cable to the motor connected?"
         )
-    elif not direction_ok:
-        result.fixes["rig.motor_sign"] = -rig.motor_sign
-        result.problems.append(
-            f"a positive voltage moved the cart toward -x ({moved * 1000:.1f} mm for "
-            f"{volts:g} V): the motor is wired backwards; set rig.motor_sign = "
-            f"{-rig.motor_sign} in the parameters file"
-        )
-    elif ratio is not None and not 0.2 <= ratio <= 5.0:
-        result.notes.append(
-            f"the cart moved {ratio:.2f} times the model's prediction: check the amplifier's "
-            "gain (rig.amplifier_gain) and the cart's friction"
-        )
+    else:
+        if not direction_ok:
+            result.fixes["rig.motor_sign"] = -rig.motor_sign
+            result.problems.append(
+                f"a positive voltage moved the cart toward -x ({moved * 1000:.1f} mm for "
+                f"{volts:g} V): the motor is wired backwards; set rig.motor_sign = "
+                f"{-rig.motor_sign} in the parameters file"
+            )
+        gain = _judge_gain(pulses, params, duration, result, -1.0 if not direction_ok else 1.0)
     return {
         "volts": volts,
         "duration": duration,
         "moved": moved,
         "predicted": predicted,
         "direction_ok": bool(direction_ok),
-        "gain_ratio": ratio,
+        "gain_ratio": None if gain is None else gain["ratio"],
+        "gain": gain,
+        "pulses": pulses,
+    }
+
+
+def expected_move_per_volt(params: Params, duration: float) -> float:
+    """The cart's move [m/V] at the end of a pulse of ``duration`` [s] on the simulator
+    with the parameters' actuator path (amplifier, gain, delay) and damping, without
+    friction: the slope a correct rig's moves lie on."""
+    import dataclasses
+
+    from labcli.backends.sim import SimBackend
+
+    frictionless = dataclasses.replace(
+        params.sim,
+        cart_coulomb_friction=0.0,
+        cart_static_friction=0.0,
+        cart_noise_counts=0.0,
+        encoder_quantisation=False,
+        end_stops=False,
+    )
+    sim = SimBackend(params.replace(sim=frictionless))
+    sim.open(RATE)
+    volts = 0.5  # small enough to stay below any amplifier limit
+    for _ in range(round(duration * RATE)):
+        sim.read()
+        sim.write_volts(np.array([volts]))
+        sim.advance()
+    return float(sim.read().x[0]) / volts
+
+
+def _judge_gain(
+    pulses: list[dict[str, Any]],
+    params: Params,
+    duration: float,
+    result: CheckResult,
+    sign: float,
+) -> dict[str, Any] | None:
+    """Fit the moves at the pulses' ends as ``a V + c sign(V)`` and compare ``a`` with
+    the parameters'; a ratio outside :data:`GAIN_BAND` is a problem naming the key."""
+    if len(pulses) < 4:
+        return None
+    v = np.array([p["volts"] for p in pulses])
+    d = sign * np.array([p["at_end"] for p in pulses])
+    (a, c), *_ = np.linalg.lstsq(np.column_stack([v, np.sign(v)]), d, rcond=None)
+    expected = expected_move_per_volt(params, duration)
+    ratio = float(a / expected)
+    ok = GAIN_BAND[0] <= ratio <= GAIN_BAND[1]
+    rig = params.rig
+    if not ok:
+        factor = 2.0 ** round(math.log2(ratio)) if ratio > 0 else None
+        what = (
+            f"the cart moved {ratio:.2f} times as far per volt as the parameters predict "
+            f"(pulses of {abs(v[0]):g} V and {abs(v[2]):g} V both ways, friction cancelled)"
+        )
+        if factor is not None and factor != 1 and abs(ratio / factor - 1) < 0.15:
+            result.problems.append(
+                f"{what}: rig.cart_counts_per_m looks off by a factor {max(factor, 1 / factor):g} "
+                "(an encoder decoded in 1X or 2X, or the wrong pinion): measure it with "
+                f"labcli calibrate-encoder; or rig.amplifier_gain = {rig.amplifier_gain:g} is "
+                f"not the amplifier's ({rig.amplifier_gain * ratio:.2g}?)"
+            )
+        else:
+            fix = float(f"{rig.amplifier_gain * ratio:.2g}")
+            result.fixes["rig.amplifier_gain"] = fix
+            result.problems.append(
+                f"{what}: the amplifier's gain is not rig.amplifier_gain = "
+                f"{rig.amplifier_gain:g}; set rig.amplifier_gain = {fix:g} in the parameters "
+                "file (or set the amplifier's gain switch to it)"
+            )
+    return {
+        "ratio": ratio,
+        "ok": bool(ok),
+        "per_volt": float(a),
+        "expected_per_volt": expected,
+        "friction_offset": float(c),
+        "band": list(GAIN_BAND),
     }

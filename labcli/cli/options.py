@@ -346,6 +346,7 @@ class Common:
     force: bool = False
     no_watchdog: bool = False
     max_lag: float = 0.005
+    centre: bool = False
     default_rate: float = 1000.0
     scope: bool = False
     live: Any = None  # the live view of the run, once made
@@ -372,6 +373,11 @@ class Common:
         if not 0.0005 <= self.max_lag <= 1.0:
             raise UsageError(
                 f"--max-lag: a sample may be 0.5 ms to 1 s old, got {self.max_lag * 1000:g} ms"
+            )
+        if self.centre and self.backend.value != "quanser":
+            raise UsageError(
+                "--centre drives the cart of a real rig to the track's centre: it goes with "
+                "--backend quanser (the simulator starts centred)"
             )
         if not 0 <= self.seed < 2**32:
             raise UsageError(f"--seed: a seed lies in [0, 2^32), got {self.seed}")
@@ -405,6 +411,7 @@ class Common:
             force=self.force,
             watchdog=not self.no_watchdog,
             max_lag=self.max_lag,
+            centre=self.centre,
             monitor=self.live_panel(),
             announce=None if self.json else self.announce,
         )
@@ -592,12 +599,26 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
             typer.Option(
                 parser=quantity(units.TIME),
                 metavar="TIME",
-                help="On the board: a sample older than this when it is read ends the run "
-                "(the program could not keep up). (default: 5ms)",
+                help="On the board: the loop never acts on a sample older than this, by the "
+                "board's clock; after a pause the older samples are recorded, not acted on "
+                "(docs/hardware.md). (default: 5ms)",
                 rich_help_panel=_RUN,
             ),
         ],
         0.005,
+    ),
+    "centre": (
+        Annotated[
+            bool,
+            typer.Option(
+                "--centre",
+                help="On the board, before each run: drive the cart gently to the -x end "
+                "stop and back to the track's centre, where the run zeroes its encoder "
+                "(a cart left off centre runs into an end stop).",
+                rich_help_panel=_RUN,
+            ),
+        ],
+        False,
     ),
     "out": (
         Annotated[

@@ -35,11 +35,22 @@ Configured with the environment variable QUANSER_STANDIN, a JSON object:
   ``task_start`` (0, the default: at once; boards differ)
 - ``reverse_motor``: the motor is wired backwards (a positive voltage moves toward -x)
 - ``reverse_cart_encoder``, ``reverse_pendulum_encoder``: that encoder counts backwards
+- ``start_x``: where the cart really is when the board opens [m from the track's centre]
+  (the encoder's zero is taken there, as on a rig nobody centred)
+- ``amplifier_gain``: the amplifier's true gain (default: the parameters file's; a
+  VoltPAQ-X2 is often set to 3)
+- ``cart_counts_scale``: the cart encoder gives this many times the counts per metre the
+  file says (0.25: decoded in 1X where the file expects 4X)
+- ``enable_channel``: the amplifier's enable line is wired to this digital output: the
+  motor gets no voltage unless that line is high
+- ``coast``: after the board closes, the cart runs on at the outputs' last voltage for
+  this long [s] (default 1.5), so that an end-stop hit after a stop shows in the log
 - ``hand``: {"cart": m, "pendulum": rad} moves them by hand from 0.3 s to 1.3 s after
   the board opens (sample time); the old form {"channel": ..., "distance": ...} too;
   ``hand_sessions``: the sessions of this process it does so in (0 the first open;
   default every one: a calibration's trials)
-- ``log``: a file where a JSON report of the session is written at close
+- ``log``: a file where a JSON report of the session is written at close (and appended,
+  one line per session, to the file of that name with ``.all`` added)
 - ``marks``: a folder where the stand-in leaves a file as it reaches a phase ("opening"
   as the task is created, "sampling" after the 100th sample, "closing"), so that a test
   acts on a sign, not a time; ``open_delay`` / ``close_delay`` [s] hold it in that phase
@@ -66,6 +77,8 @@ WATCHDOG_EXPIRED = 1100  # the stand-in's code for a write refused after expiry
 INVALID_BUFFER = 4  # the stand-in's code for a buffer of the wrong dtype
 NOT_SUPPORTED = 1101  # the stand-in's code for an optional call a board refuses
 INVALID_ARGUMENT = 1102  # the stand-in's code for an out-of-range argument
+SAMPLING_TOO_FAST = 1103  # the stand-in's code for a clock beyond the board's update rate
+EXPIRATION_MUST_BE_TRISTATE = 1104  # the stand-in's code: a Q8-series digital state
 DEVICE_DISCONNECTED = 1029  # a USB board whose cable was pulled (the issue's -1029)
 
 ERRORS = {
@@ -82,11 +95,26 @@ ERRORS = {
     INVALID_BUFFER: "invalid buffer: wrong data type",
     NOT_SUPPORTED: "this board does not support that operation",
     INVALID_ARGUMENT: "an argument is out of range",
+    SAMPLING_TOO_FAST: "the sampling frequency is too high for the board's update rate",
+    EXPIRATION_MUST_BE_TRISTATE: "the digital expiration state of a Q8-series board must be "
+    "tristate",
     DEVICE_DISCONNECTED: "the device is no longer connected",
 }
 
-# boards the stand-in plays: analog outputs, digital outputs, Q8 series [q4]
-BOARDS = {"q4": (4, 16, False), "q8": (8, 32, True), "q8_usb": (8, 8, True)}
+# boards the stand-in plays: analog outputs, digital outputs, Q8 series [q4]; [sdk] each
+# board's page of Quanser's HIL SDK documentation
+BOARDS = {
+    "q2_usb": (2, 8, False),
+    "q4": (4, 16, False),
+    "q8": (8, 32, True),
+    "q8_usb": (8, 8, True),
+    "qpid": (8, 56, False),
+    "qpid_e": (8, 56, False),
+}
+#: [sdk] Q8-USB: "HARDWARE_CLOCK_0 may be used to generate timebases up to 1 kHz when the
+#: normal update rate is selected in the board-specific options, or up to 8 kHz when the
+#: fast update rate is selected"
+NORMAL_RATE = {"q8_usb": 1000.0}
 
 
 class HILError(Exception):
@@ -144,6 +172,9 @@ def _hand_path(distance: float, start: float = 0.3, move: float = 1.0):
 
 #: the boards opened by this process so far
 _SESSIONS = 0
+#: where the cart really was when the last session closed [m]: a cart stays where it
+#: was left, for the next session of the same process
+_CART_AT: float | None = None
 
 
 class _HILMeta(type):
@@ -164,7 +195,9 @@ class HIL(metaclass=_HILMeta):
         from labcli.params import load_params
 
         self.card_type, self.card_identifier = card_type, card_identifier
-        self.analog_outputs, self.digital_outputs, self.q8 = BOARDS.get(card_type, BOARDS["q4"])
+        if card_type not in BOARDS:  # [hil.h] hil_open: no driver for that card type
+            raise HILError(CARD_NOT_FOUND)
+        self.analog_outputs, self.digital_outputs, self.q8 = BOARDS[card_type]
         params = load_params(cfg.get("params"))
         global _SESSIONS
         session, _SESSIONS = _SESSIONS, _SESSIONS + 1
@@ -175,12 +208,32 @@ class HIL(metaclass=_HILMeta):
             hand = {hand["channel"]: hand["distance"]}
         self.pendulum_hand = _hand_path(float(hand["pendulum"])) if "pendulum" in hand else None
         pose = cfg.get("pose", "absent")
-        self.sim = SimBackend(params, start=Start(pendulum=pose, theta=cfg.get("theta0", 0.0)))
+        self.sim = SimBackend(
+            params,
+            start=Start(
+                # a cart stays where the last session left it, unless a person's hand
+                # readies this one (it starts where they put it)
+                x=float(cfg.get("start_x", 0.0)) if _CART_AT is None or hand else _CART_AT,
+                pendulum=pose,
+                theta=cfg.get("theta0", 0.0),
+            ),
+        )
         self.sim.open(1000.0)
         # a hand that moves the cart, then lets go of it (the motor can move it after)
         self.cart_hand = _hand_path(float(hand["cart"])) if "cart" in hand else None
         self.hand_end = 1.3
         self.rig = params.rig
+        self.half_track = params.plant.half_track
+        self.amplifier_gain = float(cfg.get("amplifier_gain", params.rig.amplifier_gain))
+        self.enable_channel = cfg.get("enable_channel")
+        self.digital: dict[int, int] = {}  # the digital outputs' states
+        self.digital_outputs_set: set[int] = set()
+        self.card_options = ""
+        self.enabled_writes = 0  # voltages written while the amplifier was enabled
+        self.start_x = float(self.sim.state[0, 0])  # where the cart really was at the open
+        self.max_abs_x = abs(self.start_x)  # the farthest it really went from the centre [m]
+        self.end_stop_at: float | None = None  # the board's time it first hit an end stop
+        self.coast_max_abs_x = 0.0
         # the pendulum encoder as wired: the rig's sign (it counts down as theta grows)
         self.counts_per_rad = np.sign(params.rig.pendulum_counts_per_rad) * (
             params.plant.nominal_counts_per_rad
@@ -188,7 +241,8 @@ class HIL(metaclass=_HILMeta):
         self.offsets = np.zeros(2)
         self.signs = np.array(
             [
-                -1.0 if cfg.get("reverse_cart_encoder") else 1.0,
+                (-1.0 if cfg.get("reverse_cart_encoder") else 1.0)
+                * float(cfg.get("cart_counts_scale", 1.0)),
                 -1.0 if cfg.get("reverse_pendulum_encoder") else 1.0,
             ]
         )
@@ -217,9 +271,28 @@ class HIL(metaclass=_HILMeta):
 
     def _unplugged(self) -> None:
         if self.cfg.get("unplug_at") is not None and self.samples >= int(self.cfg["unplug_at"]):
-            self.volts = self.analog_expiration.get(int(self.rig.motor_output_channel), 0.0)
-            self.sim.write_volts(np.array([self.volts]))
+            self._expire_outputs()
             raise HILError(DEVICE_DISCONNECTED)
+
+    def _expire_outputs(self) -> None:
+        """The outputs go to their expiration states, by the board's own hand."""
+        self.volts = self.analog_expiration.get(int(self.rig.motor_output_channel), 0.0)
+        for line, state in self.digital_expiration.items():
+            self.digital[line] = state
+        self._apply()
+
+    def _amplifier_on(self) -> bool:
+        """Whether the amplifier passes a voltage: always, unless its enable line is wired
+        (then only while that line is driven high)."""
+        if self.enable_channel is None:
+            return True
+        return self.digital.get(int(self.enable_channel)) == DigitalState.HIGH
+
+    def _apply(self) -> None:
+        """The motor's voltage: the analog output through the amplifier as it really is."""
+        sign = -1.0 if self.cfg.get("reverse_motor") else 1.0
+        on = self._amplifier_on()
+        self.sim.write_volts(np.array([sign * self.volts * self.amplifier_gain if on else 0.0]))
 
     def _call(self, name: str) -> None:
         self.calls.append(name)
@@ -240,8 +313,7 @@ class HIL(metaclass=_HILMeta):
         w = self.watchdog
         if w is not None and not self.expired and time.perf_counter() - w["last"] > w["timeout"]:
             self.expired = self.ever_expired = True
-            self.volts = self.analog_expiration.get(int(self.rig.motor_output_channel), 0.0)
-            self.sim.write_volts(np.array([self.volts]))
+            self._expire_outputs()
 
     def watchdog_is_expired(self) -> bool:
         self._watchdog_tick()
@@ -253,7 +325,7 @@ class HIL(metaclass=_HILMeta):
         t, dt = self.sim.time, self.sim.dt
         if t <= self.hand_end + dt:
             state = self.sim.state
-            state[:, 0] = self.cart_hand(t)
+            state[:, 0] = self.start_x + self.cart_hand(t)
             state[:, 1] = (
                 0.0 if t > self.hand_end else (self.cart_hand(t) - self.cart_hand(t - dt)) / dt
             )
@@ -327,8 +399,38 @@ class HIL(metaclass=_HILMeta):
             age = arrived - self.last_due
             self.acted_ages.append(age)
             self.max_acted_age = max(self.max_acted_age, age)
-        sign = -1.0 if self.cfg.get("reverse_motor") else 1.0
-        self.sim.write_volts(np.array([sign * volts * self.rig.amplifier_gain]))
+        if self._amplifier_on():
+            self.enabled_writes += 1
+        self._apply()
+
+    def set_digital_directions(
+        self, input_channels, num_input_channels, output_channels, num_output_channels
+    ) -> None:
+        self._call("set_digital_directions")
+        self._check(input_channels, np.uint32, "input channels")
+        self._check(output_channels, np.uint32, "output channels")
+        for ch in output_channels[:num_output_channels]:
+            if not 0 <= int(ch) < self.digital_outputs:
+                raise HILError(INVALID_ARGUMENT)
+            self.digital_outputs_set.add(int(ch))
+
+    def write_digital(self, channels, num_channels, buffer) -> None:
+        self._call("write_digital")
+        self._check(channels, np.uint32, "channels")
+        self._check(buffer, np.int8, "digital buffer")
+        self._protected("write_digital")
+        for ch, value in zip(channels[:num_channels], buffer[:num_channels], strict=True):
+            if not 0 <= int(ch) < self.digital_outputs:
+                raise HILError(INVALID_ARGUMENT)
+            self.digital[int(ch)] = DigitalState.HIGH if int(value) else DigitalState.LOW
+        self._apply()
+
+    def set_card_specific_options(self, options, max_length) -> None:
+        """[hil.h] hil_set_card_specific_options(card, options, options_size)."""
+        self._call("set_card_specific_options")
+        if not isinstance(options, str) or int(max_length) <= len(options):
+            raise HILError(INVALID_ARGUMENT)
+        self.card_options = options
 
     # -- hardware-timed task ------------------------------------------------------------
 
@@ -355,6 +457,13 @@ class HIL(metaclass=_HILMeta):
             raise HILError(INVALID_ARGUMENT)
         if not self.zeroed:
             self.violations.append("the task started before the encoders were zeroed")
+        normal = NORMAL_RATE.get(self.card_type)
+        if (
+            normal is not None
+            and frequency > normal
+            and "update_rate=fast" not in self.card_options
+        ):
+            raise HILError(SAMPLING_TOO_FAST)
         # [hil.h] a hardware-timed task samples from task_start on, whether or not the
         # program reads; a read returns the oldest unread samples
         # the board's own clock: its period is off by its crystal's error, and its first
@@ -378,6 +487,7 @@ class HIL(metaclass=_HILMeta):
         if k > 0:
             self.sim.advance()
             self._hand()
+            self._watch_track(time.perf_counter())
         if cfg.get("overrun_at") == k:
             raise HILError(BUFFER_OVERFLOW)
         if cfg.get("stall_at") == k:
@@ -447,6 +557,10 @@ class HIL(metaclass=_HILMeta):
         self._call("watchdog_set_digital_expiration_state")
         self._check(channels, np.uint32, "channels")
         for ch, state in zip(channels[:num_channels], states[:num_channels], strict=True):
+            # [hil.h] on a Q8-series card "the digital outputs must also be configured to
+            # go tristate"
+            if self.q8 and int(state) != DigitalState.TRISTATE:
+                raise HILError(EXPIRATION_MUST_BE_TRISTATE)
             self.digital_expiration[int(ch)] = int(state)
 
     def watchdog_start(self, timeout) -> None:
@@ -489,8 +603,26 @@ class HIL(metaclass=_HILMeta):
         self._call("watchdog_clear")
         self.expired = self.refused = False
 
+    def _watch_track(self, now: float) -> None:
+        x = abs(float(self.sim.state[0, 0]))
+        self.max_abs_x = max(self.max_abs_x, x)
+        if x >= self.half_track - 1e-9 and self.end_stop_at is None:
+            self.end_stop_at = self.sim.time
+
+    def _coast(self) -> None:
+        """The cart runs on after the program let go, at the outputs' last voltage (the
+        board keeps it; a closed board's are 0 V)."""
+        steps = int(float(self.cfg.get("coast", 1.5)) / self.sim.dt)
+        for _ in range(steps):
+            self.sim.advance()
+            self._watch_track(0.0)
+            self.coast_max_abs_x = max(self.coast_max_abs_x, abs(float(self.sim.state[0, 0])))
+
     def close(self) -> None:
+        global _CART_AT
         _mark(self.cfg, "closing")
+        self._coast()
+        _CART_AT = float(self.sim.state[0, 0])
         unplugged = self.cfg.get("unplug_at") is not None and self.samples >= int(
             self.cfg["unplug_at"]
         )
@@ -524,7 +656,18 @@ class HIL(metaclass=_HILMeta):
                 "max_lag": self.max_lag if math.isfinite(self.max_lag) else None,
                 "lags": self.lags[:20_000],
                 "max_acted_age": self.max_acted_age,
+                "start_x": self.start_x,
+                "max_abs_x": self.max_abs_x,
+                "coast_max_abs_x": self.coast_max_abs_x,
+                "end_stop_hit": self.end_stop_at is not None,
+                "end_stop_at": self.end_stop_at,
+                "rest_x": float(self.sim.state[0, 0]),
+                "enabled_writes": self.enabled_writes,
+                "digital": {str(k): v for k, v in self.digital.items()},
+                "card_options": self.card_options,
                 "acted_ages": self.acted_ages[:100_000],
             }
             with open(self.cfg["log"], "w") as f:
                 json.dump(report, f)
+            with open(self.cfg["log"] + ".all", "a") as f:  # every session, in order
+                f.write(json.dumps(report) + "\n")
