@@ -428,25 +428,33 @@ class SwingUpController:
         self._y = np.zeros((n, 2))
         self._x_catch = np.zeros(n)
         self._t_catch = np.zeros(n)
+        plant = self.plant
+        # the plant's constants, looked up once (a tick on the rig has a deadline)
+        self._consts = (plant.a, plant.back_emf_damping, plant.force_per_volt)
+        self._half_inertia = 0.5 * plant.pendulum_inertia
+        self._mg, self._Lp = plant.m * plant.g, plant.Lp
 
     def _pump(self, meas: Measurement, energy: NDArray) -> NDArray:
         s = meas.thetadot * np.cos(meas.theta)
         push = np.where(s <= 0.0, 1.0, -1.0)  # the sign that adds energy; 0 kicks forward
         if self.law == "course":
             return np.where(energy >= 0.0, 0.0, push * self.vmax)
-        p, plant = self.pump, self.plant
-        drive = np.clip(p["k_energy"] * (p["energy_ref"] - energy), -p["a_max"], p["a_max"])
+        p = self.pump
+        # np.minimum/np.maximum, not np.clip: the same numbers, a fraction of the time
+        a_max = p["a_max"]
+        drive = np.minimum(np.maximum(p["k_energy"] * (p["energy_ref"] - energy), -a_max), a_max)
         a = drive * push
         # near the ends, stop pushing outward: the pump fades to 0 at |x| = x_soft
         outward = np.maximum(meas.x * np.sign(a), 0.0)
-        a = a * np.clip(1.0 - outward / p["x_soft"], 0.0, 1.0)
+        a = a * np.minimum(np.maximum(1.0 - outward / p["x_soft"], 0.0), 1.0)
         # as the pump fades near the target energy, brake the cart so that the catch
         # does not start with the cart running toward an end
         k_v = p["k_v"] + p["k_brake"] * (1.0 - np.abs(drive) / p["a_max"])
         a = a - p["k_x"] * meas.x - k_v * meas.xdot
         if self.x_limit is not None:
             a = self._wall(meas, a)
-        return (a / plant.a + plant.back_emf_damping * meas.xdot) / plant.force_per_volt
+        inv_mass, damping, per_volt = self._consts
+        return (a / inv_mass + damping * meas.xdot) / per_volt
 
     def _wall(self, meas: Measurement, a: NDArray) -> NDArray:
         """Plan for the cart's stop while pumping: a cart heading for an end brakes, from
@@ -457,14 +465,17 @@ class SwingUpController:
         heading = np.sign(v)
         room = np.maximum(self.x_limit - p["catch_margin"] - meas.x * heading, 1e-3)
         need = v * v / (2.0 * room)
-        w = np.clip((need - p["wall_start"]) / (p["wall_full"] - p["wall_start"]), 0.0, 1.0)
+        w = np.minimum(
+            np.maximum((need - p["wall_start"]) / (p["wall_full"] - p["wall_start"]), 0.0), 1.0
+        )
         return (1.0 - w) * a - w * heading * p["wall_gain"] * need
 
     def step(self, meas: Measurement, ref: NDArray) -> NDArray:
         """Supervise the mode, then pump or balance."""
-        from labcli.model import pendulum_energy
-
-        energy = pendulum_energy(meas.theta, meas.thetadot, self.plant)
+        # labcli.model.pendulum_energy, with its constants looked up once
+        energy = self._half_inertia * meas.thetadot**2 + self._mg * (
+            self._Lp * (np.cos(meas.theta) - 1.0)
+        )
         # Catch inside the threshold once the pendulum has the energy to reach upright
         # (E >= catch_energy; both terms of E scale with m, so a wrong mass does not move
         # this boundary), or once it is close to upright anyway: a pendulum arriving too
@@ -485,14 +496,18 @@ class SwingUpController:
         self.switches += catch | drop
         x_hat = self.observer.x_hat
         # hold the cart where it was caught, then bring it back to the reference
-        fade = np.clip(1.0 - (meas.t - self._t_catch) / self.pump["return_time"], 0.0, 1.0)
+        fade = np.minimum(
+            np.maximum(1.0 - (meas.t - self._t_catch) / self.pump["return_time"], 0.0), 1.0
+        )
         err = -x_hat
         err[:, 0] += ref + self._x_catch * fade
         u_balance = np.sum(self.K * err, axis=1)
         u = np.where(self.mode == BALANCE, u_balance, self._pump(meas, energy))
         self._energy = energy
         self._used = x_hat.copy()
-        self._y = np.column_stack([meas.x, meas.theta])
+        y = self._y
+        y[:, 0] = meas.x
+        y[:, 1] = meas.theta
         return u
 
     def _stops_in_time(self, meas: Measurement, ref: NDArray) -> NDArray:

@@ -11,7 +11,7 @@ import pytest
 
 from labcli.backends import BACKENDS, backend_class, batch_backends, create_backend
 from labcli.backends.base import BackendRequest, Push
-from labcli.backends.boards import board
+from labcli.backends.boards import BOARDS, board, supported
 from labcli.errors import UsageError
 
 PACKAGE = Path(__file__).resolve().parent.parent / "labcli"
@@ -53,10 +53,21 @@ def test_the_board_refuses_more_than_one_rig(params):
         create_backend("quanser", BackendRequest(params, n=3))
 
 
-def test_boards_are_one_file_each():
-    assert board("q4").analog_outputs == 4 and board("q8_usb").analog_outputs == 8
-    assert board("Q8-USB").name == "q8_usb"
+def test_the_board_table_holds_each_supported_board_once():
+    assert list(BOARDS) == ["q2_usb", "q4", "q8", "q8_usb", "qpid", "qpid_e"]
+    outputs = {name: (b.analog_outputs, b.digital_outputs) for name, b in BOARDS.items()}
+    assert outputs == {
+        "q2_usb": (2, 8),
+        "q4": (4, 16),
+        "q8": (8, 32),
+        "q8_usb": (8, 8),
+        "qpid": (8, 56),
+        "qpid_e": (8, 56),
+    }
+    assert [n for n, b in BOARDS.items() if b.q8_series] == ["q8", "q8_usb"]
+    assert board("Q8-USB").name == "q8_usb" and board("q8_usb").normal_rate == 1000.0
     assert board("no_such_board") is None and board("../x") is None
+    assert supported() == "q2_usb, q4, q8, q8_usb, qpid, qpid_e"
 
 
 def test_no_module_outside_the_backends_names_a_backend_or_reads_its_text():

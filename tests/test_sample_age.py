@@ -52,3 +52,31 @@ def test_a_pause_ages_the_samples_it_left_waiting_by_as_much():
     assert ages.worst == pytest.approx(0.040, abs=1.1e-3)
     caught_up = 3000 + np.flatnonzero(est[3000:] < 0.0012)[0]
     assert 3040 <= caught_up < 3060  # the samples queued behind it, read one by one
+
+
+@pytest.mark.parametrize("drift", [0.005, -0.005, 1e-4])
+def test_a_pc_busy_for_longer_than_the_window_still_ages_its_samples(drift):
+    """Read late for a whole 0.6 s (every sample 6 ms after it was taken: a PC kept busy
+    all that time), the window's own smallest offset is late too; the drift-corrected
+    reference of the past windows still sees each sample 6 ms old, at any drift."""
+    rate = 1000.0
+    reads, truth = _reads(rate, drift, 1, seconds=10)
+    busy = slice(6000, 6600)
+    reads[busy] += 0.006
+    truth[busy] += 0.006
+    ages = SampleAge(rate)
+    est = np.array([ages.read(k, t) for k, t in enumerate(reads)])
+    assert est[busy].min() > 0.006 - 2e-4  # 0.2 s window alone: 0 after the first 200
+    assert ages.drift * rate == pytest.approx(drift, abs=2e-4)
+    err = est - truth
+    assert err.min() > -2e-4 and err[:6000].max() < 1.2e-3
+
+
+def test_the_short_window_alone_would_miss_a_long_busy_stretch():
+    """What the second reference is for: with no past windows kept, a long busy stretch
+    reads as fresh once it has filled the window."""
+    reads, _ = _reads(1000.0, 0.0, 1, seconds=10)
+    reads[6000:6600] += 0.006
+    ages = SampleAge(1000.0, history=0.0)  # no past windows: the window alone
+    est = np.array([ages.read(k, t) for k, t in enumerate(reads)])
+    assert est[6400] < 1e-3
