@@ -132,9 +132,10 @@ def test_ideal_params_keep_the_plant_and_rig_and_drop_the_realism(params):
 def test_a_rig_stopped_by_the_supervisor_has_no_metrics(ideal):
     from labcli.controllers import ProportionalController
 
-    # a gain of -5 V/m drives the cart away: the supervisor ends that rig at the track limit
+    # a gain of -5 V/m drives the cart away: the supervisor ends that rig where it could
+    # still coast to rest short of the end stop
     runs = simulate_ideal(ideal, ProportionalController(np.array([16.2, -5.0])),
                           lambda t: 0.15, 1000, 3.0, n=2)  # fmt: skip
-    assert runs.reasons[0] is None and "track limit" in runs.reasons[1]
+    assert runs.reasons[0] is None and "end stop" in runs.reasons[1]
     m = runs.step_metrics(0.15)
     assert np.isfinite(m["rise_time"][0]) and np.isnan(m["rise_time"][1])
