@@ -8,7 +8,7 @@ at the default ``--max-lag`` of 5 ms, and prints per lab the runs complete, the 
 not-acted-on ticks, the worst sample age, and the oldest sample a voltage was written on
 (by the stand-in's own clock: it must stay within 5 ms).
 
-    python benchmarks/bench_bench_soak.py [--runs 10] [--busy 2]
+    python benchmarks/bench_bench_soak.py [--runs 10] [--busy 2] [--labs swingup,lqr]
 """
 
 from __future__ import annotations
@@ -50,6 +50,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=10)
     parser.add_argument("--busy", type=int, default=2)
+    parser.add_argument("--labs", default="", help="comma-separated labs (default: every lab)")
     args = parser.parse_args()
     from labcli.labs.registry import all_labs
 
@@ -58,7 +59,8 @@ def main() -> None:
     try:
         with tempfile.TemporaryDirectory() as tmp:
             folder = Path(tmp)
-            for lab in all_labs():
+            wanted = [name for name in args.labs.split(",") if name]
+            for lab in [lab for lab in all_labs() if not wanted or lab.name in wanted]:
                 results = [one_run(lab, folder, i) for i in range(args.runs)]
                 timing = [r["doc"].get("timing") or {} for r in results]
                 rows.append(

@@ -162,9 +162,12 @@ class Supervisor:
         volts = np.clip(u_cmd, -rig.vmax, rig.vmax) if volts is None else volts
         if self._anchor is None or len(self._anchor) != len(x):
             self._anchor, self._held = np.array(x, dtype=float), np.zeros(len(x))
-        pushing = (np.abs(volts) >= rig.stall_volts) & (np.abs(x - self._anchor) < STALL_BAND)
-        self._held = np.where(pushing, self._held + 1, 0)
-        self._anchor = np.where(pushing, self._anchor, x)
+        if len(x) == 1 and self._one_is_fine(x[0], theta[0], u_cmd[0], xdot[0], volts[0]):
+            return None  # the rig's common case, in floats: a tick on the rig has a deadline
+        if len(x) > 1:
+            pushing = (np.abs(volts) >= rig.stall_volts) & (np.abs(x - self._anchor) < STALL_BAND)
+            self._held = np.where(pushing, self._held + 1, 0)
+            self._anchor = np.where(pushing, self._anchor, x)
         rest = x + coast_distance(xdot, rig.braking_time, rig.braking_friction)
         # one reduction for the common case: |x| and u within bounds (NaN fails both tests)
         worst_x = np.max(np.abs(x))
@@ -196,6 +199,24 @@ class Supervisor:
                 code = OK
             reasons.append(self.reason(code, x[i], theta[i], u_cmd[i], xdot[i], volts[i]))
         return reasons
+
+    def _one_is_fine(self, x: float, theta: float, u_cmd: float, xdot: float, volts: float) -> bool:
+        """One rig's stall count updated, and whether it may carry on (False: judge it
+        on the arrays, for the reason)."""
+        rig = self.rig
+        if abs(volts) >= rig.stall_volts and abs(x - self._anchor[0]) < STALL_BAND:
+            self._held[0] += 1
+        else:
+            self._anchor[0], self._held[0] = x, 0
+        if not abs(x) <= rig.track_limit or not abs(u_cmd) < math.inf:
+            return False
+        if not abs(theta) < math.inf or (self.balancing and abs(theta) > rig.pendulum_fallen_angle):
+            return False
+        if self.stall_ticks and self._held[0] >= self.stall_ticks:
+            return False
+        speed = abs(xdot)
+        coast = _coast(speed, rig.braking_time, rig.braking_friction)
+        return abs(x + math.copysign(coast, xdot)) <= rig.coast_limit
 
     def reason(
         self,
@@ -241,6 +262,14 @@ class Supervisor:
                 f"x = {x:+.3f} m): centre the cart and check that nothing holds it"
             )
         return None
+
+
+def _coast(speed: float, braking: float, friction: float) -> float:
+    """:func:`labcli.params.coast_distance` of a speed >= 0 [m/s], in floats."""
+    if friction <= 0.0:
+        return braking * speed
+    scale = friction * braking
+    return braking * speed - scale * braking * math.log1p(speed / scale)
 
 
 def stall_ticks(rig: Rig, rate: float) -> int:

@@ -393,9 +393,10 @@ class HIL(metaclass=_HILMeta):
             self.violations.append(f"{volts:g} V asked of a +/-10 V converter")
         self.volts = volts
         self.writes.append(volts)
-        if self.task is not None and self.task.get("started") and self.samples:
+        if self.task is not None and self.task.get("started") and self.samples and volts != 0.0:
             # how old the newest sample read was when this voltage went out: what the
-            # motor was driven on (the board's clock is the judge)
+            # motor was driven on (the board's clock is the judge); 0 V is the state the
+            # watchdog itself puts the motor in, a stop (the teardown's), not an action
             age = arrived - self.last_due
             self.acted_ages.append(age)
             self.max_acted_age = max(self.max_acted_age, age)
