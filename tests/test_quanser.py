@@ -914,3 +914,34 @@ def test_the_standins_amplifier_has_the_gain_it_is_given(standin):
     card.sim.write_volts = lambda volts: motor.append(float(volts[0]))
     card.write_analog(np.array([0], dtype=np.uint32), 1, np.array([1.0]))
     assert motor == [3.0]
+
+
+def test_the_loop_raises_its_priority_for_the_run_and_gives_it_back(cli, standin):
+    """As QUARC runs its models at a raised priority: the loop's thread is niced 10 lower
+    for the run, so that other work on a busy PC waits first, and restored after."""
+    standin()
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "0.5s",
+        "--max-lag", "50ms",
+    )  # fmt: skip
+    assert r.code == 0, r.err
+    assert r.json["timing"]["priority"] == {"raised": True, "niceness": before - 10}
+    assert os.getpriority(os.PRIO_PROCESS, 0) == before
+
+
+def test_a_system_that_does_not_allow_a_raised_priority_gets_a_note(cli, standin, monkeypatch):
+    standin()
+
+    def refuse(*args):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "setpriority", refuse)
+    r = cli(
+        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "0.5s",
+        "--max-lag", "50ms",
+    )  # fmt: skip
+    assert r.code == 0, r.err
+    timing = r.json["timing"]
+    assert timing["priority"] == {"raised": False, "why": "Operation not permitted"}
+    assert any("ran at the normal priority" in w for w in timing["warnings"])

@@ -12,6 +12,7 @@ end, supervisor stop, exception, Ctrl-C, watchdog expiry, buffer overflow) goes 
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from typing import Any
@@ -31,6 +32,11 @@ from labcli.backends.boards import board, supported
 from labcli.backends.sample_age import SampleAge
 from labcli.errors import RunAborted, UsageError
 from labcli.params import Params
+
+#: how much the loop's process raises its scheduling priority for a run (its niceness
+#: lowered by this, where the system allows: as QUARC runs its models at a real-time
+#: priority), so that a busy PC takes its cores from other work first
+PRIORITY_BOOST = 10
 
 #: [qerr] the codes labcli names (the binding raises them negative, -QERR_...)
 BUFFER_OVERFLOW = 111  # QERR_BUFFER_OVERFLOW: the task's buffer overflowed
@@ -149,6 +155,8 @@ class QuanserBackend(CountingBackend):
         self._gone = False  # the board was disconnected
         self.ticks = 0
         self.centring: dict[str, Any] | None = None  # the move before the run, if made
+        self._niceness: int | None = None  # the process's own, while raised for the run
+        self.priority: dict[str, Any] = {"raised": False}
 
     # -- Backend interface -------------------------------------------------------------
 
@@ -338,6 +346,7 @@ class QuanserBackend(CountingBackend):
             if self.enable_line is not None:
                 self._enable(True)
             what = "sampling clock"
+            self._raise_priority()
             # HIL.INFINITE is missing in older releases of the Python binding
             infinite = getattr(self._HIL, "INFINITE", 0x7FFFFFFF)
             self.card.task_start(self.task, self._Clock.HARDWARE_CLOCK_0, self.rate, infinite)
@@ -347,6 +356,31 @@ class QuanserBackend(CountingBackend):
                 f"{_message(exc)}"
             ) from None
         self._started = True
+
+    def _raise_priority(self) -> None:
+        """Lower the process's niceness by :data:`PRIORITY_BOOST` for the run (restored
+        at :meth:`close`); a system that does not allow it gets a note."""
+        try:
+            old = os.getpriority(os.PRIO_PROCESS, 0)
+            os.setpriority(os.PRIO_PROCESS, 0, old - PRIORITY_BOOST)
+        except (AttributeError, OSError) as exc:  # not POSIX, or not permitted
+            why = "not on this system" if isinstance(exc, AttributeError) else exc.strerror
+            self.notes.append(
+                f"the loop ran at the normal priority ({why}): a busy PC may delay it; "
+                "run labcli with the right to raise it, or close other work"
+            )
+            self.priority = {"raised": False, "why": why}
+            return
+        self._niceness = old
+        self.priority = {"raised": True, "niceness": old - PRIORITY_BOOST}
+
+    def _restore_priority(self) -> None:
+        if self._niceness is not None:
+            try:  # raising one's niceness back is always allowed
+                os.setpriority(os.PRIO_PROCESS, 0, self._niceness)
+            except OSError:
+                pass
+            self._niceness = None
 
     def read_counts(self) -> np.ndarray:
         """Wait for the board's next sample and return both encoders' counts; its age is
@@ -452,6 +486,7 @@ class QuanserBackend(CountingBackend):
         be stopped or deleted by its handle is stopped and deleted with every task of the
         board (``task_stop_all``, ``task_delete_all``). A board that is gone (a pulled
         cable) is only closed."""
+        self._restore_priority()
         if self.card is None:
             return
         expired = self._expired()
@@ -497,6 +532,7 @@ class QuanserBackend(CountingBackend):
             "max_lag_allowed": self.max_lag,
             "watchdog": dict(self.watchdog_setup),
             "centring": self.centring,
+            "priority": dict(self.priority),
             "warnings": list(self.warnings) + list(self.notes),
             "summary": timing_summary(self._late, self.lag, self._stale, self.max_lag),
         }
