@@ -20,8 +20,10 @@ from labcli.errors import ParamsError
 from labcli.resources import params_path
 
 
-def _unit(unit: str, doc: str) -> Any:
-    return field(metadata={"unit": unit, "doc": doc})
+def _unit(unit: str, doc: str, default: Any = dataclasses.MISSING) -> Any:
+    """A field in ``unit``; with ``default``, an optional key (added after format 1.0;
+    NaN: derived from the other keys when the file loads)."""
+    return field(default=default, metadata={"unit": unit, "doc": doc})
 
 
 @dataclass(frozen=True)
@@ -99,58 +101,44 @@ class Rig:
     dac_range: float = _unit("V", "DAC output range")
     track_limit: float = _unit("m", "software track limit, |x| beyond it stops a run")
     pendulum_fallen_angle: float = _unit("rad", "|theta| beyond it ends a balancing run")
-    motor_sign: int = field(
-        default=1,
-        metadata={
-            "unit": "",
-            "doc": "+1, or -1 if a positive voltage moves the cart toward -x (the motor's "
-            "wiring; `labcli hardware check --pulse` finds it)",
-        },
+    motor_sign: int = _unit(
+        "",
+        "+1, or -1 if a positive voltage moves the cart toward -x (the motor's wiring; "
+        "`labcli hardware check --pulse` finds it)",
+        1,
     )
-    braking_time: float = field(
-        default=math.nan,
-        metadata={
-            "unit": "s",
-            "doc": "time constant of the cart coasting at 0 V: a run stops a cart whose rest "
-            "point at 0 V (x + braking_time * xdot) would pass coast_limit (default: the "
-            "model's, M_eq / (B_eq + sim.cart_viscous_damping) of the cart alone)",
-        },
+    braking_time: float = _unit(
+        "s",
+        "time constant of the cart coasting at 0 V: a run stops a cart whose rest point at "
+        "0 V (x + braking_time * xdot) would pass coast_limit (default: the model's, "
+        "M_eq / (B_eq + sim.cart_viscous_damping) of the cart alone)",
+        math.nan,
     )
-    braking_friction: float = field(
-        default=math.nan,
-        metadata={
-            "unit": "m/s^2",
-            "doc": "the deceleration the cart's Coulomb friction gives it as it coasts "
-            "(default: sim.cart_coulomb_friction over the model's equivalent mass; 0 "
-            "counts the viscous braking alone)",
-        },
+    braking_friction: float = _unit(
+        "m/s^2",
+        "the deceleration the cart's Coulomb friction gives it as it coasts (default: "
+        "sim.cart_coulomb_friction over the model's equivalent mass; 0 counts the viscous "
+        "braking alone)",
+        math.nan,
     )
-    coast_limit: float = field(
-        default=math.nan,
-        metadata={
-            "unit": "m",
-            "doc": "the farthest from the centre a stopped cart may coast: a cart whose rest "
-            "point at 0 V would pass it is stopped (default: 10 mm inside the end stops)",
-        },
+    coast_limit: float = _unit(
+        "m",
+        "the farthest from the centre a stopped cart may coast: a cart whose rest point at "
+        "0 V would pass it is stopped (default: 10 mm inside the end stops)",
+        math.nan,
     )
-    stall_volts: float = field(
-        default=2.0,
-        metadata={
-            "unit": "V",
-            "doc": "a motor driven with at least this while its cart does not move for "
-            "stall_time ends the run (an end stop or a blocked cart)",
-        },
+    stall_volts: float = _unit(
+        "V",
+        "a motor driven with at least this while its cart does not move for stall_time "
+        "ends the run (an end stop or a blocked cart)",
+        2.0,
     )
-    stall_time: float = field(
-        default=0.3, metadata={"unit": "s", "doc": "how long a stall lasts before it ends a run"}
-    )
-    amplifier_enable_channel: int = field(
-        default=-1,
-        metadata={
-            "unit": "",
-            "doc": "digital output that enables the amplifier (a VoltPAQ-X2/X4's enable "
-            "line), driven high during a run and low on every exit; -1: none",
-        },
+    stall_time: float = _unit("s", "how long a stall lasts before it ends a run", 0.3)
+    amplifier_enable_channel: int = _unit(
+        "",
+        "digital output that enables the amplifier (a VoltPAQ-X2/X4's enable line), driven "
+        "high during a run and low on every exit; -1: none",
+        -1,
     )
 
 
@@ -291,15 +279,9 @@ def load_params(path: str | Path | None = None) -> Params:
         if section not in data:
             raise ParamsError(f"{where}: missing table [{section}]")
     built = {name: _build(name, data[name], where) for name in _SECTIONS}
-    if math.isnan(built["rig"].braking_time):
-        braking = model_braking_time(built["plant"], built["sim"].cart_viscous_damping)
-        built["rig"] = dataclasses.replace(built["rig"], braking_time=braking)
-    if math.isnan(built["rig"].braking_friction):
-        friction = built["sim"].cart_coulomb_friction / equivalent_mass(built["plant"])
-        built["rig"] = dataclasses.replace(built["rig"], braking_friction=friction)
-    if math.isnan(built["rig"].coast_limit):
-        coast = built["plant"].half_track - COAST_MARGIN
-        built["rig"] = dataclasses.replace(built["rig"], coast_limit=coast)
+    derived = derived_rig_keys(built["plant"], built["sim"])
+    missing = {k: v for k, v in derived.items() if math.isnan(getattr(built["rig"], k))}
+    built["rig"] = dataclasses.replace(built["rig"], **missing)
     _validate(built, where)
     return Params(plant=built["plant"], rig=built["rig"], sim=built["sim"], source=where)
 
@@ -345,6 +327,17 @@ RANGES: dict[str, tuple[float, float, bool, bool]] = {
 }
 
 
+def derived_rig_keys(plant: Plant, sim: Sim) -> dict[str, float]:
+    """The rig keys a file may leave out, as they follow from the others: how the cart
+    brakes (``braking_time``, ``braking_friction``, from its friction in ``[sim]``) and
+    ``coast_limit`` (:data:`COAST_MARGIN` inside the end stops)."""
+    return {
+        "braking_time": model_braking_time(plant, sim.cart_viscous_damping),
+        "braking_friction": sim.cart_coulomb_friction / equivalent_mass(plant),
+        "coast_limit": plant.half_track - COAST_MARGIN,
+    }
+
+
 #: how far inside the end stops a stopped cart must come to rest by default [m]
 COAST_MARGIN = 0.01
 
@@ -377,9 +370,9 @@ def coast_distance(speed: Any, braking_time: float, friction: float) -> Any:
 
     Examples
     --------
-    >>> round(coast_distance(1.0, 0.1, 0.0), 6)
+    >>> round(float(coast_distance(1.0, 0.1, 0.0)), 6)
     0.1
-    >>> round(coast_distance(-1.0, 0.1, 0.5), 4)
+    >>> round(float(coast_distance(-1.0, 0.1, 0.5)), 4)
     -0.0848
     """
     import numpy as np
@@ -447,8 +440,11 @@ def dump_params(params: Params, sources: dict[str, str] | None = None) -> str:
     for section, cls in _SECTIONS.items():
         lines.append(f"[{section}]")
         obj = getattr(params, section)
+        derived = derived_rig_keys(params.plant, params.sim) if section == "rig" else {}
         for spec in fields(cls):
             value = getattr(obj, spec.name)
+            if spec.name in derived and value == derived[spec.name]:
+                continue  # left to follow the keys it comes from (a fitted friction, ...)
             text = (
                 ("true" if value else "false")
                 if isinstance(value, bool)

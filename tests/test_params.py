@@ -139,3 +139,17 @@ def test_the_coast_limit_leaves_the_braking_distance_from_full_speed(name, speed
     source = tomllib.loads(params_path(name).read_text())["rig"]["coast_limit"]["source"]
     for figure in (f"{speed:.2f} m/s", f"{coast:.0f} mm", f"{stopped_by:.3f} m"):
         assert figure in source, figure
+
+
+def test_a_written_file_leaves_the_braking_keys_to_follow_the_friction(tmp_path, params):
+    """braking_time and braking_friction follow [sim]'s friction (a fitted rig's, say):
+    a file written by labcli leaves them out, so that a changed friction moves them."""
+    text = dump_params(params)
+    assert "braking_time" not in text and "braking_friction" not in text
+    assert "coast_limit = { value = 0.397," in text  # the shipped file sets it: kept
+    stiffer = text.replace(
+        "cart_coulomb_friction = { value = 0.45,", "cart_coulomb_friction = { value = 0.9,"
+    )
+    (tmp_path / "stiffer.toml").write_text(stiffer)
+    loaded = load_params(tmp_path / "stiffer.toml")
+    assert loaded.rig.braking_friction == pytest.approx(2 * params.rig.braking_friction)
