@@ -58,7 +58,8 @@ def register(app: typer.Typer) -> None:
         save_params: Annotated[
             Path | None,
             typer.Option(
-                metavar="FILE", help="Write the parameters with every wrong sign corrected."
+                metavar="FILE",
+                help="Write the parameters with every wrong sign (and amplifier gain) corrected.",
             ),
         ] = None,
         force: force_option("the --save-params file") = False,
@@ -66,13 +67,16 @@ def register(app: typer.Typer) -> None:
         json_out: json_option() = False,
     ) -> None:
         """Check a rig before its first closed-loop run: the board, its watchdog, the
-        direction of each encoder, and (with --pulse) the direction of the motor.
+        direction of each encoder, and (with --pulse) the motor's direction and gain.
 
         You move the cart toward +x and tilt the pendulum's top toward +x by hand; labcli
         compares the directions the encoders counted with the signs in the parameters. With
-        --pulse it drives the centred cart for 50 ms and checks that it moved toward +x by
-        about what the model predicts. A wrong sign is named with the key to change;
-        --save-params writes the corrected file. Exit status 1 when a check fails.
+        --pulse it drives the centred cart for 50 ms and checks that it moved toward +x,
+        then pulses of that voltage and half of it both ways measure the actuator's gain
+        against the parameters' (friction cancels): an amplifier of another gain
+        (rig.amplifier_gain) or counts per metre off by 2 or 4 (rig.cart_counts_per_m)
+        fail. A wrong key is named with its value; --save-params writes the corrected
+        file. Exit status 1 when a check fails.
 
         Examples:
 
