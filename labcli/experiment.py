@@ -79,8 +79,10 @@ class RunOptions:
     force: bool = False
     watchdog: bool = True
     max_lag: float = 0.005
-    #: centre the cart before each run on a rig that has a person at it (``--centre``)
-    centre: bool = False
+    #: centre the cart before each run on a rig that has a person at it: True
+    #: (``--centre``), False (``--no-centre``), None: the lab's own choice (the cart labs
+    #: do when a person answers the prompt)
+    centre: bool | None = None
     #: a live display of the run (:class:`RunMonitor`); None shows nothing
     monitor: RunMonitor | None = None
     #: announce(meta): called once the design is done, before the first prompt and run,
@@ -219,7 +221,9 @@ def check_track(reference_peak: float, params: Params, option: str = "--step") -
 class Job:
     """One call of the run loop: ``backend.n`` rigs stored from run ``offset`` on.
 
-    ``instruction`` is what a person at the rig is asked to do before it starts.
+    ``instruction`` is what a person at the rig is asked to do before it starts;
+    ``centre`` whether the lab centres the cart first by default (on a rig a person
+    answers for: :func:`run_jobs`).
     """
 
     backend: Any
@@ -228,6 +232,25 @@ class Job:
     spec: RunSpec
     offset: int = 0
     instruction: str | None = None
+    centre: bool = False
+
+
+#: what a person is told when labcli centres the cart after the prompt
+CENTRING_NOTE = (
+    "labcli then centres the cart: it creeps to the -x end stop and back (keep clear; "
+    "--no-centre to centre it yourself)"
+)
+
+
+def centres(opts: RunOptions, job: Job) -> bool:
+    """Whether the cart of ``job`` is centred before it: as ``--centre``/``--no-centre``
+    say, else the lab's choice, on a rig whose prompt a person answers (never with
+    ``--yes``: nobody would be there to keep clear)."""
+    if not job.backend.attended:
+        return False
+    if opts.centre is not None:
+        return opts.centre
+    return job.centre and opts.prompt is not None
 
 
 def rig_request(opts: RunOptions, lab: str, **settings: Any) -> BackendRequest:
@@ -262,6 +285,7 @@ def fan_out(
     spec: RunSpec,
     instruction: str | None = None,
     seed: Callable[[int], int] | None = None,
+    centre: bool = False,
 ) -> list[Job]:
     """The jobs of ``runs`` runs: one batch on a backend that steps many rigs, one job per
     run on one that does not (each preceded by ``instruction``).
@@ -277,6 +301,8 @@ def fan_out(
     seed
         Noise seed of run ``i`` (default: ``--seed`` for every run, so that the runs of
         a sweep differ only in what the sweep changes).
+    centre
+        The lab centres the cart before each run by default (:func:`centres`).
     """
     from labcli.backends import backend_class
 
@@ -292,7 +318,15 @@ def fan_out(
         idx = list(range(runs))
         rigs = replace(request_of(idx), n=runs, seeds=tuple(seed(i) for i in idx))
         return [
-            Job(make_backend(opts, rigs), controller(idx), reference(idx), spec, 0, instruction)
+            Job(
+                make_backend(opts, rigs),
+                controller(idx),
+                reference(idx),
+                spec,
+                0,
+                instruction,
+                centre,
+            )
         ]
     return [
         Job(
@@ -302,6 +336,7 @@ def fan_out(
             spec,
             offset=i,
             instruction=instruction,
+            centre=centre,
         )
         for i in range(runs)
     ]
@@ -313,8 +348,11 @@ def ask(opts: RunOptions, job: Job) -> None:
     if opts.prompt is not None and job.instruction and job.backend.attended:
         if opts.monitor is not None:
             opts.monitor.pause()
+        instruction = job.instruction
+        if centres(opts, job) and job.backend.zero_pose == "absent":
+            instruction = f"{instruction}; {CENTRING_NOTE}"
         try:
-            opts.prompt(job.offset, job.instruction)
+            opts.prompt(job.offset, instruction)
         except KeyboardInterrupt as exc:
             why = getattr(exc, "reason", None) or "interrupted by the user (Ctrl-C)"
             raise Interrupted(f"{why}, at the prompt before run {job.offset + 1}") from None
@@ -327,14 +365,19 @@ def run_jobs(jobs: Sequence[Job], opts: RunOptions, sink: Any, asked: int = 0) -
     status, reason, error = COMPLETE, None, None
     stop_time = None
     for i, job in enumerate(jobs):
-        if opts.centre and job.backend.attended:
-            job.backend.centre()  # before the prompt: the person then readies the rest
+        # with the pendulum mounted the cart is centred before the prompt (the person then
+        # readies the pendulum); a cart alone after it (the person keeps clear)
+        after = job.backend.zero_pose == "absent"
+        if centres(opts, job) and not after:
+            job.backend.centre()
         if i >= asked:
             try:
                 ask(opts, job)
             except Interrupted as exc:
                 status, reason = INTERRUPTED, exc.reason
                 break
+        if centres(opts, job) and after:
+            job.backend.centre()
         out = run_loop(
             job.backend,
             job.controller,

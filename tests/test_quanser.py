@@ -945,3 +945,61 @@ def test_a_system_that_does_not_allow_a_raised_priority_gets_a_note(cli, standin
     timing = r.json["timing"]
     assert timing["priority"] == {"raised": False, "why": "Operation not permitted"}
     assert any("ran at the normal priority" in w for w in timing["warnings"])
+
+
+def _lab_at_a_person_s_pace(tmp_path, cfg, *extra):
+    """``labcli step-p --backend quanser`` in a terminal, without --yes, the prompt
+    answered once it is on the screen; returns the terminal's text and the exit status."""
+    env = {**os.environ, "PYTHONPATH": str(STANDIN), "QUANSER_STANDIN": json.dumps(cfg)}
+    exe = str(Path(sys.executable).parent / "labcli")
+    answered = 0
+
+    def answer(seen, write):
+        nonlocal answered
+        if seen.count(b"press Enter to start") > answered:
+            write(b"\n")
+            answered += 1
+
+    seen, _, code = run_in_pty(
+        [exe, "step-p", "--backend", "quanser", "--out", "p.h5", "--max-lag", "50ms", *extra],
+        tmp_path,
+        env,
+        answer=answer,
+    )
+    return " ".join(seen.decode(errors="replace").split()), code
+
+
+def test_a_cart_lab_answered_by_a_person_centres_an_off_centre_cart_before_the_run(tmp_path):
+    """Nobody centred the cart (0.3 m off centre): a person at the prompt is told labcli
+    centres it, answers, and the cart creeps to the -x end stop and back before the run,
+    which then runs from the centre; --no-centre leaves it where it is."""
+    log = tmp_path / "hil.json"
+    text, code = _lab_at_a_person_s_pace(tmp_path, {"start_x": 0.3, "log": str(log)})
+    assert code == 0, text
+    assert "labcli then centres the cart: it creeps to the -x end stop and back" in text
+    centring, run = _sessions(log)
+    assert centring["start_x"] == pytest.approx(0.3) and centring["end_stop_hit"]
+    assert abs(run["start_x"]) < 0.005 and not run["end_stop_hit"]
+    # the prompt came before the motor moved: the centring's session opened after it
+    assert read_run(tmp_path / "p.h5").status == "complete"
+
+
+def test_no_centre_leaves_the_cart_where_the_person_put_it(tmp_path):
+    log = tmp_path / "hil.json"
+    text, code = _lab_at_a_person_s_pace(
+        tmp_path, {"start_x": 0.1, "log": str(log)}, "--no-centre", "--duration", "1s"
+    )
+    assert code == 0, text
+    assert "centres the cart" not in text
+    (run,) = _sessions(log)
+    assert run["start_x"] == pytest.approx(0.1)
+
+
+def test_scripted_runs_do_not_move_the_cart_before_the_run(cli, standin):
+    """With --yes nobody is at the rig to keep clear: the cart is not centred unless
+    --centre says so."""
+    log = standin(start_x=0.1)
+    r = cli("step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "1s")
+    assert r.code == 0, r.err
+    (run,) = _sessions(log)
+    assert run["start_x"] == pytest.approx(0.1) and r.json["timing"]["centring"] is None

@@ -346,7 +346,7 @@ class Common:
     force: bool = False
     no_watchdog: bool = False
     max_lag: float = 0.005
-    centre: bool = False
+    centre: bool | None = None
     default_rate: float = 1000.0
     scope: bool = False
     live: Any = None  # the live view of the run, once made
@@ -374,7 +374,7 @@ class Common:
             raise UsageError(
                 f"--max-lag: a sample may be 0.5 ms to 1 s old, got {self.max_lag * 1000:g} ms"
             )
-        if self.centre and self.backend.value != "quanser":
+        if self.centre is True and self.backend.value != "quanser":
             raise UsageError(
                 "--centre drives the cart of a real rig to the track's centre: it goes with "
                 "--backend quanser (the simulator starts centred)"
@@ -609,16 +609,17 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
     ),
     "centre": (
         Annotated[
-            bool,
+            bool | None,
             typer.Option(
-                "--centre",
+                "--centre/--no-centre",
                 help="On the board, before each run: drive the cart gently to the -x end "
                 "stop and back to the track's centre, where the run zeroes its encoder "
-                "(a cart left off centre runs into an end stop).",
+                "(a cart left off centre runs into an end stop). (default: the cart labs "
+                "do, after a person answers the prompt; never with --yes)",
                 rich_help_panel=_RUN,
             ),
         ],
-        False,
+        None,
     ),
     "out": (
         Annotated[

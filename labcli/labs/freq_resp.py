@@ -177,6 +177,7 @@ def run_freq_resp(
         references(refs),
         RunSpec(rate=opts.rate, duration=duration),
         instruction=CART_INSTRUCTION,
+        centre=True,
     )
     result.record(execute(opts, LAB, jobs, meta, plans))
     result.notes.extend(excluded_notes((result.measured or {}).get("frequency_response") or []))

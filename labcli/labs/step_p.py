@@ -182,6 +182,7 @@ def run_step_p(
         lambda idx: reference.values,
         RunSpec(rate=opts.rate, duration=duration),
         instruction=CART_INSTRUCTION,
+        centre=True,
     )
     plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
     del prediction  # the plan holds it until it is written
@@ -279,6 +280,7 @@ def _sweep(
         lambda idx: reference.values,
         spec,
         instruction=CART_INSTRUCTION,
+        centre=True,
     )
     ex = execute(opts, LAB, jobs, {"design": design, "reference": reference.to_dict()}, plans)
     for entry, run, outcome in zip(entries, ex.per_run, ex.outcome.rigs, strict=False):

@@ -302,6 +302,7 @@ def run_tune_pd(
         lambda idx: reference.values,
         RunSpec(rate=opts.rate, duration=duration),
         instruction=CART_INSTRUCTION,
+        centre=True,
     )
     plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
     result.record(execute(opts, LAB, jobs, meta, [plan]))
