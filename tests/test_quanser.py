@@ -528,27 +528,36 @@ def test_hardware_check_pulse_moves_a_correct_rig_toward_plus_x(cli, standin):
     assert _log(log)["max_abs_volts"] == pytest.approx(1.0)
 
 
+class _Person:
+    """A person at the rig: answers each prompt once it is on the screen, ``pause`` [s]
+    after reading it (a responder for :func:`conftest.run_in_pty`)."""
+
+    def __init__(self, pause: float = 0.0) -> None:
+        self.pause, self.answered = pause, 0
+
+    def __call__(self, seen, write):
+        import time
+
+        if seen.count(b"press Enter to start") > self.answered:
+            time.sleep(self.pause)  # the person reads the instruction
+            write(b"\n")
+            self.answered += 1
+
+
+def _standin_env(cfg):
+    return {**os.environ, "PYTHONPATH": str(STANDIN), "QUANSER_STANDIN": json.dumps(cfg)}
+
+
 def _check_at_a_person_s_pace(tmp_path, cfg):
     """``labcli hardware check --pulse 1V`` in a terminal, without --yes, each prompt
     answered once it is on the screen and a person's 0.3 s later (three watchdog
     timeouts); returns the terminal's text and the exit status."""
-    import time
-
-    env = {**os.environ, "PYTHONPATH": str(STANDIN), "QUANSER_STANDIN": json.dumps(cfg)}
     exe = str(Path(sys.executable).parent / "labcli")
-    answered = 0
-
-    def answer(seen, write):
-        nonlocal answered
-        if seen.count(b"press Enter to start") > answered:
-            time.sleep(0.3)  # the person reads the instruction
-            write(b"\n")
-            answered += 1
-
+    person = _Person(pause=0.3)
     seen, _, code = run_in_pty(
-        [exe, "hardware", "check", "--pulse", "1V"], tmp_path, env, answer=answer
+        [exe, "hardware", "check", "--pulse", "1V"], tmp_path, _standin_env(cfg), answer=person
     )
-    return seen.decode(errors="replace"), answered, code
+    return seen.decode(errors="replace"), person.answered, code
 
 
 def test_hardware_check_answered_by_a_person_passes_a_correct_rig(tmp_path):
@@ -950,21 +959,12 @@ def test_a_system_that_does_not_allow_a_raised_priority_gets_a_note(cli, standin
 def _lab_at_a_person_s_pace(tmp_path, cfg, *extra):
     """``labcli step-p --backend quanser`` in a terminal, without --yes, the prompt
     answered once it is on the screen; returns the terminal's text and the exit status."""
-    env = {**os.environ, "PYTHONPATH": str(STANDIN), "QUANSER_STANDIN": json.dumps(cfg)}
     exe = str(Path(sys.executable).parent / "labcli")
-    answered = 0
-
-    def answer(seen, write):
-        nonlocal answered
-        if seen.count(b"press Enter to start") > answered:
-            write(b"\n")
-            answered += 1
-
     seen, _, code = run_in_pty(
         [exe, "step-p", "--backend", "quanser", "--out", "p.h5", "--max-lag", "50ms", *extra],
         tmp_path,
-        env,
-        answer=answer,
+        _standin_env(cfg),
+        answer=_Person(),
     )
     return " ".join(seen.decode(errors="replace").split()), code
 
