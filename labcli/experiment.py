@@ -245,8 +245,9 @@ CENTRING_NOTE = (
 def centres(opts: RunOptions, job: Job) -> bool:
     """Whether the cart of ``job`` is centred before it: as ``--centre``/``--no-centre``
     say, else the lab's choice, on a rig whose prompt a person answers (never with
-    ``--yes``: nobody would be there to keep clear)."""
-    if not job.backend.attended:
+    ``--yes``: nobody would be there to keep clear), by a backend that can (a
+    ``centre()``: the board's)."""
+    if not job.backend.attended or not callable(getattr(job.backend, "centre", None)):
         return False
     if opts.centre is not None:
         return opts.centre
