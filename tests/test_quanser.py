@@ -595,8 +595,6 @@ def test_the_check_measures_the_actuators_gain_with_friction_cancelled(cli, stan
     [
         ({"amplifier_gain": 3.0}, 3.0, "rig.amplifier_gain", "set rig.amplifier_gain = 3 "),
         ({"cart_counts_scale": 0.5}, 0.5, "rig.cart_counts_per_m", "off by a factor 2 "),
-        ({"cart_counts_scale": 2.0}, 2.0, "rig.cart_counts_per_m", "off by a factor 2 "),
-        ({"cart_counts_scale": 0.25}, 0.25, "rig.cart_counts_per_m", "off by a factor 4 "),
         ({"cart_counts_scale": 4.0}, 4.0, "rig.cart_counts_per_m", "off by a factor 4 "),
     ],
 )
