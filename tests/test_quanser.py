@@ -524,8 +524,15 @@ def test_hardware_check_pulse_moves_a_correct_rig_toward_plus_x(cli, standin):
     assert r.code == 0, r.err
     pulse = r.json["pulse"]
     assert pulse["volts"] == 1.0 and pulse["duration"] == 0.05 and pulse["direction_ok"]
-    assert pulse["moved"] > 0 and 0.2 < pulse["gain_ratio"] < 5  # friction: below the model
+    assert pulse["moved"] > 0
     assert _log(log)["max_abs_volts"] == pytest.approx(1.0)
+    # pulses of 1 V and 0.5 V both ways: a correct rig's gain is the parameters' to a few
+    # per cent, though its Coulomb friction takes 0.45 N off every move
+    gain = pulse["gain"]
+    assert gain["ok"] and gain["ratio"] == pytest.approx(1.0, abs=0.05)
+    assert pulse["gain_ratio"] == gain["ratio"]
+    assert gain["friction_offset"] < 0  # friction shortens each move: fitted, not ignored
+    assert [p["volts"] for p in pulse["pulses"]] == [1.0, -1.0, 0.5, -0.5]
 
 
 class _Person:
@@ -578,18 +585,6 @@ def test_hardware_check_answered_by_a_person_names_a_reversed_motor(tmp_path):
     assert "set rig.motor_sign = -1 in the parameters file" in " ".join(text.split())
 
 
-def test_the_check_measures_the_actuators_gain_with_friction_cancelled(cli, standin):
-    """Pulses of 1 V and 0.5 V both ways: a correct rig's gain is the parameters' to a few
-    per cent, though its Coulomb friction takes 0.45 N off every move."""
-    standin(hand=HAND, hand_sessions=[0])
-    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
-    assert r.code == 0, r.err
-    gain = r.json["pulse"]["gain"]
-    assert gain["ok"] and gain["ratio"] == pytest.approx(1.0, abs=0.05)
-    assert gain["friction_offset"] < 0  # friction shortens each move: fitted, not ignored
-    assert [p["volts"] for p in r.json["pulse"]["pulses"]] == [1.0, -1.0, 0.5, -0.5]
-
-
 @pytest.mark.parametrize(
     ("wrong", "ratio", "key", "says"),
     [
@@ -602,7 +597,7 @@ def test_the_check_fails_a_gain_the_parameters_do_not_have(cli, standin, wrong, 
     """An amplifier at gain 3 where the file says 1 (a VoltPAQ-X2's switch), or counts per
     metre off by 2 or 4 (an encoder decoded in 2X or 1X): the check fails naming the key."""
     standin(hand=HAND, hand_sessions=[0], **wrong)
-    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
+    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V", "--duration", "1.4s")
     assert r.code == 1, r.err
     doc = r.json
     assert doc["status"] == "fail"
@@ -733,7 +728,7 @@ def test_a_cart_started_off_centre_and_pinned_on_the_end_stop_ends_the_run(cli, 
     assert report["end_stop_hit"] and report["last_volts"] == 0.0
 
 
-@pytest.mark.parametrize("start", [0.3, -0.35])
+@pytest.mark.parametrize("start", [-0.35])  # +0.3: the person-paced test below
 def test_centre_drives_an_off_centre_cart_to_the_centre_before_the_run(cli, standin, start):
     """--centre: the cart creeps to the -x end stop and back to the centre in a session of
     its own, then the run's session opens (its encoder zeroed at the centre) and the lab
@@ -741,7 +736,7 @@ def test_centre_drives_an_off_centre_cart_to_the_centre_before_the_run(cli, stan
     log = standin(start_x=start)
     r = cli(
         "step-p", "--backend", "quanser", "--yes", "--json", "--out", "c.h5", "--centre",
-        "--max-lag", "50ms",
+        "--max-lag", "50ms", "--duration", "1s",
     )  # fmt: skip
     assert r.code == 0, (r.err, r.json and r.json.get("reason"))
     centring, run = _sessions(log)
@@ -771,24 +766,28 @@ def test_an_unknown_board_is_refused_naming_the_supported_ones(cli, standin):
     )
 
 
-@pytest.mark.parametrize("name", ["q2_usb", "q4", "q8", "q8_usb", "qpid", "qpid_e"])
-def test_every_output_of_every_supported_board_gets_its_expiration_state(cli, standin, name):
+def test_every_output_of_every_supported_board_gets_its_expiration_state(params, standin):
     """The board table drives the watchdog's set-up: every analog output 0 V and every
     digital output tristate on expiry, before the watchdog starts (the stand-in refuses the
     watchdog otherwise, as QUARC's start-up code and hil.h require)."""
-    from labcli.backends.boards import board
+    from labcli.backends.boards import BOARDS
 
-    known = board(name)
     log = standin()
-    r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "0.5s",
-        "--board", name, "--max-lag", "50ms",
-    )  # fmt: skip
-    assert r.code == 0, r.err
-    report = _log(log)
-    assert report["card"][0] == name and report["violations"] == []
-    assert report["analog_expiration"] == {str(c): 0.0 for c in range(known.analog_outputs)}
-    assert report["digital_expiration"] == {str(c): 2 for c in range(known.digital_outputs)}
+    for name, known in BOARDS.items():
+        backend = QuanserBackend(params, board_type=name, max_lag=0.05)
+        backend.open(500.0)
+        try:
+            for _ in range(50):  # the watchdog started and reloaded
+                backend.read_counts()
+                backend.write_volts(np.zeros(1))
+                backend.advance()
+        finally:
+            backend.close()
+        report = _log(log)
+        assert report["card"][0] == name and report["violations"] == [], name
+        assert report["analog_expiration"] == {str(c): 0.0 for c in range(known.analog_outputs)}
+        assert report["digital_expiration"] == {str(c): 2 for c in range(known.digital_outputs)}
+        assert report["reloads"] >= 50
 
 
 def test_a_q8_usb_above_1_khz_sets_its_fast_update_rate(cli, standin):
@@ -838,7 +837,7 @@ def test_the_amplifiers_enable_line_is_high_during_a_run_and_low_after(
     log = standin(enable_channel=2)
     r = cli(
         "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--board", name,
-        "--params", _enabled(tmp_path), "--max-lag", "50ms",
+        "--params", _enabled(tmp_path), "--max-lag", "50ms", "--duration", "1s",
     )  # fmt: skip
     assert r.code == 0, r.err
     report = _log(log)
