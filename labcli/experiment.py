@@ -245,8 +245,8 @@ CENTRING_NOTE = (
 def centres(opts: RunOptions, job: Job) -> bool:
     """Whether the cart of ``job`` is centred before it: as ``--centre``/``--no-centre``
     say, else the lab's choice, on a rig whose prompt a person answers (never with
-    ``--yes``: nobody would be there to keep clear), by a backend that can (a
-    ``centre()``: the board's)."""
+    ``--yes``: nobody would be there to keep clear, and :func:`fan_out` asks a script
+    to say), by a backend that can (a ``centre()``: the board's)."""
     if not job.backend.attended or not callable(getattr(job.backend, "centre", None)):
         return False
     if opts.centre is not None:
@@ -303,7 +303,9 @@ def fan_out(
         Noise seed of run ``i`` (default: ``--seed`` for every run, so that the runs of
         a sweep differ only in what the sweep changes).
     centre
-        The lab centres the cart before each run by default (:func:`centres`).
+        The lab centres the cart before each run by default (:func:`centres`); with
+        ``--yes`` on a rig such a lab needs ``--centre`` or ``--no-centre``
+        (:class:`~labcli.errors.UsageError` otherwise).
     """
     from labcli.backends import backend_class
 
@@ -313,9 +315,18 @@ def fan_out(
             f"a run records {MIN_SAMPLES} to {int(MAX_DURATION * spec.rate):,} "
             f"(at most {MAX_DURATION:g} s)"
         )
+    cls = backend_class(opts.backend)
+    if centre and opts.centre is None and opts.prompt is None and cls.attended:
+        # nobody answers a prompt, so nobody says where the cart is or keeps clear of a
+        # centring move: a script says which (the encoder zeroes wherever the cart is)
+        raise UsageError(
+            "--yes on a rig: say where the cart starts, --centre (labcli centres it: "
+            "keep the track clear) or --no-centre (it is centred already); a cart left "
+            "off centre runs into an end stop"
+        )
     seed = seed or (lambda i: opts.seed)
     request_of = request if callable(request) else (lambda idx: request)
-    if backend_class(opts.backend).batch or runs == 1:
+    if cls.batch or runs == 1:
         idx = list(range(runs))
         rigs = replace(request_of(idx), n=runs, seeds=tuple(seed(i) for i in idx))
         return [

@@ -33,6 +33,7 @@ from labcli.estimation import DerivativeFilter
 from labcli.interrupts import uninterruptible
 from labcli.params import Rig, coast_distance
 from labcli.storage import BASE_SIGNALS, SignalSpec
+from labcli.tick import coast_length
 from labcli.writer_thread import BackgroundSink
 
 COMPLETE, INTERRUPTED, ABORTED = "complete", "interrupted", "aborted"
@@ -215,7 +216,7 @@ class Supervisor:
         if self.stall_ticks and self._held[0] >= self.stall_ticks:
             return False
         speed = abs(xdot)
-        coast = _coast(speed, rig.braking_time, rig.braking_friction)
+        coast = coast_length(speed, rig.braking_time, rig.braking_friction)
         return abs(x + math.copysign(coast, xdot)) <= rig.coast_limit
 
     def reason(
@@ -262,14 +263,6 @@ class Supervisor:
                 f"x = {x:+.3f} m): centre the cart and check that nothing holds it"
             )
         return None
-
-
-def _coast(speed: float, braking: float, friction: float) -> float:
-    """:func:`labcli.params.coast_distance` of a speed >= 0 [m/s], in floats."""
-    if friction <= 0.0:
-        return braking * speed
-    scale = friction * braking
-    return braking * speed - scale * braking * math.log1p(speed / scale)
 
 
 def stall_ticks(rig: Rig, rate: float) -> int:

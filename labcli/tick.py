@@ -279,7 +279,7 @@ def _tick(
             code = NON_FINITE
         elif abs(x[i]) > track:
             code = PAST_TRACK
-        elif abs(x[i] + math.copysign(_coast(abs(xd), braking, friction), xd)) > coast:
+        elif abs(x[i] + math.copysign(coast_length(abs(xd), braking, friction), xd)) > coast:
             code = WOULD_PASS_TRACK
         elif balancing and abs(theta[i]) > fallen:
             code = FALLEN
@@ -312,8 +312,10 @@ def _tick(
     first[0] = False
 
 
-def _coast(speed: float, braking: float, friction: float) -> float:
-    """:func:`labcli.params.coast_distance` of a speed >= 0 [m/s], for the tick."""
+def coast_length(speed: float, braking: float, friction: float) -> float:
+    """:func:`labcli.params.coast_distance` of a speed >= 0 [m/s], in floats: for the
+    compiled tick and the supervisor's one-rig check (braking time [s], friction
+    [m/s^2]; returns [m])."""
     if friction <= 0.0:
         return braking * speed
     scale = friction * braking
@@ -348,7 +350,7 @@ def kernels(compiled: bool = True) -> dict[str, object]:
     if compiled not in _kernels:
         if compiled:
             k = {
-                "tick": jit.njit(_tick, _coast=jit.njit(_coast)),
+                "tick": jit.njit(_tick, coast_length=jit.njit(coast_length)),
                 "counts_to_si": jit.njit(_counts_to_si),
             }
             _warm(k)

@@ -20,6 +20,8 @@ from labcli.runner import RunSpec, run_loop, tick_statistics
 from labcli.storage import RunPlan, RunWriter, read_run
 
 STANDIN = Path(__file__).resolve().parent / "quanser_standin"
+#: a scripted run on the board of a cart its test put where it wants it
+ON_BOARD = ("--backend", "quanser", "--yes", "--no-centre")
 
 
 @pytest.fixture
@@ -66,9 +68,7 @@ def test_every_lab_runs_on_the_standin_and_writes_the_same_kind_of_file(
         hand={"channel": "cart", "distance": 0.2794} if args[0] == "calibrate-encoder" else None,
     )
     # a loose lag limit: this is about the board's rules, not this machine's scheduler
-    r = cli(
-        *args, "--backend", "quanser", "--yes", "--json", "--out", "hw.h5", "--max-lag", "200ms"
-    )
+    r = cli(*args, *ON_BOARD, "--json", "--out", "hw.h5", "--max-lag", "200ms")
     assert r.code == 0, (r.err, r.out and (r.json["reason"], r.json.get("timing")))
     doc = r.json
     assert doc["status"] == "complete" and doc["run"] == "hw.h5"
@@ -105,9 +105,7 @@ def test_a_stalled_loop_lets_the_watchdog_expire(cli, standin, tmp_path):
     log = standin(stall_at=300, stall_seconds=0.3)
     r = cli(
         "step-p",
-        "--backend",
-        "quanser",
-        "--yes",
+        *ON_BOARD,
         "--json",
         "--out",
         "w.h5",
@@ -133,7 +131,7 @@ def test_a_loop_that_stops_keeping_up_acts_on_no_stale_sample_and_the_watchdog_e
     # allowed, so none is acted on, the watchdog is not reloaded, and it ends the run
     log = standin(slow_from=200, slow_seconds=0.022)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--out", "s.h5", "--duration", "2s",
+        "step-p", *ON_BOARD, "--json", "--out", "s.h5", "--duration", "2s",
         "--max-lag", "20ms",
     )  # fmt: skip
     doc = r.json
@@ -153,7 +151,7 @@ def test_a_pause_shorter_than_the_watchdog_is_ridden_out(cli, standin, tmp_path)
     # 5 ms the run goes on; the samples that waited too long are recorded, not acted on
     log = standin(stall_at=300, stall_seconds=0.04)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--out", "p.h5", "--duration", "1s",
+        "step-p", *ON_BOARD, "--json", "--out", "p.h5", "--duration", "1s",
     )  # fmt: skip
     doc = r.json
     assert r.code == 0 and doc["status"] == "complete", doc["reason"]
@@ -174,7 +172,7 @@ def test_a_pause_shorter_than_the_watchdog_is_ridden_out(cli, standin, tmp_path)
     old = run.signals["sample_age"] > 0.004
     assert old.any() and not run.signals["acted"][old].any()
     assert len(run.signals["t"]) == 1000  # every sample recorded
-    r = cli("step-p", "--backend", "quanser", "--yes", "--no-save", "--duration", "1s")
+    r = cli("step-p", *ON_BOARD, "--no-save", "--duration", "1s")
     assert "tick timing" in r.out
 
 
@@ -198,7 +196,7 @@ def test_a_slow_panel_delays_no_tick(standin, tmp_path):
         standin(log=str(tmp_path / f"{name}.json"))
         opts = RunOptions(
             params=load_params(), backend="quanser", yes=True, duration=2.0,
-            out=tmp_path / f"{name}.h5", monitor=panel,
+            out=tmp_path / f"{name}.h5", monitor=panel, centre=False,
         )  # fmt: skip
         r = run_step_p(opts)
         if panel is not None:
@@ -219,7 +217,7 @@ def test_a_slow_panel_delays_no_tick(standin, tmp_path):
 def test_a_first_sample_one_period_after_the_start_is_fresh(cli, standin, rate):
     log = standin(first_sample_after=1)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "1s",
+        "step-p", *ON_BOARD, "--json", "--no-save", "--duration", "1s",
         "--rate", rate,
     )  # fmt: skip
     assert r.code == 0 and r.json["status"] == "complete", r.json["reason"]
@@ -234,7 +232,7 @@ def test_a_board_clock_half_a_percent_slow_or_fast_for_a_minute(labcli_exe, tmp_
         cfg = {"clock_drift": drift, "log": str(tmp_path / f"{name}.json")}
         env = {**os.environ, "PYTHONPATH": str(STANDIN), "QUANSER_STANDIN": json.dumps(cfg)}
         runs[name] = subprocess.Popen(
-            [labcli_exe, "step-p", "--backend", "quanser", "--yes", "--json", "--no-save",
+            [labcli_exe, "step-p", *ON_BOARD, "--json", "--no-save",
              "--duration", "60s"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
         )  # fmt: skip
@@ -250,7 +248,7 @@ def test_a_board_clock_half_a_percent_slow_or_fast_for_a_minute(labcli_exe, tmp_
 
 def test_a_failure_while_the_board_starts_closes_it(cli, standin, tmp_path):
     log = standin(refuse=["set_encoder_counts"])
-    r = cli("step-p", "--backend", "quanser", "--yes", "--out", "f.h5")
+    r = cli("step-p", *ON_BOARD, "--out", "f.h5")
     assert r.code == 1 and r.err.count("\n") == 1
     assert r.err.startswith("labcli: error: the q4 board 0 failed to start: this board does not")
     report = _log(log)  # written at close
@@ -262,9 +260,7 @@ def test_an_older_binding_without_hil_infinite_runs(cli, standin):
     log = standin(old_binding=True)
     r = cli(
         "step-p",
-        "--backend",
-        "quanser",
-        "--yes",
+        *ON_BOARD,
         "--no-save",
         "--duration",
         "0.5s",
@@ -279,9 +275,7 @@ def test_optional_settings_a_board_refuses_are_one_line_of_note(cli, standin):
     standin(refuse=["set_analog_output_ranges", "set_encoder_quadrature_mode"])
     r = cli(
         "step-p",
-        "--backend",
-        "quanser",
-        "--yes",
+        *ON_BOARD,
         "--json",
         "--no-save",
         "--duration",
@@ -321,7 +315,7 @@ def test_an_exception_in_the_controller_still_ends_with_0_V_and_a_valid_file(
 
 def test_a_hil_error_at_open_is_one_line_with_quansers_message(cli, standin, tmp_path):
     standin(fail_open=-1)
-    r = cli("step-p", "--backend", "quanser", "--yes")
+    r = cli("step-p", *ON_BOARD)
     # the design block was printed before the run was tried; no result table follows
     assert r.code == 1 and r.out.startswith("loop ") and "metric" not in r.out
     assert r.err == (
@@ -337,9 +331,7 @@ def test_board_options_override_the_rig(cli, standin, tmp_path):
     # has tests of its own, and a pause of a loaded machine must not fail this one
     r = cli(
         "step-p",
-        "--backend",
-        "quanser",
-        "--yes",
+        *ON_BOARD,
         "--board",
         "q8_usb",
         "--board-id",
@@ -360,9 +352,7 @@ def test_the_track_limit_stops_the_motor(cli, standin, tmp_path):
     log = standin(params=str(short))
     r = cli(
         "step-p",
-        "--backend",
-        "quanser",
-        "--yes",
+        *ON_BOARD,
         "--json",
         "--params",
         str(short),
@@ -386,9 +376,7 @@ def test_a_fallen_pendulum_stops_the_motor(cli, standin, tmp_path):
     log = standin(pose="upright", theta0=0.05, params=str(touchy))
     r = cli(
         "place-poles",
-        "--backend",
-        "quanser",
-        "--yes",
+        *ON_BOARD,
         "--json",
         "--params",
         str(touchy),
@@ -404,7 +392,7 @@ def test_a_fallen_pendulum_stops_the_motor(cli, standin, tmp_path):
 
 def test_a_buffer_overrun_ends_the_run_cleanly(cli, standin):
     log = standin(overrun_at=100)
-    r = cli("step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "1s")
+    r = cli("step-p", *ON_BOARD, "--json", "--no-save", "--duration", "1s")
     assert r.code == 1
     assert re.fullmatch(
         r"fell behind: more than \d+ samples \(\d+ ms\) waited in the board's buffer at "
@@ -416,7 +404,7 @@ def test_a_buffer_overrun_ends_the_run_cleanly(cli, standin):
 
 def test_a_pulled_cable_is_named_and_the_samples_before_it_are_kept(cli, standin, tmp_path):
     log = standin(unplug_at=500)
-    r = cli("step-p", "--backend", "quanser", "--yes", "--out", "u.h5", "--duration", "2s")
+    r = cli("step-p", *ON_BOARD, "--out", "u.h5", "--duration", "2s")
     assert r.code == 1 and "Traceback" not in r.err
     # the write of the 500th sample is the first call to fail
     assert r.err.splitlines()[-1] == (
@@ -438,7 +426,7 @@ def test_a_board_that_refuses_to_start_says_so_and_keeps_no_file(
     cli, standin, tmp_path, call, what
 ):
     log = standin(fail_start=call)
-    r = cli("step-p", "--backend", "quanser", "--yes", "--out", "f.h5", "--duration", "1s")
+    r = cli("step-p", *ON_BOARD, "--out", "f.h5", "--duration", "1s")
     assert r.code == 1 and r.err.count("\n") == 1, r.err
     assert r.err == (
         f"labcli: error: the q4 board 0 refused to start its {what}: this board does not "
@@ -451,7 +439,7 @@ def test_a_board_that_refuses_to_start_says_so_and_keeps_no_file(
 
 def test_after_an_expiry_the_watchdog_is_cleared_before_the_task_is_stopped(cli, standin):
     log = standin(stall_at=300, stall_seconds=0.3)
-    r = cli("step-p", "--backend", "quanser", "--yes", "--no-save", "--duration", "2s")
+    r = cli("step-p", *ON_BOARD, "--no-save", "--duration", "2s")
     assert r.code == 1
     calls = _log(log)["calls"]
     # [hil.h] the board refuses every access until hil_watchdog_clear
@@ -461,7 +449,7 @@ def test_after_an_expiry_the_watchdog_is_cleared_before_the_task_is_stopped(cli,
 
 def test_a_task_refused_by_its_handle_is_stopped_with_every_task(cli, standin):
     log = standin(refuse=["task_stop"])
-    r = cli("step-p", "--backend", "quanser", "--yes", "--no-save", "--duration", "0.5s")
+    r = cli("step-p", *ON_BOARD, "--no-save", "--duration", "0.5s")
     assert r.code == 0, r.err
     report = _log(log)
     assert report["calls"][-5:] == [
@@ -472,15 +460,13 @@ def test_a_task_refused_by_its_handle_is_stopped_with_every_task(cli, standin):
 
 def test_a_board_whose_watchdog_cannot_zero_the_motor_is_refused(cli, standin):
     standin(no_expiration_state=True)
-    r = cli("step-p", "--backend", "quanser", "--yes", "--no-save", "--duration", "1s")
+    r = cli("step-p", *ON_BOARD, "--no-save", "--duration", "1s")
     assert r.code == 1 and r.err.count("\n") == 1
     assert "cannot arm its watchdog to put 0 V on the motor" in r.err
     assert "(--no-watchdog runs without that protection)" in r.err
     r = cli(
         "step-p",
-        "--backend",
-        "quanser",
-        "--yes",
+        *ON_BOARD,
         "--no-save",
         "--duration",
         "1s",
@@ -495,7 +481,7 @@ def test_a_board_whose_watchdog_cannot_zero_the_motor_is_refused(cli, standin):
 def test_without_the_sdk_one_line_says_what_to_install(cli, monkeypatch):
     monkeypatch.setitem(sys.modules, "quanser", None)
     monkeypatch.setitem(sys.modules, "quanser.hardware", None)
-    r = cli("step-p", "--backend", "quanser", "--yes")
+    r = cli("step-p", *ON_BOARD)
     assert r.code == 1 and r.err.count("\n") == 1
     assert "needs Quanser's HIL SDK for Python (module quanser.hardware)" in r.err
 
@@ -687,7 +673,7 @@ def test_a_runaway_is_stopped_where_it_can_still_brake_before_the_end_stop(cli, 
     where it would still coast to rest inside rig.coast_limit at 0 V, and the cart, coasting
     on after the board let go, never reaches the end stop."""
     log = standin(reverse_motor=True)
-    r = cli("step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--max-lag", "50ms")
+    r = cli("step-p", *ON_BOARD, "--json", "--no-save", "--max-lag", "50ms")
     assert r.code == 1 and r.json["status"] == "aborted"
     assert r.json["reason"].startswith("cart stopped short of the end stop")
     report = _log(log)
@@ -707,7 +693,7 @@ def test_judged_on_its_position_alone_the_same_runaway_coasts_into_the_end_stop(
     blind.write_text(text.replace("[rig]\n", "[rig]\nbraking_time = 1e-6\n"))
     log = standin(reverse_motor=True)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--max-lag", "50ms",
+        "step-p", *ON_BOARD, "--json", "--no-save", "--max-lag", "50ms",
         "--params", str(blind),
     )  # fmt: skip
     assert r.code == 1 and r.json["reason"].startswith("cart passed the software track limit")
@@ -719,7 +705,7 @@ def test_a_cart_started_off_centre_and_pinned_on_the_end_stop_ends_the_run(cli, 
     there, and the motor pushing hard without motion ends the run at 0 V."""
     log = standin(start_x=0.3)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--max-lag", "50ms",
+        "step-p", *ON_BOARD, "--json", "--no-save", "--max-lag", "50ms",
         "--k", "100",
     )  # fmt: skip
     assert r.code == 1, r.err
@@ -735,7 +721,7 @@ def test_centre_drives_an_off_centre_cart_to_the_centre_before_the_run(cli, stan
     runs as from a centred cart."""
     log = standin(start_x=start)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--out", "c.h5", "--centre",
+        "step-p", "--backend", "quanser", "--yes", "--centre", "--json", "--out", "c.h5",
         "--max-lag", "50ms", "--duration", "1s",
     )  # fmt: skip
     assert r.code == 0, (r.err, r.json and r.json.get("reason"))
@@ -758,7 +744,7 @@ def test_centre_goes_with_the_board_only(cli):
 
 
 def test_an_unknown_board_is_refused_naming_the_supported_ones(cli, standin):
-    r = cli("step-p", "--backend", "quanser", "--yes", "--board", "q9", "--no-save")
+    r = cli("step-p", *ON_BOARD, "--board", "q9", "--no-save")
     assert r.code == 2
     assert r.err == (
         "labcli: error: unknown board type 'q9' (rig.board_type or --board): labcli supports "
@@ -795,7 +781,7 @@ def test_a_q8_usb_above_1_khz_sets_its_fast_update_rate(cli, standin):
     one (its HIL SDK page): at 2 kHz labcli sets update_rate=fast first."""
     log = standin()
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "0.5s",
+        "step-p", *ON_BOARD, "--json", "--no-save", "--duration", "0.5s",
         "--board", "q8_usb", "--rate", "2kHz", "--max-lag", "50ms",
     )  # fmt: skip
     assert r.code == 0, r.err
@@ -836,7 +822,7 @@ def test_the_amplifiers_enable_line_is_high_during_a_run_and_low_after(
     no other) on the watchdog's expiry."""
     log = standin(enable_channel=2)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--board", name,
+        "step-p", *ON_BOARD, "--json", "--no-save", "--board", name,
         "--params", _enabled(tmp_path), "--max-lag", "50ms", "--duration", "1s",
     )  # fmt: skip
     assert r.code == 0, r.err
@@ -851,7 +837,7 @@ def test_the_amplifiers_enable_line_is_high_during_a_run_and_low_after(
 def test_the_enable_line_goes_low_on_an_aborted_run_too(cli, standin, tmp_path):
     log = standin(enable_channel=2, overrun_at=200)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save",
+        "step-p", *ON_BOARD, "--json", "--no-save",
         "--params", _enabled(tmp_path), "--max-lag", "50ms",
     )  # fmt: skip
     assert r.code == 1 and r.json["reason"].startswith("fell behind")
@@ -863,7 +849,7 @@ def test_an_amplifier_wired_to_an_enable_line_the_file_does_not_name_never_moves
     the step, and the motor pushing without motion ends the run as a stall."""
     standin(enable_channel=2)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--k", "100",
+        "step-p", *ON_BOARD, "--json", "--no-save", "--k", "100",
         "--max-lag", "50ms",
     )  # fmt: skip
     assert r.code == 1 and r.json["reason"].startswith("cart stalled: end stop or blocked")
@@ -872,7 +858,7 @@ def test_an_amplifier_wired_to_an_enable_line_the_file_does_not_name_never_moves
 def test_an_enable_line_the_board_does_not_have_is_refused(cli, standin, tmp_path):
     standin()
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--no-save", "--board", "q2_usb",
+        "step-p", *ON_BOARD, "--no-save", "--board", "q2_usb",
         "--params", _enabled(tmp_path, channel=9),
     )  # fmt: skip
     assert r.code == 2
@@ -928,7 +914,7 @@ def test_the_loop_raises_its_priority_for_the_run_and_gives_it_back(cli, standin
     standin()
     before = os.getpriority(os.PRIO_PROCESS, 0)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "0.5s",
+        "step-p", *ON_BOARD, "--json", "--no-save", "--duration", "0.5s",
         "--max-lag", "50ms",
     )  # fmt: skip
     assert r.code == 0, r.err
@@ -944,7 +930,7 @@ def test_a_system_that_does_not_allow_a_raised_priority_gets_a_note(cli, standin
 
     monkeypatch.setattr(os, "setpriority", refuse)
     r = cli(
-        "step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "0.5s",
+        "step-p", *ON_BOARD, "--json", "--no-save", "--duration", "0.5s",
         "--max-lag", "50ms",
     )  # fmt: skip
     assert r.code == 0, r.err
@@ -992,11 +978,26 @@ def test_no_centre_leaves_the_cart_where_the_person_put_it(tmp_path):
     assert run["start_x"] == pytest.approx(0.1)
 
 
-def test_scripted_runs_do_not_move_the_cart_before_the_run(cli, standin):
-    """With --yes nobody is at the rig to keep clear: the cart is not centred unless
-    --centre says so."""
+@pytest.mark.parametrize("lab", ["step-p", "tune-pd", "freq-resp"])
+def test_a_scripted_cart_lab_on_the_rig_must_say_where_the_cart_starts(cli, standin, tmp_path, lab):
+    """With --yes nobody says where the cart is (the encoder zeroes wherever it stands)
+    or keeps clear of a centring move: a cart lab is refused before the board opens,
+    naming the two choices, and writes nothing."""
     log = standin(start_x=0.1)
-    r = cli("step-p", "--backend", "quanser", "--yes", "--json", "--no-save", "--duration", "1s")
+    r = cli(lab, "--backend", "quanser", "--yes", "--out", "s.h5", "--duration", "1s")
+    assert r.code == 2 and r.out == ""
+    assert r.err.strip() == (
+        "labcli: error: --yes on a rig: say where the cart starts, --centre (labcli "
+        "centres it: keep the track clear) or --no-centre (it is centred already); a cart "
+        "left off centre runs into an end stop"
+    )
+    assert not Path(f"{log}.all").exists() and list(tmp_path.glob("*.h5")) == []
+
+
+def test_scripted_runs_do_not_move_the_cart_before_the_run(cli, standin):
+    """With --yes --no-centre the script says the cart is centred: it is not moved."""
+    log = standin(start_x=0.1)
+    r = cli("step-p", *ON_BOARD, "--json", "--no-save", "--duration", "1s")
     assert r.code == 0, r.err
     (run,) = _sessions(log)
     assert run["start_x"] == pytest.approx(0.1) and r.json["timing"]["centring"] is None

@@ -195,6 +195,7 @@ RUN = [
     "step-p",
     "--backend",
     "quanser",
+    "--no-centre",
     "--duration",
     "30s",
     "--out",

@@ -615,7 +615,8 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
                 help="On the board, before each run: drive the cart gently to the -x end "
                 "stop and back to the track's centre, where the run zeroes its encoder "
                 "(a cart left off centre runs into an end stop). (default: the cart labs "
-                "do, after a person answers the prompt; never with --yes)",
+                "do, after a person answers the prompt; with --yes they need one of the "
+                "two)",
                 rich_help_panel=_RUN,
             ),
         ],
