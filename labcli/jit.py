@@ -35,6 +35,7 @@ KERNEL_SOURCES = (
     "linear.py",
     "backends/sim_kernel.py",
     "backends/sim_fast.py",
+    "identify/replay.py",
 )
 
 #: seconds that importing numba and loading the cached kernels costs
@@ -160,12 +161,13 @@ def bind(fn: Callable, **calls: Callable) -> Callable:
     return copy
 
 
-def njit(fn: Callable, **calls: Callable) -> Callable:
-    """``fn`` (with ``calls`` bound, see :func:`bind`) compiled by numba, cached on disk."""
+def njit(fn: Callable, nogil: bool = False, **calls: Callable) -> Callable:
+    """``fn`` (with ``calls`` bound, see :func:`bind`) compiled by numba, cached on disk;
+    ``nogil`` releases Python's lock while it runs (threads may run it side by side)."""
     import numba
 
     source = Path(fn.__code__.co_filename).resolve()
     if source.relative_to(_PACKAGE).as_posix() not in KERNEL_SOURCES:
         # its changes would not reach the cache (cache_dir)
         raise ValueError(f"{source.name} compiles a kernel and is not in KERNEL_SOURCES")
-    return numba.njit(cache=True)(bind(fn, **calls) if calls else fn)
+    return numba.njit(cache=True, nogil=nogil)(bind(fn, **calls) if calls else fn)

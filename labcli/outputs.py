@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 from labcli.errors import UsageError
@@ -95,3 +96,20 @@ def create_exclusive(path: Path, option: str = "--out") -> None:
     except OSError as exc:
         raise UsageError(f"{option}: cannot write {path}: {exc.strerror or exc}") from None
     os.close(fd)
+
+
+def write_replacing(path: Path, write: Callable[[Path], None]) -> None:
+    """Write ``path`` whole or not at all: ``write`` fills a temporary file beside it (of
+    the same suffix, so that a figure's format follows the name), which then replaces
+    ``path`` by a rename; if ``write`` fails the temporary file is removed and ``path``
+    is untouched."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=path.suffix, dir=path.parent or ".")
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.lexists(tmp) and Path(tmp).is_file():
+            os.unlink(tmp)
+        raise

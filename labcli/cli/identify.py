@@ -1,0 +1,219 @@
+"""``labcli identify``: fit the rig's keys to its own runs (:mod:`labcli.identify`)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from labcli.cli.options import check_figure_path, force_option, json_option
+
+HELP = """Fit the rig in front of you from its own runs: its wiring sign, delay, actuator
+gain, friction and amplifier limit, and with the pendulum hanging its length and pivot
+damping.
+
+Each run's recorded voltage is replayed on the simulator itself (the same physics the
+predictions use) and the keys are chosen so that it moves as the rig did. Some runs are
+held out and replayed on the base and on the fitted file: the fitted file is written only
+if it predicts them better. A key the runs cannot determine keeps its base value and is
+named, with the experiment that would determine it (docs/identify.md).
+
+Examples:
+
+  labcli identify runs/*.h5 --out my-rig.toml
+
+  labcli identify k8.h5 k16.h5 k30.h5 --validate pd.h5 --bootstrap 50 --plot fit.png
+
+  labcli step-p --params my-rig.toml      (predictions now follow your rig)
+"""
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``labcli identify``."""
+
+    @app.command("identify", help=HELP)
+    def identify_command(
+        runs: Annotated[
+            list[Path],
+            typer.Argument(help="Run files (any labcli run: the rig, the simulator, import)."),
+        ],
+        out: Annotated[
+            Path | None,
+            typer.Option("--out", metavar="FILE.toml", help="The fitted params file to write."),
+        ] = None,
+        base: Annotated[
+            str,
+            typer.Option(
+                "--base",
+                metavar="FILE|NAME",
+                help="The params file the fit starts from; every key not fitted is copied "
+                "from it. (default: ip02)",
+            ),
+        ] = "ip02",
+        fit: Annotated[
+            str,
+            typer.Option(
+                "--fit",
+                metavar="auto|KEY,...",
+                help="The keys to fit; auto: those the runs determine. (default: auto)",
+            ),
+        ] = "auto",
+        validate: Annotated[
+            list[Path] | None,
+            typer.Option(
+                "--validate",
+                metavar="RUN.h5",
+                help="A run held out of the fit to check it on (repeat for more; default: "
+                "every fourth of RUNS).",
+            ),
+        ] = None,
+        bootstrap: Annotated[
+            int,
+            typer.Option(
+                "--bootstrap",
+                metavar="N",
+                min=0,
+                max=1000,
+                help="Intervals from N refits on reweighted runs (0: from the Jacobian).",
+            ),
+        ] = 0,
+        report: Annotated[
+            Path | None,
+            typer.Option("--report", metavar="FILE.html", help="Write a report page."),
+        ] = None,
+        plot: Annotated[
+            Path | None,
+            typer.Option(
+                "--plot", metavar="FILE.png", help="Draw the held-out runs: measured, base, fitted."
+            ),
+        ] = None,
+        json_out: json_option("the fit as JSON") = False,
+        jobs: Annotated[
+            int,
+            typer.Option(
+                "--jobs", "-j", min=1, max=64, help="Threads the replays run on. (default: 2)"
+            ),
+        ] = 2,
+        seed: Annotated[
+            int, typer.Option("--seed", min=0, help="Seed of the search and the bootstrap.")
+        ] = 0,
+        force: force_option("the output files, and write a fit that validates worse") = False,
+    ) -> None:
+        from labcli.identify.keys import parse_fit
+        from labcli.identify.procedure import identify
+        from labcli.outputs import check_output, write_replacing
+
+        keys = parse_fit(fit)
+        if out is not None:
+            check_output(out, "--out", force)
+        if plot is not None:
+            check_figure_path(plot)
+            check_output(plot, "--plot", force)
+        if report is not None:
+            check_output(report, "--report", force)
+        progress = None if json_out else _progress()
+        result = identify(
+            runs,
+            base=base,
+            fit=keys,
+            validate=validate or (),
+            bootstrap_count=bootstrap,
+            seed=seed,
+            jobs=jobs,
+            progress=progress,
+        )
+        if progress is not None:
+            progress.done()
+        if json_out:
+            typer.echo(json.dumps(result.to_dict(), indent=2, default=float))
+        else:
+            _print(result)
+        if not result.better and not force:
+            sys.stderr.write(
+                "labcli: error: the fitted file predicts the held-out runs worse than the "
+                "base; nothing written (--force writes it anyway)\n"
+            )
+            raise typer.Exit(1)
+        if out is not None:
+            text = result.toml(result.sources())
+            write_replacing(out, lambda p: p.write_text(text, encoding="utf-8"))
+        if plot is not None or report is not None:
+            from labcli.plotting.identify import identify_figure
+
+            fig = identify_figure(result)
+            if plot is not None:
+                write_replacing(plot, lambda p: fig.savefig(p, dpi=110))
+            if report is not None:
+                from labcli.identify.page import report_html
+
+                page = report_html(result, fig)
+                write_replacing(report, lambda p: p.write_text(page, encoding="utf-8"))
+        if not json_out:
+            for what, path in (("params", out), ("figure", plot), ("report", report)):
+                if path is not None:
+                    typer.echo(f"wrote {path} ({what})")
+
+
+class _progress:
+    """One line on stderr saying what the fit is doing (a terminal only)."""
+
+    def __init__(self) -> None:
+        self.live = sys.stderr.isatty()
+
+    def __call__(self, what: str) -> None:
+        if self.live:
+            sys.stderr.write(f"\ridentify: {what:<60.60}")
+            sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.live:
+            sys.stderr.write("\r" + " " * 72 + "\r")
+            sys.stderr.flush()
+
+
+def _three(row: Any, name: str) -> str:
+    """A metric measured / replayed on the base / on the fitted file."""
+    vals = [m.get(name) for m in (row.metrics_measured, row.metrics_base, row.metrics_fitted)]
+    if all(x is None for x in vals):
+        return ""
+    return " / ".join("-" if x is None else f"{x:.4g}" for x in vals)
+
+
+def _print(result: Any) -> None:
+    from rich.table import Table
+
+    from labcli.cli.output import console
+
+    out = console()
+    t = Table("key", "base", "fitted", "95 % interval", title="fitted keys", title_justify="left")
+    kept = []
+    for key, f in result.keys.items():
+        if f.identifiable:
+            interval = f"[{f.low:.4g}, {f.high:.4g}]" if f.low is not None else ""
+            t.add_row(key, f"{f.base:.4g}", f"{f.value:.4g}", interval)
+        else:
+            t.add_row(key, f"{f.base:.4g}", f"{f.value:.4g} (not fitted)", "")
+            kept.append(f"{key}: {f.why}")
+    out.print(t)
+    for line in kept:
+        out.print(f"not identifiable: {line}", markup=False)
+    v = Table(
+        "held-out run", "lab", "rms base [mm]", "rms fitted [mm]", "rise time [s]",
+        "overshoot [%]", title="validation: measured / base / fitted", title_justify="left",
+    )  # fmt: skip
+    for row in result.validation:
+        v.add_row(
+            row.run,
+            row.lab,
+            f"{row.rms_base * 1000:.3g}",
+            f"{row.rms_fitted * 1000:.3g}",
+            _three(row, "rise_time"),
+            _three(row, "overshoot"),
+        )
+    out.print(v)
+    for note in result.notes:
+        out.print(f"note: {note}", markup=False)
+    out.print(f"fitted in {result.seconds:.1f} s", markup=False)

@@ -1,0 +1,441 @@
+"""The fit: the rig's keys that make the simulator replay the recorded runs best.
+
+Each candidate rig replays every run's recorded voltage (:mod:`labcli.identify.replay`)
+and is scored by the mean squared difference between the simulated and the recorded
+motion, each run scaled by its own travel. The cart's stick and slip make this cost
+non-smooth, so a global search (scipy's ``differential_evolution``, vectorised: each
+member of its population is one rig of a batch replay, the delay an integer) comes first
+and a local derivative-free polish (Powell) after. The cart is fitted first; the
+pendulum's keys after, with the cart's fixed.
+
+A key the runs do not determine keeps its base value and says why (:class:`KeyFit`):
+its cost is flat, it is bound to another key (a correlation near 1), its value sits at
+the edge of its search range, or its interval is wider than that range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from labcli.backends.sim_kernel import pack
+from labcli.identify.keys import KEYS
+from labcli.identify.records import Record, wrap
+from labcli.identify.replay import replay
+from labcli.params import Params
+
+#: blocks each run is cut into for the bootstrap's weights
+BLOCKS = 4
+#: a key whose cost rises by less than this share of the best cost (plus the floor) when
+#: moved by a tenth of its value is flat
+FLAT_SHARE = 0.01
+FLAT_FLOOR = 1e-7
+#: a correlation above this binds two keys
+BOUND_CORRELATION = 0.995
+#: where a swinging pendulum's replay ends: the angle from hanging [rad]
+SWING_LIMIT = 0.6
+
+
+@dataclass
+class KeyFit:
+    """What the fit found for one key.
+
+    ``value`` is what the output file gets: the fitted value if ``identifiable``, else
+    the base value; ``low``/``high`` the 95 % interval of the fitted value (None if not
+    identifiable); ``why`` why not, and the experiment that would determine it.
+    """
+
+    key: str
+    value: float
+    base: float
+    fitted: float | None = None
+    low: float | None = None
+    high: float | None = None
+    identifiable: bool = True
+    why: str | None = None
+
+    def to_dict(self) -> dict:
+        """The key's entry of ``--json``'s ``fitted``."""
+        return {
+            "value": self.value,
+            "low": self.low,
+            "high": self.high,
+            "base": self.base,
+            "identifiable": self.identifiable,
+            "why": self.why,
+        }
+
+
+def base_value(base: Params, key: str, rate: float) -> float:
+    """The base file's value of ``key`` (the delay in ticks at ``rate``)."""
+    section, name = key.split(".")
+    value = float(getattr(getattr(base, section), name))
+    return round(value * rate) if key == "sim.actuation_delay" else value
+
+
+class Replayer:
+    """Score candidate rigs against recorded runs (one batch replay per run).
+
+    Parameters
+    ----------
+    base
+        The parameters every key not being fitted comes from.
+    records
+        The runs, each replayed from rest at its first sample.
+    signal
+        ``x`` (the cart's motion) or ``both`` (the cart's and the pendulum's, each run
+        scaled by its own range).
+    jobs
+        Threads a population is split across.
+    """
+
+    def __init__(
+        self, base: Params, records: Sequence[Record], signal: str = "x", jobs: int = 1
+    ) -> None:
+        self.base = base
+        self.records = list(records)
+        self.signal = signal
+        self.jobs = max(1, int(jobs))
+        self.rate = self.records[0].rate
+        self.weights = np.ones((len(self.records), BLOCKS))
+
+    def tables(
+        self, values: dict[str, np.ndarray], n: int, record: Record
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The integrator's, the actuator's and the delay table of ``n`` rigs whose
+        ``values`` differ from the base."""
+        base, rate = self.base, self.rate
+        sim, plant, rig = base.sim, base.plant, base.rig
+
+        def get(key: str) -> np.ndarray:
+            v = values.get(key)
+            return np.broadcast_to(
+                np.asarray(base_value(base, key, rate) if v is None else v, float), (n,)
+            )
+
+        coulomb = get("sim.cart_coulomb_friction")
+        changed = dataclasses.replace(
+            sim,
+            cart_viscous_damping=get("sim.cart_viscous_damping"),
+            cart_coulomb_friction=coulomb,
+            cart_static_friction=np.maximum(get("sim.cart_static_friction"), coulomb),
+            pivot_damping=get("sim.pivot_damping"),
+        )
+        P = pack(plant, changed, n)
+        P[:, 2] = get("plant.Lp")
+        act = np.empty((n, 4))
+        # the physical wiring times the sign the run was made with: the direction it moved
+        act[:, 0] = get("rig.motor_sign") * record.motor_sign / rig.amplifier_gain
+        act[:, 1] = rig.dac_range if sim.output_saturation else math.inf
+        act[:, 2] = rig.amplifier_gain * get("sim.actuator_gain")
+        act[:, 3] = get("sim.amplifier_limit")
+        delay = np.rint(get("sim.actuation_delay")).astype(np.int64)
+        return P, act, delay
+
+    def simulate(
+        self, values: dict[str, np.ndarray], n: int, record: Record
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """x and the true angle theta ``(n, T)`` of ``n`` rigs replaying
+        ``record``, the population split across :attr:`jobs` threads."""
+        P, act, delay = self.tables(values, n, record)
+        start = np.array([0.0, 0.0, record.theta[0], 0.0])
+        half = float(self.base.plant.half_track)
+
+        def part(sl: slice) -> tuple[np.ndarray, np.ndarray]:
+            return replay(
+                record.u, P[sl], act[sl], delay[sl], record.rate, record.pendulum, half, start
+            )
+
+        chunks = [slice(a[0], a[-1] + 1) for a in np.array_split(np.arange(n), self.jobs) if len(a)]
+        if len(chunks) == 1:
+            x, th = part(chunks[0])
+        else:
+            with ThreadPoolExecutor(len(chunks)) as pool:
+                parts = list(pool.map(part, chunks))
+            x = np.concatenate([p[0] for p in parts])
+            th = np.concatenate([p[1] for p in parts])
+        return x, th
+
+    def residuals(self, values: dict[str, np.ndarray], n: int, record: Record) -> np.ndarray:
+        """``(n, T)`` (or ``(n, 2T)`` with the pendulum) scaled differences between the
+        replay and the recording."""
+        x, th = self.simulate(values, n, record)
+        res = (x - record.x) / max(float(np.ptp(record.x)), 1e-3)
+        if self.signal == "both":
+            scale = max(float(np.ptp(np.unwrap(record.theta))), 1e-3)
+            res = np.concatenate([res, wrap(th - record.theta) / scale], axis=1)
+        return res
+
+    def cost(self, values: dict[str, np.ndarray], n: int) -> np.ndarray:
+        """The weighted mean squared scaled residual of ``n`` rigs over every run."""
+        total = np.zeros(n)
+        for r, record in enumerate(self.records):
+            sq = self.residuals(values, n, record) ** 2
+            parts = np.array_split(sq, BLOCKS, axis=1)
+            for b, block in enumerate(parts):
+                if block.shape[1]:
+                    total += self.weights[r, b] * block.mean(axis=1)
+        return total / self.weights.sum()
+
+
+@dataclass
+class StageFit:
+    """The best values of one stage's keys and what is known about each."""
+
+    values: dict[str, float]
+    cost: float
+    keys: dict[str, KeyFit] = field(default_factory=dict)
+    evaluations: int = 0
+
+
+def _vector_to_values(names: Sequence[str], X: np.ndarray) -> dict[str, np.ndarray]:
+    """Candidate values from the optimiser's ``(len(names), S)`` array (the static
+    friction is searched as its excess over the Coulomb friction)."""
+    values = {name: X[i] for i, name in enumerate(names)}
+    if "sim.cart_static_friction" in values:
+        coulomb = values.get("sim.cart_coulomb_friction")
+        if coulomb is not None:
+            values["sim.cart_static_friction"] = coulomb + values["sim.cart_static_friction"]
+    return values
+
+
+def _bounds(names: Sequence[str], limits: dict[str, tuple[float, float]]) -> list:
+    return [limits.get(n, (KEYS[n].low, KEYS[n].high)) for n in names]
+
+
+def search(
+    replayer: Replayer,
+    names: Sequence[str],
+    fixed: dict[str, float],
+    seed: int,
+    limits: dict[str, tuple[float, float]] | None = None,
+    maxiter: int = 200,
+    popsize: int = 15,
+    progress: Callable[[str], None] | None = None,
+) -> StageFit:
+    """The global search then the local polish of the continuous ``names`` (the delay
+    as whole ticks), every other key at ``fixed`` or the base."""
+    from scipy.optimize import differential_evolution, minimize
+
+    limits = limits or {}
+    names = list(names)
+    bounds = _bounds(names, limits)
+    integral = np.array([n == "sim.actuation_delay" for n in names])
+    counter = {"n": 0}
+
+    def batch(X: np.ndarray) -> np.ndarray:
+        X = np.atleast_2d(np.asarray(X, float).T).T  # (K, S)
+        S = X.shape[1]
+        counter["n"] += S
+        values = {**{k: np.full(S, v) for k, v in fixed.items()}, **_vector_to_values(names, X)}
+        return replayer.cost(values, S)
+
+    generation = {"i": 0}
+
+    def tell(*_args, **_kw) -> bool:
+        generation["i"] += 1
+        if progress is not None:
+            progress(f"global search, generation {generation['i']}")
+        return False
+
+    found = differential_evolution(
+        batch,
+        bounds,
+        vectorized=True,
+        updating="deferred",
+        integrality=integral if integral.any() else None,
+        popsize=popsize,
+        maxiter=maxiter,
+        tol=1e-6,
+        mutation=(0.5, 1.0),
+        recombination=0.8,
+        seed=seed,
+        polish=False,
+        init="sobol",
+        callback=tell,
+    )
+    best = np.asarray(found.x, float)
+    cont = [i for i, is_int in enumerate(integral) if not is_int]
+    if cont:
+        if progress is not None:
+            progress("local polish")
+
+        def one(z: np.ndarray) -> float:
+            x = best.copy()
+            x[cont] = z
+            return float(batch(x[:, None])[0])
+
+        polished = minimize(
+            one,
+            best[cont],
+            method="Powell",
+            bounds=[bounds[i] for i in cont],
+            options={"xtol": 1e-5, "ftol": 1e-9, "maxfev": 400},
+        )
+        if polished.fun <= found.fun:
+            best[cont] = polished.x
+    values = {k: float(v[0]) for k, v in _vector_to_values(names, best[:, None]).items()}
+    return StageFit(values, float(batch(best[:, None])[0]), evaluations=counter["n"])
+
+
+def refit(
+    replayer: Replayer, names: Sequence[str], start: dict[str, float], fixed: dict[str, float]
+) -> dict[str, float]:
+    """A local refit of the continuous ``names`` from ``start`` (the bootstrap's
+    replicates: the same runs, reweighted)."""
+    from scipy.optimize import minimize
+
+    cont = [n for n in names if n != "sim.actuation_delay"]
+    held = {**fixed, **{n: start[n] for n in names if n not in cont}}
+    x0 = np.array([_excess(start, n) for n in cont])
+    bounds = _bounds(cont, {})
+
+    def one(z: np.ndarray) -> float:
+        values = {**{k: np.array([v]) for k, v in held.items()}}
+        values.update(_vector_to_values(cont, np.asarray(z, float)[:, None]))
+        return float(replayer.cost(values, 1)[0])
+
+    out = minimize(one, x0, method="Powell", bounds=bounds, options={"xtol": 1e-5, "maxfev": 300})
+    found = {k: float(v[0]) for k, v in _vector_to_values(cont, out.x[:, None]).items()}
+    return {**{n: start[n] for n in names}, **found}
+
+
+def _excess(values: dict[str, float], name: str) -> float:
+    """A value as the search holds it (the static friction as its excess)."""
+    if name == "sim.cart_static_friction" and "sim.cart_coulomb_friction" in values:
+        return values[name] - values["sim.cart_coulomb_friction"]
+    return values[name]
+
+
+def judge(
+    replayer: Replayer,
+    stage: StageFit,
+    names: Sequence[str],
+    fixed: dict[str, float],
+    limits: dict[str, tuple[float, float]] | None = None,
+) -> dict[str, dict]:
+    """For each key of ``names``: its Jacobian interval and whether the cost determines
+    it (flat, bound to another key, at the edge of its range). Returns per key
+    ``{low, high, why}`` (``why`` None when it is determined)."""
+    limits = limits or {}
+    best = stage.values
+    cont = [n for n in names if n != "sim.actuation_delay"]
+    out: dict[str, dict] = {n: {"low": None, "high": None, "why": None} for n in names}
+    c0 = stage.cost
+    # profiles: each key moved a tenth of its value (or of its range, near zero) both ways
+    trials: list[dict[str, float]] = []
+    for n in cont:
+        lo, hi = limits.get(n, (KEYS[n].low, KEYS[n].high))
+        step = max(0.1 * abs(best[n]), 0.02 * (hi - lo))
+        for sign in (-1.0, 1.0):
+            v = dict(best)
+            v[n] = best[n] + sign * step
+            if n == "sim.cart_coulomb_friction" and "sim.cart_static_friction" in best:
+                v["sim.cart_static_friction"] = best["sim.cart_static_friction"] + sign * step
+            trials.append(v)
+    if "sim.actuation_delay" in names:
+        for sign in (-1.0, 1.0):
+            v = dict(best)
+            v["sim.actuation_delay"] = best["sim.actuation_delay"] + sign
+            trials.append(v)
+    if trials:
+        S = len(trials)
+        values = {k: np.full(S, val) for k, val in fixed.items()}
+        for k in trials[0]:
+            values[k] = np.array([t[k] for t in trials])
+        costs = replayer.cost(values, S)
+        at = 0
+        for n in [*cont, *(["sim.actuation_delay"] if "sim.actuation_delay" in names else [])]:
+            lower, upper = costs[at], costs[at + 1]
+            at += 2
+            lo, hi = limits.get(n, (KEYS[n].low, KEYS[n].high))
+            moved = [c for c, inside in ((lower, best[n] - 1e-12 > lo), (upper, True)) if inside]
+            if n == "sim.actuation_delay":
+                moved = [c for c, inside in ((lower, best[n] >= 1), (upper, True)) if inside]
+            rise = min(moved) - c0
+            if rise < FLAT_SHARE * c0 + FLAT_FLOOR:
+                out[n]["why"] = (
+                    f"the runs' cost is flat in it (moving it by a tenth changes the fit by "
+                    f"{max(rise, 0) / max(c0, 1e-300):.1%})"
+                )
+    # the Jacobian of the scaled residuals: intervals and correlations
+    if cont:
+        steps = np.array(
+            [max(1e-4 * abs(best[n]), 1e-5 * (KEYS[n].high - KEYS[n].low)) for n in cont]
+        )
+        S = len(cont) + 1
+        values = {k: np.full(S, val) for k, val in fixed.items()}
+        for k in best:
+            values[k] = np.full(S, best[k])
+        for j, n in enumerate(cont):
+            values[n] = values[n].copy()
+            values[n][j + 1] += steps[j]
+            if n == "sim.cart_coulomb_friction" and "sim.cart_static_friction" in best:
+                values["sim.cart_static_friction"] = values["sim.cart_static_friction"].copy()
+                values["sim.cart_static_friction"][j + 1] += steps[j]
+        res = np.concatenate(
+            [replayer.residuals(values, S, rec) for rec in replayer.records], axis=1
+        )
+        J = ((res[1:] - res[0]) / steps[:, None]).T  # (N, K)
+        N = J.shape[0]
+        rss = float(np.sum(res[0] ** 2))
+        s2 = rss / max(N - len(cont), 1)
+        JtJ = J.T @ J
+        try:
+            cov = s2 * np.linalg.pinv(JtJ)
+        except np.linalg.LinAlgError:  # pragma: no cover - pinv converges on finite input
+            cov = np.full((len(cont), len(cont)), np.inf)
+        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            corr = cov / np.outer(sd, sd)
+        for j, n in enumerate(cont):
+            out[n]["low"] = best[n] - 1.96 * sd[j]
+            out[n]["high"] = best[n] + 1.96 * sd[j]
+            for i, other in enumerate(cont):
+                if i != j and np.isfinite(corr[i, j]) and abs(corr[i, j]) > BOUND_CORRELATION:
+                    if out[n]["why"] is None:
+                        out[n]["why"] = (
+                            f"bound to {other} (correlation {corr[i, j]:.3f}): the runs "
+                            "determine only a combination of the two"
+                        )
+    for n in names:
+        lo, hi = limits.get(n, (KEYS[n].low, KEYS[n].high))
+        edge = 0.005 * (hi - lo)
+        at_low = best[n] - lo < edge and not KEYS[n].physical_low
+        if out[n]["why"] is None and (at_low or hi - best[n] < edge):
+            out[n]["why"] = f"the best value sits at the edge of the search range [{lo:g}, {hi:g}]"
+    return out
+
+
+def bootstrap(
+    replayer: Replayer,
+    stage: StageFit,
+    names: Sequence[str],
+    fixed: dict[str, float],
+    count: int,
+    seed: int,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, tuple[float, float]]:
+    """95 % intervals of ``names`` from ``count`` refits with the runs' blocks reweighted
+    (Bayesian bootstrap: Dirichlet weights over blocks of every run)."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    saved = replayer.weights
+    try:
+        for i in range(count):
+            replayer.weights = rng.dirichlet(np.ones(saved.size)).reshape(saved.shape)
+            rows.append(refit(replayer, names, stage.values, fixed))
+            if progress is not None:
+                progress(f"bootstrap {i + 1} of {count}")
+    finally:
+        replayer.weights = saved
+    out = {}
+    for n in names:
+        v = np.array([r[n] for r in rows])
+        out[n] = (float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5)))
+    return out

@@ -1,0 +1,397 @@
+"""``labcli identify``: fit a params file's keys to recorded runs and check it on others.
+
+The steps (docs/identify.md): read the runs; hold some out; fit the cart's keys to the
+runs of the cart alone (the wiring sign first, then the global search and the polish),
+then the pendulum's to the runs with it hanging; judge each key (a key the runs do not
+determine keeps its base value); bound each by the Jacobian or by a bootstrap; replay the
+held-out runs on the base and on the fitted file and compute each lab's own metrics on
+both and on the measurement.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from labcli.errors import LabcliError, UsageError
+from labcli.identify.fit import (
+    SWING_LIMIT,
+    KeyFit,
+    Replayer,
+    StageFit,
+    base_value,
+    bootstrap,
+    judge,
+    search,
+)
+from labcli.identify.keys import CART_KEYS, KEYS, PENDULUM_KEYS
+from labcli.identify.records import Record, load_records
+from labcli.params import Params, dump_params, load_params
+
+#: a run that drives the motor to this share of the amplifier's limit reaches it
+REACHES_LIMIT = 0.9
+#: how much of an upright (unstable) run a replay is compared over [s]
+UPRIGHT_WINDOW = 0.5
+
+
+@dataclass
+class Validation:
+    """One held-out run replayed on the base and on the fitted file."""
+
+    run: str
+    lab: str
+    rms_base: float
+    rms_fitted: float
+    metrics_base: dict[str, Any]
+    metrics_fitted: dict[str, Any]
+    metrics_measured: dict[str, Any]
+    t: np.ndarray = field(repr=False, default=None)
+    measured: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
+    base: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
+    fitted: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The run's entry of ``--json``'s ``validation``."""
+        return {
+            "run": self.run,
+            "lab": self.lab,
+            "rms_base": self.rms_base,
+            "rms_fitted": self.rms_fitted,
+            "metrics_base": self.metrics_base,
+            "metrics_fitted": self.metrics_fitted,
+            "metrics_measured": self.metrics_measured,
+        }
+
+
+@dataclass
+class Identification:
+    """What ``labcli identify`` found: the fitted file and how well it predicts."""
+
+    params: Params
+    base: Params
+    keys: dict[str, KeyFit]
+    validation: list[Validation]
+    cost: dict[str, float]
+    runs: list[str]
+    held_out: list[str]
+    seconds: float
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def better(self) -> bool:
+        """True if the fitted file predicts the held-out runs better than the base."""
+        base = sum(v.rms_base for v in self.validation)
+        fitted = sum(v.rms_fitted for v in self.validation)
+        return fitted < base
+
+    def to_dict(self) -> dict[str, Any]:
+        """``labcli identify --json``."""
+        return {
+            "fitted": {k: f.to_dict() for k, f in self.keys.items()},
+            "validation": [v.to_dict() for v in self.validation],
+            "cost": self.cost,
+            "runs": self.runs,
+            "held_out": self.held_out,
+            "better": self.better,
+            "notes": self.notes,
+            "seconds": self.seconds,
+        }
+
+    def toml(self, sources: dict[str, str]) -> str:
+        """The fitted params file (every fitted key with its source)."""
+        return dump_params(self.params, sources)
+
+    def sources(self, today: _dt.date | None = None) -> dict[str, str]:
+        """Each fitted key's ``source``: labcli identify, the date, the runs, the interval."""
+        day = (today or _dt.date.today()).isoformat()
+        runs = ", ".join(Path(r.split("#")[0]).name for r in dict.fromkeys(self.runs))
+        out = {}
+        for k, f in self.keys.items():
+            if not f.identifiable:
+                continue
+            interval = f", 95 % interval [{f.low:.4g}, {f.high:.4g}]" if f.low is not None else ""
+            out[k] = f"fitted by labcli identify on {day} from {runs}{interval}"
+        return out
+
+
+def _split(records: list[Record]) -> tuple[list[Record], list[Record]]:
+    """Every fourth run held out (the last one of fewer than four); one run is both."""
+    if len(records) < 2:
+        return records, records
+    held = [r for i, r in enumerate(records) if i % 4 == 3] or [records[-1]]
+    return [r for r in records if r not in held], held
+
+
+def _reach(records: Sequence[Record], base: Params) -> float:
+    """The largest motor voltage the runs asked for, at the base's actuator gain [V]."""
+    return max(float(np.max(np.abs(r.u))) for r in records) * float(base.sim.actuator_gain)
+
+
+def _chosen(
+    fit: Sequence[str] | None,
+    cart: Sequence[Record],
+    swing: Sequence[Record],
+    base: Params,
+) -> tuple[list[str], dict[str, str]]:
+    """The keys to fit, and why each other key is left (not identifiable from these
+    runs). An explicit ``--fit`` of a key the runs cannot determine is refused."""
+    reach, limit = _reach(cart, base) if cart else 0.0, float(base.sim.amplifier_limit)
+    why: dict[str, str] = {}
+    for k in CART_KEYS:
+        if not cart:
+            why[k] = f"no run of the cart alone or with the pendulum hanging; {KEYS[k].experiment}"
+    if cart and reach < REACHES_LIMIT * limit:
+        why["sim.amplifier_limit"] = (
+            f"no run drove the motor to the amplifier's limit (at most {reach:.2f} V of "
+            f"{limit:g} V); {KEYS['sim.amplifier_limit'].experiment} determines it"
+        )
+    for k in PENDULUM_KEYS:
+        if not swing:
+            why[k] = f"no run with the pendulum hanging; {KEYS[k].experiment} determines it"
+    if fit is None:
+        return [k for k in KEYS if k not in why], why
+    for k in fit:
+        if k in why:
+            raise UsageError(f"--fit: {k} cannot be determined from these runs: {why[k]}")
+    return list(fit), {k: "not asked for (--fit)" for k in KEYS if k not in fit}
+
+
+def identify(
+    paths: Sequence[str | Path],
+    base: Params | str | Path | None = None,
+    fit: Sequence[str] | None = None,
+    validate: Sequence[str | Path] = (),
+    bootstrap_count: int = 0,
+    seed: int = 0,
+    jobs: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> Identification:
+    """Fit the rig's keys to the runs of ``paths`` (see the module docstring).
+
+    Parameters
+    ----------
+    paths
+        Run files (one run or several each).
+    base
+        The params file the fit starts from and copies every other key from (default:
+        the shipped ip02).
+    fit
+        The keys to fit; None picks those the runs can determine.
+    validate
+        Run files held out of the fit; none: every fourth run of ``paths`` is.
+    bootstrap_count
+        Refits on reweighted runs for the intervals (0: the Jacobian's).
+    seed
+        Seed of the global search and the bootstrap.
+    jobs
+        Threads the replays are split across.
+
+    Raises
+    ------
+    UsageError
+        For bad runs, keys or an unknown base (see :func:`load_records`).
+    """
+    started = time.perf_counter()
+    base = base if isinstance(base, Params) else load_params(base)
+    records = load_records(paths)
+    notes: list[str] = []
+    if validate:
+        held = load_records(validate, option="--validate")
+        if round(held[0].rate, 6) != round(records[0].rate, 6):
+            raise UsageError(
+                f"--validate: its runs are at {held[0].rate:g} Hz, the fitted ones at "
+                f"{records[0].rate:g} Hz; validate on runs of the same rate"
+            )
+        used = records
+    else:
+        used, held = _split(records)
+        if used is held:
+            notes.append(
+                "one run only: it is fitted and validated on (hold out others with --validate)"
+            )
+        else:
+            notes.append("held out for validation: " + ", ".join(r.name for r in held))
+    rate = used[0].rate
+    upright = [r for r in used if r.pose == "upright"]
+    if upright:
+        notes.append(
+            "balancing runs (unstable upright) are used for validation only: "
+            + ", ".join(r.name for r in upright)
+        )
+    cart = [r for r in used if r.pose == "absent"] or [r for r in used if r.pose == "hanging"]
+    swing = [r.until_angle(SWING_LIMIT) for r in used if r.pose == "hanging"]
+    names, left = _chosen(fit, cart, swing, base)
+    fitted: dict[str, float] = {}
+    keys: dict[str, KeyFit] = {}
+    cost: dict[str, float] = {}
+    limits = {
+        "sim.amplifier_limit": (
+            KEYS["sim.amplifier_limit"].low,
+            max(_reach(cart, base) if cart else 1.0, 1.0),
+        )
+    }
+    for stage_name, stage_keys, recs, signal in (
+        ("cart", [k for k in names if KEYS[k].stage == "cart"], cart, "x"),
+        ("pendulum", [k for k in names if KEYS[k].stage == "pendulum"], swing, "both"),
+    ):
+        if not stage_keys:
+            continue
+        replayer = Replayer(base, recs, signal=signal, jobs=jobs)
+        fixed = dict(fitted)
+        if "rig.motor_sign" in stage_keys:
+            trial = {"rig.motor_sign": np.array([1.0, -1.0])}
+            trial.update({k: np.full(2, v) for k, v in fixed.items()})
+            signs = replayer.cost(trial, 2)
+            fixed["rig.motor_sign"] = 1.0 if signs[0] <= signs[1] else -1.0
+            keys["rig.motor_sign"] = KeyFit(
+                "rig.motor_sign",
+                fixed["rig.motor_sign"],
+                base_value(base, "rig.motor_sign", rate),
+                fitted=fixed["rig.motor_sign"],
+            )
+            if signs[0] == signs[1]:
+                keys["rig.motor_sign"].identifiable = False
+                keys["rig.motor_sign"].why = "the runs move the same either way"
+            stage_keys = [k for k in stage_keys if k != "rig.motor_sign"]
+        if progress is not None:
+            progress(f"fitting the {stage_name}: {', '.join(stage_keys)}")
+        found: StageFit = search(replayer, stage_keys, fixed, seed, limits, progress=progress)
+        verdicts = judge(replayer, found, stage_keys, fixed, limits)
+        if bootstrap_count > 0:
+            intervals = bootstrap(
+                replayer, found, stage_keys, fixed, bootstrap_count, seed, progress=progress
+            )
+            for k, (lo, hi) in intervals.items():
+                verdicts[k]["low"], verdicts[k]["high"] = lo, hi
+        if "sim.amplifier_limit" in stage_keys:
+            motor = (
+                _reach(recs, base)
+                / float(base.sim.actuator_gain)
+                * found.values.get("sim.actuator_gain", float(base.sim.actuator_gain))
+            )
+            if motor < found.values["sim.amplifier_limit"] * 0.999:
+                verdicts["sim.amplifier_limit"]["why"] = (
+                    f"the fitted rig never reaches it (at most {motor:.2f} V at the motor); "
+                    f"{KEYS['sim.amplifier_limit'].experiment} determines it"
+                )
+        for k in stage_keys:
+            v = verdicts[k]
+            lo, hi = KEYS[k].low, KEYS[k].high
+            if v["why"] is None and v["low"] is not None and v["high"] - v["low"] > hi - lo:
+                v["why"] = f"its interval [{v['low']:.3g}, {v['high']:.3g}] is wider than its range"
+            value = found.values[k]
+            ok = v["why"] is None
+            keys[k] = KeyFit(
+                k,
+                value if ok else base_value(base, k, rate),
+                base_value(base, k, rate),
+                fitted=value,
+                low=v["low"] if ok else None,
+                high=v["high"] if ok else None,
+                identifiable=ok,
+                why=v["why"],
+            )
+        fitted.update({k: keys[k].value for k in found.values if k in keys})
+        fitted.update({k: v for k, v in fixed.items()})
+        cost[stage_name] = found.cost
+    for k, why in left.items():
+        if k not in keys:
+            b = base_value(base, k, rate)
+            keys[k] = KeyFit(k, b, b, identifiable=False, why=why)
+    params = apply(base, keys, rate)
+    static = keys["sim.cart_static_friction"]
+    if params.sim.cart_static_friction != static.value:
+        static.value = float(params.sim.cart_static_friction)
+        static.why = f"{static.why}; raised to the fitted Coulomb friction (never below it)"
+    ordered = {k: keys[k] for k in KEYS}
+    validation = validate_runs(held, base, params)
+    return Identification(
+        params,
+        base,
+        ordered,
+        validation,
+        cost,
+        [r.name for r in used],
+        [r.name for r in held],
+        time.perf_counter() - started,
+        notes,
+    )
+
+
+def apply(base: Params, keys: dict[str, KeyFit], rate: float) -> Params:
+    """``base`` with each identifiable key's value (the delay from ticks to seconds; the
+    static friction never below the Coulomb friction)."""
+    sections = {"plant": base.plant, "rig": base.rig, "sim": base.sim}
+    changes: dict[str, dict[str, Any]] = {s: {} for s in sections}
+    for k, f in keys.items():
+        if not f.identifiable:
+            continue
+        section, name = k.split(".")
+        value: Any = f.value
+        if k == "sim.actuation_delay":
+            value = round(f.value) / rate
+        elif k == "rig.motor_sign":
+            value = int(f.value)
+        changes[section][name] = value
+    sim = dataclasses.replace(base.sim, **changes["sim"])
+    if sim.cart_static_friction < sim.cart_coulomb_friction:
+        sim = dataclasses.replace(sim, cart_static_friction=sim.cart_coulomb_friction)
+    return base.replace(
+        plant=dataclasses.replace(base.plant, **changes["plant"]),
+        rig=dataclasses.replace(base.rig, **changes["rig"]),
+        sim=sim,
+    )
+
+
+def _replayed(params: Params, record: Record) -> tuple[np.ndarray, np.ndarray]:
+    return Replayer(params, [record]).simulate({}, 1, record)
+
+
+def validate_runs(held: Sequence[Record], base: Params, fitted: Params) -> list[Validation]:
+    """Each held-out run replayed on ``base`` and on ``fitted``: the RMS position error
+    [m] and the lab's own metrics of each replay and of the measurement (a balancing run:
+    its first :data:`UPRIGHT_WINDOW` seconds, no metrics)."""
+    from labcli.analysis import AnalysisOptions
+    from labcli.labs.registry import get_lab
+
+    out = []
+    for rec in held:
+        short = rec.head(UPRIGHT_WINDOW) if rec.pose == "upright" else rec
+        xb, thb = (a[0] for a in _replayed(base, short))
+        xf, thf = (a[0] for a in _replayed(fitted, short))
+        metrics: list[dict[str, Any]] = [{}, {}, {}]
+        if rec.pose != "upright" and rec.run is not None:
+            lab = get_lab(rec.lab)
+            run = rec.run
+            for i, (x, th) in enumerate(((xb, thb), (xf, thf), (rec.x, rec.theta))):
+                signals = {**run.signals, "x": x, "theta": th}
+                try:
+                    metrics[i] = lab.analyse(
+                        dataclasses.replace(run, signals=signals), AnalysisOptions()
+                    )
+                except (LabcliError, ValueError, KeyError, IndexError):  # no metrics of it
+                    metrics[i] = {}
+        t = np.arange(len(short.u)) / rec.rate
+        out.append(
+            Validation(
+                rec.name,
+                rec.lab,
+                float(np.sqrt(np.mean((xb - short.x) ** 2))),
+                float(np.sqrt(np.mean((xf - short.x) ** 2))),
+                metrics[0],
+                metrics[1],
+                metrics[2],
+                t,
+                {"x": short.x, "theta": short.theta},
+                {"x": xb, "theta": thb},
+                {"x": xf, "theta": thf},
+            )
+        )
+    return out

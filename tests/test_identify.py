@@ -1,0 +1,259 @@
+"""labcli identify: a secret rig recovered from its own runs, passed through CSV so that no
+file carries the truth; what the runs cannot determine is said and left at the base."""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+import h5py
+import pytest
+
+from labcli.cli.main import main
+from labcli.params import load_params
+from labcli.storage import read_run
+
+#: the secret rig: gain +30 %, viscous damping -30 %, Coulomb friction +30 %, 3 ms delay
+SECRET = {
+    "actuator_gain": 1.375 * 1.3,
+    "cart_viscous_damping": 2.0 * 0.7,
+    "cart_coulomb_friction": 0.45 * 1.3,
+    "cart_static_friction": 0.7,
+    "actuation_delay": 0.003,
+}
+
+
+def _labcli(*args: str, cwd: Path) -> int:
+    """Run labcli in-process in ``cwd``; its exit code."""
+    import os
+
+    here = os.getcwd()
+    os.chdir(cwd)
+    sys.argv = ["labcli", *args]
+    try:
+        main(list(args))
+        return 0
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else 1
+    finally:
+        os.chdir(here)
+
+
+def _secret(folder: Path, noise: float = 0.0) -> Path:
+    text = (Path(__file__).parent.parent / "data" / "params" / "ip02.toml").read_text()
+    values = {**SECRET, "cart_noise_counts": noise}
+    for key, value in values.items():
+        text, n = re.subn(
+            rf"^{key} = {{ value = [^,]+,", f"{key} = {{ value = {value!r},", text, flags=re.M
+        )
+        assert n == 1, key
+    path = folder / f"secret-{noise:g}.toml"
+    path.write_text(text)
+    return path
+
+
+def _through_csv(folder: Path, name: str, lab: str, flip: bool = False) -> str:
+    """``name.h5`` exported to CSV and imported back (optionally with the voltage's sign
+    flipped: a motor wired backwards): the run file then holds only signals."""
+    where = f"{name}-{'flipped' if flip else 'plain'}-csv"
+    assert _labcli("export", f"{name}.h5", "--csv", where, cwd=folder) == 0
+    csv = folder / where / f"{name}.csv"
+    if flip:
+        lines = csv.read_text().splitlines()
+        head = lines[0].split(",")
+        col = head.index("u [V]")
+        rows = [line.split(",") for line in lines[1:]]
+        for row in rows:
+            row[col] = repr(-float(row[col]))
+        csv = folder / f"{name}-flipped.csv"
+        csv.write_text("\n".join([lines[0], *(",".join(r) for r in rows)]) + "\n")
+    out = f"{csv.stem}-imported.h5"
+    assert _labcli("import", str(csv), "--lab", lab, "--out", out, cwd=folder) == 0
+    return out
+
+
+RUNS = (
+    ("k8", "step-p", ["--k", "8"]),
+    ("k16", "step-p", ["--k", "16.2"]),
+    ("k30", "step-p", ["--k", "30"]),
+    ("neg", "step-p", ["--k", "20", "--step", "-0.1m"]),
+    ("pd", "tune-pd", []),
+    ("k25", "step-p", ["--k", "25"]),
+)
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory):
+    """Runs of the secret rig (clean and with encoder noise), each through CSV."""
+    folder = tmp_path_factory.mktemp("identify")
+    made = {}
+    for noise in (0.0, 3.0):
+        secret = _secret(folder, noise)
+        for name, lab, args in RUNS:
+            stem = f"{name}-n{noise:g}"
+            code = _labcli(
+                lab, *args, "--params", str(secret), "--duration", "2s", "--seed", "3",
+                "--out", f"{stem}.h5", "--json", cwd=folder,
+            )  # fmt: skip
+            assert code == 0
+            made[(name, noise)] = _through_csv(folder, stem, lab)
+    return folder, made
+
+
+def _identify(folder: Path, *args: str, capsys) -> tuple[int, dict | None, str]:
+    capsys.readouterr()
+    code = _labcli("identify", *args, "--json", cwd=folder)
+    cap = capsys.readouterr()
+    return code, (json.loads(cap.out) if cap.out.strip() else None), cap.err
+
+
+@pytest.mark.parametrize("noise, tol", [(0.0, 0.03), (3.0, 0.06)])
+def test_identify_recovers_a_secret_rig_and_predicts_its_held_out_run(bench, capsys, noise, tol):
+    """Gain, damping and Coulomb friction within 3 % (6 % with noise), the delay within a
+    tick, the amplifier limit a K = 30 step reaches. The held-out K = 25 step replays far
+    closer on the fitted file; and step-p run on the simulator with the fitted file gives
+    the secret rig's rise time within 5 % and its overshoot within 1 point, where the
+    base file misses both."""
+    folder, made = bench
+    fit = [made[(n, noise)] for n in ("k8", "k16", "k30", "neg", "pd")]
+    code, doc, err = _identify(
+        folder, *fit, "--validate", made[("k25", noise)], "--out", f"fit-{noise:g}.toml",
+        capsys=capsys,
+    )  # fmt: skip
+    assert code == 0, err
+    f = doc["fitted"]
+    for key in ("actuator_gain", "cart_viscous_damping", "cart_coulomb_friction"):
+        assert f[f"sim.{key}"]["identifiable"], f[f"sim.{key}"]
+        assert f[f"sim.{key}"]["value"] == pytest.approx(SECRET[key], rel=tol), key
+    assert abs(f["sim.actuation_delay"]["value"] - 3) <= 1
+    assert f["sim.amplifier_limit"]["value"] == pytest.approx(5.0, rel=tol)
+    assert f["rig.motor_sign"]["value"] == 1
+    # no hanging pendulum: its keys are named and left at the base
+    for key in ("plant.Lp", "sim.pivot_damping"):
+        assert not f[key]["identifiable"] and f[key]["value"] == f[key]["base"]
+        assert "no run with the pendulum hanging" in f[key]["why"]
+    (v,) = doc["validation"]
+    assert v["rms_fitted"] < v["rms_base"] / 5
+    truth = read_run(folder / f"k25-n{noise:g}.h5").metrics
+    predicted = {}
+    for name, params in (("fitted", f"fit-{noise:g}.toml"), ("base", "ip02")):
+        capsys.readouterr()
+        code = _labcli(
+            "step-p", "--k", "25", "--duration", "2s", "--seed", "3", "--params", params,
+            "--no-save", "--json", cwd=folder,
+        )  # fmt: skip
+        assert code == 0
+        predicted[name] = json.loads(capsys.readouterr().out)["measured"]
+    fitted, base = predicted["fitted"], predicted["base"]
+    assert fitted["rise_time"] == pytest.approx(truth["rise_time"], rel=0.05)
+    assert abs(fitted["overshoot"] - truth["overshoot"]) < 1.0
+    assert abs(base["rise_time"] / truth["rise_time"] - 1) > 0.05
+    assert abs(base["overshoot"] - truth["overshoot"]) > 1.0
+    written = load_params(folder / f"fit-{noise:g}.toml")
+    assert written.sim.actuator_gain == pytest.approx(f["sim.actuator_gain"]["value"])
+    assert written.sim.actuation_delay == pytest.approx(f["sim.actuation_delay"]["value"] / 1000)
+    text = (folder / f"fit-{noise:g}.toml").read_text()
+    assert re.search(
+        r'actuator_gain = .*source = "fitted by labcli identify on \d{4}-\d\d-\d\d', text
+    )
+
+
+def test_runs_that_never_reach_the_amplifier_limit_leave_it_at_the_base(bench, capsys):
+    """Small steps only (at most 2.4 V asked): sim.amplifier_limit is not identifiable,
+    said why, and kept; a reversed motor (the voltage's sign flipped in the CSV) comes back
+    as rig.motor_sign = -1."""
+    folder, _ = bench
+    flipped = [_through_csv(folder, f"{n}-n0", "step-p", flip=True) for n in ("k8", "k16", "neg")]
+    code, doc, err = _identify(folder, *flipped, capsys=capsys)
+    assert code == 0, err
+    f = doc["fitted"]
+    assert f["rig.motor_sign"]["value"] == -1 and f["rig.motor_sign"]["identifiable"]
+    lim = f["sim.amplifier_limit"]
+    assert not lim["identifiable"] and lim["value"] == 5.0 and lim["low"] is None
+    assert "no run drove the motor to the amplifier's limit" in lim["why"]
+    assert f["sim.actuator_gain"]["value"] == pytest.approx(SECRET["actuator_gain"], rel=0.03)
+    assert doc["held_out"] == [flipped[-1]]
+
+
+def test_a_fit_that_predicts_worse_than_the_base_writes_nothing(bench, capsys, tmp_path):
+    """Validated on a run of the book's rig, the secret rig's fit is worse: exit 1, and no
+    params file unless --force."""
+    folder, made = bench
+    assert _labcli("step-p", "--duration", "2s", "--out", "book.h5", "--json", cwd=folder) == 0
+    code, doc, err = _identify(
+        folder, made[("k8", 0.0)], made[("k30", 0.0)], "--fit", "sim.actuator_gain",
+        "--validate", "book.h5", "--out", "worse.toml", capsys=capsys,
+    )  # fmt: skip
+    assert code == 1 and doc["better"] is False
+    assert err.strip().endswith("nothing written (--force writes it anyway)")
+    assert not (folder / "worse.toml").exists()
+
+
+def _h5_with(folder: Path, source: str, name: str, **attrs) -> str:
+    import shutil
+
+    shutil.copy(folder / source, folder / name)
+    with h5py.File(folder / name, "r+") as f:
+        for k, v in attrs.items():
+            f.attrs[k] = v
+    return name
+
+
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("still", "the cart never moved"),
+        ("lab", "is not a lab"),
+        ("rates", "the runs were recorded at different rates (500 Hz, 1000 Hz)"),
+        ("key", "--fit: 'sim.nope' is not a key identify fits"),
+        ("undetermined", "--fit: plant.Lp cannot be determined from these runs"),
+        ("exists", "--out: taken.toml exists; give another name, or --force to overwrite it"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2_and_nothing_written(bench, capsys, case, message):
+    folder, made = bench
+    run = made[("k8", 0.0)]
+    args: list[str] = [run, "--out", f"{case}.toml"]
+    if case == "still":
+        csv = folder / "still.csv"
+        csv.write_text("t,x,u\n" + "".join(f"{k / 1000},0,0\n" for k in range(200)))
+        assert (
+            _labcli("import", "still.csv", "--lab", "step-p", "--out", "still.h5", cwd=folder) == 0
+        )
+        args = ["still.h5", "--out", f"{case}.toml"]
+    elif case == "lab":
+        args = [_h5_with(folder, run, "odd-lab.h5", lab="no-such-lab"), "--out", f"{case}.toml"]
+    elif case == "rates":
+        assert (
+            _labcli(
+                "step-p",
+                "--rate",
+                "500Hz",
+                "--duration",
+                "1s",
+                "--out",
+                "r500.h5",
+                "--json",
+                cwd=folder,
+            )
+            == 0
+        )
+        args = [run, "r500.h5", "--out", f"{case}.toml"]
+    elif case == "key":
+        args += ["--fit", "sim.nope"]
+    elif case == "undetermined":
+        args += ["--fit", "plant.Lp"]
+    elif case == "exists":
+        (folder / "taken.toml").write_text("keep me\n")
+        args = [run, "--out", "taken.toml"]
+    capsys.readouterr()
+    code = _labcli("identify", *args, cwd=folder)
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and message in err, err
+    if case == "exists":
+        assert (folder / "taken.toml").read_text() == "keep me\n"
+    else:
+        assert not (folder / f"{case}.toml").exists()
