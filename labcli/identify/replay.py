@@ -2,7 +2,7 @@
 
 A recorded run is the voltage the loop wrote each tick and the positions it read. To ask
 how a candidate rig would have moved, the same voltage goes through the candidate's
-actuator path exactly as :meth:`labcli.backends.sim.SimBackend.write_volts` applies it
+actuator path exactly as the virtual rig applies the voltage it is written
 (wiring sign, DAC clip, amplifier gain and limit, whole-tick delay) and the state is
 integrated between ticks by the simulator's one integrator
 (:func:`labcli.backends.sim_kernel.advance`, RK4 with the cart's friction). Each candidate
