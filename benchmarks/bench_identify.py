@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from labcli.identify.fit import Replayer
-from labcli.identify.procedure import identify
+from labcli.identification.fit import Replayer
+from labcli.identification.procedure import identify
 from labcli.params import load_params
 
 TRUTH = {
@@ -136,7 +136,7 @@ def main() -> None:
                 if f.identifiable and f.low is not None:
                     print(f"  {k:27s} [{f.low:.4g}, {f.high:.4g}]  truth {TRUTH[k]:.4g}")
         # the obvious way, per candidate: one solve_ivp per run
-        from labcli.identify.records import load_records
+        from labcli.identification.records import load_records
 
         records = load_records(fit)
         base = secret()

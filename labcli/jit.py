@@ -35,7 +35,7 @@ KERNEL_SOURCES = (
     "linear.py",
     "backends/sim_kernel.py",
     "backends/sim_fast.py",
-    "identify/replay.py",
+    "identification/replay.py",
 )
 
 #: seconds that importing numba and loading the cached kernels costs

@@ -257,3 +257,41 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(bench, capsys, case, m
         assert (folder / "taken.toml").read_text() == "keep me\n"
     else:
         assert not (folder / f"{case}.toml").exists()
+
+
+def test_the_experiment_then_the_fit_recovers_every_key(tmp_path, capsys):
+    """labcli identify --run --pendulum on a simulated secret rig (with a pendulum of
+    0.36 m and more pivot damping), then labcli identify of its file: every key within
+    3 % (the pivot damping, from a 2 s swing, within 6 %), the delay within a tick, the
+    static friction from the ramps."""
+    secret = _secret(tmp_path)
+    text = secret.read_text()
+    for key, value in (("Lp", 0.36), ("pivot_damping", 0.0032)):
+        text = re.sub(
+            rf"^{key} = {{ value = [^,]+,", f"{key} = {{ value = {value!r},", text, flags=re.M
+        )
+    secret.write_text(text)
+    code = _labcli(
+        "identify", "--run", "--pendulum", "--params", str(secret), "--duration", "2s",
+        "--out", "ident.h5", "--json", cwd=tmp_path,
+    )  # fmt: skip
+    assert code == 0
+    run = read_run(tmp_path / "ident.h5")
+    labels = [r.attrs["label"] for r in run.runs]
+    assert labels[:2] == ["ramp +", "ramp -"] and labels[-1] == "free swing" and len(labels) == 10
+    assert all(r.status == "complete" for r in run.runs)
+    code, doc, err = _identify(tmp_path, "ident.h5", "--out", "mine.toml", capsys=capsys)
+    assert code == 0, err
+    f = doc["fitted"]
+    truth = {**{f"sim.{k}": v for k, v in SECRET.items()}, "plant.Lp": 0.36,
+             "sim.pivot_damping": 0.0032, "sim.amplifier_limit": 5.0}  # fmt: skip
+    for key, value in truth.items():
+        assert f[key]["identifiable"], (key, f[key])
+        if key == "sim.actuation_delay":
+            assert abs(f[key]["value"] - 3) <= 1
+        else:
+            tol = 0.06 if key == "sim.pivot_damping" else 0.03
+            assert f[key]["value"] == pytest.approx(value, rel=tol), key
+    assert f["rig.motor_sign"]["value"] == 1
+    assert doc["held_out"] == ["ident.h5#4 (step -1.5 V)", "ident.h5#8 (step -6 V)"]
+    assert all(v["rms_fitted"] < v["rms_base"] / 5 for v in doc["validation"])

@@ -169,7 +169,7 @@ def test_a_figure_file_matplotlib_cannot_write_is_refused_before_the_run(cli, tm
 
 #: labs whose design predicts no signal over time (the swing-up's energy pumping is not
 #: linear, a calibration predicts counts): --no-run --plot says so
-NO_PRELAB_FIGURE = ("swingup", "calibrate-encoder")
+NO_PRELAB_FIGURE = ("swingup", "calibrate-encoder", "identify")
 
 
 @pytest.mark.parametrize("lab", LABS, ids=lambda lab: lab.name)

@@ -8,7 +8,7 @@ import numpy as np
 from labcli.backends.sim import SimBackend
 from labcli.backends.sim_kernel import pack
 from labcli.controllers import ProportionalController
-from labcli.identify.replay import replay
+from labcli.identification.replay import replay
 from labcli.params import load_params
 from labcli.runner import MemorySink, RunSpec, run_loop
 

@@ -9,152 +9,182 @@ from typing import Annotated, Any
 
 import typer
 
-from labcli.cli.options import check_figure_path, force_option, json_option
-
-HELP = """Fit the rig in front of you from its own runs: its wiring sign, delay, actuator
-gain, friction and amplifier limit, and with the pendulum hanging its length and pivot
-damping.
-
-Each run's recorded voltage is replayed on the simulator itself (the same physics the
-predictions use) and the keys are chosen so that it moves as the rig did. Some runs are
-held out and replayed on the base and on the fitted file: the fitted file is written only
-if it predicts them better. A key the runs cannot determine keeps its base value and is
-named, with the experiment that would determine it (docs/identify.md).
-
-Examples:
-
-  labcli identify runs/*.h5 --out my-rig.toml
-
-  labcli identify k8.h5 k16.h5 k30.h5 --validate pd.h5 --bootstrap 50 --plot fit.png
-
-  labcli step-p --params my-rig.toml      (predictions now follow your rig)
-"""
+from labcli.cli.options import Common, check_figure_path, lab_command
 
 
-def register(app: typer.Typer) -> None:
-    """Add ``labcli identify``."""
+@lab_command()
+def identify(
+    common: Common,
+    runs: Annotated[
+        list[Path] | None,
+        typer.Argument(
+            metavar="RUNS...",
+            help="Run files to fit (any labcli run: the rig, the simulator, import).",
+        ),
+    ] = None,
+    run: Annotated[
+        bool,
+        typer.Option(
+            "--run",
+            help="Record the identification experiment instead (ramps, braked steps, a PRBS; "
+            "--out names its run file).",
+        ),
+    ] = False,
+    pendulum: Annotated[
+        bool,
+        typer.Option("--pendulum", help="With --run: end with a free swing of the pendulum."),
+    ] = False,
+    base: Annotated[
+        str | None,
+        typer.Option(
+            "--base",
+            metavar="FILE|NAME",
+            help="The params file the fit starts from; every key not fitted is copied from "
+            "it. (default: --params, else ip02)",
+        ),
+    ] = None,
+    fit: Annotated[
+        str,
+        typer.Option(
+            "--fit",
+            metavar="auto|KEY,...",
+            help="The keys to fit; auto: those the runs determine. (default: auto)",
+        ),
+    ] = "auto",
+    validate: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--validate",
+            metavar="RUN.h5",
+            help="A run held out of the fit to check it on (repeat for more; default: every "
+            "fourth of RUNS).",
+        ),
+    ] = None,
+    bootstrap: Annotated[
+        int,
+        typer.Option(
+            "--bootstrap",
+            metavar="N",
+            min=0,
+            max=1000,
+            help="Intervals from N refits on reweighted runs (0: from the Jacobian).",
+        ),
+    ] = 0,
+    report: Annotated[
+        Path | None,
+        typer.Option("--report", metavar="FILE.html", help="Write a report page of the fit."),
+    ] = None,
+    jobs: Annotated[
+        int,
+        typer.Option(
+            "--jobs", "-j", min=1, max=64, help="Threads the replays run on. (default: 2)"
+        ),
+    ] = 2,
+) -> Any:
+    """Fit the rig in front of you from its own runs: its wiring sign, delay, actuator
+    gain, friction and amplifier limit, and with the pendulum hanging its length and
+    pivot damping; or, with --run, record the runs that determine them.
 
-    @app.command("identify", help=HELP)
-    def identify_command(
-        runs: Annotated[
-            list[Path],
-            typer.Argument(help="Run files (any labcli run: the rig, the simulator, import)."),
-        ],
-        out: Annotated[
-            Path | None,
-            typer.Option("--out", metavar="FILE.toml", help="The fitted params file to write."),
-        ] = None,
-        base: Annotated[
-            str,
-            typer.Option(
-                "--base",
-                metavar="FILE|NAME",
-                help="The params file the fit starts from; every key not fitted is copied "
-                "from it. (default: ip02)",
-            ),
-        ] = "ip02",
-        fit: Annotated[
-            str,
-            typer.Option(
-                "--fit",
-                metavar="auto|KEY,...",
-                help="The keys to fit; auto: those the runs determine. (default: auto)",
-            ),
-        ] = "auto",
-        validate: Annotated[
-            list[Path] | None,
-            typer.Option(
-                "--validate",
-                metavar="RUN.h5",
-                help="A run held out of the fit to check it on (repeat for more; default: "
-                "every fourth of RUNS).",
-            ),
-        ] = None,
-        bootstrap: Annotated[
-            int,
-            typer.Option(
-                "--bootstrap",
-                metavar="N",
-                min=0,
-                max=1000,
-                help="Intervals from N refits on reweighted runs (0: from the Jacobian).",
-            ),
-        ] = 0,
-        report: Annotated[
-            Path | None,
-            typer.Option("--report", metavar="FILE.html", help="Write a report page."),
-        ] = None,
-        plot: Annotated[
-            Path | None,
-            typer.Option(
-                "--plot", metavar="FILE.png", help="Draw the held-out runs: measured, base, fitted."
-            ),
-        ] = None,
-        json_out: json_option("the fit as JSON") = False,
-        jobs: Annotated[
-            int,
-            typer.Option(
-                "--jobs", "-j", min=1, max=64, help="Threads the replays run on. (default: 2)"
-            ),
-        ] = 2,
-        seed: Annotated[
-            int, typer.Option("--seed", min=0, help="Seed of the search and the bootstrap.")
-        ] = 0,
-        force: force_option("the output files, and write a fit that validates worse") = False,
-    ) -> None:
-        from labcli.identify.keys import parse_fit
-        from labcli.identify.procedure import identify
-        from labcli.outputs import check_output, write_replacing
+    Each run's recorded voltage is replayed on the simulator itself (the same physics the
+    predictions use) and the keys are chosen so that it moves as the rig did. Some runs
+    are held out and replayed on the base and on the fitted file: the fitted file (--out
+    FILE.toml) is written only if it predicts them better. A key the runs cannot
+    determine keeps its base value and is named, with the experiment that would
+    determine it (docs/identify.md).
 
-        keys = parse_fit(fit)
-        if out is not None:
-            check_output(out, "--out", force)
-        if plot is not None:
-            check_figure_path(plot)
-            check_output(plot, "--plot", force)
-        if report is not None:
-            check_output(report, "--report", force)
-        progress = None if json_out else _progress()
-        result = identify(
-            runs,
-            base=base,
-            fit=keys,
-            validate=validate or (),
-            bootstrap_count=bootstrap,
-            seed=seed,
-            jobs=jobs,
-            progress=progress,
+    Examples:
+
+      labcli identify --run --out ident.h5           (about 2 minutes on the rig)
+
+      labcli identify ident.h5 --out my-rig.toml
+
+      labcli identify k8.h5 k16.h5 k30.h5 --validate pd.h5 --bootstrap 50 --plot fit.png
+
+      labcli step-p --params my-rig.toml             (the simulated rig is now yours)
+    """
+    from labcli.errors import UsageError
+
+    if run or not runs:
+        from labcli.labs.identify import run_identification, stage_duration
+
+        opts = common.run_options()  # the shared options, checked as every lab checks them
+        stage_duration(opts)
+        if runs:
+            raise UsageError("--run records the experiment; RUNS are fitted: give one of the two")
+        if not run and not opts.no_run:  # --no-run alone: the experiment's plan
+            raise UsageError("give the run files to fit (RUNS), or --run to record them")
+        return run_identification(opts, pendulum=pendulum)
+    if pendulum:
+        raise UsageError("--pendulum goes with --run (the experiment's free swing)")
+    _fit(common, runs, base, fit, validate or [], bootstrap, report, jobs)
+    raise typer.Exit(0)
+
+
+def _fit(
+    common: Common,
+    runs: list[Path],
+    base: str | None,
+    fit: str,
+    validate: list[Path],
+    bootstrap: int,
+    report: Path | None,
+    jobs: int,
+) -> None:
+    """``labcli identify RUNS...``: the fit, its tables or JSON, and its files."""
+    from labcli.identification.keys import parse_fit
+    from labcli.identification.procedure import identify as fit_runs
+    from labcli.outputs import check_output, write_replacing
+
+    keys = parse_fit(fit)
+    out, plot, force = common.out, common.plot, common.force
+    if out is not None:
+        check_output(out, "--out", force)
+    if plot is not None:
+        check_figure_path(plot)
+        check_output(plot, "--plot", force)
+    if report is not None:
+        check_output(report, "--report", force)
+    progress = None if common.json else _progress()
+    result = fit_runs(
+        runs,
+        base=base or common.params or "ip02",
+        fit=keys,
+        validate=validate,
+        bootstrap_count=bootstrap,
+        seed=common.seed,
+        jobs=jobs,
+        progress=progress,
+    )
+    if progress is not None:
+        progress.done()
+    if common.json:
+        typer.echo(json.dumps(result.to_dict(), indent=2, default=float))
+    else:
+        _print(result)
+    if not result.better and not force:
+        sys.stderr.write(
+            "labcli: error: the fitted file predicts the held-out runs worse than the "
+            "base; nothing written (--force writes it anyway)\n"
         )
-        if progress is not None:
-            progress.done()
-        if json_out:
-            typer.echo(json.dumps(result.to_dict(), indent=2, default=float))
-        else:
-            _print(result)
-        if not result.better and not force:
-            sys.stderr.write(
-                "labcli: error: the fitted file predicts the held-out runs worse than the "
-                "base; nothing written (--force writes it anyway)\n"
-            )
-            raise typer.Exit(1)
-        if out is not None:
-            text = result.toml(result.sources())
-            write_replacing(out, lambda p: p.write_text(text, encoding="utf-8"))
-        if plot is not None or report is not None:
-            from labcli.plotting.identify import identify_figure
+        raise typer.Exit(1)
+    if out is not None:
+        text = result.toml(result.sources())
+        write_replacing(out, lambda p: p.write_text(text, encoding="utf-8"))
+    if plot is not None or report is not None:
+        from labcli.plotting.identify import identify_figure
 
-            fig = identify_figure(result)
-            if plot is not None:
-                write_replacing(plot, lambda p: fig.savefig(p, dpi=110))
-            if report is not None:
-                from labcli.identify.page import report_html
+        fig = identify_figure(result)
+        if plot is not None:
+            write_replacing(plot, lambda p: fig.savefig(p, dpi=110))
+        if report is not None:
+            from labcli.identification.page import report_html
 
-                page = report_html(result, fig)
-                write_replacing(report, lambda p: p.write_text(page, encoding="utf-8"))
-        if not json_out:
-            for what, path in (("params", out), ("figure", plot), ("report", report)):
-                if path is not None:
-                    typer.echo(f"wrote {path} ({what})")
+            page = report_html(result, fig)
+            write_replacing(report, lambda p: p.write_text(page, encoding="utf-8"))
+    if not common.json:
+        for what, path in (("params", out), ("figure", plot), ("report", report)):
+            if path is not None:
+                typer.echo(f"wrote {path} ({what})")
 
 
 class _progress:

@@ -15,7 +15,7 @@ from typing import Annotated
 import typer
 
 from labcli import __version__
-from labcli.cli import hardware, identify, params, saved, show
+from labcli.cli import hardware, params, saved, show
 
 HELP = (
     "The Quanser IP02 control labs from one command: design on the model, run on the "
@@ -63,7 +63,6 @@ def build_app() -> typer.Typer:
         register_lab(app, lab)
     show.register(app)
     saved.register(app)
-    identify.register(app)
     hardware.register(app)
     params.register(app)
     _stoppable(app)

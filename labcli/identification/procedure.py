@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from labcli.errors import LabcliError, UsageError
-from labcli.identify.fit import (
+from labcli.identification.fit import (
     SWING_LIMIT,
     KeyFit,
     Replayer,
@@ -31,8 +31,8 @@ from labcli.identify.fit import (
     judge,
     search,
 )
-from labcli.identify.keys import CART_KEYS, KEYS, PENDULUM_KEYS
-from labcli.identify.records import Record, load_records
+from labcli.identification.keys import CART_KEYS, KEYS, PENDULUM_KEYS
+from labcli.identification.records import Record, load_records
 from labcli.params import Params, dump_params, load_params
 
 #: a run that drives the motor to this share of the amplifier's limit reaches it
@@ -119,6 +119,19 @@ class Identification:
             interval = f", 95 % interval [{f.low:.4g}, {f.high:.4g}]" if f.low is not None else ""
             out[k] = f"fitted by labcli identify on {day} from {runs}{interval}"
         return out
+
+
+def _static_is_flat(replayer: Replayer, values: dict[str, float], cost: float) -> bool:
+    """True if a static friction above the Coulomb friction changes no replay: the cost
+    at several excesses (up to a third of the range) stays within the flat share."""
+    from labcli.identification.fit import FLAT_FLOOR, FLAT_SHARE
+
+    excess = np.array([0.05, 0.2, 0.5, 1.0]) * (KEYS["sim.cart_static_friction"].high / 3.0)
+    S = len(excess)
+    trial = {k: np.full(S, v) for k, v in values.items()}
+    trial["sim.cart_static_friction"] = values["sim.cart_static_friction"] + excess
+    costs = replayer.cost(trial, S)
+    return bool(np.all(costs - cost < FLAT_SHARE * cost + FLAT_FLOOR))
 
 
 def _split(records: list[Record]) -> tuple[list[Record], list[Record]]:
@@ -262,11 +275,29 @@ def identify(
             stage_keys = [k for k in stage_keys if k != "rig.motor_sign"]
         if progress is not None:
             progress(f"fitting the {stage_name}: {', '.join(stage_keys)}")
-        found: StageFit = search(replayer, stage_keys, fixed, seed, limits, progress=progress)
+        first: dict[str, float] | None = None
+        found: StageFit | None = None
+        if "sim.cart_static_friction" in stage_keys:
+            # stick and slip first left out (the static friction at the Coulomb): the
+            # breakaway's traps (a cart held by a large static friction) come after a
+            # search has found the rest, whose answer then seeds the full search
+            loose = [k for k in stage_keys if k != "sim.cart_static_friction"]
+            if loose:
+                frozen = {**fixed, "sim.cart_static_friction": 0.0}
+                pre = search(replayer, loose, frozen, seed, limits, progress=progress)
+                coulomb = pre.values.get(
+                    "sim.cart_coulomb_friction", float(base.sim.cart_coulomb_friction)
+                )
+                first = {**pre.values, "sim.cart_static_friction": coulomb}
+                if _static_is_flat(replayer, {**fixed, **first}, pre.cost):
+                    # no run sees the breakaway: the search without it is the answer
+                    found = dataclasses.replace(pre, values=first)
+        if found is None:
+            found = search(replayer, stage_keys, fixed, seed, limits, progress=progress, x0=first)
         verdicts = judge(replayer, found, stage_keys, fixed, limits)
         if bootstrap_count > 0:
             intervals = bootstrap(
-                replayer, found, stage_keys, fixed, bootstrap_count, seed, progress=progress
+                replayer, found, stage_keys, fixed, bootstrap_count, seed, progress, limits
             )
             for k, (lo, hi) in intervals.items():
                 verdicts[k]["low"], verdicts[k]["high"] = lo, hi

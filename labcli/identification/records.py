@@ -20,6 +20,8 @@ from labcli.errors import UsageError
 
 #: the smallest travel [m] a run must show to say anything about the cart
 MIN_TRAVEL = 0.002
+#: or the smallest swing [rad] of a run with the pendulum mounted
+MIN_SWING = 0.02
 
 
 def wrap(angle: np.ndarray) -> np.ndarray:
@@ -108,7 +110,7 @@ def _motor_sign(attrs: dict) -> int:
 def load_records(paths: Sequence[str | Path], option: str = "RUNS") -> list[Record]:
     """Every stored run of the files ``paths``, checked: each has the time, voltage and
     cart position, a known lab, the same sample rate as the others, and enough motion
-    to fit to.
+    to fit to (a cart that moves, or a pendulum that swings).
 
     Raises
     ------
@@ -144,7 +146,9 @@ def load_records(paths: Sequence[str | Path], option: str = "RUNS") -> list[Reco
             if len(u) < 10:
                 raise UsageError(f"{name}: {len(u)} sample(s); identify needs a run of 10 or more")
             travel = float(np.ptp(x))
-            if travel < MIN_TRAVEL or float(np.max(np.abs(u))) == 0.0:
+            swing = float(np.ptp(np.unwrap(theta))) if pose != "absent" else 0.0
+            still = travel < MIN_TRAVEL or float(np.max(np.abs(u))) == 0.0
+            if still and swing < MIN_SWING:
                 raise UsageError(
                     f"{name}: the cart never moved (travel {travel * 1000:.2g} mm, at most "
                     f"{np.max(np.abs(u)):.2g} V): a run with no excitation says nothing about "

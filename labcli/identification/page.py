@@ -10,7 +10,7 @@ from typing import Any
 
 
 def report_html(result: Any, fig: Any) -> str:
-    """The page of ``result`` (:class:`~labcli.identify.procedure.Identification`) with
+    """The page of ``result`` (:class:`~labcli.identification.procedure.Identification`) with
     ``fig`` embedded as a PNG."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)

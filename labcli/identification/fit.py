@@ -1,6 +1,6 @@
 """The fit: the rig's keys that make the simulator replay the recorded runs best.
 
-Each candidate rig replays every run's recorded voltage (:mod:`labcli.identify.replay`)
+Each candidate rig replays every run's recorded voltage (:mod:`labcli.identification.replay`)
 and is scored by the mean squared difference between the simulated and the recorded
 motion, each run scaled by its own travel. The cart's stick and slip make this cost
 non-smooth, so a global search (scipy's ``differential_evolution``, vectorised: each
@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from labcli.backends.sim_kernel import pack
-from labcli.identify.keys import KEYS
-from labcli.identify.records import Record, wrap
-from labcli.identify.replay import replay
+from labcli.identification.keys import KEYS
+from labcli.identification.records import Record, wrap
+from labcli.identification.replay import replay
 from labcli.params import Params
 
 #: blocks each run is cut into for the bootstrap's weights
@@ -217,9 +217,11 @@ def search(
     maxiter: int = 200,
     popsize: int = 15,
     progress: Callable[[str], None] | None = None,
+    x0: dict[str, float] | None = None,
 ) -> StageFit:
     """The global search then the local polish of the continuous ``names`` (the delay
-    as whole ticks), every other key at ``fixed`` or the base."""
+    as whole ticks), every other key at ``fixed`` or the base; ``x0`` (values of
+    ``names``) joins the search's first population."""
     from scipy.optimize import differential_evolution, minimize
 
     limits = limits or {}
@@ -256,7 +258,7 @@ def search(
         recombination=0.8,
         seed=seed,
         polish=False,
-        init="sobol",
+        init="sobol" if x0 is None else _around(x0, names, bounds, popsize, seed),
         callback=tell,
     )
     best = np.asarray(found.x, float)
@@ -283,8 +285,33 @@ def search(
     return StageFit(values, float(batch(best[:, None])[0]), evaluations=counter["n"])
 
 
+def _around(
+    x0: dict[str, float], names: Sequence[str], bounds: list, popsize: int, seed: int
+) -> np.ndarray:
+    """A first population scattered about ``x0`` (a fifth of each value, a twentieth of
+    each range; the delay a tick either way; the static friction's excess over its
+    range's first third), ``x0`` itself its first member."""
+    rng = np.random.default_rng(seed)
+    S = popsize * len(names)
+    lo, hi = np.array(bounds, float).T
+    centre = np.array([_excess(x0, n) for n in names])
+    spread = 0.2 * np.abs(centre) + 0.05 * (hi - lo)
+    pop = centre + spread * rng.uniform(-1.0, 1.0, (S, len(names)))
+    for j, n in enumerate(names):
+        if n == "sim.actuation_delay":
+            pop[:, j] = centre[j] + rng.integers(-1, 2, S)
+        elif n == "sim.cart_static_friction":
+            pop[:, j] = rng.uniform(0.0, (hi[j] - lo[j]) / 3.0, S)
+    pop[0] = centre
+    return np.clip(pop, lo, hi)
+
+
 def refit(
-    replayer: Replayer, names: Sequence[str], start: dict[str, float], fixed: dict[str, float]
+    replayer: Replayer,
+    names: Sequence[str],
+    start: dict[str, float],
+    fixed: dict[str, float],
+    limits: dict[str, tuple[float, float]] | None = None,
 ) -> dict[str, float]:
     """A local refit of the continuous ``names`` from ``start`` (the bootstrap's
     replicates: the same runs, reweighted)."""
@@ -292,8 +319,8 @@ def refit(
 
     cont = [n for n in names if n != "sim.actuation_delay"]
     held = {**fixed, **{n: start[n] for n in names if n not in cont}}
-    x0 = np.array([_excess(start, n) for n in cont])
-    bounds = _bounds(cont, {})
+    bounds = _bounds(cont, limits or {})
+    x0 = np.clip([_excess(start, n) for n in cont], *np.array(bounds).T)
 
     def one(z: np.ndarray) -> float:
         values = {**{k: np.array([v]) for k, v in held.items()}}
@@ -420,6 +447,7 @@ def bootstrap(
     count: int,
     seed: int,
     progress: Callable[[str], None] | None = None,
+    limits: dict[str, tuple[float, float]] | None = None,
 ) -> dict[str, tuple[float, float]]:
     """95 % intervals of ``names`` from ``count`` refits with the runs' blocks reweighted
     (Bayesian bootstrap: Dirichlet weights over blocks of every run)."""
@@ -429,7 +457,7 @@ def bootstrap(
     try:
         for i in range(count):
             replayer.weights = rng.dirichlet(np.ones(saved.size)).reshape(saved.shape)
-            rows.append(refit(replayer, names, stage.values, fixed))
+            rows.append(refit(replayer, names, stage.values, fixed, limits))
             if progress is not None:
                 progress(f"bootstrap {i + 1} of {count}")
     finally:
