@@ -261,7 +261,8 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(bench, capsys, case, m
 
 def test_the_experiment_then_the_fit_recovers_every_key(tmp_path, capsys):
     """labcli identify --run --pendulum on a simulated secret rig (with a pendulum of
-    0.36 m and more pivot damping), then labcli identify of its file: every key within
+    0.36 m and more pivot damping), its stages through CSV, then labcli identify of
+    them: every key within
     3 % (the pivot damping, from a 2 s swing, within 6 %), the delay within a tick, the
     static friction from the ramps."""
     secret = _secret(tmp_path)
@@ -280,7 +281,15 @@ def test_the_experiment_then_the_fit_recovers_every_key(tmp_path, capsys):
     labels = [r.attrs["label"] for r in run.runs]
     assert labels[:2] == ["ramp +", "ramp -"] and labels[-1] == "free swing" and len(labels) == 10
     assert all(r.status == "complete" for r in run.runs)
-    code, doc, err = _identify(tmp_path, "ident.h5", "--out", "mine.toml", capsys=capsys)
+    # through CSV, so that no file carries the truth (nor the stages' poses)
+    assert _labcli("export", "ident.h5", "--csv", "stages", cwd=tmp_path) == 0
+    stages = []
+    for i in range(10):
+        out = f"stage{i}.h5"
+        csv = f"stages/ident-run{i:03d}.csv"
+        assert _labcli("import", csv, "--lab", "identify", "--out", out, cwd=tmp_path) == 0
+        stages.append(out)
+    code, doc, err = _identify(tmp_path, *stages, "--out", "mine.toml", capsys=capsys)
     assert code == 0, err
     f = doc["fitted"]
     truth = {**{f"sim.{k}": v for k, v in SECRET.items()}, "plant.Lp": 0.36,
@@ -293,5 +302,5 @@ def test_the_experiment_then_the_fit_recovers_every_key(tmp_path, capsys):
             tol = 0.06 if key == "sim.pivot_damping" else 0.03
             assert f[key]["value"] == pytest.approx(value, rel=tol), key
     assert f["rig.motor_sign"]["value"] == 1
-    assert doc["held_out"] == ["ident.h5#4 (step -1.5 V)", "ident.h5#8 (step -6 V)"]
+    assert doc["held_out"] == ["stage3.h5", "stage7.h5"]
     assert all(v["rms_fitted"] < v["rms_base"] / 5 for v in doc["validation"])

@@ -253,7 +253,7 @@ def search(
         integrality=integral if integral.any() else None,
         popsize=popsize,
         maxiter=maxiter,
-        tol=1e-6,
+        tol=1e-4,
         mutation=(0.5, 1.0),
         recombination=0.8,
         seed=seed,
@@ -314,7 +314,7 @@ def refit(
     limits: dict[str, tuple[float, float]] | None = None,
 ) -> dict[str, float]:
     """A local refit of the continuous ``names`` from ``start`` (the bootstrap's
-    replicates: the same runs, reweighted)."""
+    replicates: the same runs, reweighted); never worse than ``start``."""
     from scipy.optimize import minimize
 
     cont = [n for n in names if n != "sim.actuation_delay"]
@@ -327,7 +327,29 @@ def refit(
         values.update(_vector_to_values(cont, np.asarray(z, float)[:, None]))
         return float(replayer.cost(values, 1)[0])
 
-    out = minimize(one, x0, method="Powell", bounds=bounds, options={"xtol": 1e-5, "maxfev": 300})
+    # Nelder-Mead from a simplex a twentieth of each value wide: it steps over the small
+    # kinks of stick and slip that stall a line search at the first answer
+    lo, hi = np.array(bounds, float).T
+    simplex = np.vstack(
+        [
+            x0,
+            *(
+                np.clip(
+                    x0 + np.eye(len(x0))[i] * (0.05 * abs(x0[i]) + 0.01 * (hi[i] - lo[i])), lo, hi
+                )
+                for i in range(len(x0))
+            ),
+        ]
+    )
+    out = minimize(
+        one,
+        x0,
+        method="Nelder-Mead",
+        bounds=bounds,
+        options={"initial_simplex": simplex, "xatol": 1e-6, "fatol": 1e-14, "maxfev": 400},
+    )
+    if not out.fun <= one(x0):
+        out.x = x0
     found = {k: float(v[0]) for k, v in _vector_to_values(cont, out.x[:, None]).items()}
     return {**{n: start[n] for n in names}, **found}
 

@@ -22,6 +22,8 @@ from labcli.errors import UsageError
 MIN_TRAVEL = 0.002
 #: or the smallest swing [rad] of a run with the pendulum mounted
 MIN_SWING = 0.02
+#: a pendulum this close to hanging [rad] at a run's start was mounted, hanging
+HANGING = 0.6
 
 
 def wrap(angle: np.ndarray) -> np.ndarray:
@@ -89,13 +91,19 @@ class Record:
         return self.head((over[0] if len(over) else len(self.u)) / self.rate)
 
 
-def _pose(lab: str, attrs: dict) -> str:
+def _pose(lab: str, attrs: dict, theta: np.ndarray) -> str:
+    """The run's pose: as its settings say, else its lab's; a run of a cart lab whose
+    pendulum angle starts near hanging had the pendulum mounted, hanging (an imported
+    stage of the identification experiment's free swing)."""
     from labcli.labs.registry import get_lab
 
     settings = attrs.get("settings") or {}
     if isinstance(settings, dict) and settings.get("pose") in ("absent", "hanging", "upright"):
         return str(settings["pose"])
-    return get_lab(lab, option="a run's lab").pose
+    pose = get_lab(lab, option="a run's lab").pose
+    if pose == "absent" and len(theta) and abs(float(wrap(theta[:1] - np.pi)[0])) < HANGING:
+        return "hanging"
+    return pose
 
 
 def _motor_sign(attrs: dict) -> int:
@@ -135,7 +143,6 @@ def load_records(paths: Sequence[str | Path], option: str = "RUNS") -> list[Reco
                     "written (u) and the cart position (x) of each run"
                 )
             lab = sub.lab or run.lab
-            pose = _pose(lab, sub.attrs)
             rate = float(sub.attrs.get("sample_rate") or 0.0)
             if not rate > 0:
                 t = np.asarray(sub.signals["t"], float)
@@ -143,6 +150,7 @@ def load_records(paths: Sequence[str | Path], option: str = "RUNS") -> list[Reco
             u = np.asarray(sub.signals["u"], float)
             x = np.asarray(sub.signals["x"], float)
             theta = np.asarray(sub.signals.get("theta", np.zeros_like(x)), float)
+            pose = _pose(lab, sub.attrs, theta)
             if len(u) < 10:
                 raise UsageError(f"{name}: {len(u)} sample(s); identify needs a run of 10 or more")
             travel = float(np.ptp(x))
