@@ -94,7 +94,7 @@ def bench(tmp_path_factory):
         for name, lab, args in RUNS:
             stem = f"{name}-n{noise:g}"
             code = _labcli(
-                lab, *args, "--params", str(secret), "--duration", "2s", "--seed", "3",
+                lab, *args, "--params", str(secret), "--duration", "1.5s", "--seed", "3",
                 "--out", f"{stem}.h5", "--json", cwd=folder,
             )  # fmt: skip
             assert code == 0
@@ -141,7 +141,7 @@ def test_identify_recovers_a_secret_rig_and_predicts_its_held_out_run(bench, cap
     for name, params in (("fitted", f"fit-{noise:g}.toml"), ("base", "ip02")):
         capsys.readouterr()
         code = _labcli(
-            "step-p", "--k", "25", "--duration", "2s", "--seed", "3", "--params", params,
+            "step-p", "--k", "25", "--duration", "1.5s", "--seed", "3", "--params", params,
             "--no-save", "--json", cwd=folder,
         )  # fmt: skip
         assert code == 0
@@ -262,9 +262,8 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(bench, capsys, case, m
 def test_the_experiment_then_the_fit_recovers_every_key(tmp_path, capsys):
     """labcli identify --run --pendulum on a simulated secret rig (with a pendulum of
     0.36 m and more pivot damping), its stages through CSV, then labcli identify of
-    them: every key within
-    3 % (the pivot damping, from a 2 s swing, within 6 %), the delay within a tick, the
-    static friction from the ramps."""
+    them: every key within 3 %, the delay within a tick, the static friction from the
+    ramps (1.5 s stages)."""
     secret = _secret(tmp_path)
     text = secret.read_text()
     for key, value in (("Lp", 0.36), ("pivot_damping", 0.0032)):
@@ -273,7 +272,7 @@ def test_the_experiment_then_the_fit_recovers_every_key(tmp_path, capsys):
         )
     secret.write_text(text)
     code = _labcli(
-        "identify", "--run", "--pendulum", "--params", str(secret), "--duration", "2s",
+        "identify", "--run", "--pendulum", "--params", str(secret), "--duration", "1.5s",
         "--out", "ident.h5", "--json", cwd=tmp_path,
     )  # fmt: skip
     assert code == 0
@@ -299,8 +298,7 @@ def test_the_experiment_then_the_fit_recovers_every_key(tmp_path, capsys):
         if key == "sim.actuation_delay":
             assert abs(f[key]["value"] - 3) <= 1
         else:
-            tol = 0.06 if key == "sim.pivot_damping" else 0.03
-            assert f[key]["value"] == pytest.approx(value, rel=tol), key
+            assert f[key]["value"] == pytest.approx(value, rel=0.03), key
     assert f["rig.motor_sign"]["value"] == 1
     assert doc["held_out"] == ["stage3.h5", "stage7.h5"]
     assert all(v["rms_fitted"] < v["rms_base"] / 5 for v in doc["validation"])

@@ -34,6 +34,15 @@ def identify(
         bool,
         typer.Option("--pendulum", help="With --run: end with a free swing of the pendulum."),
     ] = False,
+    stages: Annotated[
+        str | None,
+        typer.Option(
+            "--stages",
+            metavar="KIND,...",
+            help="With --run: only these stages, of ramp, step, prbs, swing (default: all; "
+            "swing with --pendulum).",
+        ),
+    ] = None,
     base: Annotated[
         str | None,
         typer.Option(
@@ -105,17 +114,18 @@ def identify(
     from labcli.errors import UsageError
 
     if run or not runs:
-        from labcli.labs.identify import run_identification, stage_duration
+        from labcli.labs.identify import parse_stages, run_identification, stage_duration
 
         opts = common.run_options()  # the shared options, checked as every lab checks them
         stage_duration(opts)
+        parse_stages(stages, pendulum)
         if runs:
             raise UsageError("--run records the experiment; RUNS are fitted: give one of the two")
         if not run and not opts.no_run:  # --no-run alone: the experiment's plan
             raise UsageError("give the run files to fit (RUNS), or --run to record them")
-        return run_identification(opts, pendulum=pendulum)
-    if pendulum:
-        raise UsageError("--pendulum goes with --run (the experiment's free swing)")
+        return run_identification(opts, pendulum=pendulum, stages_of=stages)
+    if pendulum or stages:
+        raise UsageError("--pendulum and --stages go with --run (they choose its stages)")
     _fit(common, runs, base, fit, validate or [], bootstrap, report, jobs)
     raise typer.Exit(0)
 

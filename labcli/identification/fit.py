@@ -39,6 +39,10 @@ FLAT_FLOOR = 1e-7
 BOUND_CORRELATION = 0.995
 #: where a swinging pendulum's replay ends: the angle from hanging [rad]
 SWING_LIMIT = 0.6
+#: nuisance keys of the pendulum's fit (not written to a params file): the swing's true
+#: start angle over the encoder's first reading [rad], and its start rate [rad/s]
+START_ANGLE, START_RATE = "start.theta", "start.thetadot"
+NUISANCE = {START_ANGLE: (-0.005, 0.005), START_RATE: (-0.05, 0.05)}
 
 
 @dataclass
@@ -143,12 +147,16 @@ class Replayer:
         """x and the true angle theta ``(n, T)`` of ``n`` rigs replaying
         ``record``, the population split across :attr:`jobs` threads."""
         P, act, delay = self.tables(values, n, record)
-        start = np.array([0.0, 0.0, record.theta[0], 0.0])
+        start = np.zeros((n, 4))
+        # the swing's start as the encoder read it, give or take what the nuisance keys
+        # say (a count of quantisation, a release not quite at rest)
+        start[:, 2] = record.theta[0] + np.broadcast_to(values.get(START_ANGLE, 0.0), (n,))
+        start[:, 3] = np.broadcast_to(values.get(START_RATE, 0.0), (n,))
         half = float(self.base.plant.half_track)
 
         def part(sl: slice) -> tuple[np.ndarray, np.ndarray]:
             return replay(
-                record.u, P[sl], act[sl], delay[sl], record.rate, record.pendulum, half, start
+                record.u, P[sl], act[sl], delay[sl], record.rate, record.pendulum, half, start[sl]
             )
 
         chunks = [slice(a[0], a[-1] + 1) for a in np.array_split(np.arange(n), self.jobs) if len(a)]
@@ -205,7 +213,7 @@ def _vector_to_values(names: Sequence[str], X: np.ndarray) -> dict[str, np.ndarr
 
 
 def _bounds(names: Sequence[str], limits: dict[str, tuple[float, float]]) -> list:
-    return [limits.get(n, (KEYS[n].low, KEYS[n].high)) for n in names]
+    return [limits.get(n, NUISANCE.get(n) or (KEYS[n].low, KEYS[n].high)) for n in names]
 
 
 def search(

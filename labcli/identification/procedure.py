@@ -22,6 +22,7 @@ import numpy as np
 
 from labcli.errors import LabcliError, UsageError
 from labcli.identification.fit import (
+    NUISANCE,
     SWING_LIMIT,
     KeyFit,
     Replayer,
@@ -293,7 +294,12 @@ def identify(
                     # no run sees the breakaway: the search without it is the answer
                     found = dataclasses.replace(pre, values=first)
         if found is None:
-            found = search(replayer, stage_keys, fixed, seed, limits, progress=progress, x0=first)
+            nuisance = list(NUISANCE) if stage_name == "pendulum" else []
+            found = search(
+                replayer, [*stage_keys, *nuisance], fixed, seed, limits, progress=progress, x0=first
+            )
+            for k in nuisance:  # held where the search put them, as the runs' own start
+                fixed[k] = found.values.pop(k)
         verdicts = judge(replayer, found, stage_keys, fixed, limits)
         if bootstrap_count > 0:
             intervals = bootstrap(

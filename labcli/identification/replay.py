@@ -25,13 +25,13 @@ ACTUATOR_COLUMNS = ("to_dac", "dac_range", "to_motor", "amp_limit")
 
 def _replay(u, P, act, delay, h, substeps, pendulum, half_track, start, out_x, out_th):
     """Positions ``out_x`` and angles ``out_th`` ``(n, T)`` of ``n`` rigs driven by the
-    voltages ``u`` ``(T,)``; ``start`` ``(4,)`` is x, xdot, theta, thetadot."""
+    voltages ``u`` ``(T,)``; ``start`` ``(n, 4)`` is each rig's x, xdot, theta, thetadot."""
     n = P.shape[0]
     T = u.shape[0]
     state = np.zeros((n, 4))
     for i in range(n):
         for j in range(4):
-            state[i, j] = start[j]
+            state[i, j] = start[i, j]
     volts = np.zeros(n)
     for k in range(T):
         for i in range(n):
@@ -97,7 +97,8 @@ def replay(
     pendulum
         Integrate the pendulum too (a run with it mounted).
     start
-        x [m], xdot [m/s], theta [rad, true angle], thetadot [rad/s] at the first tick.
+        x [m], xdot [m/s], theta [rad, true angle], thetadot [rad/s] at the first tick,
+        ``(4,)`` for every rig or ``(n, 4)`` one each.
 
     Returns
     -------
@@ -118,7 +119,7 @@ def replay(
         substeps,
         bool(pendulum),
         float(half_track),
-        np.ascontiguousarray(start, dtype=np.float64),
+        np.ascontiguousarray(np.broadcast_to(np.asarray(start, float), (n, 4))),
         out_x,
         out_th,
     )

@@ -58,8 +58,40 @@ class Stage:
     pose: str = "absent"
 
 
-def stages(sheet: dict[str, Any], vmax: float, pendulum: bool) -> list[Stage]:
-    """The experiment's stages, in order."""
+#: the kinds of stage ``--stages`` picks from
+KINDS = ("ramp", "step", "prbs", "swing")
+
+
+def parse_stages(text: str | None, pendulum: bool) -> tuple[str, ...]:
+    """``--stages``: some of :data:`KINDS` (default all; ``swing`` with ``--pendulum``).
+
+    Examples
+    --------
+    >>> parse_stages("ramp, prbs", False)
+    ('ramp', 'prbs')
+    >>> parse_stages(None, True)
+    ('ramp', 'step', 'prbs', 'swing')
+    """
+    from labcli.errors import UsageError
+
+    if text is None:
+        return KINDS if pendulum else KINDS[:-1]
+    kinds = tuple(dict.fromkeys(k.strip() for k in text.split(",") if k.strip()))
+    bad = [k for k in kinds if k not in KINDS]
+    if bad or not kinds:
+        raise UsageError(
+            f"--stages: {bad[0] if bad else text!r} is not a stage; use some of {', '.join(KINDS)}"
+        )
+    if "swing" in kinds and not pendulum:
+        raise UsageError("--stages: swing is the pendulum's free swing; it goes with --pendulum")
+    return kinds
+
+
+def stages(
+    sheet: dict[str, Any], vmax: float, pendulum: bool, kinds: tuple[str, ...] | None = None
+) -> list[Stage]:
+    """The experiment's stages of ``kinds`` (default all), in order."""
+    kinds = kinds or (KINDS if pendulum else KINDS[:-1])
     d = sheet["defaults"]
     out = [
         Stage(f"ramp {s}", RAMP, 1.0 if s == "+" else -1.0, d["ramp_volts"],
@@ -86,7 +118,8 @@ def stages(sheet: dict[str, Any], vmax: float, pendulum: bool) -> list[Stage]:
                 "hanging",
             )
         )
-    return out
+    kind_of = {RAMP: "ramp", STEP: "step", PRBS: "prbs", HOLD: "swing"}
+    return [st for st in out if kind_of[st.kind] in kinds]
 
 
 class ExcitationController:
@@ -177,12 +210,15 @@ def stage_duration(opts: RunOptions) -> float:
     return duration
 
 
-def run_identification(opts: RunOptions, pendulum: bool = False) -> LabResult:
-    """Record the identification experiment: every stage, one stored run each."""
+def run_identification(
+    opts: RunOptions, pendulum: bool = False, stages_of: str | None = None
+) -> LabResult:
+    """Record the identification experiment: every stage (or those of the kinds
+    ``stages_of`` names, :func:`parse_stages`), one stored run each."""
     sheet = load_sheet(LAB)
     d = sheet["defaults"]
     duration = stage_duration(opts)
-    chosen = stages(sheet, float(opts.params.rig.vmax), pendulum)
+    chosen = stages(sheet, float(opts.params.rig.vmax), pendulum, parse_stages(stages_of, pendulum))
     design = {
         "stages": [s.label for s in chosen],
         "purposes": [s.purpose for s in chosen],
