@@ -76,6 +76,7 @@ def run_lab(
         no_save=not save,
         force=force,
         command_line=f"labcli.{lab.name.replace('-', '_')}(...)",
+        predict_rig=params is not None,
     )
     result = lab.procedure(opts, **_arguments(lab, options))
     result.extra.setdefault("backend", backend)

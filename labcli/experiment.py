@@ -83,6 +83,9 @@ class RunOptions:
     #: (``--centre``), False (``--no-centre``), None: the lab's own choice (the cart labs
     #: do when a person answers the prompt)
     centre: bool | None = None
+    #: the labs add ``predicted_rig``, the run on the params file's own realism (the
+    #: CLI: when ``--params`` is given, e.g. a file ``labcli identify`` wrote)
+    predict_rig: bool = False
     #: a live display of the run (:class:`RunMonitor`); None shows nothing
     monitor: RunMonitor | None = None
     #: announce(meta): called once the design is done, before the first prompt and run,
@@ -127,6 +130,8 @@ class LabResult:
     measured: dict[str, Any] | None = None
     #: the limited prediction: the loop as it runs, on the ideal rig (:mod:`labcli.limited`)
     predicted_limited: dict[str, Any] | None = None
+    #: with ``--params``: the loop on the params file's own realism, without noise
+    predicted_rig: dict[str, Any] | None = None
     run: str | None = None
     status: str = COMPLETE
     reason: str | None = None
@@ -149,13 +154,14 @@ class LabResult:
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` document: lab, design, predicted, predicted_limited (where the
-        lab makes one), measured, run, status, reason (and what a lab adds, e.g.
-        ``sweep``, ``timing``)."""
+        lab makes one), predicted_rig (with ``--params``), measured, run, status, reason
+        (and what a lab adds, e.g. ``sweep``, ``timing``)."""
         doc = {
             "lab": self.lab,
             "design": self.design,
             "predicted": self.predicted,
             **({"predicted_limited": self.predicted_limited} if self.predicted_limited else {}),
+            **({"predicted_rig": self.predicted_rig} if self.predicted_rig else {}),
             "measured": self.measured,
             "run": self.run,
             "status": self.status,
@@ -189,6 +195,7 @@ def preview(
     meta: dict[str, Any],
     predicted: dict[str, Any],
     limited: dict[str, Any] | None = None,
+    rig: dict[str, Any] | None = None,
 ) -> Run:
     """The prediction of a run that was not made, as a :class:`~labcli.storage.Run` with
     nothing measured: ``meta`` are its attributes (``design``, ``predicted_metrics``,
@@ -203,6 +210,7 @@ def preview(
         {},
         {},
         predicted_limited={k: np.asarray(v) for k, v in (limited or {}).items()},
+        predicted_rig={k: np.asarray(v) for k, v in (rig or {}).items()},
     )
 
 
@@ -670,7 +678,10 @@ def memory_run(
         signals = memory.signals(i)
         predicted = {k: np.asarray(v) for k, v in plan.predicted.items()}
         limited = {k: np.asarray(v) for k, v in plan.limited.items()}
-        return Run(path, group, signals, predicted, {}, {}, predicted_limited=limited)
+        rig = {k: np.asarray(v) for k, v in plan.rig.items()}
+        return Run(
+            path, group, signals, predicted, {}, {}, predicted_limited=limited, predicted_rig=rig
+        )
 
     if len(plans) == 1:
         return one(0, plans[0], attrs)

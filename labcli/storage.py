@@ -81,6 +81,8 @@ class RunPlan:
     predicted: dict[str, np.ndarray] = field(default_factory=dict)
     #: the limited prediction (the ideal rig: voltage limit, sampled controller)
     limited: dict[str, np.ndarray] = field(default_factory=dict)
+    #: the prediction on the params file's own realism (with ``--params``)
+    rig: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def utc_now() -> str:
@@ -248,7 +250,7 @@ class RunWriter:
         predictions = sum(
             np.asarray(v).nbytes
             for p in plans
-            for v in (*p.predicted.values(), *p.limited.values())
+            for v in (*p.predicted.values(), *p.limited.values(), *p.rig.values())
         )
         self.check_room(predictions)
         _write_attrs(
@@ -297,8 +299,9 @@ class RunWriter:
             for where, values_of, what in (
                 ("predicted", plan.predicted, "model prediction"),
                 ("predicted_limited", plan.limited, "limited prediction (the ideal rig)"),
+                ("predicted_rig", plan.rig, "prediction on the params file's own realism"),
             ):
-                if where == "predicted_limited" and not values_of:
+                if where != "predicted" and not values_of:
                     continue
                 pred = group.create_group(where)
                 for name, values in values_of.items():
@@ -486,6 +489,9 @@ class Run:
     runs: list[Run] = field(default_factory=list)
     #: the limited prediction's signals (``/predicted_limited``; empty before format 2.1)
     predicted_limited: dict[str, np.ndarray] = field(default_factory=dict)
+    #: the prediction on the params file's own realism (``/predicted_rig``, runs made with
+    #: ``--params``; empty otherwise)
+    predicted_rig: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def design(self) -> dict[str, Any]:
@@ -612,6 +618,7 @@ _ATTR_TYPES = {
     "reference": (dict, list),
     "predicted_metrics": (dict, type(None)),
     "predicted_limited_metrics": (dict, type(None)),
+    "predicted_rig_metrics": (dict, type(None)),
 }
 
 
@@ -696,14 +703,26 @@ def _read_group(
                     f"at sample {at}"
                 )
     limited: dict[str, np.ndarray] = {}
+    rig: dict[str, np.ndarray] = {}
     if load_signals is True:
         if "predicted" in group:
             predicted = {name: ds[()] for name, ds in group["predicted"].items()}
         if "predicted_limited" in group:
             limited = {name: ds[()] for name, ds in group["predicted_limited"].items()}
+        if "predicted_rig" in group:
+            rig = {name: ds[()] for name, ds in group["predicted_rig"].items()}
     metrics = _read_attrs(group["metrics"], path) if "metrics" in group else {}
     metrics = {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in metrics.items()}
-    return Run(path, attrs, signals, predicted, metrics, units, predicted_limited=limited)
+    return Run(
+        path,
+        attrs,
+        signals,
+        predicted,
+        metrics,
+        units,
+        predicted_limited=limited,
+        predicted_rig=rig,
+    )
 
 
 def read_run(

@@ -137,7 +137,7 @@ def test_identify_recovers_a_secret_rig_and_predicts_its_held_out_run(bench, cap
     (v,) = doc["validation"]
     assert v["rms_fitted"] < v["rms_base"] / 5
     truth = read_run(folder / f"k25-n{noise:g}.h5").metrics
-    predicted = {}
+    predicted, rigs = {}, {}
     for name, params in (("fitted", f"fit-{noise:g}.toml"), ("base", "ip02")):
         capsys.readouterr()
         code = _labcli(
@@ -145,8 +145,11 @@ def test_identify_recovers_a_secret_rig_and_predicts_its_held_out_run(bench, cap
             "--no-save", "--json", cwd=folder,
         )  # fmt: skip
         assert code == 0
-        predicted[name] = json.loads(capsys.readouterr().out)["measured"]
+        doc_run = json.loads(capsys.readouterr().out)
+        predicted[name], rigs[name] = doc_run["measured"], doc_run["predicted_rig"]
     fitted, base = predicted["fitted"], predicted["base"]
+    # the lab's own prediction on the fitted file (predicted_rig) says the same
+    assert fitted["rise_time"] == pytest.approx(rigs["fitted"]["rise_time"], rel=0.02)
     assert fitted["rise_time"] == pytest.approx(truth["rise_time"], rel=0.05)
     assert abs(fitted["overshoot"] - truth["overshoot"]) < 1.0
     assert abs(base["rise_time"] / truth["rise_time"] - 1) > 0.05

@@ -139,3 +139,28 @@ def test_a_rig_stopped_by_the_supervisor_has_no_metrics(ideal):
     assert runs.reasons[0] is None and "end stop" in runs.reasons[1]
     m = runs.step_metrics(0.15)
     assert np.isfinite(m["rise_time"][0]) and np.isnan(m["rise_time"][1])
+
+
+def test_with_params_the_labs_predict_the_run_on_the_files_own_realism(cli, tmp_path, monkeypatch):
+    """--params adds predicted_rig: the run on the file's own realism without noise. On a
+    noise-free file it is what the simulated run measures; it is in the JSON, the table,
+    the run file (/predicted_rig and its metrics) and the figure. Without --params there
+    is none."""
+    from labcli.plotting.runs import plot_run
+    from labcli.storage import read_run
+
+    for lab in ("step-p", "tune-pd"):
+        doc = cli(lab, "--params", "ip02", "--duration", "1s", "--out", f"{lab}.h5", "--json").json
+        rig, measured = doc["predicted_rig"], doc["measured"]
+        for name in ("rise_time", "overshoot", "steady_state_error"):
+            assert rig[name] == pytest.approx(measured[name], rel=1e-6, abs=1e-9), (lab, name)
+        run = read_run(tmp_path / f"{lab}.h5")
+        assert run.attrs["predicted_rig_metrics"]["rise_time"] == pytest.approx(rig["rise_time"])
+        assert np.allclose(run.predicted_rig["x"], run.signals["x"], atol=1e-12)
+        fig = plot_run(run)
+        assert "predicted (your rig)" in fig.axes[0].get_legend_handles_labels()[1]
+    monkeypatch.setenv("COLUMNS", "160")
+    table = cli("step-p", "--params", "ip02", "--duration", "1s", "--no-save")
+    assert "your rig (--params)" in " ".join(table.out.split())
+    plain = cli("step-p", "--duration", "1s", "--no-save", "--json").json
+    assert "predicted_rig" not in plain

@@ -412,6 +412,7 @@ class Common:
             watchdog=not self.no_watchdog,
             max_lag=self.max_lag,
             centre=self.centre,
+            predict_rig=self.params is not None,
             monitor=self.live_panel(),
             announce=None if self.json else self.announce,
         )

@@ -45,6 +45,9 @@ def print_table(result: Any) -> None:
     if limited:
         vmax = limited.get("vmax")
         table.add_column(f"limited (±{vmax:g} V)" if vmax else "limited", justify="right")
+    rig = getattr(result, "predicted_rig", None)
+    if rig:
+        table.add_column("your rig (--params)", justify="right")
     if result.measured is not None:
         table.add_column(f"measured ({result.extra.get('backend', 'run')})", justify="right")
 
@@ -59,6 +62,8 @@ def print_table(result: Any) -> None:
             cells.append(cell(result.predicted, row))
         if limited:
             cells.append(cell(limited, row))
+        if rig:
+            cells.append(cell(rig, row))
         if result.measured is not None:
             cells.append(cell(result.measured, row))
         table.add_row(*cells)

@@ -40,6 +40,7 @@ from labcli.labs.kit.step import (
     check_limits,
     limited_prediction,
     limited_step_sweep,
+    rig_prediction,
     run_meta,
     step_analysis,
 )
@@ -168,10 +169,14 @@ def run_step_p(
     limited = limited_prediction(
         result, opts, analyse, ProportionalController(K), reference, duration
     )
+    rig = rig_prediction(result, opts, analyse, ProportionalController(K), reference, duration)
+    rig_signals = rig.signals() if rig is not None else {}
     prediction = predict(loop, Step(step), opts.rate, duration)
     meta = run_meta(result, reference)
     if opts.no_run:
-        result.preview = preview(LAB, opts, meta, prediction.signals(), limited.signals())
+        result.preview = preview(
+            LAB, opts, meta, prediction.signals(), limited.signals(), rig_signals
+        )
         return result
     check_track(step, opts.params)
     jobs = fan_out(
@@ -184,7 +189,7 @@ def run_step_p(
         instruction=CART_INSTRUCTION,
         centre=True,
     )
-    plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
+    plan = RunPlan(predicted=prediction.signals(), limited=limited.signals(), rig=rig_signals)
     del prediction  # the plan holds it until it is written
     result.record(execute(opts, LAB, jobs, meta, [plan]))
     return result

@@ -129,6 +129,19 @@ def plot_step(run: Run, ax_x: Any, ax_u: Any, label: str = "", colour: str | Non
         ax_x.plot(q["t"], q["x"], color="tab:purple", lw=1.0, ls="-.", label=f"predicted ({limit})")
         if "u" in q:
             ax_u.plot(q["t"], q["u"], color="tab:purple", lw=0.9, ls="-.")
+    r = run.predicted_rig
+    if "t" in r and "x" in r and alone:
+        ax_x.plot(
+            r["t"],
+            r["x"],
+            color="tab:green",
+            lw=1.8,
+            ls=":",
+            zorder=4,
+            label="predicted (your rig)",
+        )
+        if "u" in r:
+            ax_u.plot(r["t"], r["u"], color="tab:green", lw=1.4, ls=":", zorder=4)
     if measured:
         ax_x.plot(
             s["t"],
