@@ -519,6 +519,10 @@ def test_hardware_check_pulse_moves_a_correct_rig_toward_plus_x(cli, standin):
     assert pulse["gain_ratio"] == gain["ratio"]
     assert gain["friction_offset"] < 0  # friction shortens each move: fitted, not ignored
     assert [p["volts"] for p in pulse["pulses"]] == [1.0, -1.0, 0.5, -0.5]
+    # identify's cart stage on the same pulses: the file's gain and wiring
+    ident = pulse["identified"]
+    assert ident["ok"] and ident["ratio"] == pytest.approx(1.0, abs=0.05)
+    assert ident["motor_sign"] == 1
 
 
 class _Person:
@@ -588,6 +592,10 @@ def test_the_check_fails_a_gain_the_parameters_do_not_have(cli, standin, wrong, 
     doc = r.json
     assert doc["status"] == "fail"
     assert doc["pulse"]["gain_ratio"] == pytest.approx(ratio, rel=0.05)
+    # identify's cart stage sees the same factor (it cannot tell an amplifier from an
+    # encoder either: both scale the move per volt)
+    assert doc["pulse"]["identified"]["ratio"] == pytest.approx(ratio, rel=0.1)
+    assert not doc["pulse"]["identified"]["ok"]
     (problem,) = [p for p in doc["problems"] if "times as far per volt" in p]
     assert key in problem and says in problem
     if key == "rig.amplifier_gain":

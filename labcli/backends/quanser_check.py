@@ -211,10 +211,13 @@ def check_hardware(
         ask("centre the cart on the track and keep your hands off it; the motor will move it")
         result.centre = {"method": "by hand", "at": "the encoder zero of the pulse"}
         backend = session()
+        traces: list = []
         try:
-            result.pulse = _pulse(backend, params, pulse, pulse_duration, result)
+            result.pulse = _pulse(backend, params, pulse, pulse_duration, result, traces)
         finally:
             backend.close()
+        if traces:  # fitted with the board closed: no watchdog waits on the search
+            _judge_identified(result, traces, params, pulse_duration)
     return result
 
 
@@ -278,10 +281,17 @@ def _judge_encoder(enc: EncoderCheck, params: Params, result: CheckResult) -> No
 
 
 def _pulse(
-    backend: Any, params: Params, volts: float, duration: float, result: CheckResult
+    backend: Any,
+    params: Params,
+    volts: float,
+    duration: float,
+    result: CheckResult,
+    traces: list | None = None,
 ) -> dict[str, Any]:
     """Drive pulses of ``volts`` and half of it both ways, each ``duration`` long: the
-    first must move the cart toward +x; together they measure the actuator's gain."""
+    first must move the cart toward +x; together they measure the actuator's gain.
+    ``traces`` gets each pulse's counts, the count before it, its volts and the counts
+    per metre, for :func:`identified_gain` (when all four ran and the cart moved)."""
     rig = params.rig
     settle = 0.6
     per_m = rig.cart_counts_per_m
@@ -290,8 +300,11 @@ def _pulse(
     start = _watch(backend, settle + 0.1, 0.0, 0.0)[0][-1, 0]  # at rest before the pulse
     at_end = round(duration * RATE)  # the sample at the end of the pulse
     pulses = []
+    recorded = []
     for v in (volts, -volts, volts / 2, -volts / 2):
+        before = start
         after, stopped = _watch(backend, settle, v, duration, limit=rig.track_limit)
+        recorded.append((after, before, v))
         pulses.append(
             {
                 "volts": v,
@@ -325,6 +338,8 @@ def _pulse(
                 f"{-rig.motor_sign} in the parameters file"
             )
         gain = _judge_gain(pulses, params, duration, result, -1.0 if not direction_ok else 1.0)
+    if traces is not None and abs(moved) >= MIN_MOVE and len(recorded) == 4 and not stopped:
+        traces.extend((counts, before, v, per_m) for counts, before, v in recorded)
     return {
         "volts": volts,
         "duration": duration,
@@ -333,7 +348,64 @@ def _pulse(
         "direction_ok": bool(direction_ok),
         "gain_ratio": None if gain is None else gain["ratio"],
         "gain": gain,
+        "identified": None,
         "pulses": pulses,
+    }
+
+
+def _judge_identified(result: CheckResult, traces: list, params: Params, duration: float) -> None:
+    """``pulse.identified`` from identify's cart stage; a gain outside
+    :data:`GAIN_BAND` that the first fit let pass is a problem too."""
+    identified = identified_gain(traces, params, duration)
+    result.pulse["identified"] = identified
+    gain = result.pulse.get("gain")
+    if gain is not None and gain["ok"] and not identified["ok"]:
+        result.problems.append(
+            f"identify's cart stage fits an actuator gain {identified['ratio']:.2f} times "
+            "the parameters' to the pulses: check rig.amplifier_gain against the "
+            "amplifier's gain switch"
+        )
+
+
+def identified_gain(
+    traces: list[tuple[np.ndarray, float, float, float]], params: Params, duration: float
+) -> dict[str, Any]:
+    """The actuator's gain and the wiring sign from the pulses, by identify's cart stage
+    (:mod:`labcli.identification`): each pulse's voltage replayed on the simulator, the
+    gain, the Coulomb and the viscous friction searched, the sign by which way replays
+    better. ``traces`` are each pulse's counts, the cart count before it, its volts and
+    the counts per metre.
+
+    Returns ``{actuator_gain, file_actuator_gain, ratio, ok, motor_sign}``: the gain
+    fitted over the file's (``ratio``, :data:`GAIN_BAND` is ``ok``) and the
+    ``rig.motor_sign`` the pulses say the file should have.
+    """
+    from labcli.identification.fit import Replayer, search
+    from labcli.identification.records import Record
+
+    records = []
+    for i, (counts, before, volts, per_m) in enumerate(traces):
+        k = np.arange(len(counts))
+        u = np.where(k / RATE < duration, volts, 0.0)
+        x = (counts[:, 0] - before) / per_m
+        records.append(
+            Record(f"pulse {i + 1}", "hardware-check", "absent", RATE, u, x, np.zeros_like(x),
+                   params.rig.motor_sign)
+        )  # fmt: skip
+    replayer = Replayer(params, records)
+    costs = replayer.cost({"rig.motor_sign": np.array([1.0, -1.0])}, 2)
+    sign = 1.0 if costs[0] <= costs[1] else -1.0
+    fixed = {"rig.motor_sign": sign, "sim.cart_static_friction": 0.0}
+    keys = ["sim.actuator_gain", "sim.cart_coulomb_friction", "sim.cart_viscous_damping"]
+    found = search(replayer, keys, fixed, seed=0, maxiter=40, popsize=8)
+    gain = found.values["sim.actuator_gain"]
+    ratio = gain / float(params.sim.actuator_gain)
+    return {
+        "actuator_gain": gain,
+        "file_actuator_gain": float(params.sim.actuator_gain),
+        "ratio": ratio,
+        "ok": bool(GAIN_BAND[0] <= ratio <= GAIN_BAND[1]),
+        "motor_sign": int(sign),
     }
 
 

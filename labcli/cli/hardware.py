@@ -171,6 +171,14 @@ def _print(result: Any, saved: Path | None) -> None:
             f"{pl['moved'] * 1000:.1f} mm (model {pl['predicted'] * 1000:.1f} mm, ratio {ratio})",
             markup=False,
         )
+        ident = pl.get("identified")
+        if ident:
+            out.print(
+                f"motor: identify's cart stage fits an actuator gain of "
+                f"{ident['actuator_gain']:.3g} ({ident['ratio']:.2f} times the file's "
+                f"{ident['file_actuator_gain']:g}) and rig.motor_sign = {ident['motor_sign']}",
+                markup=False,
+            )
     else:
         out.print("motor: not driven (--pulse 1V checks its direction)", markup=False)
     for note in result.notes:

@@ -223,7 +223,7 @@ def search(
     seed: int,
     limits: dict[str, tuple[float, float]] | None = None,
     maxiter: int = 200,
-    popsize: int = 15,
+    popsize: int = 10,
     progress: Callable[[str], None] | None = None,
     x0: dict[str, float] | None = None,
 ) -> StageFit:

@@ -254,6 +254,13 @@ def run_identification(
             ),
         )  # fmt: skip
         jobs += [replace(j, offset=j.offset + len(cart)) for j in more]
+    for job in jobs:  # on the rig, one stage a run: its prompt says what it is for
+        if job.backend.n == 1:
+            st = chosen[job.offset]
+            job.instruction = (
+                f"stage {job.offset + 1} of {len(chosen)}, {st.label} ({st.purpose}): "
+                f"{job.instruction}"
+            )
     plans = [
         RunPlan(label=s.label, settings={"stage": s.label, "purpose": s.purpose, "pose": s.pose})
         for s in chosen
