@@ -152,9 +152,9 @@ def main() -> None:
             f"\none candidate scored on the 10 runs: solve_ivp {per_candidate * 1000:.0f} ms, "
             f"the batch replay {ours * 1000:.2f} ms ({per_candidate / ours:.0f}x)"
         )
-        evals = 18000  # about what the auto fit replays (the global search and the polish)
+        evals = full.evaluations  # the candidates the auto fit's searches replayed
         print(
-            f"the auto fit's ~{evals} candidates the obvious way: about "
+            f"the auto fit's {evals} candidates the obvious way: about "
             f"{evals * per_candidate / 60:.0f} min, against {t_full:.0f} s"
         )
 

@@ -84,6 +84,8 @@ class Identification:
     held_out: list[str]
     seconds: float
     notes: list[str] = field(default_factory=list)
+    #: candidate rigs the searches replayed
+    evaluations: int = 0
 
     @property
     def better(self) -> bool:
@@ -103,6 +105,7 @@ class Identification:
             "better": self.better,
             "notes": self.notes,
             "seconds": self.seconds,
+            "evaluations": self.evaluations,
         }
 
     def toml(self, sources: dict[str, str]) -> str:
@@ -245,6 +248,7 @@ def identify(
     fitted: dict[str, float] = {}
     keys: dict[str, KeyFit] = {}
     cost: dict[str, float] = {}
+    evaluations = 0
     limits = {
         "sim.amplifier_limit": (
             KEYS["sim.amplifier_limit"].low,
@@ -286,6 +290,7 @@ def identify(
             if loose:
                 frozen = {**fixed, "sim.cart_static_friction": 0.0}
                 pre = search(replayer, loose, frozen, seed, limits, progress=progress)
+                evaluations += pre.evaluations
                 coulomb = pre.values.get(
                     "sim.cart_coulomb_friction", float(base.sim.cart_coulomb_friction)
                 )
@@ -298,6 +303,7 @@ def identify(
             found = search(
                 replayer, [*stage_keys, *nuisance], fixed, seed, limits, progress=progress, x0=first
             )
+            evaluations += found.evaluations
             for k in nuisance:  # held where the search put them, as the runs' own start
                 fixed[k] = found.values.pop(k)
         verdicts = judge(replayer, found, stage_keys, fixed, limits)
@@ -359,6 +365,7 @@ def identify(
         [r.name for r in held],
         time.perf_counter() - started,
         notes,
+        evaluations,
     )
 
 
