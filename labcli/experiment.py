@@ -151,6 +151,8 @@ class LabResult:
         self.recording = ex.recording
         if ex.timing is not None:
             self.extra["timing"] = ex.timing
+        if ex.predicted_rig is not None:
+            self.predicted_rig = ex.predicted_rig
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` document: lab, design, predicted, predicted_limited (where the
@@ -241,6 +243,8 @@ class Job:
     offset: int = 0
     instruction: str | None = None
     centre: bool = False
+    #: how the job's rigs start (the rig prediction starts its simulated rigs so)
+    request: BackendRequest | None = None
 
 
 #: what a person is told when labcli centres the cart after the prompt
@@ -346,20 +350,25 @@ def fan_out(
                 0,
                 instruction,
                 centre,
+                rigs,
             )
         ]
-    return [
-        Job(
-            make_backend(opts, replace(request_of([i]), n=1, seeds=(seed(i),))),
-            controller([i]),
-            reference([i]),
-            spec,
-            offset=i,
-            instruction=instruction,
-            centre=centre,
+    jobs = []
+    for i in range(runs):
+        one = replace(request_of([i]), n=1, seeds=(seed(i),))
+        jobs.append(
+            Job(
+                make_backend(opts, one),
+                controller([i]),
+                reference([i]),
+                spec,
+                offset=i,
+                instruction=instruction,
+                centre=centre,
+                request=one,
+            )
         )
-        for i in range(runs)
-    ]
+    return jobs
 
 
 def ask(opts: RunOptions, job: Job) -> None:
@@ -496,6 +505,8 @@ class Execution:
     metrics: dict[str, Any]
     per_run: list[dict[str, Any]]
     timing: dict[str, Any] | None = None  # tick timing of a paced backend
+    #: the metrics of the run on the params file's own realism (``--params``), or None
+    predicted_rig: dict[str, Any] | None = None
 
 
 def execute(
@@ -543,6 +554,10 @@ def execute(
         "seed": opts.seed,
         **meta,
     }
+    if opts.predict_rig and not study:
+        from labcli.limited import predict_jobs
+
+        full_meta["predicted_rig_metrics"] = predict_jobs(opts.params, jobs, plans, spec, full_meta)
     memory: MemorySink | None = None
     if opts.no_save or not store_signals:
         memory = MemorySink()
@@ -660,7 +675,9 @@ def _finish(
     recording.metrics = metrics
     for sub, m in zip(recording.runs, per_run, strict=False):
         sub.metrics = m
-    return Execution(outcome, path, recording, metrics, per_run, timing)
+    return Execution(
+        outcome, path, recording, metrics, per_run, timing, full_meta.get("predicted_rig_metrics")
+    )
 
 
 def memory_run(

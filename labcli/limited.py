@@ -12,7 +12,7 @@ on it is a batch of such runs, one rig per design.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -239,3 +239,44 @@ def predict_limited(
     if runs.reasons[0] is not None:
         metrics["stopped"] = runs.reasons[0]
     return metrics, runs
+
+
+def predict_jobs(
+    params: Params, jobs: Sequence[Any], plans: list[Any], lab: Any, meta: dict[str, Any]
+) -> dict[str, Any] | None:
+    """The rig prediction of every lab: each job's controller and reference run on the
+    params file's own realism without noise (:func:`own_realism`), its rigs started as the
+    job's are (:class:`~labcli.experiment.Job` ``request``). Each plan gets its run's
+    signals (``/predicted_rig``: t and :data:`KEPT`); returns the metrics the lab's
+    analysis gives them (a multi-run file: the lab's combination), or None when no job
+    says how its rigs start.
+    """
+    from dataclasses import replace
+
+    from labcli.analysis import AnalysisOptions
+    from labcli.backends import model_backend
+    from labcli.runner import MemorySink, run_loop
+    from labcli.storage import Run, json_roundtrip
+
+    if any(job.request is None for job in jobs):
+        return None
+    own = own_realism(params)
+    attrs = json_roundtrip({**meta, "params": own.to_dict()})
+    subs: list[Run] = []
+    for job in jobs:
+        request = replace(job.request, params=own, realtime=False, watchdog=False)
+        sink = MemorySink()
+        run_loop(model_backend(request), job.controller, job.reference, job.spec, own.rig, sink)
+        for i in range(job.request.n):
+            plan = plans[job.offset + i]
+            signals = sink.signals(i)
+            plan.rig = {k: signals[k] for k in ("t", *KEPT) if k in signals}
+            sub = {**attrs, **json_roundtrip({"label": plan.label, "settings": plan.settings})}
+            subs.append(Run(None, sub, signals, {}, {}, {}))
+    per_run = [
+        lab.analyse(sub, AnalysisOptions()) if len(sub.signals.get("t", ())) > 1 else {}
+        for sub in subs
+    ]
+    if len(subs) == 1:
+        return per_run[0]
+    return lab.combine(per_run, Run(None, attrs, {}, {}, {}, {}, runs=subs))

@@ -36,7 +36,7 @@ if TYPE_CHECKING:
     import h5py
 
 FORMAT_NAME = "labcli-run"
-FORMAT_VERSION = "2.1"
+FORMAT_VERSION = "2.2"
 FORMAT_MAJOR = 2
 
 

@@ -142,10 +142,10 @@ def test_a_rig_stopped_by_the_supervisor_has_no_metrics(ideal):
 
 
 def test_with_params_the_labs_predict_the_run_on_the_files_own_realism(cli, tmp_path, monkeypatch):
-    """--params adds predicted_rig: the run on the file's own realism without noise. On a
-    noise-free file it is what the simulated run measures; it is in the JSON, the table,
-    the run file (/predicted_rig and its metrics) and the figure. Without --params there
-    is none."""
+    """--params adds predicted_rig to every lab: the run on the file's own realism
+    without noise. On a noise-free file it is what the simulated run measures; it is in
+    the JSON, the table, the run file (/predicted_rig and its metrics) and the figure.
+    Without --params there is none."""
     from labcli.plotting.runs import plot_run
     from labcli.storage import read_run
 
@@ -160,6 +160,11 @@ def test_with_params_the_labs_predict_the_run_on_the_files_own_realism(cli, tmp_
         fig = plot_run(run)
         assert "predicted (your rig)" in fig.axes[0].get_legend_handles_labels()[1]
     monkeypatch.setenv("COLUMNS", "160")
+    # every lab: a pendulum lab's balance too, in its own figure
+    doc = cli("lqr", "--params", "ip02", "--duration", "2s", "--out", "lqr.h5", "--json").json
+    assert doc["predicted_rig"]["x_max"] == pytest.approx(doc["measured"]["x_max"])
+    fig = plot_run(read_run(tmp_path / "lqr.h5"))
+    assert "predicted (your rig)" in fig.axes[0].get_legend_handles_labels()[1]
     table = cli("step-p", "--params", "ip02", "--duration", "1s", "--no-save")
     assert "your rig (--params)" in " ".join(table.out.split())
     plain = cli("step-p", "--duration", "1s", "--no-save", "--json").json

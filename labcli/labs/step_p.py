@@ -40,7 +40,6 @@ from labcli.labs.kit.step import (
     check_limits,
     limited_prediction,
     limited_step_sweep,
-    rig_prediction,
     run_meta,
     step_analysis,
 )
@@ -169,14 +168,10 @@ def run_step_p(
     limited = limited_prediction(
         result, opts, analyse, ProportionalController(K), reference, duration
     )
-    rig = rig_prediction(result, opts, analyse, ProportionalController(K), reference, duration)
-    rig_signals = rig.signals() if rig is not None else {}
     prediction = predict(loop, Step(step), opts.rate, duration)
     meta = run_meta(result, reference)
     if opts.no_run:
-        result.preview = preview(
-            LAB, opts, meta, prediction.signals(), limited.signals(), rig_signals
-        )
+        result.preview = preview(LAB, opts, meta, prediction.signals(), limited.signals())
         return result
     check_track(step, opts.params)
     jobs = fan_out(
@@ -189,13 +184,15 @@ def run_step_p(
         instruction=CART_INSTRUCTION,
         centre=True,
     )
-    plan = RunPlan(predicted=prediction.signals(), limited=limited.signals(), rig=rig_signals)
+    plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
     del prediction  # the plan holds it until it is written
     result.record(execute(opts, LAB, jobs, meta, [plan]))
     return result
 
 
 DESIGN_MODELS = ("linear", "limited")
+#: the most gains one run file holds (refused before any prediction is made)
+MAX_RUN_SWEEP = 500
 
 
 def check_design_model(name: str) -> None:
@@ -244,6 +241,10 @@ def _sweep(
     """Predict (and optionally run) a list of gains."""
     for k in gains:
         check_gain(k, "--sweep")
+    if run_sweep and not opts.no_run and len(gains) > MAX_RUN_SWEEP:
+        raise UsageError(
+            f"--run-sweep: at most {MAX_RUN_SWEEP} gains are run in one file, got {len(gains)}"
+        )
     plant = opts.params.plant
     K = np.asarray(gains, dtype=float)
     loop = proportional_loop(plant, K)
@@ -268,8 +269,6 @@ def _sweep(
     result = LabResult(LAB, design, None, rows=[], extra={"sweep": entries})
     if not (run_sweep and not opts.no_run):
         return result
-    if len(K) > 500:
-        raise UsageError(f"--run-sweep: at most 500 gains are run in one file, got {len(K)}")
     check_track(step, opts.params)
     reference = Step(step)
     spec = RunSpec(rate=opts.rate, duration=duration)

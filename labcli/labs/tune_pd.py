@@ -42,7 +42,6 @@ from labcli.labs.kit.step import (
     check_limits,
     limited_prediction,
     limited_step_sweep,
-    rig_prediction,
     run_meta,
     step_analysis,
 )
@@ -290,13 +289,9 @@ def run_tune_pd(
     limited = limited_prediction(
         result, opts, analyse, LeadController(Kd, zero, pole), reference, duration
     )
-    rig = rig_prediction(result, opts, analyse, LeadController(Kd, zero, pole), reference, duration)
-    rig_signals = rig.signals() if rig is not None else {}
     meta = run_meta(result, reference)
     if opts.no_run:
-        result.preview = preview(
-            LAB, opts, meta, prediction.signals(), limited.signals(), rig_signals
-        )
+        result.preview = preview(LAB, opts, meta, prediction.signals(), limited.signals())
         return result
     check_track(peak(reference, duration), opts.params, "--amp")
     jobs = fan_out(
@@ -309,7 +304,7 @@ def run_tune_pd(
         instruction=CART_INSTRUCTION,
         centre=True,
     )
-    plan = RunPlan(predicted=prediction.signals(), limited=limited.signals(), rig=rig_signals)
+    plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
     result.record(execute(opts, LAB, jobs, meta, [plan]))
     if (result.measured or {}).get("excluded"):
         result.notes.append(

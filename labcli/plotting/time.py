@@ -227,6 +227,14 @@ def _balance_axes(runs: list[Run], axes: Any, observer: bool) -> None:
                         ls="--",
                         label="predicted (linear model)",
                     )
+        r = sub.predicted_rig
+        if alone and "t" in r:
+            for i, name in enumerate(("x", "theta")):
+                if name in r:
+                    ax[i].plot(
+                        r["t"], r[name], color="tab:green", lw=1.6, ls=":", zorder=4,
+                        label="predicted (your rig)",
+                    )  # fmt: skip
         if observer and "x_hat" in s:
             ax[0].plot(s["t"], s["x_hat"][:, 0], "--", lw=0.8, label="x_hat")
             ax[1].plot(s["t"], s["x_hat"][:, 2], "--", lw=0.8, label="theta_hat")

@@ -101,29 +101,6 @@ def limited_prediction(
     return runs
 
 
-def rig_prediction(
-    result: LabResult,
-    opts: RunOptions,
-    analyse: Callable[[Run, AnalysisOptions], dict[str, Any]],
-    controller: Any,
-    reference: Reference,
-    duration: float,
-) -> LimitedRuns | None:
-    """With ``--params``: the run simulated on the params file's own realism (no noise),
-    analysed by the lab's ``analyse``, as ``result.predicted_rig``; None without."""
-    if not opts.predict_rig:
-        return None
-    from labcli.limited import predict_limited
-
-    attrs = {"design": result.design, "reference": reference.to_dict()}
-    metrics, runs = predict_limited(
-        analyse, attrs, opts.params, controller, reference.values, opts.rate, duration,
-        realism="own",
-    )  # fmt: skip
-    result.predicted_rig = metrics
-    return runs
-
-
 def run_meta(result: LabResult, reference: Reference) -> dict[str, Any]:
     """The run file's attributes of a cart lab's run: its design, reference and both
     predictions' metrics."""
@@ -132,7 +109,6 @@ def run_meta(result: LabResult, reference: Reference) -> dict[str, Any]:
         "reference": reference.to_dict(),
         "predicted_metrics": result.predicted,
         "predicted_limited_metrics": result.predicted_limited,
-        **({"predicted_rig_metrics": result.predicted_rig} if result.predicted_rig else {}),
     }
 
 
