@@ -197,7 +197,6 @@ def preview(
     meta: dict[str, Any],
     predicted: dict[str, Any],
     limited: dict[str, Any] | None = None,
-    rig: dict[str, Any] | None = None,
 ) -> Run:
     """The prediction of a run that was not made, as a :class:`~labcli.storage.Run` with
     nothing measured: ``meta`` are its attributes (``design``, ``predicted_metrics``,
@@ -212,7 +211,6 @@ def preview(
         {},
         {},
         predicted_limited={k: np.asarray(v) for k, v in (limited or {}).items()},
-        predicted_rig={k: np.asarray(v) for k, v in (rig or {}).items()},
     )
 
 

@@ -42,10 +42,6 @@ def own_realism(params: Params) -> Params:
     )
 
 
-#: the realism each prediction runs on: the ideal rig's, or the params file's own
-REALISMS = {"ideal": ideal_params, "own": own_realism}
-
-
 class _ArraySink:
     """Keeps :data:`KEPT` of every rig in preallocated arrays ``(n, steps)``; it takes
     all rigs' samples at once (``takes_rigs``)."""
@@ -154,10 +150,8 @@ def simulate_ideal(
     pose: str = "absent",
     theta: float = 0.0,
     balancing: bool = False,
-    realism: str = "ideal",
 ) -> LimitedRuns:
-    """Run ``controller`` on ``n`` ideal virtual rigs (one per design) at ``rate`` [Hz]
-    (``realism="own"``: on the params' own realism, without noise: :func:`own_realism`).
+    """Run ``controller`` on ``n`` ideal virtual rigs (one per design) at ``rate`` [Hz].
 
     Parameters
     ----------
@@ -178,7 +172,7 @@ def simulate_ideal(
     from labcli.backends.base import BackendRequest
     from labcli.runner import RunSpec, run_loop
 
-    ideal = REALISMS[realism](params)
+    ideal = ideal_params(params)
     spec = RunSpec(rate=rate, duration=duration, balancing=balancing)
     sink = _ArraySink(n, spec.samples)
     backend = model_backend(BackendRequest(params=ideal, n=n, pose=pose, theta=theta))
@@ -186,7 +180,7 @@ def simulate_ideal(
     if outcome.late is not None:
         raise outcome.late
     if outcome.error is not None:
-        raise RuntimeError(f"the {realism} rig's prediction failed: {outcome.reason}")
+        raise RuntimeError(f"the limited prediction failed: {outcome.reason}")
     for i, rig in enumerate(outcome.rigs):  # the samples after a rig's end are not its own
         for values in sink.arrays.values():
             values[i, rig.samples :] = np.nan
@@ -227,8 +221,7 @@ def predict_limited(
 
     Returns the metrics the run will be judged by (plus ``u_cmd_max`` [V],
     ``saturated_time`` [s] and ``saturated_share``) and the predicted run.
-    ``start`` passes ``pose``, ``theta``, ``balancing`` and ``realism`` to
-    :func:`simulate_ideal`.
+    ``start`` passes ``pose``, ``theta`` and ``balancing`` to :func:`simulate_ideal`.
     """
     from labcli.analysis import AnalysisOptions
 

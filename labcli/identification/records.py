@@ -74,11 +74,6 @@ class Record:
         angle, 0 upright, as every labcli run records it)."""
         return wrap(self.theta - np.pi)
 
-    @property
-    def duration(self) -> float:
-        """Recorded length [s]."""
-        return len(self.u) / self.rate
-
     def head(self, seconds: float) -> Record:
         """The first ``seconds`` of the run (at least ten samples)."""
         k = max(10, int(round(seconds * self.rate)))
