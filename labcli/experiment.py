@@ -339,9 +339,11 @@ def fan_out(
     instruction: str | None = None,
     seed: Callable[[int], int] | None = None,
     centre: bool = False,
+    batch: int | None = None,
 ) -> list[Job]:
-    """The jobs of ``runs`` runs: one batch on a backend that steps many rigs, one job per
-    run on one that does not (each preceded by ``instruction``).
+    """The jobs of ``runs`` runs: one batch on a backend that steps many rigs (or batches
+    of at most ``batch`` rigs), one job per run on one that does not (each preceded by
+    ``instruction``).
 
     Parameters
     ----------
@@ -379,20 +381,27 @@ def fan_out(
     seed = seed or (lambda i: opts.seed)
     request_of = request if callable(request) else (lambda idx: request)
     if cls.batch or runs == 1:
-        idx = list(range(runs))
-        rigs = replace(request_of(idx), n=runs, seeds=tuple(seed(i) for i in idx))
-        return [
-            Job(
-                make_backend(opts, rigs),
-                controller(idx),
-                reference(idx),
-                spec,
-                0,
-                instruction,
-                centre,
-                rigs,
+        size = runs if batch is None else max(1, batch)
+        batches = []
+        for first in range(0, runs, size):
+            idx = list(range(first, min(runs, first + size)))
+            rigs = request_of(idx)
+            if not callable(request) and len(idx) < runs:
+                rigs = replace(rigs, params=rigs.params.rigs(idx, runs))
+            rigs = replace(rigs, n=len(idx), seeds=tuple(seed(i) for i in idx))
+            batches.append(
+                Job(
+                    make_backend(opts, rigs),
+                    controller(idx),
+                    reference(idx),
+                    spec,
+                    first,
+                    instruction if first == 0 else None,
+                    centre,
+                    rigs,
+                )
             )
-        ]
+        return batches
     jobs = []
     for i in range(runs):
         one = replace(request_of([i]), n=1, seeds=(seed(i),))
@@ -427,9 +436,16 @@ def ask(opts: RunOptions, job: Job) -> None:
             raise Interrupted(f"{why}, at the prompt before run {job.offset + 1}") from None
 
 
-def run_jobs(jobs: Sequence[Job], opts: RunOptions, sink: Any, asked: int = 0) -> RunOutcome:
+def run_jobs(
+    jobs: Sequence[Job],
+    opts: RunOptions,
+    sink: Any,
+    asked: int = 0,
+    ended: Callable[[Job, RunOutcome], None] | None = None,
+) -> RunOutcome:
     """Run jobs one after another (the first ``asked`` were prompted for already); stop at
-    the first interrupted one, and at a prompt that was not answered."""
+    the first interrupted one, and at a prompt that was not answered. ``ended(job,
+    outcome)`` is called as each job ends (a study analyses its rigs there)."""
     rigs = []
     status, reason, error = COMPLETE, None, None
     stop_time = None
@@ -457,6 +473,8 @@ def run_jobs(jobs: Sequence[Job], opts: RunOptions, sink: Any, asked: int = 0) -
             offset=job.offset,
         )
         rigs.extend(out.rigs)
+        if ended is not None:
+            ended(job, out)
         stop_time = out.stop_time if out.stop_time is not None else stop_time
         if out.status != COMPLETE and status == COMPLETE:
             status, reason, error = out.status, out.reason, out.error
@@ -612,6 +630,9 @@ def execute(
     memory: MemorySink | None = None
     if opts.no_save or not store_signals:
         memory = MemorySink()
+    # a study analyses each batch of rigs as it ends and keeps only their metrics: its
+    # memory is that of one batch (STUDY_BATCH rigs), whatever the number of runs
+    studied = StudyAnalysis(spec, full_meta, plans, memory or MemorySink()) if study else None
     if opts.announce is not None:
         opts.announce(full_meta)
     # what the backend needs installed is checked before anyone is asked to ready the rig
@@ -629,6 +650,8 @@ def execute(
                 for plan in plans:
                     plan.predicted = {}  # written to the file: no need to hold it in the run
         sink: Any = memory if memory is not None else writer
+        if studied is not None and memory is None:
+            sink = TeeSink(writer, studied.memory)  # the file keeps the signals too
         if opts.monitor is not None:
             sink = MonitoredSink(
                 sink, opts.monitor, [j.offset for j in jobs], jobs[0].spec.duration
@@ -649,7 +672,7 @@ def execute(
                     "saved": writer is not None,
                 }
             )
-        outcome = run_jobs(jobs, opts, sink, asked=1)
+        outcome = run_jobs(jobs, opts, sink, asked=1, ended=studied.job_ended if studied else None)
     except BaseException as exc:
         if isinstance(exc, BackendUnavailable) and opts.monitor is not None:
             opts.monitor.end(INTERRUPTED, "the backend could not start")
@@ -664,7 +687,7 @@ def execute(
         remove_own(path)
         raise outcome.late or Interrupted(f"{outcome.reason}: nothing was recorded, no file kept")
     with uninterruptible():  # the file is finished whatever signal comes now
-        ex = _finish(opts, spec, jobs, full_meta, plans, outcome, writer, memory, path, study)
+        ex = _finish(opts, spec, jobs, full_meta, plans, outcome, writer, memory, path, studied)
         if path is not None and final is not None and path != final:
             _install_run(path, final, ex)
     if outcome.late is not None:  # a second stop during the teardown: the run is stored
@@ -745,9 +768,11 @@ def _finish(
     writer: RunWriter | None,
     memory: MemorySink | None,
     path: Path | None,
-    study: bool,
+    studied: StudyAnalysis | None,
 ) -> Execution:
-    """Record how the run ended, read it back, analyse it, store the metrics."""
+    """Record how the run ended, read it back, analyse it (a study: combine the metrics
+    of its rigs, analysed batch by batch), store the metrics."""
+    study = studied is not None
     while len(outcome.rigs) < len(plans):  # runs never started (after an interrupt)
         outcome.rigs.append(RigOutcome(outcome.status, "not run", 0))
     stored_failure = (outcome.reason or "").startswith(STORAGE_FAILURES)
@@ -771,7 +796,11 @@ def _finish(
         recording = memory_run(full_meta, plans, memory, outcome, path)
     timing = _timing(recording, diagnostics, jobs[0].spec.rate) if diagnostics else None
     try:
-        metrics, per_run = spec.analyse_run(recording, AnalysisOptions())
+        if studied is not None:
+            per_run = studied.per_run(recording)
+            metrics = spec.combine(per_run, recording)
+        else:
+            metrics, per_run = spec.analyse_run(recording, AnalysisOptions())
     except Exception as exc:
         metrics = {"analysis_error": f"{type(exc).__name__}: {exc}"}
         per_run = [{} for _ in plans]
@@ -790,14 +819,75 @@ def _finish(
     )
 
 
+#: the most rigs a study (a Monte Carlo) steps at once: its memory is one batch's
+STUDY_BATCH = 100
+
+
+class TeeSink:
+    """Hands every block to two sinks (a study's file and the memory it is analysed from)."""
+
+    def __init__(self, first: Any, second: Any) -> None:
+        self.first, self.second = first, second
+
+    def append(self, run: int, block: dict[str, Any], start: int | None = None) -> None:
+        """Append the block to both sinks."""
+        self.first.append(run, block, start)
+        self.second.append(run, block, start)
+
+    def flush(self) -> None:
+        """Flush both sinks."""
+        self.first.flush()
+        self.second.flush()
+
+
+class StudyAnalysis:
+    """The metrics of a study's rigs, each analysed as its batch ends (by the lab's own
+    analysis of the rig's samples in ``memory``), after which its samples are dropped."""
+
+    def __init__(
+        self, spec: Any, meta: dict[str, Any], plans: list[RunPlan], memory: MemorySink
+    ) -> None:
+        self.spec, self.meta, self.plans, self.memory = spec, meta, plans, memory
+        self.metrics: dict[int, dict[str, Any]] = {}
+
+    def job_ended(self, job: Job, outcome: RunOutcome) -> None:
+        """Analyse the rigs of ``job`` (as the run file would hold them) and drop their
+        samples."""
+        first = job.offset
+        rigs = range(first, first + len(outcome.rigs))
+        whole = _rigs_outcome(outcome, first)
+        run = memory_run(self.meta, self.plans, self.memory, whole, None, rigs)
+        for i, sub in zip(rigs, run.runs or [run], strict=True):
+            try:
+                self.spec.check(sub)
+                self.metrics[i] = self.spec.analyse(sub, AnalysisOptions())
+            except Exception as exc:
+                self.metrics[i] = {"analysis_error": f"{type(exc).__name__}: {exc}"}
+            self.memory.drop(i)
+
+    def per_run(self, recording: Run) -> list[dict[str, Any]]:
+        """The metrics of every stored run (a rig never run: nothing measured)."""
+        return [self.metrics.get(i, {}) for i in range(len(recording.runs or [recording]))]
+
+
+def _rigs_outcome(outcome: RunOutcome, first: int) -> RunOutcome:
+    """``outcome`` with its rigs placed at their stored runs (``first`` on)."""
+    from labcli.runner import RigOutcome
+
+    rigs = [RigOutcome(COMPLETE, None, 0)] * first + list(outcome.rigs)
+    return replace(outcome, rigs=rigs)
+
+
 def memory_run(
     meta: dict[str, Any],
     plans: list[RunPlan],
     memory: MemorySink,
     outcome: RunOutcome,
     path: Path | None,
+    only: Sequence[int] | None = None,
 ) -> Run:
-    """The run as the file would hold it, from the samples kept in memory."""
+    """The run as the file would hold it, from the samples kept in memory (of the stored
+    runs ``only``, if given)."""
     attrs = json_roundtrip(meta)
     attrs.update(status=outcome.status, reason=outcome.reason or "", n_runs=len(plans))
 
@@ -814,6 +904,8 @@ def memory_run(
         return one(0, plans[0], attrs)
     run = Run(path, attrs, {}, {}, {}, {})
     for i, (plan, rig) in enumerate(zip(plans, outcome.rigs, strict=False)):
+        if only is not None and i not in only:
+            continue
         group = {
             **attrs,
             **json_roundtrip({"label": plan.label, "settings": plan.settings}),

@@ -13,6 +13,7 @@ import json
 import math
 import os
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -185,6 +186,24 @@ class Params:
     def replace(self, **sections: Any) -> Params:
         """A copy with whole sections replaced, e.g. ``replace(sim=ideal_sim)``."""
         return dataclasses.replace(self, **sections)
+
+    def rigs(self, idx: Sequence[int], n: int) -> Params:
+        """The parameters of the rigs ``idx`` of a batch of ``n`` (a Monte Carlo's):
+        every value given per rig (an array of shape ``(n,)``) taken at ``idx``, the
+        others as they are."""
+        import numpy as np
+
+        take = np.asarray(idx, dtype=int)
+
+        def section(values: Any) -> Any:
+            picked = {
+                f.name: np.asarray(v)[take]
+                for f in dataclasses.fields(values)
+                if np.ndim(v := getattr(values, f.name)) == 1 and np.shape(v)[0] == n
+            }
+            return dataclasses.replace(values, **picked) if picked else values
+
+        return self.replace(plant=section(self.plant), rig=section(self.rig), sim=section(self.sim))
 
 
 _SECTIONS: dict[str, type] = {"plant": Plant, "rig": Rig, "sim": Sim}

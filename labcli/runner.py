@@ -77,6 +77,10 @@ class MemorySink:
     def flush(self) -> None:
         """Nothing to do in memory."""
 
+    def drop(self, run: int) -> None:
+        """Forget the samples of stored run ``run`` (analysed already)."""
+        self._blocks.pop(run, None)
+
     def signals(self, run: int) -> dict[str, NDArray]:
         """All samples of stored run ``run``, concatenated."""
         return {

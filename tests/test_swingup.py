@@ -104,6 +104,39 @@ def test_the_monte_carlo_table_says_how_each_run_ended(params, tmp_path):
     assert any(note.startswith("failed runs: ") for note in r.notes)
 
 
+def test_a_study_run_in_batches_equals_one_batch(params, tmp_path, monkeypatch):
+    # a Monte Carlo steps its rigs STUDY_BATCH at a time and analyses each batch as it
+    # ends (its memory is one batch's): every rig gets its own parameters and seed, so
+    # the batches of 4 and 3 measure and store exactly what one batch of 7 does
+    import h5py
+
+    from labcli import experiment
+    from labcli.experiment import RunOptions
+    from labcli.labs.swingup import run_swingup
+
+    def study(batch, name):
+        monkeypatch.setattr(experiment, "STUDY_BATCH", batch)
+        out = tmp_path / name
+        r = run_swingup(
+            RunOptions(params=params, out=out, seed=0, duration=10.0),
+            monte_carlo=7,
+            perturb=0.3,
+            keep_signals=True,
+        )
+        with h5py.File(out) as f:
+            rows = f["monte_carlo"][()]
+            x = {i: f[f"runs/{i:03d}/signals/x"][()] for i in (0, 4, 6)}
+        return r.measured, rows, x
+
+    one, rows_one, x_one = study(100, "one.h5")
+    parts, rows_parts, x_parts = study(4, "parts.h5")
+    assert str(parts) == str(one)  # (NaN where a rig never caught)
+    assert str(rows_parts.tolist()) == str(rows_one.tolist())
+    for i in x_one:
+        assert np.array_equal(x_parts[i], x_one[i])
+    assert 0 < one["successes"] < 7  # the outcomes differ from rig to rig
+
+
 @pytest.mark.parametrize(("spread", "at_least"), [(0.2, 45)])  # 10 %: the test above
 @pytest.mark.parametrize("seed", [0, 3])  # every seed of the table: benchmarks/run_all.py
 def test_the_swing_up_catches_on_scattered_rigs(params, spread, at_least, seed):

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from labcli import experiment
 from labcli.backends import backend_class, batch_backends
 from labcli.backends.base import Push
 from labcli.controllers import BALANCE, LuenbergerObserver, SwingUpController
@@ -271,6 +272,9 @@ def run_swingup(
         instruction="centre the cart and let the pendulum hang still (the encoders are "
         "zeroed there), with the amplifier on and the emergency stop at hand",
         seed=lambda i: opts.seed + i,
+        # a study runs in batches, each analysed as it ends: its memory does not grow
+        # with the number of runs
+        batch=experiment.STUDY_BATCH if monte_carlo else None,
     )
     ex = execute(
         opts,
