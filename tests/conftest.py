@@ -107,3 +107,52 @@ def run_in_pty(cmd, cwd, env, stdout_pipe=False, answer=None):
     code = proc.wait(timeout=60)
     os.close(master)
     return seen, piped, code
+
+
+#: the README's commands, run in a process of their own (tests/readme_commands.py)
+_README_RUN: dict = {}
+
+
+def pytest_collection_finish(session):
+    """Start the README's commands as the session begins, if test_readme's tests are to
+    run: the minute they take uses the core the tests leave idle."""
+    if not any(item.path.name == "test_readme.py" for item in session.items):
+        return
+    import subprocess
+    import tempfile
+
+    root = Path(tempfile.mkdtemp(prefix="labcli-readme-"))
+    results = root / "results.json"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            str(Path(__file__).parent / "readme_commands.py"),
+            str(root / "w"),
+            str(results),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    _README_RUN.update(proc=proc, results=results, root=root)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    import shutil
+
+    proc = _README_RUN.get("proc")
+    if proc is not None:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        shutil.rmtree(_README_RUN["root"], ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
+def readme_results():
+    """What each README command did (waits for the process that runs them to end)."""
+    proc = _README_RUN.get("proc")
+    assert proc is not None, "the README's commands were not started"
+    _, err = proc.communicate()
+    assert proc.returncode == 0, err[-3000:]
+    return json.loads(_README_RUN["results"].read_text())

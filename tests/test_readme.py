@@ -1,107 +1,75 @@
 """The README's commands and the docs' examples, run as a user would: from a folder
-outside the checkout (a temporary one), exactly as written."""
+outside the checkout (a temporary one), exactly as written. The commands run in a
+process of their own, started as the session begins (``readme_commands.py``)."""
 
 from __future__ import annotations
 
-import glob
 import re
-import shlex
 import subprocess
 import sys
+from pathlib import Path
 
-import numpy as np
 import pytest
 from conftest import REPO
+from readme_commands import console_blocks
 
 README = (REPO / "README.md").read_text()
-
-
-def _console_blocks(text: str) -> list[list[str]]:
-    """The ``$ labcli ...`` commands of each console block, without their comments."""
-    blocks = []
-    for body in re.findall(r"^```console\n(.*?)^```", text, flags=re.S | re.M):
-        commands = [
-            re.sub(r"\s+#.*$", "", line[2:]).strip()
-            for line in body.splitlines()
-            if line.startswith("$ labcli ")
-        ]
-        if commands:
-            blocks.append(commands)
-    return blocks
-
-
-BLOCKS = _console_blocks(README)
+COMMANDS = [c for block in console_blocks(README) for c in block]
 
 #: what a command on the real rig says on a machine without Quanser's SDK (exit 1)
 NO_SDK = "--backend quanser needs Quanser's HIL SDK for Python"
 
 
-def _inputs(folder) -> None:
-    """The files the README's saved-run commands name: two runs, old CSV recordings and a
-    Simulink export."""
-    import scipy.io
-
-    from labcli.experiment import RunOptions
-    from labcli.labs.step_p import run_step_p
-    from labcli.params import load_params
-
-    runs = folder / "runs"
-    runs.mkdir()
-    for name, k in (("a", 16.2), ("b", 25.0)):
-        run_step_p(RunOptions(params=load_params(), out=runs / f"{name}.h5", duration=3.0), K=k)
-    t = np.arange(0, 3, 0.002)
-    x = 0.15 * (1 - np.exp(-4 * t) * (np.cos(4 * t) + np.sin(4 * t)))
-    ref = np.full_like(t, 0.15)
-    (folder / "old").mkdir()
-    np.savetxt(folder / "old" / "k16.csv", np.column_stack([t, x, ref]), delimiter=",")
-    (folder / "old" / "2025").mkdir()
-    for name in ("k8", "k30"):
-        np.savetxt(
-            folder / "old" / "2025" / f"{name}.csv",
-            np.column_stack([t, x, ref]),
-            delimiter=",",
-            header="t,x,ref",
-            comments="",
-        )
-    scipy.io.savemat(folder / "simout.mat", {"t": t, "cart_pos": x, "setpoint": ref})
+@pytest.mark.parametrize("i", range(len(COMMANDS)), ids=[c[7:45] for c in COMMANDS])
+def test_every_readme_command_runs_as_written_from_a_temporary_folder(readme_results, i):
+    r = readme_results[i]
+    command, err = r["command"], r["err"]
+    assert command == COMMANDS[i]
+    assert "Traceback" not in err, err
+    if "--backend quanser" in command or command.startswith("labcli hardware"):
+        assert r["code"] == 1 and NO_SDK in err, (command, err)  # one line, before a prompt
+        assert len(err.strip().splitlines()) == 1
+    elif command.startswith("labcli analyze runs/"):
+        # the README shows the file in runs/ that is not a run, named with its reason
+        # (exit 1), beside the table of the others
+        assert r["code"] == 1, (command, err)
+        assert "runs/notes.h5: not an HDF5 file, so not a labcli run" in err
+        assert (Path(r["folder"]) / "lab4.csv").exists()
+    else:
+        assert r["code"] == 0, (command, err)
 
 
-def _args(command: str, folder) -> list[str]:
-    """The command's arguments as a shell gives them (globs expanded in ``folder``)."""
-    out = []
-    for word in shlex.split(command)[1:]:
-        if any(c in word for c in "*?["):
-            hits = sorted(glob.glob(word, root_dir=folder))
-            out.extend(hits or [word])
-        else:
-            out.append(word)
-    return out
+def _monte_carlo(readme_results, spread):
+    """The run file the README's Monte Carlo of ``spread`` wrote."""
+    from labcli.storage import read_run
+
+    command = f"labcli swingup --monte-carlo 50 --perturb {spread:g}%"
+    r = next(r for r in readme_results if r["command"] == command)
+    for path in sorted(Path(r["folder"], "runs").glob("*swingup*.h5")):
+        run = read_run(path, load_signals=())
+        if run.attrs["design"].get("monte_carlo", {}).get("perturb") == spread / 100:
+            return run
+    raise AssertionError(f"no run file of {command}")
 
 
-@pytest.mark.parametrize("block", BLOCKS, ids=[b[0][7:40] for b in BLOCKS])
-def test_every_readme_command_runs_as_written_from_a_temporary_folder(cli, tmp_path, block):
-    if any(" runs/" in c or "old/" in c for c in block):
-        _inputs(tmp_path)
-    for command in block:
-        if command.startswith("labcli analyze runs/"):
-            (tmp_path / "runs" / "notes.h5").write_text("not a run\n")
-        r = cli(*_args(command, tmp_path))
-        if "--backend quanser" in command or command.startswith("labcli hardware"):
-            assert r.code == 1 and NO_SDK in r.err, (command, r.err)
-        elif command.startswith("labcli analyze runs/"):
-            # the README shows the file that is not a run named with its reason: exit 1
-            assert r.code == 1, (command, r.err)
-            assert "runs/notes.h5: not an HDF5 file, so not a labcli run" in r.err
-            assert (tmp_path / "lab4.csv").exists()
-            (tmp_path / "runs" / "notes.h5").unlink()
-        else:
-            assert r.code == 0, (command, r.err)
+def test_the_readme_monte_carlo_figures_hold(readme_results, params):
+    # the README says 49 to 50 of 50 within 10 % and 45 to 48 within 20 % (seed 0):
+    # its own commands' files say so, within the track, with no signals stored
+    for spread, at_least in ((10, 49), (20, 45)):
+        run = _monte_carlo(readme_results, spread)
+        m = run.metrics
+        assert m["runs"] == 50 and m["successes"] >= at_least, m
+        assert m["x_extreme"] <= params.rig.track_limit + 0.002
+        assert m["success_rate"] == pytest.approx(m["successes"] / 50)
+        assert m["catch_time_min"] <= m["catch_time_median"] <= m["catch_time_max"]
+        assert len(run.runs) == 50 and run.attrs["signals_stored"] is False
+        assert sum(bool(s.metrics["balanced"]) for s in run.runs) == m["successes"]
 
 
-def test_the_readme_python_example_runs_from_a_temporary_folder(tmp_path, monkeypatch):
+def test_the_readme_python_example_runs_from_a_temporary_folder(readme_results, monkeypatch):
     code = re.search(r"^```python\n(.*?)^```", README, flags=re.S | re.M).group(1)
-    monkeypatch.chdir(tmp_path)
-    _inputs(tmp_path)
+    saved = next(r for r in readme_results if r["command"].startswith("labcli runs runs/"))
+    monkeypatch.chdir(saved["folder"])  # its runs/a.h5
     space: dict = {}
     exec(compile(code, "README.md", "exec"), space)
     assert space["doc"]["status"] == "complete"

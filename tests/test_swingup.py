@@ -66,20 +66,6 @@ def test_course_law_on_the_ideal_rig_is_stopped_at_the_track_limit(tmp_path):
     assert abs(s["x"][-1] + coasts) > rig.coast_limit
 
 
-def test_monte_carlo_50_runs_succeed_at_least_45_times(params, tmp_path):
-    path = tmp_path / "mc.h5"
-    r = run_swingup(RunOptions(params=params, out=path), monte_carlo=50, perturb=0.1)
-    m = r.measured
-    assert m["runs"] == 50 and m["successes"] >= 49  # 50 rigs within 10 %, seed 0
-    assert m["x_extreme"] <= params.rig.track_limit + 0.002
-    assert m["success_rate"] == pytest.approx(m["successes"] / 50)
-    assert m["catch_time_min"] <= m["catch_time_median"] <= m["catch_time_max"]
-    run = read_run(path)
-    assert len(run.runs) == 50 and run.attrs["signals_stored"] is False
-    assert "signals" not in run.runs[0].signals or not run.runs[0].signals
-    assert sum(bool(s.metrics["balanced"]) for s in run.runs) == m["successes"]
-
-
 def test_the_monte_carlo_table_says_how_each_run_ended(params, tmp_path):
     import h5py
 
@@ -137,8 +123,10 @@ def test_a_study_run_in_batches_equals_one_batch(params, tmp_path, monkeypatch):
     assert 0 < one["successes"] < 7  # the outcomes differ from rig to rig
 
 
-@pytest.mark.parametrize(("spread", "at_least"), [(0.2, 45)])  # 10 %: the test above
-@pytest.mark.parametrize("seed", [0, 3])  # every seed of the table: benchmarks/run_all.py
+# 10 % and 20 % on seed 0 are the README's own commands (tests/test_readme.py); every
+# seed of the table: benchmarks/run_all.py
+@pytest.mark.parametrize(("spread", "at_least"), [(0.2, 45)])
+@pytest.mark.parametrize("seed", [3])
 def test_the_swing_up_catches_on_scattered_rigs(params, spread, at_least, seed):
     # 50 virtual rigs with masses, friction and motor constants scattered by the spread
     # and encoder noise on: the catch must hold on nearly all of them, within the track
