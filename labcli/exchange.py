@@ -96,7 +96,10 @@ def matlab_value(value: Any) -> Any:
     if value is None:
         return float("nan")
     if isinstance(value, dict):
-        return {_field(k): matlab_value(v) for k, v in value.items()}
+        return {
+            _field(k): _complex(v) if "poles" in str(k) else matlab_value(v)
+            for k, v in value.items()
+        }
     if isinstance(value, list | tuple):
         items = [matlab_value(v) for v in value]
         if items and all(isinstance(v, int | float) and not isinstance(v, bool) for v in items):
@@ -110,6 +113,25 @@ def matlab_value(value: Any) -> Any:
         cell[:] = items
         return cell
     return value
+
+
+def _complex(value: Any) -> Any:
+    """Poles as MATLAB holds them, complex numbers: a list of ``[re, im]`` pairs (how
+    JSON keeps them) becomes a complex column; anything else as :func:`matlab_value`.
+
+    Examples
+    --------
+    >>> _complex([[-1.9, 10.0], [-1.9, -10.0]])
+    array([-1.9+10.j, -1.9-10.j])
+    """
+    pairs = np.asarray(value, dtype=object) if isinstance(value, list) else None
+    if pairs is not None and pairs.ndim == 2 and pairs.shape[1] == 2 and len(pairs):
+        try:
+            numbers = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            return matlab_value(value)
+        return numbers[:, 0] + 1j * numbers[:, 1]
+    return matlab_value(value)
 
 
 #: the longest name MATLAB takes for a variable or a struct's field (``namelengthmax``)
@@ -158,24 +180,23 @@ def _long_names(value: Any, out: dict[str, str]) -> None:
 
 
 def export_mat(run: Run, path: str | Path) -> Path:
-    """A MATLAB .mat file: one variable per signal (``run<i>_<name>`` for multi-run
-    files), ``predicted_<name>``, ``runs`` (a struct array: ``runs(i).signals.x``,
-    ``runs(i).metrics.rise_time``, ...) for multi-run files, and ``meta``, a struct of
-    the metadata in which ``meta.design``, ``meta.metrics``, ``meta.predicted`` and
-    ``meta.params`` are numeric structs (NaN for a missing value) and ``meta.units`` the
-    units of the signals."""
+    """A MATLAB .mat file: a run's signals as variables (``t``, ``x``, ...) and its
+    prediction as ``predicted_<name>``; a file of several runs as ``runs``, a struct array
+    (``runs(i).signals.x``, ``runs(i).predicted.x``, ``runs(i).metrics.rise_time``, ...);
+    and ``meta``, a struct of the metadata in which ``meta.design``, ``meta.metrics``,
+    ``meta.predicted`` and ``meta.params`` are numeric structs (NaN for a missing value,
+    poles complex) and ``meta.units`` the units of the signals."""
     from scipy.io import savemat
 
     variables: dict[str, Any] = {}
     subs = run.runs or [run]
-    for i, sub in enumerate(subs):
-        prefix = f"run{i}_" if run.runs else ""
-        for name, values in sub.signals.items():
-            variables[f"{prefix}{name}"] = np.asarray(values, dtype=float)
-        for name, values in sub.predicted.items():
-            variables[f"{prefix}predicted_{name}"] = np.asarray(values, dtype=float)
-    if run.runs:
-        fields = ("label", "status", "settings", "signals", "metrics")
+    if not run.runs:
+        for name, values in run.signals.items():
+            variables[name] = np.asarray(values, dtype=float)
+        for name, values in run.predicted.items():
+            variables[f"predicted_{name}"] = np.asarray(values, dtype=float)
+    else:
+        fields = ("label", "status", "settings", "signals", "predicted", "metrics")
         records = np.empty(len(subs), dtype=[(f, object) for f in fields])  # a struct array
         for i, sub in enumerate(subs):
             records[i] = (
@@ -183,6 +204,7 @@ def export_mat(run: Run, path: str | Path) -> Path:
                 sub.status,
                 matlab_value(sub.attrs.get("settings") or {}),
                 {k: np.asarray(v, dtype=float) for k, v in sub.signals.items()},
+                {k: np.asarray(v, dtype=float) for k, v in sub.predicted.items()},
                 matlab_value(sub.metrics),
             )
         variables["runs"] = records

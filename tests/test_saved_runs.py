@@ -145,7 +145,30 @@ def test_mat_export_loads_with_scipy(cli, lab_runs, tmp_path):
     assert m["counts"].shape == (len(run.signals["t"]), 2)
     assert m["meta"]["lab"][0, 0][0] == "step-p"
     multi = cli("export", str(lab_runs[3]), "--mat", "cal.mat")
-    assert multi.code == 0 and "run0_counts" in loadmat(tmp_path / "cal.mat")
+    assert multi.code == 0
+    cal = loadmat(tmp_path / "cal.mat")
+    # several runs are one struct array, runs(i).signals.counts: no flat variable per run
+    assert sorted(k for k in cal if not k.startswith("__")) == ["meta", "runs"]
+    stored = read_run(lab_runs[3])
+    assert cal["runs"].size == len(stored.runs)
+    counts = cal["runs"].ravel()[1]["signals"][0, 0]["counts"]
+    assert np.array_equal(counts, stored.runs[1].signals["counts"])
+
+
+def test_poles_are_exported_to_matlab_as_complex_numbers(cli, tmp_path):
+    r = cli("place-poles", "--duration", "2s", "--out", "pp.h5")
+    assert r.code == 0, r.err
+    assert cli("export", "pp.h5", "--mat", "pp.mat").code == 0
+    design = loadmat(tmp_path / "pp.mat", squeeze_me=True)["meta"]["design"][()]
+    stored = read_run(tmp_path / "pp.h5").attrs["design"]
+    for key in ("requested_poles", "closed_loop_poles", "open_loop_poles"):
+        poles = design[key][()]
+        assert np.iscomplexobj(poles) and poles.shape == (4,)
+        want = np.array([complex(re, im) for re, im in stored[key]])
+        assert np.allclose(poles, want)
+    assert np.iscomplexobj(design["requested_poles"][()]) and (
+        np.abs(design["requested_poles"][()].imag) > 0
+    ).any()
 
 
 def test_csv_export_round_trips_through_import(cli, lab_runs, tmp_path):
