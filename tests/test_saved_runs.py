@@ -166,9 +166,10 @@ def test_poles_are_exported_to_matlab_as_complex_numbers(cli, tmp_path):
         assert np.iscomplexobj(poles) and poles.shape == (4,)
         want = np.array([complex(re, im) for re, im in stored[key]])
         assert np.allclose(poles, want)
-    assert np.iscomplexobj(design["requested_poles"][()]) and (
-        np.abs(design["requested_poles"][()].imag) > 0
-    ).any()
+    assert (
+        np.iscomplexobj(design["requested_poles"][()])
+        and (np.abs(design["requested_poles"][()].imag) > 0).any()
+    )
 
 
 def test_csv_export_round_trips_through_import(cli, lab_runs, tmp_path):
