@@ -105,7 +105,7 @@ def test_a_sweep_is_a_family_in_a_colour_map_with_a_colour_bar(cli, tmp_path):
     run = read_run(tmp_path / "s.h5")
     fig = plot_runs([run])
     bars = [a for a in fig.axes if a.get_label() == "<colorbar>"]
-    assert len(bars) == 1 and bars[0].get_ylabel() == "K"
+    assert len(bars) == 1 and bars[0].get_ylabel() == "K [V/m]"  # the setting and its unit
     assert fig.axes[0].get_legend() is None  # no 26-entry legend
     image = _save(fig, tmp_path / "family.png")
     cmap = matplotlib.colormaps["viridis"]
@@ -170,6 +170,11 @@ def test_the_root_locus_is_drawn_over_the_range_given_with_sgrid_lines(cli, tmp_
     assert len(branches) == 1 and branches[0].get_linestyle() == "-"
     sgrid_lines = {line.get_label() for line in ax.lines}
     assert {"zeta = 0.7", "omega_n = 4.27 rad/s"} <= sgrid_lines
+    # the light lines carry their values: four dampings and four natural frequencies
+    values = {t.get_text() for t in ax.texts}
+    assert {"0.2", "0.4", "0.6", "0.8"} <= values
+    circles = sorted(float(t.get_text()) for t in ax.texts if t.get_position()[1] == 0.0)
+    assert len(circles) == 4 and np.allclose(np.diff(circles), circles[0], rtol=0.01)
 
 
 def test_locus_branches_follow_each_pole():

@@ -52,14 +52,21 @@ def family(runs: list[Run]) -> tuple[list[Any], str | None, list[float]]:
     return [cmap((v - lo) / (hi - lo) if hi > lo else 0.5) for v in values], key, values
 
 
+#: the units of the settings a family of runs varies (a count, such as a seed, has none)
+SETTING_UNITS = {"K": "V/m", "Kp": "V/m", "Kd": "V*s/m", "omega": "rad/s", "amp": "m"}
+
+
 def colour_bar(fig: Any, ax: Any, key: str | None, values: list[float]) -> None:
-    """The colour bar of a family drawn with :func:`family`."""
+    """The colour bar of a family drawn with :func:`family`, labelled with the setting
+    it varies and its unit (``K [V/m]``)."""
     import matplotlib
 
     norm = matplotlib.colors.Normalize(min(values), max(values))
     mappable = matplotlib.cm.ScalarMappable(norm=norm, cmap="viridis")
     fig.set_layout_engine("constrained")  # room for the bar beside every axis
-    fig.colorbar(mappable, ax=ax, label=key or "run")
+    unit = SETTING_UNITS.get(key or "")
+    label = f"{key} [{unit}]" if key and unit else (key or "run")
+    fig.colorbar(mappable, ax=ax, label=label)
 
 
 def design_label(run: Run) -> str:

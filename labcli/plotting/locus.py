@@ -33,7 +33,8 @@ def locus_branches(poles: Any) -> Any:
 def sgrid(ax: Any, reach: float, zeta: float | None, omega_n: float | None) -> None:
     """MATLAB's ``sgrid`` lines at the bounds the limits imply: the rays of constant
     damping ``zeta`` and the circle of natural frequency ``omega_n`` [rad/s], labelled,
-    over light lines of a few other values."""
+    over light lines of a few other values, each marked with its value (the damping, or
+    the natural frequency in rad/s)."""
     import numpy as np
 
     def rays(z: float, label: str | None = None, **style: Any) -> None:
@@ -43,11 +44,17 @@ def sgrid(ax: Any, reach: float, zeta: float | None, omega_n: float | None) -> N
         ax.plot([0, x], [0, y], label=label, **style)
         ax.plot([0, x], [0, -y], **style)
 
+    light = {"color": "0.55", "fontsize": 7, "zorder": 0}
     for z in (0.2, 0.4, 0.6, 0.8):
         rays(z, color="0.8", lw=0.5, zorder=0)
+        # each light line carries its value, as MATLAB's sgrid: the damping at the ray's
+        # end, the natural frequency where its circle crosses the negative real axis
+        angle = np.arccos(z)
+        ax.text(-0.97 * reach * np.cos(angle), 0.97 * reach * np.sin(angle), f"{z:g}", **light)
     arc = np.linspace(np.pi / 2, 3 * np.pi / 2, 200)
     for w in np.linspace(reach / 4, reach, 4):
         ax.plot(w * np.cos(arc), w * np.sin(arc), color="0.8", lw=0.5, zorder=0)
+        ax.text(-w, 0.0, f"{w:.3g}", ha="right", va="bottom", **light)
     if zeta is not None and 0 < zeta < 1:
         rays(zeta, f"zeta = {zeta:.3g}", color="tab:green", lw=1.2, ls="--")
     if omega_n is not None and omega_n > 0:
