@@ -49,3 +49,40 @@ def pairs(poles: list[list[float]]) -> str:
 def vector(values: list[float]) -> str:
     """A gain vector, as text: ``[-26.6667, -37.1181]``."""
     return "[" + ", ".join(f"{v:.4f}" for v in values) + "]"
+
+
+def frequency_rows(
+    predicted: list[dict[str, Any]], measured: list[dict[str, Any]]
+) -> tuple[list[str], list[list[str]]]:
+    """The frequency table's columns and rows, as the terminal and the report print them:
+    the model's gain and phase at each frequency beside the run's at the same frequency,
+    the fit's residual (sine runs) or the coherence (a chirp), and whether the point is
+    compared with the model.
+
+    Examples
+    --------
+    >>> cols, rows = frequency_rows(
+    ...     [{"omega": 2.0, "gain": 0.81, "phase_deg": -92.1}],
+    ...     [{"omega": 2.0, "gain": 0.92, "phase_deg": -95.5, "residual": 0.02}],
+    ... )
+    >>> cols[3], rows[0]
+    ('gain run', ['2 rad/s', '0.81', '-92.1 deg', '0.92', '-95.5 deg', '0.02', 'yes'])
+    """
+    by_omega = {round(float(m["omega"]), 9): m for m in measured if m.get("omega") is not None}
+    quality = "coherence" if any("coherence" in m for m in measured) else "residual"
+    columns = ["omega", "gain model", "phase model"]
+    if measured:
+        label = "coherence" if quality == "coherence" else "fit residual"
+        columns += ["gain run", "phase run", label, "compared"]
+    rows = []
+    for p in predicted:
+        row = [fmt(p["omega"], "rad/s"), fmt(p["gain"]), fmt(p["phase_deg"], "deg")]
+        if measured:
+            m = by_omega.get(round(float(p["omega"]), 9))
+            if m is None:
+                row += ["-", "-", "-", "no point"]
+            else:
+                row += [fmt(m.get("gain")), fmt(m.get("phase_deg"), "deg"), fmt(m.get(quality))]
+                row.append("no" if m.get("excluded") or m.get("gain") is None else "yes")
+        rows.append(row)
+    return columns, rows

@@ -203,6 +203,18 @@ def _metrics_table(
     return f"<table>{head}{''.join(out)}</table>"
 
 
+def _frequency_table(predicted: list[dict[str, Any]], measured: list[dict[str, Any]]) -> str:
+    """The frequency table of a sine or chirp run, as the terminal prints it."""
+    from labcli.formatting import frequency_rows
+
+    columns, rows = frequency_rows(predicted, measured)
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(v)}</td>" for v in row) + "</tr>" for row in rows
+    )
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
 def write_report(
     files: list[Path],
     out: str | Path,
@@ -261,7 +273,17 @@ def write_report(
             design = r.attrs.get("design") or {}
             parts.append(_design_table(design, known))
             rows = known.rows(design) if known else []
-            parts.append(_metrics_table(r.attrs.get("predicted_metrics"), r.metrics, rows, r.lab))
+            predicted = r.attrs.get("predicted_metrics") or {}
+            table = _metrics_table(predicted, r.metrics, rows, r.lab)
+            if "<td" in table:  # a run measured as a frequency response has no scalars
+                parts.append(table)
+            if r.metrics.get("frequency_response") or predicted.get("frequency_response"):
+                parts.append(
+                    _frequency_table(
+                        predicted.get("frequency_response") or [],
+                        r.metrics.get("frequency_response") or [],
+                    )
+                )
             parts.append(_img(Path(r.path).name, figures[task]))
     parts.append("</body></html>")
     from labcli.outputs import write_replacing

@@ -78,3 +78,26 @@ def test_a_figure_that_fails_leaves_a_line_not_a_broken_report(two_runs, tmp_pat
 def test_the_cache_folder_follows_labcli_cache(monkeypatch, tmp_path):
     monkeypatch.setenv("LABCLI_CACHE", str(tmp_path))
     assert report.cache_folder() == tmp_path / "figures"
+
+
+def test_a_sine_run_is_reported_by_its_frequency_table_not_an_empty_metrics_table(cli, tmp_path):
+    # a place-poles sine run is measured as a frequency response: the report shows it as
+    # the terminal does (each frequency, the model's and the run's gain and phase)
+    r = cli("place-poles", "--ref", "sine", "--amp", "0.1m", "--omega", "1,2", "--out", "s.h5")
+    assert r.code == 0, r.err
+    out, _ = write_report([tmp_path / "s.h5"], tmp_path / "r.html", jobs=1, cache=False)
+    page = out.read_text()
+    assert (
+        "<table><tr><th>metric</th><th>predicted (model)</th><th>measured</th></tr></table>"
+        not in page
+    )
+    heads = re.findall(r"<tr>((?:<th>[^<]*</th>)+)</tr>", page)
+    assert "<th>omega</th><th>gain model</th><th>phase model</th><th>gain run</th>" in "".join(
+        heads
+    )
+    rows = re.findall(r"<tr><td>(\d+ rad/s)</td><td>([-\d.]+)</td>", page)
+    assert [w for w, _ in rows] == ["1 rad/s", "2 rad/s"]
+    from labcli.storage import read_run
+
+    model = read_run(tmp_path / "s.h5").attrs["predicted_metrics"]["frequency_response"]
+    assert [float(g) for _, g in rows] == pytest.approx([m["gain"] for m in model], rel=1e-3)

@@ -108,23 +108,12 @@ def print_frequency_table(
     the point is compared with the model (why not is a note below the table)."""
     from rich.table import Table
 
-    by_omega = {round(float(m["omega"]), 9): m for m in measured if m.get("omega") is not None}
-    quality = "coherence" if any("coherence" in m for m in measured) else "residual"
+    from labcli.formatting import frequency_rows
+
+    columns, rows = frequency_rows(predicted, measured)
     table = Table(title=title, title_justify="left")
-    for col in ("omega", "gain model", "phase model"):
+    for col in columns:
         table.add_column(col, justify="right")
-    if measured:
-        label = "coherence" if quality == "coherence" else "fit residual"
-        for col in ("gain run", "phase run", label, "compared"):
-            table.add_column(col, justify="right")
-    for p in predicted:
-        row = [fmt(p["omega"], "rad/s"), fmt(p["gain"]), fmt(p["phase_deg"], "deg")]
-        if measured:
-            m = by_omega.get(round(float(p["omega"]), 9))
-            if m is None:
-                row += ["-", "-", "-", "no point"]
-            else:
-                row += [fmt(m.get("gain")), fmt(m.get("phase_deg"), "deg"), fmt(m.get(quality))]
-                row.append("no" if m.get("excluded") or m.get("gain") is None else "yes")
+    for row in rows:
         table.add_row(*row)
     console().print(table)
