@@ -21,11 +21,11 @@ def export_csv(run: Run, folder: str | Path, force: bool = False) -> list[Path]:
     """One CSV per stored run with a header ``name [unit]``, and ``<file>-metrics.csv``:
     a row per stored run (its label, status and every scalar metric). Returns the files
     written; an existing file is refused unless ``force``."""
-    from labcli.outputs import check_output, write_replacing
+    from labcli.outputs import check_output, write_all
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    out = []
+    files: list[tuple[Path, Any]] = []
     subs = run.runs or [run]
     stem = Path(run.path).stem if run.path else "run"
     for i, sub in enumerate(subs):
@@ -41,21 +41,22 @@ def export_csv(run: Run, folder: str | Path, force: bool = False) -> list[Path]:
         )
         header = ",".join(f"{n} [{u}]" if u else n for n, u in zip(names, units, strict=True))
         data = np.column_stack([cols[n] for n in names])
-        write_replacing(
-            path,
-            lambda p, data=data, header=header: np.savetxt(
-                p, data, delimiter=",", header=header, comments="", fmt="%.10g"
-            ),
-            "--csv",
+        files.append(
+            (
+                path,
+                lambda p, data=data, header=header: np.savetxt(
+                    p, data, delimiter=",", header=header, comments="", fmt="%.10g"
+                ),
+            )
         )
-        out.append(path)
-    out.append(
-        _metrics_csv(run, subs, check_output(folder / f"{stem}-metrics.csv", "--csv", force))
-    )
-    return out
+    metrics = check_output(folder / f"{stem}-metrics.csv", "--csv", force)
+    files.append((metrics, _metrics_csv(subs)))
+    write_all(files, "--csv")  # every file whole, or none of them
+    return [path for path, _ in files]
 
 
-def _metrics_csv(run: Run, subs: list[Run], path: Path) -> Path:
+def _metrics_csv(subs: list[Run]) -> Any:
+    """What writes the metrics table of ``subs``: a row per stored run."""
     import csv
 
     keys: list[str] = []
@@ -63,7 +64,6 @@ def _metrics_csv(run: Run, subs: list[Run], path: Path) -> Path:
         for k, v in sub.metrics.items():
             if (v is None or isinstance(v, int | float)) and k not in keys:
                 keys.append(k)
-    from labcli.outputs import write_replacing
 
     def write(tmp: Path) -> None:
         with open(tmp, "w", newline="") as f:
@@ -80,8 +80,7 @@ def _metrics_csv(run: Run, subs: list[Run], path: Path) -> Path:
                     ]
                 )
 
-    write_replacing(path, write, "--csv")
-    return path
+    return write
 
 
 def matlab_value(value: Any) -> Any:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 import stat
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from labcli.errors import UsageError
@@ -192,23 +192,49 @@ def write_replacing(path: Path, write: Callable[[Path], None], option: str = "--
     ``path`` by a rename; if ``write`` fails the temporary file is removed and ``path``
     is untouched. A ``path`` that is not a regular file is refused
     (:func:`check_replaceable`), before and after the writing."""
+    write_all([(Path(path), write)], option)
+
+
+def write_all(files: Sequence[tuple[Path, Callable[[Path], None]]], option: str = "--out") -> None:
+    """Write several files whole or not at all, as :func:`write_replacing` writes one:
+    every file is written to its temporary file first, and only when all are complete
+    are they renamed into place. If anything fails (a rename too), the temporary files
+    are removed, and so are the files this call had already put where nothing was:
+    a command that fails leaves none of its outputs."""
     from labcli.errors import LabcliError
 
-    path = Path(path)
-    check_replaceable(path, option)
+    paths = [Path(p) for p, _ in files]
+    for path in paths:
+        check_replaceable(path, option)
+    tmps: list[Path] = []
+    placed: list[Path] = []
+    current = paths[0] if paths else None
     try:
-        tmp = temporary_beside(path)
-    except OSError as exc:
-        raise UsageError(f"{option}: cannot write {path}: {exc.strerror or exc}") from None
-    try:
-        write(tmp)
-        install(tmp, path, option)
+        for path, (_, write) in zip(paths, files, strict=True):
+            current = path
+            try:
+                tmp = temporary_beside(path)
+            except OSError as exc:
+                raise UsageError(f"{option}: cannot write {path}: {exc.strerror or exc}") from None
+            tmps.append(tmp)
+            write(tmp)
+        for path, tmp in zip(paths, tmps, strict=True):
+            current = path
+            new = not os.path.lexists(path)
+            install(tmp, path, option)
+            if new:
+                placed.append(path)
     except BaseException as exc:
-        remove_own(tmp)
+        for own in (*tmps, *placed):
+            remove_own(own)
+        if isinstance(exc, UsageError):
+            raise
         if disk_full(exc):  # also a library's own error around one (h5py, savemat)
-            raise LabcliError(f"{option}: the disk is full: {path} was not written") from None
+            raise LabcliError(f"{option}: the disk is full: {current} was not written") from None
         if isinstance(exc, OSError):
-            raise LabcliError(f"{option}: writing {path} failed: {exc.strerror or exc}") from None
+            raise LabcliError(
+                f"{option}: writing {current} failed: {exc.strerror or exc}"
+            ) from None
         raise
 
 

@@ -8,6 +8,7 @@ import os
 import stat
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -219,3 +220,61 @@ def test_an_unwritable_place_is_one_line_exit_2_before_any_work(cli, tmp_path):
         assert r.code == 2 and r.err.count("\n") == 1 and "Traceback" not in r.err, (args, r.err)
         assert "/proc" in r.err, r.err
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+#: every command that writes a file other than a run, and what it writes
+WRITERS = [
+    (("step-p", "--duration", "0.5s", "--no-save", "--plot", "fig.png"), ["fig.png"]),
+    (("analyze", "a.h5", "--csv", "rows.csv"), ["rows.csv"]),
+    (("export", "a.h5", "--mat", "m.mat"), ["m.mat"]),
+    (("export", "a.h5", "--csv", "out"), ["out/a.csv", "out/a-metrics.csv"]),
+    (("report", "a.h5", "-o", "r.html"), ["r.html"]),
+    (("plot", "a.h5", "-o", "p.png"), ["p.png"]),
+    (("params", "copy", "ip02", "rig.toml"), ["rig.toml"]),
+    (("import", "old.csv", "--lab", "step-p", "--out", "back.h5"), ["back.h5"]),
+    (("calibrate-encoder", "--length", "11in", "--no-save", "--save-params", "c.toml"), ["c.toml"]),
+]
+
+
+@pytest.mark.parametrize("args,outputs", WRITERS, ids=[" ".join(a[:2]) for a, _ in WRITERS])
+def test_a_failure_at_the_last_step_leaves_no_partial_output(
+    cli, tmp_path, monkeypatch, args, outputs
+):
+    # the failure is injected at the last thing the command does to its outputs (the
+    # rename that makes the last of them visible): one line, exit 1, and none of its
+    # outputs is left, whole or partial, nor a temporary file
+    from labcli import outputs as out_module
+
+    assert cli(*RUN, "--out", "a.h5").code == 0
+    assert cli("export", "a.h5", "--csv", "rows").code == 0
+    (csv,) = [p for p in (tmp_path / "rows").glob("*.csv") if "-metrics" not in p.name]
+    os.replace(csv, tmp_path / "old.csv")
+    real = out_module.install
+    calls = []
+
+    def counting(*a, **k):
+        calls.append(a[1])
+        return real(*a, **k)
+
+    monkeypatch.setattr(out_module, "install", counting)
+    assert cli(*args).code == 0  # how many outputs it installs, and that they are its own
+    made = len(calls)
+    assert sorted(str(Path(p).resolve().relative_to(tmp_path.resolve())) for p in calls) == sorted(
+        outputs
+    )
+    for name in outputs:
+        (tmp_path / name).unlink()
+    before = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
+
+    def failing(*a, **k):
+        calls.append(a[1])
+        if len(calls) == 2 * made:
+            raise RuntimeError("injected at the last step")
+        return real(*a, **k)
+
+    monkeypatch.setattr(out_module, "install", failing)
+    r = cli(*args)
+    assert r.code == 1 and "injected at the last step" in r.err, r.err
+    assert r.err.count("\n") == 1 and "Traceback" not in r.err
+    after = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
+    assert sorted(set(after) - set(before)) == []
