@@ -2,7 +2,7 @@
 same work, in the same process and on the same inputs, with the answers checked.
 
     python benchmarks/run_all.py            # every figure (a few minutes)
-    python benchmarks/run_all.py --quick    # skip the 10-minute memory run, shorter
+    python benchmarks/run_all.py --quick    # skip the memory runs (an hour's run), shorter
                                             # hardware-loop runs (10 s and 5 s)
 
 Prints one block per figure with the measured value, its target, and the ratio against
@@ -461,14 +461,20 @@ def bench_report() -> None:
 
 
 def bench_memory() -> None:
-    """Peak memory of a 10-minute simulator run against a 10 s one."""
+    """Peak memory of an hour's simulator run against a 10 s one (issue 27: within 60 MB,
+    not met), and of the largest Monte Carlo (within 2 GB)."""
     work = tempfile.mkdtemp()
-    short = _peak_rss([LABCLI, "step-p", "--duration", "10s", "--out", f"{work}/s.h5"])
-    long = _peak_rss([LABCLI, "step-p", "--duration", "600s", "--out", f"{work}/l.h5"])
-    print("memory: peak RSS of a step-p run on the simulator, saved to a file")
-    line("10 s run", f"{short:.0f} MB", "-")
-    line("10 minute run", f"{long:.0f} MB", "-")
-    line("growth", f"{long - short:.0f} MB", "<= 50 MB", long - short <= 50)
+    print("memory: peak RSS on the simulator")
+    for how in (["--no-save"], ["--out", f"{work}/r.h5"]):
+        short = _peak_rss([LABCLI, "step-p", "--duration", "10s", *how])
+        Path(f"{work}/r.h5").unlink(missing_ok=True)
+        long = _peak_rss([LABCLI, "step-p", "--duration", "3600s", *how])
+        Path(f"{work}/r.h5").unlink(missing_ok=True)
+        line(f"step-p 10 s, {how[0]}", f"{short:.0f} MB", "-")
+        line(f"step-p 3600 s, {how[0]}", f"{long:.0f} MB", "-")
+        line("growth", f"{long - short:.0f} MB", "<= 60 MB", long - short <= 60)
+    mc = _peak_rss([LABCLI, "swingup", "--monte-carlo", "2000", "--no-save"])
+    line("swingup --monte-carlo 2000 (batches of 100)", f"{mc:.0f} MB", "<= 2048 MB", mc <= 2048)
     shutil.rmtree(work, ignore_errors=True)
 
 
