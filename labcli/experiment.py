@@ -632,7 +632,13 @@ def execute(
         memory = MemorySink()
     # a study analyses each batch of rigs as it ends and keeps only their metrics: its
     # memory is that of one batch (STUDY_BATCH rigs), whatever the number of runs
-    studied = StudyAnalysis(spec, full_meta, plans, memory or MemorySink()) if study else None
+    # (--no-save --keep-signals keeps the samples in memory: they are not dropped)
+    keep = opts.no_save and store_signals
+    studied = (
+        StudyAnalysis(spec, full_meta, plans, memory or MemorySink(), drop=not keep)
+        if study
+        else None
+    )
     if opts.announce is not None:
         opts.announce(full_meta)
     # what the backend needs installed is checked before anyone is asked to ready the rig
@@ -845,9 +851,15 @@ class StudyAnalysis:
     analysis of the rig's samples in ``memory``), after which its samples are dropped."""
 
     def __init__(
-        self, spec: Any, meta: dict[str, Any], plans: list[RunPlan], memory: MemorySink
+        self,
+        spec: Any,
+        meta: dict[str, Any],
+        plans: list[RunPlan],
+        memory: MemorySink,
+        drop: bool = True,
     ) -> None:
         self.spec, self.meta, self.plans, self.memory = spec, meta, plans, memory
+        self.drop = drop  # False: the samples stay in memory (the only place they are)
         self.metrics: dict[int, dict[str, Any]] = {}
 
     def job_ended(self, job: Job, outcome: RunOutcome) -> None:
@@ -863,7 +875,8 @@ class StudyAnalysis:
                 self.metrics[i] = self.spec.analyse(sub, AnalysisOptions())
             except Exception as exc:
                 self.metrics[i] = {"analysis_error": f"{type(exc).__name__}: {exc}"}
-            self.memory.drop(i)
+            if self.drop:
+                self.memory.drop(i)
 
     def per_run(self, recording: Run) -> list[dict[str, Any]]:
         """The metrics of every stored run (a rig never run: nothing measured)."""

@@ -125,6 +125,25 @@ def test_a_study_run_in_batches_equals_one_batch(params, tmp_path, monkeypatch):
 
 # 10 % and 20 % on seed 0 are the README's own commands (tests/test_readme.py); every
 # seed of the table: benchmarks/run_all.py
+def test_a_study_in_memory_keeps_its_samples_only_if_asked(params, monkeypatch):
+    # a study drops each batch's samples once analysed; --no-save --keep-signals has no
+    # file to keep them in, so they stay in memory (its figure and the API read them)
+    from labcli import experiment
+    from labcli.experiment import RunOptions
+    from labcli.labs.swingup import run_swingup
+
+    monkeypatch.setattr(experiment, "STUDY_BATCH", 2)
+    for keep, samples in ((True, 2000), (False, 0)):
+        r = run_swingup(
+            RunOptions(params=params, no_save=True, seed=0, duration=2.0),
+            monte_carlo=3,
+            perturb=0.1,
+            keep_signals=keep,
+        )
+        assert [len(s.signals.get("x", ())) for s in r.recording.runs] == [samples] * 3
+        assert r.measured["runs"] == 3 and len(r.recording.runs) == 3
+
+
 @pytest.mark.parametrize(("spread", "at_least"), [(0.2, 45)])
 @pytest.mark.parametrize("seed", [3])
 def test_the_swing_up_catches_on_scattered_rigs(params, spread, at_least, seed):
