@@ -834,6 +834,8 @@ class TeeSink:
 
     def __init__(self, first: Any, second: Any) -> None:
         self.first, self.second = first, second
+        # the file a failure names (the run loop's one line): the first sink's
+        self.path = getattr(first, "path", "the run file")
 
     def append(self, run: int, block: dict[str, Any], start: int | None = None) -> None:
         """Append the block to both sinks."""
