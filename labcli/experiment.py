@@ -869,8 +869,7 @@ class StudyAnalysis:
         samples."""
         first = job.offset
         rigs = range(first, first + len(outcome.rigs))
-        whole = _rigs_outcome(outcome, first)
-        run = memory_run(self.meta, self.plans, self.memory, whole, None, rigs)
+        run = memory_run(self.meta, self.plans, self.memory, outcome, None, first)
         for i, sub in zip(rigs, run.runs or [run], strict=True):
             try:
                 self.spec.check(sub)
@@ -885,24 +884,16 @@ class StudyAnalysis:
         return [self.metrics.get(i, {}) for i in range(len(recording.runs or [recording]))]
 
 
-def _rigs_outcome(outcome: RunOutcome, first: int) -> RunOutcome:
-    """``outcome`` with its rigs placed at their stored runs (``first`` on)."""
-    from labcli.runner import RigOutcome
-
-    rigs = [RigOutcome(COMPLETE, None, 0)] * first + list(outcome.rigs)
-    return replace(outcome, rigs=rigs)
-
-
 def memory_run(
     meta: dict[str, Any],
     plans: list[RunPlan],
     memory: MemorySink,
     outcome: RunOutcome,
     path: Path | None,
-    only: Sequence[int] | None = None,
+    first: int = 0,
 ) -> Run:
     """The run as the file would hold it, from the samples kept in memory (of the stored
-    runs ``only``, if given)."""
+    runs from ``first`` on, one per rig of ``outcome``: all of them, or one batch's)."""
     attrs = json_roundtrip(meta)
     attrs.update(status=outcome.status, reason=outcome.reason or "", n_runs=len(plans))
 
@@ -918,9 +909,8 @@ def memory_run(
     if len(plans) == 1:
         return one(0, plans[0], attrs)
     run = Run(path, attrs, {}, {}, {}, {})
-    for i, (plan, rig) in enumerate(zip(plans, outcome.rigs, strict=False)):
-        if only is not None and i not in only:
-            continue
+    for i, rig in enumerate(outcome.rigs[: len(plans) - first], first):
+        plan = plans[i]
         group = {
             **attrs,
             **json_roundtrip({"label": plan.label, "settings": plan.settings}),
