@@ -167,7 +167,7 @@ def _metrics_table(
     lab: str | None = None,
 ) -> str:
     """The lab's metric table (its labels, units and order, as the terminal prints it),
-    then any other scalar with its label and unit."""
+    then any other scalar with its label and unit; nothing for a run without scalars."""
     from labcli.labs.registry import MetricRow, metric_row
 
     def scalar(values: dict[str, Any] | None, key: str) -> bool:
@@ -200,6 +200,8 @@ def _metrics_table(
             cells += f"<td>{cell(predicted, r)}</td>"
         cells += f"<td>{cell(measured, r)}</td>"
         out.append(f"<tr>{cells}</tr>")
+    if not out:  # a run measured as a frequency response alone: its own table says it
+        return ""
     return f"<table>{head}{''.join(out)}</table>"
 
 
@@ -274,9 +276,7 @@ def write_report(
             parts.append(_design_table(design, known))
             rows = known.rows(design) if known else []
             predicted = r.attrs.get("predicted_metrics") or {}
-            table = _metrics_table(predicted, r.metrics, rows, r.lab)
-            if "<td" in table:  # a run measured as a frequency response has no scalars
-                parts.append(table)
+            parts.append(_metrics_table(predicted, r.metrics, rows, r.lab))
             if r.metrics.get("frequency_response") or predicted.get("frequency_response"):
                 parts.append(
                     _frequency_table(
