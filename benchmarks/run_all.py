@@ -275,9 +275,32 @@ def _wall(
     return median_time(run, repeat)
 
 
+def _first_line(cmd: list[str], cwd: str) -> float:
+    """Seconds from starting ``cmd`` on a pseudo-terminal to its first visible output;
+    the command is then stopped (Ctrl-C)."""
+    import pty
+    import select
+    import signal
+
+    master, slave = pty.openpty()
+    start = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdin=slave, stdout=slave, stderr=slave, cwd=cwd)
+    os.close(slave)
+    first = float("nan")
+    while proc.poll() is None:
+        if select.select([master], [], [], 5)[0] and os.read(master, 4096).strip():
+            first = time.perf_counter() - start
+            break
+    proc.send_signal(signal.SIGINT)
+    proc.wait()
+    os.close(master)
+    return first
+
+
 def bench_commands() -> None:
     """End-to-end commands as a user types them."""
     work = tempfile.mkdtemp()
+    firsts = sorted(_first_line([LABCLI, "lqr", "--realtime", "--no-save"], work) for _ in range(5))
     t_help = _wall([LABCLI, "--help"], work, 5)
     t_search = _wall(
         [
@@ -305,6 +328,13 @@ def bench_commands() -> None:
     t_pp = _wall([LABCLI, "place-poles", "--no-run"], work, 5)
     print("commands, end to end (wall time, median)")
     line("labcli --help", f"{t_help * 1e3:.0f} ms", "<= 250 ms", t_help <= 0.25)
+    first = firsts[len(firsts) // 2]
+    line(
+        "labcli lqr --realtime: first output at a terminal",
+        f"{first:.2f} s",
+        "<= 0.3 s",
+        first <= 0.3,
+    )
     line("labcli step-p --no-save (design + 3 s run)", f"{t_step:.2f} s", "<= 0.8 s", t_step <= 0.8)
     line(
         "labcli step-p --no-save, peak resident memory",

@@ -55,6 +55,28 @@ def test_a_realtime_run_shows_the_design_then_the_live_panel_from_its_first_seco
     assert "nothing is stored (--no-save)" in text and "the run file is kept" not in text
 
 
+def test_the_first_line_is_said_before_the_options_are_read_and_wiped_if_they_are_refused(
+    tmp_path,
+):
+    # the first line comes before Typer reads the options (a tenth of a second sooner:
+    # benchmarks/run_all.py --only commands); a refused option takes its place, so a
+    # person at the terminal sees one line, and a design that refuses a value says so
+    # after it
+    env = {**os.environ, "COLUMNS": "100", "TERM": "xterm"}
+    seen, _, code = run_in_pty([*LABCLI, "lqr", "--bogus"], tmp_path, env)
+    assert code == 2
+    assert seen.startswith(b"lqr: preparing the design and its predictions...\r\x1b[2K")
+    assert seen.endswith(
+        b"labcli: error: No such option: --bogus (Possible options: --out, --us)\r\n"
+    )
+    assert seen.count(b"\n") == 1
+    seen, _, code = run_in_pty([*LABCLI, "lqr", "--q1", "-3", "--no-run"], tmp_path, env)
+    assert code == 2 and seen.splitlines()[0] == b"lqr: preparing the design..."
+    assert b"labcli: error: --q1: a state weight must be zero or positive, got -3" in seen
+    seen, _, code = run_in_pty([*LABCLI, "lqr", "--help"], tmp_path, env)
+    assert code == 0 and b"preparing" not in seen
+
+
 def test_with_json_only_the_json_reaches_stdout_and_no_panel_is_drawn(tmp_path):
     args = ["lqr", "--realtime", "--duration", "1s", "--no-save", "--json"]
     text, stdout, code = run_in_terminal(args, tmp_path, stdout_pipe=True)

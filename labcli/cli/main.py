@@ -170,6 +170,9 @@ def _terminate(signum: int, frame: object) -> None:
 
 
 def _fail(message: str, code: int) -> None:
+    from labcli.cli.options import EARLY_LINE
+
+    EARLY_LINE.wipe()  # a lab's first line, if the command never started
     prog = "labcli"
     sys.stderr.write(f"{prog}: error: {message}\n")
     sys.exit(code)
@@ -187,18 +190,25 @@ def main(argv: list[str] | None = None) -> None:
     # the way (an overflow in a design that is then refused) is not for the user to read
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     warnings.filterwarnings("ignore", module=r"(numpy|scipy|control|matplotlib)(\..*)?")
+    from labcli.cli.options import EARLY_LINE
+    from labcli.labs.registry import all_labs
+
+    EARLY_LINE.say(sys.argv[1:] if argv is None else list(argv), {lab.name for lab in all_labs()})
     try:
         code = build_app()(args=argv, prog_name="labcli", standalone_mode=False)
     except Stopped as exc:
+        EARLY_LINE.wipe()
         sys.stderr.write(f"labcli: interrupted: {exc}\n")
         sys.exit(130)
     except LabcliError as exc:
         _fail(str(exc), exc.exit_code)
     except KeyboardInterrupt as exc:
+        EARLY_LINE.wipe()
         reason = getattr(exc, "reason", None)
         sys.stderr.write(f"labcli: interrupted{': ' + reason if reason else ''}\n")
         sys.exit(130)
     except Exception as exc:
+        EARLY_LINE.wipe()
         if type(exc).__name__ == "NoArgsIsHelpError":  # plain labcli (or a group): its help
             sys.stdout.write(exc.format_message() + "\n")
             sys.exit(0)
@@ -218,4 +228,5 @@ def main(argv: list[str] | None = None) -> None:
             "traceback, and please report it)",
             1,
         )
+    EARLY_LINE.wipe()  # a command that ended before starting its work (its help)
     sys.exit(code if isinstance(code, int) else 0)

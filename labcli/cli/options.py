@@ -754,12 +754,13 @@ def register_lab(app: typer.Typer, lab: Any) -> None:
         )
         if not common.json and sys.stderr.isatty():
             # a person at a terminal sees at once that something is under way (the
-            # design may import scipy and predict the run for a few seconds first)
+            # design may import scipy and predict the run for a few seconds first);
+            # labcli.cli.main said it already, before the options were read
             from labcli import jit
 
-            what = "the design and its predictions" if not common.no_run else "the design"
-            sys.stderr.write(f"{lab.name}: preparing {what}...\n")
-            sys.stderr.flush()
+            if not EARLY_LINE.finish(lab.name):
+                sys.stderr.write(f"{preparing(lab.name, common.no_run)}\n")
+                sys.stderr.flush()
             jit.announce = _say_once
         try:
             result = func(common=common, **kwargs)
@@ -776,6 +777,56 @@ def register_lab(app: typer.Typer, lab: Any) -> None:
     command.__name__ = func.__name__
     command.__module__ = func.__module__
     app.command(lab.name)(command)
+
+
+def preparing(lab: str, no_run: bool) -> str:
+    """The line a lab command says first at a terminal.
+
+    Examples
+    --------
+    >>> preparing("lqr", False)
+    'lqr: preparing the design and its predictions...'
+    """
+    what = "the design" if no_run else "the design and its predictions"
+    return f"{lab}: preparing {what}..."
+
+
+class EarlyLine:
+    """The first line of a lab command at a terminal, said before its options are read
+    (reading them takes Typer a tenth of a second): left open, it is ended when the
+    command starts, or wiped if the options are refused (their one line takes its place).
+    """
+
+    def __init__(self) -> None:
+        self.lab: str | None = None
+
+    def say(self, argv: list[str], labs: set[str]) -> None:
+        """Say the line for ``labcli LAB ...`` at a terminal (not with --json or --help)."""
+        if not argv or argv[0] not in labs or not sys.stderr.isatty():
+            return
+        if any(a in ("--json", "-h", "--help") for a in argv[1:]):
+            return
+        sys.stderr.write(preparing(argv[0], "--no-run" in argv[1:]))
+        sys.stderr.flush()
+        self.lab = argv[0]
+
+    def finish(self, lab: str) -> bool:
+        """End the line said for ``lab`` (True), or say nothing if none was (False)."""
+        if self.lab != lab:
+            return False
+        self.lab = None
+        sys.stderr.write("\n")
+        sys.stderr.flush()
+        return True
+
+    def wipe(self) -> None:
+        """Take back a line still open (the command never started)."""
+        if self.lab is not None:
+            self.lab = None
+            sys.stderr.write("\r\x1b[2K")
+
+
+EARLY_LINE = EarlyLine()
 
 
 def _say_once(text: str) -> None:
