@@ -130,8 +130,6 @@ def pytest_collection_finish(session):
             str(root / "w"),
             str(results),
         ],
-        # the tests come first: the README's commands take the CPU the tests leave idle
-        preexec_fn=lambda: os.nice(19),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
