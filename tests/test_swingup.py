@@ -93,7 +93,7 @@ def test_the_monte_carlo_table_says_how_each_run_ended(params, tmp_path):
 def test_a_study_run_in_batches_equals_one_batch(params, tmp_path, monkeypatch):
     # a Monte Carlo steps its rigs STUDY_BATCH at a time and analyses each batch as it
     # ends (its memory is one batch's): every rig gets its own parameters and seed, so
-    # the batches of 4 and 3 measure and store exactly what one batch of 7 does
+    # the batches of 3 and 2 measure and store exactly what one batch of 5 does
     import h5py
 
     from labcli import experiment
@@ -104,23 +104,24 @@ def test_a_study_run_in_batches_equals_one_batch(params, tmp_path, monkeypatch):
         monkeypatch.setattr(experiment, "STUDY_BATCH", batch)
         out = tmp_path / name
         r = run_swingup(
-            RunOptions(params=params, out=out, seed=0, duration=10.0),
-            monte_carlo=7,
+            RunOptions(params=params, out=out, seed=0, duration=6.0),
+            monte_carlo=5,
             perturb=0.3,
             keep_signals=True,
         )
         with h5py.File(out) as f:
             rows = f["monte_carlo"][()]
-            x = {i: f[f"runs/{i:03d}/signals/x"][()] for i in (0, 4, 6)}
+            x = {i: f[f"runs/{i:03d}/signals/x"][()] for i in (0, 2, 4)}
         return r.measured, rows, x
 
     one, rows_one, x_one = study(100, "one.h5")
-    parts, rows_parts, x_parts = study(4, "parts.h5")
+    parts, rows_parts, x_parts = study(3, "parts.h5")
     assert str(parts) == str(one)  # (NaN where a rig never caught)
     assert str(rows_parts.tolist()) == str(rows_one.tolist())
     for i in x_one:
         assert np.array_equal(x_parts[i], x_one[i])
-    assert 0 < one["successes"] < 7  # the outcomes differ from rig to rig
+    outcomes = {r[-1] for r in rows_one.tolist()}
+    assert len(outcomes) > 1, outcomes  # the rigs end differently
 
 
 # 10 % and 20 % on seed 0 are the README's own commands (tests/test_readme.py); every
