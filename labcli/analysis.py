@@ -17,7 +17,7 @@ recorded data:
   against one (rise and settling time, overshoot, undershoot, settling min and max): only
   the peak and its time, which need no final value;
 - a record with measurement noise (estimated from the second differences of its second
-  half, where a step response is quiet) is smoothed by a cubic Savitzky-Golay filter
+  half, where a step response is quiet, at most its last 262,144 samples) is smoothed by a cubic Savitzky-Golay filter
   over about 50 ms before its metrics are taken, so that a noise spike is not read as
   overshoot; its start is the smoothed start, and a dip below it within the smoothed
   noise (three standard deviations) is not an undershoot. A record sampled too coarsely
@@ -156,21 +156,43 @@ def noise_rms(y: ArrayLike) -> NDArray:
     return 1.4826 * mad / math.sqrt(6.0)
 
 
+#: a long record's noise is estimated over at most this many samples, the last of it
+#: (a record's memory in the analysis is then bounded; see :mod:`labcli.step_long`)
+NOISE_SAMPLES_MAX = 2**18
+#: the sample interval of a record is the median of at most its first this many steps
+DT_SAMPLES = 2**16
+
+
+def noise_region(n: int) -> slice:
+    """The samples of a record of ``n`` whose second differences give its noise: its
+    second half, at most the last :data:`NOISE_SAMPLES_MAX` of it."""
+    return slice(max(n // 2, n - NOISE_SAMPLES_MAX), n)
+
+
 def _noisy(t: NDArray, y: NDArray, amplitude: NDArray) -> tuple[NDArray, NDArray, int]:
     """Which rows of ``y`` are noisy, their noise (RMS) and the smoothing window.
 
     The noise is estimated over the second half of each record, where a step response
-    is quiet: over the rise, the second differences of a coarsely sampled clean response
-    are the response's curvature, not noise. A record sampled too coarsely for five
-    samples in :data:`SMOOTHING_WINDOW` is never smoothed (window 0).
+    is quiet (at most its last :data:`NOISE_SAMPLES_MAX` samples): over the rise, the
+    second differences of a coarsely sampled clean response are the response's
+    curvature, not noise. A record sampled too coarsely for five samples in
+    :data:`SMOOTHING_WINDOW` is never smoothed (window 0).
     """
     n = y.shape[-1]
-    dt = float(np.median(np.diff(t)))
+    return noise_figures(t[: DT_SAMPLES + 1], y[:, noise_region(n)], amplitude, n)
+
+
+def noise_figures(
+    t_head: NDArray, y_quiet: NDArray, amplitude: NDArray, n: int
+) -> tuple[NDArray, NDArray, int]:
+    """:func:`_noisy` from the parts of a record of ``n`` samples it reads: its first
+    ``DT_SAMPLES + 1`` sample times and its rows' :func:`noise_region`."""
+    dt = float(np.median(np.diff(t_head)))
     # an odd window of about SMOOTHING_WINDOW, at most the record
     window = min(int(round(SMOOTHING_WINDOW / dt)) | 1, (n - 1) | 1) if dt > 0 else 0
     if window < 5:
-        return np.zeros(y.shape[0], dtype=bool), np.zeros(y.shape[0]), 0
-    noise = noise_rms(y[:, n // 2 :])
+        return np.zeros(y_quiet.shape[0], dtype=bool), np.zeros(y_quiet.shape[0]), 0
+    noise = noise_rms(y_quiet)
     return noise > NOISE_FRACTION * np.abs(amplitude), noise, window
 
 
@@ -254,6 +276,7 @@ def step_metrics_batch(
     smooth: bool = True,
     initial: ArrayLike | None = None,
     discrete: bool = False,
+    noise: tuple[NDArray, NDArray, int] | None = None,
 ) -> dict[str, NDArray]:
     """Step metrics of many responses on one time grid at once.
 
@@ -284,6 +307,10 @@ def step_metrics_batch(
     discrete
         The responses are held between samples (a discrete-time system): crossing and
         settling times are sample times, not interpolated.
+    noise
+        ``(noisy, noise, window)`` of the whole records, as :func:`_noisy` gives them,
+        when ``y`` is a reduced record already smoothed where noisy
+        (:mod:`labcli.step_long`); ``smooth`` is then not looked at.
 
     Returns
     -------
@@ -307,13 +334,17 @@ def step_metrics_batch(
         start = y[:, 0].copy()
     noisy = np.zeros(runs, dtype=bool)
     dip = np.zeros(runs)  # a dip below the start that the noise explains [units of y]
-    if smooth:
-        noisy, noise, window = _noisy(t, y, y[:, in_tail].mean(axis=-1) - start)
+    if noise is not None or smooth:
+        if noise is not None:  # y is smoothed already
+            noisy, noise_level, window = noise
+        else:
+            noisy, noise_level, window = _noisy(t, y, y[:, in_tail].mean(axis=-1) - start)
+            if noisy.any():
+                y = _smoothed(y, noisy, window)
         if noisy.any():
-            y = _smoothed(y, noisy, window)
             if initial is None:
                 start = np.where(noisy, y[:, 0], start)
-            dip = np.where(noisy, 3.0 * noise * _smoothed_noise_gain(window), 0.0)
+            dip = np.where(noisy, 3.0 * noise_level * _smoothed_noise_gain(window), 0.0)
     tail_mean = y[:, in_tail].mean(axis=-1)
     if final is None:
         final_v = tail_mean
@@ -512,6 +543,12 @@ def step_metrics(
     batch = step_metrics_batch(
         t, y[None, :], reference, settling_band, tail, final, initial=initial, discrete=discrete
     )
+    return first_metrics(batch, reference)
+
+
+def first_metrics(batch: dict[str, NDArray], reference: float | None) -> StepMetrics:
+    """The :class:`StepMetrics` of the first row of a :func:`step_metrics_batch` answer
+    (no steady-state error without a ``reference``)."""
     values: dict = {name: _value(batch[name][0]) for name in STEP_METRICS}
     values["settled"] = bool(batch["settled"][0])
     if reference is None:
