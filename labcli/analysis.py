@@ -17,11 +17,12 @@ recorded data:
   against one (rise and settling time, overshoot, undershoot, settling min and max): only
   the peak and its time, which need no final value;
 - a record with measurement noise (estimated from the second differences of its second
-  half, where a step response is quiet, at most its last 262,144 samples) is smoothed by a cubic Savitzky-Golay filter
-  over about 50 ms before its metrics are taken, so that a noise spike is not read as
-  overshoot; its start is the smoothed start, and a dip below it within the smoothed
-  noise (three standard deviations) is not an undershoot. A record sampled too coarsely
-  for such a window (fewer than five samples in 50 ms) is taken as it is.
+  half, where a step response is quiet, at most its last 262,144 samples) is smoothed by
+  a cubic Savitzky-Golay filter over about 50 ms before its metrics are taken, so that
+  a noise spike is not read as overshoot; its start is the smoothed start, and a dip
+  below it within the smoothed noise (three standard deviations) is not an undershoot.
+  A record sampled too coarsely for such a window (fewer than five samples in 50 ms) is
+  taken as it is.
 
 Crossing times are interpolated linearly between samples, so results do not jump with
 the sample grid; a discrete-time response (``discrete=True``) is held between samples

@@ -277,8 +277,23 @@ class Prediction:
 
 
 def predict(loop: Loop, reference: Any, rate: float, duration: float) -> Prediction:
-    """Response of design 0 of ``loop`` to ``reference`` on the grid ``k / rate``."""
+    """Response of design 0 of ``loop`` to ``reference`` on the grid ``k / rate``; of a
+    long run (:func:`labcli.records.is_long`), computed in chunks and kept at a bounded
+    resolution (every k-th sample, at most :data:`labcli.records.VIEW_SAMPLES`)."""
+    from labcli.records import is_long, stride
+
     n = int(round(duration * rate))
+    if is_long(n):
+        from labcli.linear import thinned_response
+
+        def values(k: NDArray) -> NDArray:
+            return reference.values(k / rate)
+
+        kept, y = thinned_response(
+            loop.A[0], loop.B[0], loop.C[0], loop.D[0], values, n, 1.0 / rate, stride(n)
+        )
+        t = kept / rate
+        return Prediction(t, y[0], y[1], np.asarray(values(kept), dtype=float) * np.ones(len(t)))
     t = np.arange(n) / rate
     ref = np.asarray(reference.values(t), dtype=float) * np.ones(n)
     first = Loop(loop.A[:1], loop.B[:1], loop.C[:1], loop.D[:1])

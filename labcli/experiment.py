@@ -31,6 +31,7 @@ from labcli.errors import LabcliError, UsageError
 from labcli.interrupts import uninterruptible
 from labcli.outputs import disk_full, remove_own
 from labcli.params import Params
+from labcli.records import ScratchSink, is_long, loaded, thinned
 from labcli.runner import (
     ABORTED,
     COMPLETE,
@@ -609,8 +610,6 @@ def execute(
     from labcli.labs.registry import get_lab
 
     spec = get_lab(lab)
-    path: Path | None = None
-    writer: RunWriter | None = None
     controller = jobs[0].controller
     full_meta = {
         "lab": lab,
@@ -627,9 +626,35 @@ def execute(
         from labcli.limited import predict_jobs
 
         full_meta["predicted_rig_metrics"] = predict_jobs(opts.params, jobs, plans, spec, full_meta)
-    memory: MemorySink | None = None
+    # a long run (an hour: 3.6 million samples) is analysed from disk, a chunk at a time,
+    # and held in memory afterwards at a bounded resolution (labcli.records)
+    long = is_long(jobs[0].spec.samples) and len(plans) == 1 and not study
+    memory: Any = None
     if opts.no_save or not store_signals:
-        memory = MemorySink()
+        memory = ScratchSink() if long else MemorySink()
+    try:
+        return _execute(opts, spec, jobs, full_meta, plans, memory, store_signals, study, long)
+    finally:
+        if isinstance(memory, ScratchSink):
+            memory.close()
+
+
+def _execute(
+    opts: RunOptions,
+    spec: Any,
+    jobs: Sequence[Job],
+    full_meta: dict[str, Any],
+    plans: list[RunPlan],
+    memory: Any,
+    store_signals: bool,
+    study: bool,
+    long: bool,
+) -> Execution:
+    """:func:`execute` from its sink on: ask, run, store, analyse."""
+    path: Path | None = None
+    writer: RunWriter | None = None
+    controller = jobs[0].controller
+    lab = full_meta["lab"]
     # a study analyses each batch of rigs as it ends and keeps only their metrics: its
     # memory is that of one batch (STUDY_BATCH rigs), whatever the number of runs
     # (--no-save --keep-signals keeps the samples in memory: they are not dropped)
@@ -693,7 +718,9 @@ def execute(
         remove_own(path)
         raise outcome.late or Interrupted(f"{outcome.reason}: nothing was recorded, no file kept")
     with uninterruptible():  # the file is finished whatever signal comes now
-        ex = _finish(opts, spec, jobs, full_meta, plans, outcome, writer, memory, path, studied)
+        ex = _finish(
+            opts, spec, jobs, full_meta, plans, outcome, writer, memory, path, studied, long
+        )
         if path is not None and final is not None and path != final:
             _install_run(path, final, ex)
     if outcome.late is not None:  # a second stop during the teardown: the run is stored
@@ -775,9 +802,11 @@ def _finish(
     memory: MemorySink | None,
     path: Path | None,
     studied: StudyAnalysis | None,
+    long: bool = False,
 ) -> Execution:
     """Record how the run ended, read it back, analyse it (a study: combine the metrics
-    of its rigs, analysed batch by batch), store the metrics."""
+    of its rigs, analysed batch by batch), store the metrics. A ``long`` run is read
+    from its file (or its scratch file) by slices, and kept at a bounded resolution."""
     study = studied is not None
     while len(outcome.rigs) < len(plans):  # runs never started (after an interrupt)
         outcome.rigs.append(RigOutcome(outcome.status, "not run", 0))
@@ -797,19 +826,26 @@ def _finish(
         writer.close_stream(outcome.status, outcome.reason, runs, stop=stop)
     wanted = (*spec.signals, "compute_time") if diagnostics else spec.signals
     if memory is None:
-        recording = read_run(path, load_signals=wanted)  # type: ignore[arg-type]
+        recording = read_run(path, load_signals=wanted, lazy=long)  # type: ignore[arg-type]
     else:
         recording = memory_run(full_meta, plans, memory, outcome, path)
-    timing = _timing(recording, diagnostics, jobs[0].spec.rate) if diagnostics else None
     try:
-        if studied is not None:
-            per_run = studied.per_run(recording)
-            metrics = spec.combine(per_run, recording)
-        else:
-            metrics, per_run = spec.analyse_run(recording, AnalysisOptions())
-    except Exception as exc:
-        metrics = {"analysis_error": f"{type(exc).__name__}: {exc}"}
-        per_run = [{} for _ in plans]
+        timing = _timing(recording, diagnostics, jobs[0].spec.rate) if diagnostics else None
+        try:
+            if studied is not None:
+                per_run = studied.per_run(recording)
+                metrics = spec.combine(per_run, recording)
+            else:
+                read = recording if spec.reads_in_chunks else loaded(recording)
+                metrics, per_run = spec.analyse_run(read, AnalysisOptions())
+                del read
+        except Exception as exc:
+            metrics = {"analysis_error": f"{type(exc).__name__}: {exc}"}
+            per_run = [{} for _ in plans]
+    finally:
+        if long:  # what the command keeps for its figures: every k-th sample
+            recording.signals = thinned(recording.signals)
+            recording.close()
     if writer is not None:
         writer.write_results(
             metrics,

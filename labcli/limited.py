@@ -94,6 +94,9 @@ class LimitedRuns:
     ends: list[int]
     reasons: list[str | None]
     vmax: float
+    #: design 0's :meth:`saturation`, taken from the whole record where the arrays hold
+    #: a long run at a bounded resolution (:func:`predict_limited`)
+    saturated: dict[str, float] | None = None
 
     def signals(self, i: int = 0) -> dict[str, NDArray]:
         """Design ``i``'s samples as stored in ``/predicted_limited`` (t, x, u, u_cmd, ref)."""
@@ -119,16 +122,11 @@ class LimitedRuns:
         """How hard design ``i`` drives the motor: the largest voltage asked for [V], the
         time the voltage sat at the limit [s] and that time's share of the run, and the
         limit itself [V]."""
+        if self.saturated is not None and i == 0:
+            return dict(self.saturated)
         m = self.ends[i]
         dt = float(self.t[1] - self.t[0]) if len(self.t) > 1 else 0.0
-        asked = np.abs(self.u_cmd[i, :m])
-        at_limit = int(np.count_nonzero(asked >= self.vmax * (1 - 1e-9)))
-        return {
-            "vmax": self.vmax,
-            "u_cmd_max": float(asked.max()) if m else 0.0,
-            "saturated_time": at_limit * dt,
-            "saturated_share": at_limit / m if m else 0.0,
-        }
+        return saturation_of(self.u_cmd[i, :m], dt, self.vmax)
 
     def as_run(self, attrs: dict[str, Any], i: int = 0) -> Any:
         """Design ``i`` as a stored run with ``attrs`` (the run's design and reference),
@@ -160,6 +158,51 @@ class LimitedRuns:
         return out
 
 
+def saturation_of(u_cmd: Any, dt: float, vmax: float) -> dict[str, float]:
+    """:meth:`LimitedRuns.saturation` of the commanded voltage ``u_cmd`` [V] sampled
+    every ``dt`` [s] (an array, or a record read a chunk at a time)."""
+    from labcli.step_long import chunks
+
+    m = len(u_cmd)
+    at_limit, most = 0, 0.0
+    for a, b in chunks(m):
+        asked = np.abs(np.asarray(u_cmd[a:b]))
+        at_limit += int(np.count_nonzero(asked >= vmax * (1 - 1e-9)))
+        most = max(most, float(asked.max()))
+    return {
+        "vmax": vmax,
+        "u_cmd_max": most,
+        "saturated_time": at_limit * dt,
+        "saturated_share": at_limit / m if m else 0.0,
+    }
+
+
+def _run_ideal(
+    params: Params,
+    controller: Any,
+    reference: Callable[[float], Any],
+    spec: Any,
+    sink: Any,
+    n: int,
+    pose: str,
+    theta: float,
+) -> Any:
+    """Run ``controller`` on ``n`` ideal rigs into ``sink``; the outcome (a failure of
+    the simulation raised)."""
+    from labcli.backends import model_backend
+    from labcli.backends.base import BackendRequest
+    from labcli.runner import run_loop
+
+    ideal = ideal_params(params)
+    backend = model_backend(BackendRequest(params=ideal, n=n, pose=pose, theta=theta))
+    outcome = run_loop(backend, controller, reference, spec, ideal.rig, sink)
+    if outcome.late is not None:
+        raise outcome.late
+    if outcome.error is not None:
+        raise RuntimeError(f"the limited prediction failed: {outcome.reason}")
+    return outcome
+
+
 def simulate_ideal(
     params: Params,
     controller: Any,
@@ -188,19 +231,11 @@ def simulate_ideal(
     balancing
         The supervisor ends a rig whose pendulum fell.
     """
-    from labcli.backends import model_backend
-    from labcli.backends.base import BackendRequest
-    from labcli.runner import RunSpec, run_loop
+    from labcli.runner import RunSpec
 
-    ideal = ideal_params(params)
     spec = RunSpec(rate=rate, duration=duration, balancing=balancing)
     sink = _ArraySink(n, spec.samples)
-    backend = model_backend(BackendRequest(params=ideal, n=n, pose=pose, theta=theta))
-    outcome = run_loop(backend, controller, reference, spec, ideal.rig, sink)
-    if outcome.late is not None:
-        raise outcome.late
-    if outcome.error is not None:
-        raise RuntimeError(f"the limited prediction failed: {outcome.reason}")
+    outcome = _run_ideal(params, controller, reference, spec, sink, n, pose, theta)
     for i, rig in enumerate(outcome.rigs):  # the samples after a rig's end are not its own
         for values in sink.arrays.values():
             values[i, rig.samples :] = np.nan
@@ -209,8 +244,56 @@ def simulate_ideal(
         *(sink.arrays[name] for name in ("x", "u", "u_cmd", "ref", "theta")),
         ends=[r.samples for r in outcome.rigs],
         reasons=[r.reason for r in outcome.rigs],
-        vmax=float(ideal.rig.vmax),
+        vmax=float(ideal_params(params).rig.vmax),
     )
+
+
+def _predict_long(
+    analyse: Callable[[Any, Any], dict[str, Any]],
+    attrs: dict[str, Any],
+    params: Params,
+    controller: Any,
+    reference: Callable[[float], Any],
+    spec: Any,
+    pose: str = "absent",
+    theta: float = 0.0,
+) -> tuple[dict[str, Any], LimitedRuns]:
+    """:func:`predict_limited` of a long run: simulated into a scratch file, analysed
+    from it a chunk at a time, kept at a bounded resolution (:mod:`labcli.records`)."""
+    from labcli.analysis import AnalysisOptions
+    from labcli.records import ScratchSink, thinned
+    from labcli.storage import Run
+
+    vmax = float(ideal_params(params).rig.vmax)
+    scratch = ScratchSink()
+    try:
+        outcome = _run_ideal(params, controller, reference, spec, scratch, 1, pose, theta)
+        recorded = scratch.signals(0)
+        kept = {k: recorded[k] for k in ("t", *KEPT) if k in recorded}
+        m = len(kept.get("t", ()))
+        run = Run(None, {**attrs, "params": {"rig": {"vmax": vmax}}}, kept, {}, {}, {})
+        metrics = analyse(run, AnalysisOptions()) if m > 1 else {}
+        dt = 1.0 / spec.rate
+        saturated = saturation_of(recorded["u_cmd"], dt, vmax) if m else saturation_of([], dt, vmax)
+        view = thinned(kept)
+    finally:
+        scratch.close()
+    samples = len(view.get("t", ()))
+    runs = LimitedRuns(
+        view.get("t", np.zeros(0)),
+        *(
+            view.get(name, np.full(samples, np.nan))[None]
+            for name in ("x", "u", "u_cmd", "ref", "theta")
+        ),
+        ends=[samples],
+        reasons=[outcome.rigs[0].reason],
+        vmax=vmax,
+        saturated=saturated,
+    )
+    metrics.update(runs.saturation())
+    if runs.reasons[0] is not None:
+        metrics["stopped"] = runs.reasons[0]
+    return metrics, runs
 
 
 def simulate_ideal_signals(
@@ -268,7 +351,13 @@ def predict_limited(
     ``start`` passes ``pose``, ``theta`` and ``balancing`` to :func:`simulate_ideal`.
     """
     from labcli.analysis import AnalysisOptions
+    from labcli.records import is_long
+    from labcli.runner import RunSpec
 
+    spec = RunSpec(rate=rate, duration=duration, balancing=start.get("balancing", False))
+    if is_long(spec.samples):
+        start.pop("balancing", None)
+        return _predict_long(analyse, attrs, params, controller, reference, spec, **start)
     runs = simulate_ideal(params, controller, reference, rate, duration, **start)
     attrs = {**attrs, "params": {"rig": {"vmax": runs.vmax}}}
     metrics = analyse(runs.as_run(attrs), AnalysisOptions()) if runs.ends[0] > 1 else {}

@@ -10,6 +10,8 @@ needed), so that many designs cost little more than one.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -129,15 +131,16 @@ def responses(
         den = np.real(np.poly(Phi[i]))
         for j in range(p):
             num = _numerator(Phi[i], Gamma[i, :, 0], C[i, j], D[i, j], den)
-            out[i, j, :m] = lfilter(num, den, u[:m])
+            out[i, j, :m] = lfilter(num, den, u[:m], at_rest(num))
     return out
 
 
-def _iir(b: NDArray, a: NDArray, x: NDArray) -> NDArray:
-    """``y`` with ``sum_j a[j] y[k-j] = sum_j b[j] x[k-j]`` from rest (``a[0] = 1``,
-    ``len(a) == len(b)``): the direct-form II transposed filter, as ``lfilter``."""
+def _iir(b: NDArray, a: NDArray, x: NDArray, z: NDArray) -> NDArray:
+    """``y`` with ``sum_j a[j] y[k-j] = sum_j b[j] x[k-j]`` (``a[0] = 1``,
+    ``len(a) == len(b)``): the direct-form II transposed filter, as ``lfilter``, from the
+    filter's state ``z`` (``max(len(b) - 1, 1)`` zeros: from rest), which it updates, so
+    that a record filtered in pieces is filtered as a whole."""
     n = len(b)
-    z = np.zeros(max(n - 1, 1))
     y = np.empty(len(x))
     for k in range(len(x)):
         xk = x[k]
@@ -148,6 +151,58 @@ def _iir(b: NDArray, a: NDArray, x: NDArray) -> NDArray:
             z[n - 2] = b[n - 1] * xk - a[n - 1] * yk
         y[k] = yk
     return y
+
+
+def at_rest(b: NDArray) -> NDArray:
+    """The state of a filter of numerator ``b`` at rest (for :func:`_iir`)."""
+    return np.zeros(max(len(b) - 1, 1))
+
+
+def thinned_response(
+    A: NDArray,
+    B: NDArray,
+    C: NDArray,
+    D: NDArray,
+    u_of: Any,
+    steps: int,
+    dt: float,
+    every: int,
+    chunk: int = 2**16,
+) -> tuple[NDArray, NDArray]:
+    """The outputs of one single-input system from rest, input held per sample, computed
+    ``chunk`` samples at a time and kept every ``every``-th sample (and the last): a long
+    run's prediction in bounded memory, each kept sample the one :func:`responses` gives.
+
+    Parameters
+    ----------
+    A, B, C, D
+        ``(n, n)``, ``(n, 1)``, ``(p, n)``, ``(p,)``.
+    u_of
+        ``u_of(k)``: the input at the sample indices ``k``.
+    steps, dt
+        Samples and sample period [s] of the whole record.
+    every
+        Keep every this many samples.
+
+    Returns
+    -------
+    tuple
+        ``(k, y)``: the kept samples' indices and the outputs there ``(p, kept)``.
+    """
+    Phi, Gamma = discretise(A, B, dt)
+    den = np.real(np.poly(Phi))
+    nums = [_numerator(Phi, Gamma[:, 0], C[j], D[j], den) for j in range(C.shape[0])]
+    states = [at_rest(num) for num in nums]
+    lfilter = recursive_filter(steps * len(nums))
+    kept = np.unique(np.append(np.arange(0, steps, every), steps - 1))
+    out = np.empty((len(nums), len(kept)))
+    for a in range(0, steps, chunk):
+        b = min(a + chunk, steps)
+        u = np.asarray(u_of(np.arange(a, b)), dtype=float) * np.ones(b - a)
+        lo, hi = np.searchsorted(kept, [a, b])
+        for j, (num, z) in enumerate(zip(nums, states, strict=True)):
+            out[j, lo:hi] = lfilter(num, den, u, z)[kept[lo:hi] - a]
+    return kept, out
 
 
 def recursive_filter(samples: int | None = None):

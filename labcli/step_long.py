@@ -112,9 +112,7 @@ def _gather(source: _Smoothed, idx: NDArray, n: int, size: int) -> NDArray:
     return out
 
 
-def _kept(
-    y: _Smoothed, n: int, start: float, final: float, band: float, size: int
-) -> set[int]:
+def _kept(y: _Smoothed, n: int, start: float, final: float, band: float, size: int) -> set[int]:
     """The indices pass 2 keeps (the module's list), beyond the tail and the ends."""
     amplitude = final - start
     scale = (1.0 if amplitude >= 0 else -1.0) / (abs(amplitude) if abs(amplitude) > 1e-12 else 1.0)

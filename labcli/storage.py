@@ -31,6 +31,7 @@ import numpy as np
 
 from labcli import __version__
 from labcli.errors import InputFileError, RunFileError, UsageError
+from labcli.records import Window, first_not_increasing
 
 if TYPE_CHECKING:
     import h5py
@@ -499,6 +500,16 @@ class Run:
     #: the prediction on the params file's own realism (``/predicted_rig``, runs made with
     #: ``--params``; empty otherwise)
     predicted_rig: dict[str, np.ndarray] = field(default_factory=dict)
+    #: the open run file a long run's signals are read from by slices
+    #: (``read_run(lazy=True)``); :meth:`close` closes it
+    source: Any = field(default=None, repr=False, compare=False)
+
+    def close(self) -> None:
+        """Close the file the signals of a lazily read run are read from (nothing for a
+        run in memory)."""
+        if self.source is not None:
+            self.source.close()
+            self.source = None
 
     @property
     def design(self) -> dict[str, Any]:
@@ -677,7 +688,11 @@ def _signal_sets(group: Any, path: Path) -> dict[str, Any]:
 
 
 def _read_group(
-    group: Any, path: Path, attrs: dict[str, Any], load_signals: bool | Iterable[str]
+    group: Any,
+    path: Path,
+    attrs: dict[str, Any],
+    load_signals: bool | Iterable[str],
+    lazy: bool = False,
 ) -> Run:
     signals: dict[str, np.ndarray] = {}
     units: dict[str, str] = {}
@@ -706,13 +721,11 @@ def _read_group(
             if ds.shape[0] == 0 and name != "t":
                 continue  # not recorded (an imported run holds only what it was given)
             if load_signals is True or (wanted is not None and name in wanted):
-                signals[name] = ds[:n]
+                signals[name] = Window(ds, 0, n) if lazy else ds[:n]
         t = signals.get("t")
         if t is not None and len(t) > 1:
-            steps = np.diff(t)
-            bad = np.flatnonzero(~(steps > 0))
-            if not np.all(np.isfinite(t)) or len(bad):
-                at = int(bad[0]) + 1 if len(bad) else int(np.flatnonzero(~np.isfinite(t))[0])
+            at = first_not_increasing(t)
+            if at is not None:
                 raise RunFileError(
                     f"{path}: the time axis {where.rstrip('/')}/signals/t does not increase "
                     f"at sample {at}"
@@ -748,6 +761,7 @@ def _read_group(
 def read_run(
     path: str | Path,
     load_signals: bool | Iterable[str] | Callable[[dict[str, Any]], bool | Iterable[str]] = True,
+    lazy: bool = False,
 ) -> Run:
     """Read a run file (format 1), refusing a newer major version.
 
@@ -760,6 +774,10 @@ def read_run(
         of names reads only those signals (fast reanalysis); a function of the file's
         root attributes gives one of those (the signals its lab reads, with the file
         opened once).
+    lazy
+        The signals stay in the file, read by slices (:class:`labcli.records.Window`),
+        and the file stays open until the run's :meth:`Run.close`: a long run is
+        analysed without loading it.
 
     Raises
     ------
@@ -786,7 +804,7 @@ def read_run(
         if callable(load_signals):
             load_signals = load_signals(attrs)
         try:
-            run = _read_group(f, path, attrs, load_signals)
+            run = _read_group(f, path, attrs, load_signals, lazy)
             if "runs" in f:
                 import h5py
 
@@ -801,7 +819,7 @@ def read_run(
                 for key in sorted(keys, key=int):
                     group = f["runs"][key]
                     sub_attrs = {**attrs, **_read_attrs(group, path)}
-                    run.runs.append(_read_group(group, path, sub_attrs, load_signals))
+                    run.runs.append(_read_group(group, path, sub_attrs, load_signals, lazy))
         except (
             AttributeError,
             KeyError,
@@ -812,9 +830,12 @@ def read_run(
             TypeError,
         ) as exc:
             raise RunFileError(f"{path}: damaged run file ({type(exc).__name__}: {exc})") from None
+        if lazy:
+            run.source, f = f, None  # the signals are read from it until run.close()
         return run
     finally:
-        f.close()
+        if f is not None:
+            f.close()
 
 
 def flat_columns(signals: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -35,7 +35,7 @@ def test_settle_horizon():
 def test_the_compiled_recursive_filter_is_scipys_lfilter(order):
     from scipy.signal import lfilter
 
-    from labcli.linear import _iir, recursive_filter
+    from labcli.linear import _iir, at_rest, recursive_filter
 
     rng = np.random.default_rng(order)
     poles = rng.uniform(0.5, 0.99, order)
@@ -43,8 +43,8 @@ def test_the_compiled_recursive_filter_is_scipys_lfilter(order):
     b = rng.normal(size=order + 1)
     x = rng.normal(size=5000)
     ref = lfilter(b, a, x)
-    assert np.abs(recursive_filter()(b, a, x) - ref).max() < 1e-10 * np.abs(ref).max()
-    assert np.abs(_iir(b, a, x) - ref).max() < 1e-10 * np.abs(ref).max()
+    assert np.abs(recursive_filter()(b, a, x, at_rest(b)) - ref).max() < 1e-10 * np.abs(ref).max()
+    assert np.abs(_iir(b, a, x, at_rest(b)) - ref).max() < 1e-10 * np.abs(ref).max()
 
 
 @pytest.mark.parametrize("scale", [1e-3, 0.1, 1.0, 10.0, 100.0])

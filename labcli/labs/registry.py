@@ -84,6 +84,11 @@ class Lab:
         return bool(self.spec.LIVE_COUNTS)
 
     @property
+    def reads_in_chunks(self) -> bool:
+        """True if the analysis takes a long run's signals read from disk by slices."""
+        return bool(self.spec.READS_IN_CHUNKS)
+
+    @property
     def judged_by_step(self) -> bool:
         """True if the lab's runs are judged against step limits (rise time, overshoot)."""
         return bool(self.spec.JUDGED_BY_STEP)
@@ -169,6 +174,7 @@ def check_recorded(run: Run, names: Sequence[str], optional: Sequence[str] = ())
     import numpy as np
 
     from labcli.errors import RunFileError
+    from labcli.records import first_not_finite, on_disk
 
     where = f"{run.path}" + (f" (run {run.attrs['label']})" if run.attrs.get("label") else "")
     t = run.signals.get("t")
@@ -183,9 +189,12 @@ def check_recorded(run: Run, names: Sequence[str], optional: Sequence[str] = ())
         values = run.signals.get(name)
         if values is None or values.dtype.kind not in "fc":
             continue
-        bad = ~np.isfinite(values)
-        if bad.any():
-            first = int(np.flatnonzero(bad.reshape(len(values), -1).any(axis=1))[0])
+        if on_disk(values):  # a long run: read a chunk at a time
+            first = first_not_finite(values)
+        else:
+            bad = (~np.isfinite(values)).reshape(len(values), -1).any(axis=1)
+            first = int(np.argmax(bad)) if bad.any() else None
+        if first is not None:
             raise RunFileError(
                 f"{where}: signal {name} is not finite (NaN or inf) from sample {first} on"
             )

@@ -111,6 +111,12 @@ class LabSpec:
     LIVE_COUNTS: bool = _hook(
         _VALUE, "the live panel of its runs shows the raw encoder counts (a calibration)", False
     )
+    READS_IN_CHUNKS: bool = _hook(
+        _VALUE,
+        "`analyse` takes a long run's signals read from its file by slices "
+        "(`kit.step.step_analysis` does): a run of an hour is analysed without loading it",
+        False,
+    )
 
     @classmethod
     def hooks(cls) -> list[tuple[str, str, bool, str]]:
@@ -138,7 +144,10 @@ class LabSpec:
             value = getattr(module, f.name)
             if f.metadata["kind"] == _CALL and not callable(value):
                 raise ParamsError(f"{where}: hook {f.name} must be a function")
-            if f.metadata["kind"] == _VALUE and f.name not in ("JUDGED_BY_STEP", "LIVE_COUNTS"):
+            if f.metadata["kind"] == _VALUE and isinstance(f.default, bool):
+                if not isinstance(value, bool):
+                    raise ParamsError(f"{where}: hook {f.name} must be True or False")
+            elif f.metadata["kind"] == _VALUE:
                 if f.name == "LAB":
                     if value != name:
                         raise ParamsError(f"{where}: LAB is {value!r}, the sheet names {name!r}")

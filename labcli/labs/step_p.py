@@ -58,6 +58,7 @@ SIGNALS = ("t", "x", "ref")
 OPTIONAL_SIGNALS = ("ref",)
 HEADLINES = ("rise_time",)
 JUDGED_BY_STEP = True
+READS_IN_CHUNKS = True
 
 
 def check_gain(K: float, option: str = "--k") -> None:

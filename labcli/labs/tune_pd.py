@@ -61,6 +61,7 @@ SIGNALS = ("t", "x", "ref", "u")
 OPTIONAL_SIGNALS = ("ref", "u")
 HEADLINES = ("rise_time", "gain", "rms_error")
 JUDGED_BY_STEP = True
+READS_IN_CHUNKS = True
 #: the highest reference frequency a run accepts [Hz] (20 samples per period at 1 kHz)
 MAX_FREQUENCY = 50.0
 INPUTS = ("step", "pulse", "sine", "triangle", "sawtooth", "expsine")
@@ -327,6 +328,9 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
     kind = _input_kind(design) if "input" in design else (reference or {}).get("kind", "step")
     if kind == "step":
         return step_analysis(run, options)
+    from labcli.records import loaded
+
+    run = loaded(run)  # the tracking metrics read the whole record
     s = run.signals
     if len(s.get("t", ())) < 2:
         return {}

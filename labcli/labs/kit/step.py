@@ -59,21 +59,33 @@ def step_analysis(run: Run, options: AnalysisOptions, since: float = 0.0) -> dic
     """Step metrics of the cart position from ``since`` [s] on (empty for a run too short
     to have any)."""
     from labcli.analysis import step_metrics
+    from labcli.records import Window, first_at_or_after, on_disk
 
     s = run.signals
     if len(s.get("t", ())) < 2:
         return {}
     t, x = s["t"], s["x"]
+    long = on_disk(t)  # a long run, read from its file a chunk at a time
     if since > 0:
-        after = t >= since
-        if after.sum() <= 10:
-            return {}
-        t, x = t[after], x[after]
+        if long:
+            first = first_at_or_after(t, since)
+            if len(t) - first <= 10:
+                return {}
+            t, x = Window(t, first), Window(x, first)
+        else:
+            after = t >= since
+            if after.sum() <= 10:
+                return {}
+            t, x = t[after], x[after]
     reference = step_of(run)
     final = options.yfinal
     if final == "reference":
         final = reference
-    return step_metrics(
+    if long:
+        from labcli.step_long import step_metrics_long as measure
+    else:
+        measure = step_metrics
+    return measure(
         t,
         x,
         reference=reference,
