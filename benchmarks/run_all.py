@@ -491,8 +491,9 @@ def bench_report() -> None:
 
 
 def bench_memory() -> None:
-    """Peak memory of an hour's simulator run against a 10 s one (issue 27: within 60 MB,
-    not met), and of the largest Monte Carlo (within 2 GB)."""
+    """Peak memory of an hour's simulator run against a 10 s one (issue 27: within 60 MB;
+    the run on disk, analysed a chunk at a time, its predictions at a bounded
+    resolution: labcli.records), and of the largest Monte Carlo (within 2 GB)."""
     work = tempfile.mkdtemp()
     print("memory: peak RSS on the simulator")
     for how in (["--no-save"], ["--out", f"{work}/r.h5"]):

@@ -629,6 +629,11 @@ def execute(
     # a long run (an hour: 3.6 million samples) is analysed from disk, a chunk at a time,
     # and held in memory afterwards at a bounded resolution (labcli.records)
     long = is_long(jobs[0].spec.samples) and len(plans) == 1 and not study
+    if long:  # every lab's predictions are stored at the bounded resolution
+        for plan in plans:
+            plan.predicted, plan.limited, plan.rig = (
+                thinned(p) for p in (plan.predicted, plan.limited, plan.rig)
+            )
     memory: Any = None
     if opts.no_save or not store_signals:
         memory = ScratchSink() if long else MemorySink()

@@ -381,6 +381,7 @@ def predict_jobs(
 
     from labcli.analysis import AnalysisOptions
     from labcli.backends import model_backend
+    from labcli.records import ScratchSink, is_long, loaded, thinned
     from labcli.runner import MemorySink, run_loop
     from labcli.storage import Run, json_roundtrip
 
@@ -389,20 +390,29 @@ def predict_jobs(
     own = own_realism(params)
     attrs = json_roundtrip({**meta, "params": own.to_dict()})
     subs: list[Run] = []
+    per_run: list[dict[str, Any]] = []
     for job in jobs:
         request = replace(job.request, params=own, realtime=False, watchdog=False)
-        sink = MemorySink()
-        run_loop(model_backend(request), job.controller, job.reference, job.spec, own.rig, sink)
-        for i in range(job.request.n):
-            plan = plans[job.offset + i]
-            signals = sink.signals(i)
-            plan.rig = {k: signals[k] for k in ("t", *KEPT) if k in signals}
-            sub = {**attrs, **json_roundtrip({"label": plan.label, "settings": plan.settings})}
-            subs.append(Run(None, sub, signals, {}, {}, {}))
-    per_run = [
-        lab.analyse(sub, AnalysisOptions()) if len(sub.signals.get("t", ())) > 1 else {}
-        for sub in subs
-    ]
+        # a long run's rig prediction is kept on disk, as its run is (labcli.records)
+        long = is_long(job.spec.samples) and job.request.n == 1
+        sink = ScratchSink() if long else MemorySink()
+        try:
+            run_loop(model_backend(request), job.controller, job.reference, job.spec, own.rig, sink)
+            for i in range(job.request.n):
+                plan = plans[job.offset + i]
+                signals = sink.signals(i)
+                plan.rig = {k: signals[k] for k in ("t", *KEPT) if k in signals}
+                sub = {**attrs, **json_roundtrip({"label": plan.label, "settings": plan.settings})}
+                run = Run(None, sub, signals, {}, {}, {})
+                read = run if lab.reads_in_chunks else loaded(run)
+                ran = len(signals.get("t", ())) > 1
+                per_run.append(lab.analyse(read, AnalysisOptions()) if ran else {})
+                if long:
+                    plan.rig, run.signals = thinned(plan.rig), thinned(signals)
+                subs.append(run)
+        finally:
+            if long:
+                sink.close()
     if len(subs) == 1:
         return per_run[0]
     return lab.combine(per_run, Run(None, attrs, {}, {}, {}, {}, runs=subs))

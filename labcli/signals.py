@@ -3,6 +3,7 @@ decaying sine and chirp. Each is a small frozen object with ``values(t)`` in met
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -146,9 +147,14 @@ Reference = Step | Pulse | Sine | Triangle | Sawtooth | ExpSine | Chirp
 
 
 def peak(reference: Reference, duration: float) -> float:
-    """Largest |reference| over ``[0, duration]`` [m], sampled at 1 ms."""
-    t = np.arange(0.0, duration + 1e-3, 1e-3)
-    return float(np.max(np.abs(reference.values(t)))) if len(t) else 0.0
+    """Largest |reference| over ``[0, duration]`` [m], sampled at 1 ms (a minute at a
+    time: an hour's reference is not held whole)."""
+    n = max(0, math.ceil((duration + 1e-3) / 1e-3))  # as np.arange(0, duration + 1e-3, 1e-3)
+    most = 0.0
+    for a in range(0, n, 60_000):
+        t = np.arange(a, min(a + 60_000, n)) * 1e-3
+        most = max(most, float(np.max(np.abs(reference.values(t)))))
+    return most
 
 
 def sine_omega(attrs: dict[str, Any]) -> float | None:

@@ -66,6 +66,7 @@ def test_a_complete_module_gives_its_hooks_and_the_defaults():
         ),
         ({"figure": "not a function"}, "hook figure must be a function"),
         ({"SIGNALS": "t"}, "hook SIGNALS must be a tuple or list"),
+        ({"READS_IN_CHUNKS": "yes"}, "hook READS_IN_CHUNKS must be True or False"),
         ({"LAB": "other"}, "LAB is 'other', the sheet names 'toy'"),
     ],
 )

@@ -1,0 +1,156 @@
+"""Long runs: on disk, read in chunks, in memory at a bounded resolution; each lab
+measures a long run as it measures the same run held in memory."""
+
+from __future__ import annotations
+
+import tempfile
+
+import h5py
+import numpy as np
+import pytest
+
+from labcli import records
+from labcli.experiment import RunOptions
+from labcli.labs.lqr import run_lqr
+from labcli.labs.step_p import run_step_p
+from labcli.labs.tune_pd import run_tune_pd
+from labcli.records import (
+    ScratchSink,
+    Window,
+    first_at_or_after,
+    first_not_finite,
+    first_not_increasing,
+    is_long,
+    stride,
+    thinned,
+)
+from labcli.storage import read_run
+
+
+def test_the_scratch_sink_keeps_blocks_where_they_belong_and_removes_its_file(tmp_path):
+    sink = ScratchSink(tmp_path)
+    t = np.arange(300_000) * 1e-3
+    for a in range(0, len(t), 250):
+        sink.append(0, {"t": t[a : a + 250], "counts": np.ones((250, 2), np.int32)}, a)
+    sink.append(0, {"t": t[1000:1250] + 1.0}, 1000)  # handed over again, elsewhere
+    sink.append(1, {"t": t[:10]})
+    got = sink.signals(0)
+    assert len(got["t"]) == len(t) and got["counts"].shape == (len(t), 2)
+    assert np.array_equal(got["t"][:1000], t[:1000])
+    assert np.array_equal(got["t"][1000:1250], t[1000:1250] + 1.0)
+    assert np.array_equal(got["t"][1250:], t[1250:])
+    assert np.array_equal(sink.signals(1)["t"][:], t[:10])
+    sink.drop(1)
+    assert sink.signals(1) == {}
+    assert sink.path.exists()
+    sink.close()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_window_reads_its_part_by_slices_and_as_an_array():
+    w = Window(np.arange(10.0), 3, 8)
+    assert len(w) == 5 and w.shape == (5,)
+    assert list(w[1:3]) == [4.0, 5.0] and w[-1] == 7.0 and w[0] == 3.0
+    assert list(np.asarray(w)) == [3.0, 4.0, 5.0, 6.0, 7.0]
+    assert list(w[::2]) == [3.0, 5.0, 7.0]
+    with pytest.raises(IndexError):
+        w[5]
+
+
+def test_thinned_keeps_every_kth_sample_and_the_last():
+    t = np.arange(1_000_003.0)
+    view = thinned({"t": t, "two": np.stack([t, -t], axis=1)}, most=1000)
+    k = stride(len(t), 1000)
+    assert k == 1001 and len(view["t"]) <= 1001
+    assert view["t"][0] == 0 and view["t"][1] == k and view["t"][-1] == t[-1]
+    assert np.array_equal(view["two"][:, 1], -view["t"])
+    short = thinned({"t": t[:10]}, most=1000)
+    assert np.array_equal(short["t"], t[:10])
+
+
+def test_chunked_checks_find_the_first_bad_sample():
+    x = np.zeros(200_000)
+    assert first_not_finite(x) is None
+    x[150_001] = np.nan
+    assert first_not_finite(Window(x)) == 150_001
+    t = np.arange(200_000) * 1e-3
+    assert first_not_increasing(t) is None
+    t[65_536] = t[65_535]  # at a chunk's first sample
+    assert first_not_increasing(Window(t)) == 65_536
+    t = np.arange(200_000) * 1e-3
+    assert first_at_or_after(Window(t), 100.0) == 100_000
+    assert first_at_or_after(t, 1e9) == len(t)
+    assert not is_long(records.LONG_RECORD) and is_long(records.LONG_RECORD + 1)
+
+
+@pytest.fixture
+def long_runs(monkeypatch, tmp_path):
+    """Runs of over 2,000 samples are long and viewed at 500 samples; the scratch files
+    go to a folder of their own."""
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+
+    def make_long() -> None:
+        monkeypatch.setattr(records, "LONG_RECORD", 2000)
+        monkeypatch.setattr(records, "VIEW_SAMPLES", 500)
+
+    return make_long, scratch
+
+
+def _same(long: dict | None, whole: dict | None) -> None:
+    assert long is not None and whole is not None
+    assert long.keys() == whole.keys()
+    for key, value in whole.items():
+        if isinstance(value, float):
+            assert long[key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
+        else:
+            assert long[key] == value, key
+
+
+LABS = {
+    "step-p": (lambda opts: run_step_p(opts, K=16.2, step=0.15), {}),
+    "step-p, rig prediction": (lambda opts: run_step_p(opts), {"predict_rig": True}),
+    "tune-pd step": (lambda opts: run_tune_pd(opts), {}),
+    "tune-pd sine": (lambda opts: run_tune_pd(opts, input_kind="sine"), {}),
+    "lqr": (lambda opts: run_lqr(opts), {}),
+}
+
+
+@pytest.mark.parametrize("saved", [False, True], ids=["no-save", "out"])
+@pytest.mark.parametrize("lab", list(LABS))
+def test_a_long_run_measures_what_the_same_run_in_memory_measures(
+    params, tmp_path, long_runs, lab, saved
+):
+    make_long, scratch = long_runs
+
+    def run(name: str):
+        where = {"out": tmp_path / f"{name}.h5"} if saved else {"no_save": True}
+        procedure, more = LABS[lab]
+        return procedure(RunOptions(params=params, seed=3, duration=8.0, **where, **more))
+
+    whole = run("whole")
+    assert (whole.predicted_rig is not None) == ("rig" in lab)
+    make_long()
+    long = run("long")
+    assert long.status == whole.status == "complete"
+    _same(long.measured, whole.measured)
+    for which in ("predicted_limited", "predicted_rig"):
+        if getattr(whole, which) is not None:
+            _same(getattr(long, which), getattr(whole, which))
+    # the command keeps the run at a bounded resolution, its first and last sample too
+    t, t_whole = long.recording.signals["t"], whole.recording.signals["t"]
+    assert len(t) <= 501 < len(t_whole) == 8000
+    assert t[0] == t_whole[0] and t[-1] == t_whole[-1]
+    assert list(scratch.iterdir()) == []  # no scratch file is left
+    if saved:  # the file holds every sample, the prediction at the bounded resolution
+        stored, before = read_run(long.run), read_run(whole.run)
+        assert np.array_equal(stored.signals["x"], before.signals["x"])
+        predicted = stored.predicted or stored.predicted_limited
+        if predicted:
+            k = np.round(predicted["t"] * 1000).astype(int)
+            reference = before.predicted or before.predicted_limited
+            assert 1 < len(k) <= 501
+            assert np.allclose(predicted["x"], reference["x"][k], rtol=0, atol=1e-12)
+        with h5py.File(long.run) as f:  # as any HDF5 reader opens it
+            assert f["signals/t"].shape == (8000,)
