@@ -43,6 +43,7 @@ SIGNALS = ("t", "x", "theta", "u", "u_cmd", "ref")
 OPTIONAL_SIGNALS = ("u_cmd", "ref")
 HEADLINES = ("x_max",)
 JUDGED_BY_STEP = True
+READS_IN_CHUNKS = True
 
 ROWS = [
     MetricRow("x_max", "largest |x|", "m"),

@@ -82,29 +82,44 @@ def controller(
 
 
 def balance_metrics(
-    s: dict[str, np.ndarray], vmax: float | None, since: float = 0.0, last: float = 5.0
+    s: dict[str, Any], vmax: float | None, since: float = 0.0, last: float = 5.0
 ) -> dict[str, Any]:
     """Largest |x|, |theta|, |u|, time saturated (None without a known limit ``vmax``),
-    and RMS of x and theta over the last ``last`` seconds of the run [SI]."""
+    and RMS of x and theta over the last ``last`` seconds of the run [SI]. The signals
+    are arrays or a long run's records on disk, read a chunk at a time."""
+    from labcli.records import first_at_or_after
+    from labcli.step_long import chunks
+
     t = s["t"]
-    if len(t) == 0:
+    n = len(t)
+    if n == 0:
         return {}
-    after = t >= since
-    tail = t >= t[-1] - last
-    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
-    if vmax is None:
-        saturated = None
-    else:
-        sat = np.abs(s["u_cmd"]) > vmax if "u_cmd" in s else np.abs(s["u"]) >= vmax
-        saturated = float(np.sum(sat) * dt)
+    t0, t_end = float(t[0]), float(t[n - 1])
+    dt = float(t[1] - t0) if n > 1 else 0.0
+    after = first_at_or_after(t, since)
+    tail = first_at_or_after(t, t_end - last)
+    limited = "u_cmd" if "u_cmd" in s else "u"
+    most = {"x": -np.inf, "theta": -np.inf, "u": -np.inf}
+    at_limit = 0
+    for a, b in chunks(n):
+        if vmax is not None:
+            v = np.abs(np.asarray(s[limited][a:b]))
+            at_limit += int(np.count_nonzero(v > vmax if limited == "u_cmd" else v >= vmax))
+        if b > after:
+            for name in most:
+                part = np.abs(np.asarray(s[name][max(a, after) : b]))
+                most[name] = max(most[name], float(np.max(part)))
+    rms = {
+        name: float(np.sqrt(np.mean(np.asarray(s[name][tail:n]) ** 2))) for name in ("x", "theta")
+    }
     return {
-        "x_max": float(np.max(np.abs(s["x"][after]))),
-        "theta_max": float(np.max(np.abs(s["theta"][after]))),
-        "u_max": float(np.max(np.abs(s["u"][after]))),
-        "saturated_time": saturated,
-        "rms_x": float(np.sqrt(np.mean(s["x"][tail] ** 2))),
-        "rms_theta": float(np.sqrt(np.mean(s["theta"][tail] ** 2))),
-        "balanced_time": float(t[-1] - t[0] + dt),
+        "x_max": most["x"] if after < n else float("nan"),
+        "theta_max": most["theta"] if after < n else float("nan"),
+        "u_max": most["u"] if after < n else float("nan"),
+        "saturated_time": None if vmax is None else float(at_limit * dt),
+        "rms_x": rms["x"],
+        "rms_theta": rms["theta"],
+        "balanced_time": float(t_end - t0 + dt),
     }
 
 
@@ -141,9 +156,12 @@ def predict_run(
     """The run on the linear model, state known, no voltage limit: released at
     ``theta0`` [rad], then the cart reference steps by ``step`` [m] at ``t_step`` [s];
     u = -K (x - r e1). Returns ``t`` [s], ``x`` [m], ``theta`` [rad], ``u`` [V] and
-    ``ref`` [m] (exact for a reference held over each ``dt``)."""
+    ``ref`` [m] (exact for a reference held over each ``dt``); of a long run
+    (:func:`labcli.records.is_long`), every k-th sample and the last
+    (:func:`labcli.records.stride`)."""
     from labcli.linear import expm
     from labcli.model import linearise
+    from labcli.records import is_long, stride
 
     A, B = linearise(plant)
     n = A.shape[0]
@@ -155,11 +173,18 @@ def predict_run(
     E = expm(M * dt)
     Phi, Gamma = E[:n, :n], E[:n, n]
     steps = int(round(duration / dt))
-    t = np.arange(steps) * dt
+    every = stride(steps) if is_long(steps) else 1
+    kept = np.unique(np.append(np.arange(0, steps, every), steps - 1)) if steps else []
+    t = np.asarray(kept, dtype=int) * dt
     ref = np.where(t >= t_step, step, 0.0)
-    x = np.empty((steps, n))
-    x[0] = (0.0, 0.0, theta0, 0.0)
-    for k in range(1, steps):
-        x[k] = Phi @ x[k - 1] + Gamma * ref[k - 1]
+    x = np.empty((len(t), n))
+    state = np.array([0.0, 0.0, theta0, 0.0])
+    j = 0
+    for k in range(steps):
+        if k:
+            state = Phi @ state + Gamma * (step if (k - 1) * dt >= t_step else 0.0)
+        if j < len(t) and kept[j] == k:
+            x[j] = state
+            j += 1
     u = -((x - np.outer(ref, np.eye(n)[0])) @ K.T)[:, 0]
     return {"t": t, "x": x[:, 0], "theta": x[:, 2], "u": u, "ref": ref}
