@@ -12,6 +12,8 @@ import pytest
 from labcli import records
 from labcli.experiment import RunOptions
 from labcli.labs.lqr import run_lqr
+from labcli.labs.observer import run_observer
+from labcli.labs.place_poles import run_place_poles
 from labcli.labs.step_p import run_step_p
 from labcli.labs.tune_pd import run_tune_pd
 from labcli.records import (
@@ -114,6 +116,8 @@ LABS = {
     "tune-pd step": (lambda opts: run_tune_pd(opts), {}),
     "tune-pd sine": (lambda opts: run_tune_pd(opts, input_kind="sine"), {}),
     "lqr": (lambda opts: run_lqr(opts), {}),
+    "place-poles": (lambda opts: run_place_poles(opts), {}),
+    "observer": (lambda opts: run_observer(opts), {}),
 }
 
 
@@ -146,11 +150,14 @@ def test_a_long_run_measures_what_the_same_run_in_memory_measures(
     if saved:  # the file holds every sample, the prediction at the bounded resolution
         stored, before = read_run(long.run), read_run(whole.run)
         assert np.array_equal(stored.signals["x"], before.signals["x"])
-        predicted = stored.predicted or stored.predicted_limited
-        if predicted:
-            k = np.round(predicted["t"] * 1000).astype(int)
-            reference = before.predicted or before.predicted_limited
-            assert 1 < len(k) <= 501
-            assert np.allclose(predicted["x"], reference["x"][k], rtol=0, atol=1e-12)
+        for group in ("predicted", "predicted_limited", "predicted_rig"):
+            thin, full = getattr(stored, group), getattr(before, group)
+            if not full:
+                continue
+            k = np.searchsorted(full["t"], thin["t"])
+            assert np.array_equal(full["t"][k], thin["t"])
+            assert len(k) <= 501 if len(full["t"]) > 501 else len(k) == len(full["t"])
+            for name, values in full.items():
+                assert np.allclose(thin[name], values[k], rtol=0, atol=1e-12), (group, name)
         with h5py.File(long.run) as f:  # as any HDF5 reader opens it
             assert f["signals/t"].shape == (8000,)

@@ -42,6 +42,7 @@ LAB = "observer"
 SIGNALS = ("t", "x", "theta", "u", "u_cmd", "ref", "xdot_est", "thetadot_est", "x_hat")
 OPTIONAL_SIGNALS = ("u_cmd", "ref", "xdot_est", "thetadot_est", "x_hat")
 HEADLINES = ("thetadot_noise_observer",)
+READS_IN_CHUNKS = True
 
 ROWS = [
     MetricRow("convergence_time", "estimation errors within 2 %", "s"),

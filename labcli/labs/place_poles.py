@@ -55,6 +55,7 @@ MAX_OMEGA = 300.0
 SIGNALS = ("t", "x", "theta", "u", "u_cmd", "ref")
 OPTIONAL_SIGNALS = ("u_cmd", "ref")
 HEADLINES = ("theta_max", "runs")
+READS_IN_CHUNKS = True
 
 
 def run_place_poles(
@@ -162,7 +163,9 @@ def analyse(run: Run, options: AnalysisOptions) -> dict[str, Any]:
         return {}
     out = pendulum.balance_metrics(s, vmax_of(run))
     if sine_omega(run.attrs) is not None:
-        out["frequency_response"] = sine_point(run)
+        from labcli.records import loaded
+
+        out["frequency_response"] = sine_point(loaded(run))  # the fit reads the whole run
     return out
 
 

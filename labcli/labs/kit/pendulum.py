@@ -123,24 +123,40 @@ def balance_metrics(
     }
 
 
-def velocity_noise(s: dict[str, np.ndarray], window: float) -> dict[str, dict[str, float]]:
-    """RMS of each velocity estimate around its own moving average over ``window`` [s]."""
+def velocity_noise(s: dict[str, Any], window: float) -> dict[str, dict[str, float]]:
+    """RMS of each velocity estimate around its own moving average over ``window`` [s]
+    (the signals arrays, or a long run's records read a chunk at a time)."""
+    from labcli.step_long import chunks
+
     t = s["t"]
     n = max(3, int(round(window / (t[1] - t[0]))) | 1)
     kernel = np.ones(n) / n
+    h = n // 2
 
-    def noise(v: np.ndarray) -> float:
-        smooth = np.convolve(v, kernel, mode="same")
-        core = slice(n, len(v) - n)
-        return float(np.sqrt(np.mean((v[core] - smooth[core]) ** 2)))
+    def noise(v: Any, column: int | None = None) -> float:
+        # over the samples a whole window away from either end, where the moving average
+        # ("same") is a full window's: each chunk read with half a window either side
+        m = len(v)
+        total, count = 0.0, 0
+        for a, b in chunks(m):
+            lo, hi = max(a, n), min(b, m - n)
+            if hi <= lo:
+                continue
+            part = np.asarray(v[lo - h : hi + h], dtype=float)
+            if column is not None:
+                part = part[:, column]
+            smooth = np.convolve(part, kernel, mode="valid")
+            total += float(np.sum((part[h : len(part) - h] - smooth) ** 2))
+            count += hi - lo
+        return float(np.sqrt(total / count)) if count else float("nan")
 
     out = {
         "xdot": {"derivative": noise(s["xdot_est"])},
         "thetadot": {"derivative": noise(s["thetadot_est"])},
     }
     if "x_hat" in s:
-        out["xdot"]["observer"] = noise(s["x_hat"][:, 1])
-        out["thetadot"]["observer"] = noise(s["x_hat"][:, 3])
+        out["xdot"]["observer"] = noise(s["x_hat"], 1)
+        out["thetadot"]["observer"] = noise(s["x_hat"], 3)
     return out
 
 
