@@ -504,6 +504,11 @@ def bench_memory() -> None:
         line(f"step-p 10 s, {how[0]}", f"{short:.0f} MB", "-")
         line(f"step-p 3600 s, {how[0]}", f"{long:.0f} MB", "-")
         line("growth", f"{long - short:.0f} MB", "<= 60 MB", long - short <= 60)
+    for lab in ("tune-pd", "lqr", "place-poles", "observer"):  # the other labs of a long run
+        short = _peak_rss([LABCLI, lab, "--duration", "10s", "--no-save"])
+        long = _peak_rss([LABCLI, lab, "--duration", "3600s", "--no-save"])
+        line(f"{lab} 3600 s against 10 s, --no-save", f"{long:.0f} / {short:.0f} MB", "-")
+        line("growth", f"{long - short:.0f} MB", "<= 60 MB", long - short <= 60)
     mc = _peak_rss([LABCLI, "swingup", "--monte-carlo", "2000", "--no-save"])
     line("swingup --monte-carlo 2000 (batches of 100)", f"{mc:.0f} MB", "<= 2048 MB", mc <= 2048)
     shutil.rmtree(work, ignore_errors=True)
