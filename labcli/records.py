@@ -247,3 +247,20 @@ def loaded(run: Any) -> Any:
     if not any(on_disk(v) for v in run.signals.values()):
         return run
     return replace(run, signals={k: np.asarray(v) for k, v in run.signals.items()})
+
+
+def read_view(path: Any) -> Any:
+    """A run file as its figures need it: a long run's signals every k-th sample
+    (:func:`thinned`, read a chunk at a time), a short run's whole; the file is closed."""
+    from labcli.storage import read_run
+
+    run = read_run(path, lazy=True)
+    try:
+        for sub in (run, *run.runs):
+            sub.signals = {
+                k: thinned({k: v})[k] if is_long(len(v)) else np.asarray(v)
+                for k, v in sub.signals.items()
+            }
+    finally:
+        run.close()
+    return run

@@ -23,6 +23,7 @@ from typing import Any
 from labcli.errors import LabcliError
 from labcli.formatting import fmt
 from labcli.labs.registry import all_labs, find_lab
+from labcli.records import read_view
 from labcli.storage import Run, read_run
 
 STYLE = """
@@ -101,7 +102,7 @@ def draw_figure(task: tuple[str, str, str | None]) -> list[str] | str:
         except (OSError, ValueError):
             pass  # not drawn yet (or a damaged entry): draw it
     try:
-        figures = [base64.b64encode(png).decode() for png in _pngs(read_run(path))]
+        figures = [base64.b64encode(png).decode() for png in _pngs(read_view(path))]
     except Exception as exc:
         return f"error: {type(exc).__name__}: {exc}"
     if cached is not None:
@@ -120,13 +121,14 @@ def _pngs(run: Run) -> list[bytes]:
     import matplotlib.pyplot as plt
 
     from labcli.plotting import extra_figures, plot_runs
+    from labcli.plotting.runs import REPORT_PNG
 
     buf = io.BytesIO()
     plot_runs([run], buf)
     out = [buf.getvalue()]
     for fig in extra_figures(run):
         buf = io.BytesIO()
-        fig.savefig(buf, dpi=110)
+        fig.savefig(buf, **REPORT_PNG)
         plt.close(fig)
         out.append(buf.getvalue())
     return out

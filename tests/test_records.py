@@ -23,6 +23,7 @@ from labcli.records import (
     first_not_finite,
     first_not_increasing,
     is_long,
+    read_view,
     stride,
     thinned,
 )
@@ -161,3 +162,6 @@ def test_a_long_run_measures_what_the_same_run_in_memory_measures(
                 assert np.allclose(thin[name], values[k], rtol=0, atol=1e-12), (group, name)
         with h5py.File(long.run) as f:  # as any HDF5 reader opens it
             assert f["signals/t"].shape == (8000,)
+        view = read_view(long.run)  # what a figure of it reads (plot, report)
+        assert len(view.signals["t"]) <= 501 and view.signals["t"][-1] == t_whole[-1]
+        assert view.source is None  # the file is closed

@@ -495,15 +495,16 @@ def _print_runs(items: list[dict[str, Any]], folder: Path) -> None:
 
 
 def _read_all(paths: list[Path]) -> tuple[list[Any], list[Exception]]:
-    """The runs that can be read, and the errors of those that cannot."""
+    """The runs that can be read (a long run at the resolution of its figure), and the
+    errors of those that cannot."""
     from labcli.errors import RunFileError
     from labcli.labs.registry import find_lab
-    from labcli.storage import read_run
+    from labcli.records import read_view
 
     loaded, failed = [], []
     for p in paths:
         try:
-            run = read_run(p)
+            run = read_view(p)
             lab = find_lab(run.lab)
             if lab is None:
                 raise RunFileError(
