@@ -121,14 +121,13 @@ def _pngs(run: Run) -> list[bytes]:
     import matplotlib.pyplot as plt
 
     from labcli.plotting import extra_figures, plot_runs
-    from labcli.plotting.runs import REPORT_PNG
 
     buf = io.BytesIO()
     plot_runs([run], buf)
     out = [buf.getvalue()]
     for fig in extra_figures(run):
         buf = io.BytesIO()
-        fig.savefig(buf, **REPORT_PNG)
+        fig.savefig(buf, dpi=110)
         plt.close(fig)
         out.append(buf.getvalue())
     return out

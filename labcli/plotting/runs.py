@@ -13,11 +13,6 @@ if TYPE_CHECKING:
     from labcli.storage import Run
 
 
-#: how the report saves a figure: PNG compressed at zlib level 1 (the default, 6, made
-#: files 14 % smaller for about a third more time spent saving each figure)
-REPORT_PNG: dict[str, Any] = {"dpi": 110, "format": "png", "pil_kwargs": {"compress_level": 1}}
-
-
 def extra_figures(run: Run) -> list[Any]:
     """The figures a lab adds to its run's figure in the report (place-poles: Bode)."""
     from labcli.labs.registry import find_lab
@@ -60,8 +55,8 @@ def plot_runs(runs: list[Run], path: str | Path | None = None) -> Any:
             if isinstance(path, str | os.PathLike):
                 # whole or not at all: the figure is drawn beside its name, then renamed
                 write_replacing(Path(path), lambda p: fig.savefig(p, dpi=110), "--plot")
-            else:  # an open file (a buffer the report reads): a PNG, quickly compressed
-                fig.savefig(path, **REPORT_PNG)
+            else:  # an open file (a buffer the report reads)
+                fig.savefig(path, dpi=110)
         finally:
             plt.close(fig)
     return fig
