@@ -156,3 +156,21 @@ def readme_results():
     _, err = proc.communicate()
     assert proc.returncode == 0, err[-3000:]
     return json.loads(_README_RUN["results"].read_text())
+
+
+def _same_metrics(got: dict | None, expected: dict | None) -> None:
+    """``got`` has the keys and values of ``expected``: numbers within 1e-12 (relative),
+    everything else equal."""
+    assert got is not None and expected is not None
+    assert got.keys() == expected.keys()
+    for key, value in expected.items():
+        if isinstance(value, float):
+            assert got[key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
+        else:
+            assert got[key] == value, key
+
+
+@pytest.fixture(scope="session")
+def same_metrics():
+    """Compares two metric tables (a long run's and the same run's in memory)."""
+    return _same_metrics

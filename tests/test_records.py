@@ -101,16 +101,6 @@ def long_runs(monkeypatch, tmp_path):
     return make_long, scratch
 
 
-def _same(long: dict | None, whole: dict | None) -> None:
-    assert long is not None and whole is not None
-    assert long.keys() == whole.keys()
-    for key, value in whole.items():
-        if isinstance(value, float):
-            assert long[key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
-        else:
-            assert long[key] == value, key
-
-
 LABS = {
     "step-p": (lambda opts: run_step_p(opts, K=16.2, step=0.15), {}),
     "step-p, rig prediction": (lambda opts: run_step_p(opts), {"predict_rig": True}),
@@ -125,7 +115,7 @@ LABS = {
 @pytest.mark.parametrize("saved", [False, True], ids=["no-save", "out"])
 @pytest.mark.parametrize("lab", list(LABS))
 def test_a_long_run_measures_what_the_same_run_in_memory_measures(
-    params, tmp_path, long_runs, lab, saved
+    params, tmp_path, long_runs, lab, saved, same_metrics
 ):
     make_long, scratch = long_runs
 
@@ -139,10 +129,10 @@ def test_a_long_run_measures_what_the_same_run_in_memory_measures(
     make_long()
     long = run("long")
     assert long.status == whole.status == "complete"
-    _same(long.measured, whole.measured)
+    same_metrics(long.measured, whole.measured)
     for which in ("predicted_limited", "predicted_rig"):
         if getattr(whole, which) is not None:
-            _same(getattr(long, which), getattr(whole, which))
+            same_metrics(getattr(long, which), getattr(whole, which))
     # the command keeps the run at a bounded resolution, its first and last sample too
     t, t_whole = long.recording.signals["t"], whole.recording.signals["t"]
     assert len(t) <= 501 < len(t_whole) == 8000

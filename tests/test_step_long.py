@@ -50,16 +50,10 @@ RECORDS = {
 
 @pytest.mark.parametrize("name", list(RECORDS))
 @pytest.mark.parametrize("chunk", [997, 8192])
-def test_the_chunked_metrics_are_the_whole_record_s(name: str, chunk: int) -> None:
+def test_the_chunked_metrics_are_the_whole_record_s(name: str, chunk: int, same_metrics) -> None:
     t, y, kw = RECORDS[name]
     whole = step_metrics(t, y, **kw).to_dict()
-    long = step_metrics_long(t, y, chunk=chunk, **kw).to_dict()
-    assert long.keys() == whole.keys()
-    for key, value in whole.items():
-        if isinstance(value, float):
-            assert long[key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
-        else:
-            assert long[key] == value, key
+    same_metrics(step_metrics_long(t, y, chunk=chunk, **kw).to_dict(), whole)
 
 
 def test_a_long_record_is_read_a_chunk_at_a_time() -> None:
