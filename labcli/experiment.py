@@ -18,6 +18,7 @@ import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -628,7 +629,7 @@ def execute(
         full_meta["predicted_rig_metrics"] = predict_jobs(opts.params, jobs, plans, spec, full_meta)
     # a long run (an hour: 3.6 million samples) is analysed from disk, a chunk at a time,
     # and held in memory afterwards at a bounded resolution (labcli.records)
-    long = is_long(jobs[0].spec.samples) and len(plans) == 1 and not study
+    long = is_long(jobs[0].spec.samples) and not study
     if long:  # every lab's predictions are stored at the bounded resolution
         for plan in plans:
             plan.predicted, plan.limited, plan.rig = (
@@ -841,15 +842,17 @@ def _finish(
                 per_run = studied.per_run(recording)
                 metrics = spec.combine(per_run, recording)
             else:
-                read = recording if spec.reads_in_chunks else loaded(recording)
-                metrics, per_run = spec.analyse_run(read, AnalysisOptions())
-                del read
+                # an analysis that does not read in chunks takes each run of a long
+                # file in memory, one at a time (a no-op for a run in memory)
+                each = None if spec.reads_in_chunks else partial(loaded, names=wanted)
+                metrics, per_run = spec.analyse_run(recording, AnalysisOptions(), each)
         except Exception as exc:
             metrics = {"analysis_error": f"{type(exc).__name__}: {exc}"}
             per_run = [{} for _ in plans]
     finally:
         if long:  # what the command keeps for its figures: every k-th sample
-            recording.signals = thinned(recording.signals)
+            for sub in (recording, *recording.runs):
+                sub.signals = thinned(sub.signals)
             recording.close()
     if writer is not None:
         writer.write_results(

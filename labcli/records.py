@@ -239,14 +239,15 @@ class ScratchSink:
             self.path.unlink(missing_ok=True)
 
 
-def loaded(run: Any) -> Any:
-    """``run`` with its signals in memory (read whole if they are on disk): for an
-    analysis that does not read in chunks."""
+def loaded(run: Any, names: Any = None) -> Any:
+    """``run`` with its signals in memory (read whole if they are on disk; only those
+    of ``names`` then, when given): for an analysis that does not read in chunks."""
     from dataclasses import replace
 
     if not any(on_disk(v) for v in run.signals.values()):
         return run
-    return replace(run, signals={k: np.asarray(v) for k, v in run.signals.items()})
+    kept = {k: v for k, v in run.signals.items() if names is None or k in names}
+    return replace(run, signals={k: np.asarray(v) for k, v in kept.items()})
 
 
 def read_view(path: Any) -> Any:

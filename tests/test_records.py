@@ -11,6 +11,7 @@ import pytest
 
 from labcli import records
 from labcli.experiment import RunOptions
+from labcli.labs.freq_resp import run_freq_resp
 from labcli.labs.lqr import run_lqr
 from labcli.labs.observer import run_observer
 from labcli.labs.place_poles import run_place_poles
@@ -155,3 +156,28 @@ def test_a_long_run_measures_what_the_same_run_in_memory_measures(
         view = read_view(long.run)  # what a figure of it reads (plot, report)
         assert len(view.signals["t"]) <= 501 and view.signals["t"][-1] == t_whole[-1]
         assert view.source is None  # the file is closed
+
+
+@pytest.mark.parametrize("saved", [False, True], ids=["no-save", "out"])
+def test_a_file_of_long_runs_is_analysed_a_run_at_a_time(
+    params, tmp_path, long_runs, saved, same_metrics
+):
+    """freq-resp: a sine run per frequency in one file, each of them long."""
+    make_long, scratch = long_runs
+
+    def run(name: str):
+        where = {"out": tmp_path / f"{name}.h5"} if saved else {"no_save": True}
+        opts = RunOptions(params=params, seed=1, duration=8.0, **where)
+        return run_freq_resp(opts, omegas=[2.0, 5.0])
+
+    whole = run("whole")
+    make_long()
+    long = run("long")
+    assert long.status == whole.status == "complete"
+    same_metrics(long.measured, whole.measured)
+    assert [len(r.signals["t"]) for r in whole.recording.runs] == [8000, 8000]
+    assert all(len(r.signals["t"]) <= 501 for r in long.recording.runs)
+    assert list(scratch.iterdir()) == []
+    if saved:
+        stored = read_run(long.run)
+        assert [len(r.signals["x"]) for r in stored.runs] == [8000, 8000]

@@ -13,7 +13,7 @@ from __future__ import annotations
 import difflib
 import functools
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from importlib import import_module
@@ -110,12 +110,13 @@ class Lab:
             check_recorded(sub, self.signals, self.spec.OPTIONAL_SIGNALS)
 
     def analyse_run(
-        self, run: Run, options: AnalysisOptions
+        self, run: Run, options: AnalysisOptions, each: Callable[[Run], Run] | None = None
     ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-        """The metrics of a run file and those of each of its stored runs."""
+        """The metrics of a run file and those of each of its stored runs (each first
+        given to ``each``: a long run's, loaded one at a time)."""
         self.check(run)
         subs = run.runs or [run]
-        per = [self.analyse(sub, options) for sub in subs]
+        per = [self.analyse(each(sub) if each else sub, options) for sub in subs]
         return self.combine(per, run), per
 
     def rows(self, design: dict[str, Any]) -> list[MetricRow]:
