@@ -98,6 +98,9 @@ class RunSpec:
     balancing: bool = False
     velocity_tau: float = 0.005
     flush_interval: float = 0.25
+    #: wall-clock time [s] between hand-overs of an unpaced loop's blocks to the sink
+    #: (0: each block as it fills, as a paced loop's)
+    hand_over: float = 0.25
 
     @property
     def samples(self) -> int:
@@ -298,6 +301,11 @@ class _Recorder:
         self.pending: list[tuple[int, dict[str, NDArray], int]] = []
         self.failure: str | None = None  # why the sink stopped taking samples
         self.now = 0.0  # time of the newest tick [s]
+        #: wall-clock time [s] between hand-overs to the sink (0: every block)
+        self.hand_over = 0.0
+        self.handed = time.monotonic()
+        self.handed_at = 0  # samples written when the queue was last handed over
+        self.started: dict[int, float] = {}  # time [s] of each queued block's first sample
 
     def _new_buffers(self, counts_dtype: str) -> dict[str, NDArray]:
         # sample-major, so that each tick writes contiguous rows
@@ -340,28 +348,111 @@ class _Recorder:
                 self.pending.append((self.offset + rig, {"t": self.t[:m].copy()}, at))
                 for name, values in self.buffers.items():
                     self.pending.append((self.offset + rig, {name: values[:m, rig].copy()}, at))
+        if self.fill:
+            self.started[self.written] = float(self.t[0])
         self.written += self.fill
         self.fill = 0
-        self.drain()
+        # an unpaced loop (the simulator) fills a block in a millisecond: its blocks go
+        # to the sink together, at most every hand_over seconds of wall-clock time, as
+        # a paced loop's one block does (a write per block per signal cost more than the
+        # simulation: an hour's run wrote 14,400 blocks of 13 signals)
+        now = time.monotonic()
+        waiting = self.written - self.handed_at  # samples queued since the last hand-over
+        if final or self.hand_over <= 0 or now - self.handed >= self.hand_over:
+            waiting = JOIN_MAX
+        if waiting >= JOIN_MAX:  # in time, or a joined piece's worth (a bounded queue)
+            self.handed, self.handed_at = now, self.written
+            self.drain()
 
     def drain(self) -> None:
-        """Hand every queued piece to the sink."""
+        """Hand every queued piece to the sink (the pieces of a signal that follow one
+        another as one)."""
         if not self.pending or self.sink is None:
             return
         if self.failure is not None:  # nothing more reaches a sink that failed
             self.pending.clear()
             return
+        self.pending = _joined(self.pending)
         try:
             while self.pending:
                 run, piece, at = self.pending[0]
-                self.sink.append(run, piece, at)
+                try:
+                    self.sink.append(run, piece, at)
+                except OSError:
+                    n = len(next(iter(piece.values())))
+                    if n <= self.block:
+                        raise
+                    # a joined piece the disk has no room for: block by block, to store
+                    # what still fits
+                    self.pending[:1] = [
+                        (run, {k: v[a : a + self.block] for k, v in piece.items()}, at + a)
+                        for a in range(0, n, self.block)
+                    ]
+                    continue
                 self.pending.pop(0)  # only once it is written
             if not self.pending:
                 self.sink.flush()
         except OSError as exc:
+            # the record stops where the piece that could not be stored begins
+            run, piece, at = self.pending[0]
+            starts = piece.get("t")
             self.pending.clear()
-            self.failure = _storage_failure(exc, self.sink, self.now)
+            stop = self.started.get(at, self.now) if starts is None else float(starts[0])
+            self.failure = _storage_failure(exc, self.sink, stop)
             raise RunAborted(self.failure) from None
+        finally:
+            if not self.pending:
+                self.started.clear()
+
+
+#: the most samples a joined piece holds: a full disk loses at most this many of a run
+JOIN_MAX = 8192
+
+
+def _joined(pieces: list[tuple[int, dict[str, NDArray], int]]) -> list:
+    """``pieces`` (run, {name: samples}, start) with each signal's pieces that follow one
+    another joined, up to :data:`JOIN_MAX` samples, and the signals of a run that start
+    at the same sample in one block, in the order of their starts: the sink takes (or,
+    on a full disk, refuses) every signal of a stretch of the run at once.
+
+    Examples
+    --------
+    >>> p = [(0, {"t": np.arange(2.0)}, 0), (0, {"x": np.ones(2)}, 0),
+    ...      (0, {"t": np.arange(2.0, 4.0)}, 2), (0, {"x": np.ones(2)}, 2)]
+    >>> [(r, sorted(piece), at, len(piece["t"])) for r, piece, at in _joined(p)]
+    [(0, ['t', 'x'], 0, 4)]
+    """
+    parts: dict[tuple[int, str, int], list[NDArray]] = {}  # (run, name, start): pieces
+    ends: dict[tuple[int, str, int], int] = {}
+    latest: dict[tuple[int, str], int] = {}  # each signal's latest start
+    whole: list[tuple[int, dict[str, NDArray], int]] = []  # pieces of several signals
+    for run, piece, at in pieces:
+        if len(piece) != 1:
+            whole.append((run, piece, at))
+            continue
+        ((name, values),) = piece.items()
+        first = latest.get((run, name))
+        key = (run, name, first) if first is not None else None
+        if key is not None and ends[key] == at and at + len(values) - first <= JOIN_MAX:
+            parts[key].append(values)
+            ends[key] += len(values)
+            continue
+        if (run, name, at) in parts:  # the same piece handed over again: the newer wins
+            parts[(run, name, at)] = [values]
+            ends[(run, name, at)] = at + len(values)
+            continue
+        latest[(run, name)] = at
+        parts[(run, name, at)] = [values]
+        ends[(run, name, at)] = at + len(values)
+    blocks: dict[tuple[int, int], dict[str, NDArray]] = {}
+    for (run, name, at), values in parts.items():
+        blocks.setdefault((at, run), {})[name] = _concatenated(values)
+    out = [(run, block, at) for (at, run), block in blocks.items()] + whole
+    return sorted(out, key=lambda piece: piece[2])  # stable: by start
+
+
+def _concatenated(parts: list[NDArray]) -> NDArray:
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
 def _close_background(background: BackgroundSink, rec: _Recorder) -> None:
@@ -431,6 +522,8 @@ def run_loop(
     # a sample and its voltage, and nothing of theirs delays the next read
     background = BackgroundSink(sink) if paced and sink is not None else None
     rec = _Recorder(n, block, specs, background or sink, offset, backend.counts_dtype)
+    if not paced:
+        rec.hand_over = spec.hand_over
     velocity = DerivativeFilter(spec.velocity_tau, dt)
     supervisor = Supervisor(rig, spec.balancing, spec.rate)
     ends = [total] * n
@@ -576,6 +669,9 @@ def run_loop(
                     ends = [min(e, rec.written + rec.fill) for e in ends]
                 try:
                     rec.flush(ends, final=True)
+                except RunAborted as exc:  # the last hand-over found the disk full
+                    if failure is None:
+                        failure = exc
                 finally:
                     if background is not None:
                         _close_background(background, rec)

@@ -242,6 +242,7 @@ class RunWriter:
         self.n_runs = len(plans)
         self.width = max(3, len(str(len(plans) - 1)))
         self.lengths = [0] * self.n_runs
+        self._unflushed = 0  # bytes appended since the last flush
         # small chunk caches: samples are appended once and never re-read while writing
         self._file = h5py.File(self.path, "w", libver=("earliest", "v108"), rdcc_nbytes=64 * 1024)
         try:
@@ -353,7 +354,11 @@ class RunWriter:
         would leave less than the reserve for the end of the run.
         """
         sets = self._datasets[run]
-        self.check_room(sum(np.asarray(v).nbytes for v in block.values()) + CHUNK_SLACK)
+        nbytes = sum(np.asarray(v).nbytes for v in block.values())
+        # what was appended since the last flush may still be in HDF5's chunk cache, not
+        # yet in the file: it needs its room too
+        self.check_room(nbytes + self._unflushed + CHUNK_SLACK)
+        self._unflushed += nbytes
         for name, values in block.items():
             ds = sets[name]
             at = ds.shape[0] if start is None else start  # each dataset grows on its own
@@ -366,6 +371,7 @@ class RunWriter:
     def flush(self) -> None:
         """Make every appended sample durable (readable after a crash)."""
         self._file.flush()
+        self._unflushed = 0
 
     def close_stream(
         self,

@@ -313,11 +313,42 @@ def test_a_write_cut_short_by_a_signal_is_redone_whole(params, tmp_path):
 
     sink = Flaky()
     backend = Paced(params, start=Start())
-    out = run_loop(
-        backend, ProportionalController(16.2), lambda t: 0.1, RunSpec(1000, 2.0), params.rig, sink
-    )
+    spec = RunSpec(1000, 2.0, hand_over=0.0)  # each block to the sink as it fills
+    out = run_loop(backend, ProportionalController(16.2), lambda t: 0.1, spec, params.rig, sink)
     assert out.status == INTERRUPTED
     s = sink.signals(0)
     lengths = {name: len(v) for name, v in s.items()}
     assert len(set(lengths.values())) == 1, lengths  # every signal has every sample
     assert np.allclose(s["t"], np.arange(lengths["t"]) / 1000, atol=1e-12)
+
+
+def test_an_unpaced_loop_hands_its_blocks_over_together_and_keeps_every_sample(params):
+    """The simulator fills a 250 ms block in a millisecond: its blocks reach the sink
+    joined (every signal of a stretch in one block), and the sink holds what it holds when
+    each block is handed over as it fills."""
+
+    class Counting(MemorySink):
+        def __init__(self):
+            super().__init__()
+            self.appends = 0
+
+        def append(self, run, block, start=None):
+            self.appends += 1
+            super().append(run, block, start)
+
+    def run(spec: RunSpec) -> Counting:
+        sink = Counting()
+        backend = SimBackend(params, start=Start(), seeds=[3])
+        out = run_loop(backend, ProportionalController(16.2), lambda t: 0.1, spec, params.rig, sink)
+        assert out.status == "complete"
+        return sink
+
+    joined, each = run(RunSpec(1000, 60.0)), run(RunSpec(1000, 60.0, hand_over=0.0))
+    got, expected = joined.signals(0), each.signals(0)
+    assert got.keys() == expected.keys() and len(expected["t"]) == 60_000
+    for name, values in expected.items():
+        if name != "compute_time":  # the wall-clock time a tick took
+            assert np.array_equal(got[name], values), name
+    # 240 blocks of 14 signals handed over one signal at a time, against at most one
+    # append per block (in practice one per 8,192 samples)
+    assert joined.appends * 10 <= each.appends
