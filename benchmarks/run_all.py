@@ -436,8 +436,10 @@ def bench_hardware(quick: bool) -> None:
 
 
 def bench_report() -> None:
-    """labcli report of 301 distinct runs (43 of each lab, copies made distinct): the
-    figures drawn the first time, and reused when the report is made again."""
+    """labcli report of 60 and of 300 distinct runs of the seven labs (copies made
+    distinct, so that each figure is drawn): cold (an empty figure cache) and cached
+    (the report made again); and the 60 the way it was made before (one process, every
+    figure drawn)."""
     import h5py
 
     work = Path(tempfile.mkdtemp())
@@ -455,38 +457,41 @@ def bench_report() -> None:
         out = work / f"seed{i}.h5"
         subprocess.run([LABCLI, *args, "--out", str(out)], cwd=work, capture_output=True)
         seeds.append(out)
-    folder = work / "runs"
-    folder.mkdir()
-    for k in range(301):
-        target = folder / f"run{k:03d}.h5"
-        shutil.copy(seeds[k % len(seeds)], target)
-        with h5py.File(target, "a") as f:  # a different file: its figure is drawn anew
-            f.attrs["bench_copy"] = k
-    env = {**os.environ, "LABCLI_CACHE": str(work / "cache")}
 
-    def report(extra):
+    def folder_of(count: int) -> Path:
+        folder = work / f"runs{count}"
+        folder.mkdir()
+        for k in range(count):
+            target = folder / f"run{k:03d}.h5"
+            shutil.copy(seeds[k % len(seeds)], target)
+            with h5py.File(target, "a") as f:  # a different file: its figure is drawn anew
+                f.attrs["bench_copy"] = k
+        return folder
+
+    def report(folder: Path, cache: Path, extra=()):
         start = time.perf_counter()
         subprocess.run(
             [LABCLI, "report", str(folder), "-o", str(work / "r.html"), "--force", *extra],
-            env=env,
+            env={**os.environ, "LABCLI_CACHE": str(cache)},
             capture_output=True,
             check=True,
         )
         return time.perf_counter() - start
 
-    t_one = report(["--jobs", "1", "--no-cache"])
-    t_cold = report([])
-    t_warm = report([])
-    print("report: 301 distinct runs of the seven labs")
-    line("labcli report --jobs 1 --no-cache (as before)", f"{t_one:.1f} s", "-")
-    line("labcli report (2 processes, figures drawn)", f"{t_cold:.1f} s", "-")
-    line("labcli report made again (figures reused)", f"{t_warm:.1f} s", "-")
-    line(
-        "ratio, made again against one process",
-        f"{t_one / t_warm:.0f}x",
-        ">= 5x",
-        t_one / t_warm >= 5,
-    )
+    print("report: distinct runs of the seven labs (2 processes)")
+    for count in (60, 300):
+        folder = folder_of(count)
+        if count == 60:
+            t_one = report(folder, work / "none", ["--jobs", "1", "--no-cache"])
+            line("60 runs, one process, every figure drawn (as before)", f"{t_one:.1f} s", "-")
+        cold = report(folder, work / f"cache{count}")
+        cached = report(folder, work / f"cache{count}")
+        target = "<= 6 s" if count == 60 else "-"
+        line(f"{count} runs cold (every figure drawn)", f"{cold:.1f} s", target,
+             cold <= 6.0 if count == 60 else None)  # fmt: skip
+        line(f"{count} runs cached (the report made again)", f"{cached:.1f} s", "-")
+        if count == 60:
+            line("ratio, cold against one process", f"{t_one / cold:.1f}x", "-")
     shutil.rmtree(work, ignore_errors=True)
 
 

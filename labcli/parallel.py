@@ -54,7 +54,7 @@ def map_tasks(
             results[i] = work(task)
             advance(1)
         return results
-    size = max(1, len(tasks) // (jobs * 8))
+    size = max(1, len(tasks) // (jobs * 16))
     chunks = [list(range(k, min(k + size, len(tasks)))) for k in range(0, len(tasks), size)]
     pending = _pooled(work, tasks, chunks, jobs, results, advance)
     # the tasks of a broken pool again, one at a time on one worker: it runs them in

@@ -4,7 +4,9 @@ Per lab, in the order the runs were made: the design, the table of predicted aga
 measured metrics that the course put in its reports, and the lab's figure.
 
 The figures are most of the work (about 0.15 s each): they are drawn in worker
-processes, and kept in a cache keyed by the run file's content and the figure code
+processes (each also reads its files' metadata, so drawing starts at once), on figures
+reused from run to run (:mod:`labcli.plotting.reuse`), each drawn once and kept as a PNG
+of 256 colours; and kept in a cache keyed by the run file's content and the figure code
 (``$LABCLI_CACHE``, default ``~/.cache/labcli``), so that a report made again after a
 few more runs draws only the new ones.
 """
@@ -42,7 +44,7 @@ def _num(value: Any) -> str:
 
 
 #: a figure is drawn again when this changes (as when the figure code changes)
-FIGURE_FORMAT = "report-figure-2"
+FIGURE_FORMAT = "report-figure-3"
 
 
 def cache_folder() -> Path:
@@ -53,58 +55,57 @@ def cache_folder() -> Path:
 
 
 @functools.cache
-def _code_digest(lab: str) -> str:
-    """A digest of the code that draws ``lab``'s figure (the plotting package, the labs'
-    kit, the responses and the lab's module): a change to any draws the figure again."""
+def _code_digest() -> str:
+    """A digest of the code that draws the figures (the plotting package, the labs and
+    the responses): a change to any draws every figure again."""
     import hashlib
 
-    from labcli import plotting, responses
-    from labcli.labs import kit
-    from labcli.labs.registry import find_lab
+    from labcli import labs, plotting, responses
 
     digest = hashlib.blake2b(FIGURE_FORMAT.encode(), digest_size=16)
-    known = find_lab(lab)
-    sources = [*sorted(Path(plotting.__file__).parent.glob("*.py"))]
-    sources += sorted(Path(kit.__file__).parent.glob("*.py"))
+    sources = sorted(Path(plotting.__file__).parent.glob("*.py"))
+    sources += sorted(Path(labs.__file__).parent.rglob("*.py"))
     sources.append(Path(responses.__file__))
-    if known is not None and getattr(known.impl, "__file__", None):
-        sources.append(Path(known.impl.__file__))
     for source in sources:
-        digest.update(Path(source).read_bytes())
+        digest.update(source.read_bytes())
     return digest.hexdigest()
 
 
-def _figure_key(path: Path, lab: str) -> str:
+def _figure_key(path: Path) -> str:
     import hashlib
 
-    digest = hashlib.blake2b(_code_digest(lab).encode(), digest_size=20)
+    digest = hashlib.blake2b(_code_digest().encode(), digest_size=20)
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
 
 
-def draw_figure(task: tuple[str, str, str | None]) -> list[str] | str:
-    """The figures of one run file (the lab's figure and those it adds, such as a Bode
-    figure) as base64 PNG, from the cache when they are there; a failure is a line
-    ``error: ...``.
+def report_task(task: tuple[str, str | None]) -> tuple[Run | str, list[str] | str]:
+    """One run file's part of the report, in a worker process: its run without signals
+    (or the line saying why it cannot be read) and its figures (the lab's figure and
+    those it adds, such as a Bode figure) as base64 PNG, from the cache when they are
+    there; a failure to draw is a line ``error: ...``.
 
-    ``task`` is (run file, lab, cache folder or None). Runs in a worker process.
+    ``task`` is (run file, cache folder or None). The file is read once.
     """
     import json
 
-    path, lab, folder = task
-    cached = None
-    if folder is not None:
-        cached = Path(folder) / f"{_figure_key(Path(path), lab)}.json"
-        try:
-            return list(json.loads(cached.read_text()))
-        except (OSError, ValueError):
-            pass  # not drawn yet (or a damaged entry): draw it
+    path, folder = task
+    cached = Path(folder) / f"{_figure_key(Path(path))}.json" if folder is not None else None
     try:
-        figures = [base64.b64encode(png).decode() for png in _pngs(read_view(path))]
+        if cached is not None:
+            try:
+                return read_run(path, load_signals=False), list(json.loads(cached.read_text()))
+            except (OSError, ValueError):
+                pass  # not drawn yet (or a damaged entry): draw it
+        run = read_view(path)
+    except LabcliError as exc:
+        return str(exc), []
+    try:
+        figures = [base64.b64encode(png).decode() for png in _pngs(run)]
     except Exception as exc:
-        return f"error: {type(exc).__name__}: {exc}"
+        return _bare(run), f"error: {type(exc).__name__}: {exc}"
     if cached is not None:
         try:
             cached.parent.mkdir(parents=True, exist_ok=True)
@@ -113,28 +114,64 @@ def draw_figure(task: tuple[str, str, str | None]) -> list[str] | str:
             partial.replace(cached)  # whole or not at all, whoever else writes it
         except OSError:
             pass  # no cache (read-only home): the figures are drawn next time again
-    return figures
+    return _bare(run), figures
+
+
+def _bare(run: Run) -> Run:
+    """``run`` without its signals and predictions (what the page's tables read), to
+    hand back from a worker."""
+    import dataclasses
+
+    return dataclasses.replace(
+        run,
+        signals={},
+        predicted={},
+        predicted_limited={},
+        predicted_rig={},
+        runs=[_bare(sub) for sub in run.runs],
+        source=None,
+    )
+
+
+#: the resolution of the report's figures [dots per inch]
+DPI = 110
 
 
 def _pngs(run: Run) -> list[bytes]:
-    """The lab's figure of ``run`` and the figures it adds (a Bode figure), as PNG."""
-    import matplotlib.pyplot as plt
-
+    """The lab's figure of ``run`` and the figures it adds (a Bode figure), as PNG, on
+    figures reused from run to run (:mod:`labcli.plotting.reuse`)."""
     from labcli.plotting import extra_figures, plot_runs
+    from labcli.plotting.reuse import done_with, reusing_figures
 
+    with reusing_figures(DPI):
+        figures = [plot_runs([run])]
+        try:
+            figures += extra_figures(run)
+            return [page_png(fig) for fig in figures]
+        finally:
+            for fig in figures:
+                done_with(fig)
+
+
+def page_png(fig: Any) -> bytes:
+    """``fig`` as the page shows it: a PNG of 256 colours (a line figure's antialiased
+    edges need no more), drawn once at the figure's own resolution.
+
+    A third of the size of matplotlib's full-colour PNG, and about half its time
+    (``savefig`` draws a laid-out figure twice and compresses four channels).
+    """
+    from PIL import Image
+
+    fig.canvas.draw()
+    width, height = fig.canvas.get_width_height(physical=True)
+    image = Image.frombuffer("RGBA", (width, height), fig.canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
     buf = io.BytesIO()
-    plot_runs([run], buf)
-    out = [buf.getvalue()]
-    for fig in extra_figures(run):
-        buf = io.BytesIO()
-        fig.savefig(buf, dpi=110)
-        plt.close(fig)
-        out.append(buf.getvalue())
-    return out
+    image.convert("RGB").quantize(256, method=Image.Quantize.FASTOCTREE).save(buf, "png")
+    return buf.getvalue()
 
 
-def _died(task: tuple[str, str, str | None]) -> str:
-    return "error: the process drawing it died"
+def _died(task: tuple[str, str | None]) -> tuple[None, str]:
+    return None, "error: the process drawing it died"
 
 
 def _img(name: str, figures: list[str] | str) -> str:
@@ -232,27 +269,36 @@ def write_report(
     jobs
         Processes drawing the figures (at most one per CPU).
     progress
-        Called with the number of figures done, as they are (a progress bar); there
-        are as many as readable files.
+        Called with the number of files done, as they are (a progress bar).
     cache
         Where drawn figures are kept: True for :func:`cache_folder`, a folder, or
         False/None to draw every figure.
     """
     from labcli.parallel import map_tasks
 
+    folder = cache_folder() if cache is True else (cache or None)
+    # each worker reads a file's metadata beside drawing its figure: the drawing starts
+    # at once, not after every file was read here
+    tasks = [(str(f), str(folder) if folder else None) for f in files]
     runs: list[Run] = []
+    figures: dict[str, list[str] | str] = {}
     skipped: list[tuple[str, str]] = []
-    for f in files:
-        try:
-            runs.append(read_run(f, load_signals=False))
-        except LabcliError as exc:
-            skipped.append((str(f), str(exc)))
+    for f, (run, drawn) in zip(
+        files, map_tasks(report_task, tasks, jobs, _died, progress), strict=True
+    ):
+        if run is None:  # its worker died: what is left to read is read here
+            try:
+                run = read_run(f, load_signals=False)
+            except LabcliError as exc:
+                run = str(exc)
+        if isinstance(run, str):
+            skipped.append((str(f), run))
+            continue
+        runs.append(run)
+        figures[str(run.path)] = drawn
     if not runs:
         raise LabcliError("no readable runs to report on")
     runs.sort(key=lambda r: str(r.attrs.get("created", "")))
-    folder = cache_folder() if cache is True else (cache or None)
-    tasks = [(str(r.path), r.lab, str(folder) if folder else None) for r in runs]
-    figures = dict(zip(tasks, map_tasks(draw_figure, tasks, jobs, _died, progress), strict=True))
     present = {r.lab for r in runs}
     labs = [lab.name for lab in all_labs() if lab.name in present]
     labs += sorted(present - set(labs))  # runs of labs this labcli does not know
@@ -264,7 +310,7 @@ def write_report(
     for lab in labs:
         known = find_lab(lab)
         parts.append(f"<h2>{html.escape(known.section if known else lab)}</h2>")
-        for r, task in ((r, t) for r, t in zip(runs, tasks, strict=True) if r.lab == lab):
+        for r in (r for r in runs if r.lab == lab):
             parts.append(
                 f"<h3>{html.escape(Path(r.path).name)}</h3>"
                 f"<p class='meta'>{html.escape(str(r.attrs.get('created', '')))} · "
@@ -285,7 +331,7 @@ def write_report(
                         r.metrics.get("frequency_response") or [],
                     )
                 )
-            parts.append(_img(Path(r.path).name, figures[task]))
+            parts.append(_img(Path(r.path).name, figures[str(r.path)]))
     parts.append("</body></html>")
     from labcli.outputs import write_replacing
 

@@ -174,3 +174,33 @@ def _same_metrics(got: dict | None, expected: dict | None) -> None:
 def same_metrics():
     """Compares two metric tables (a long run's and the same run's in memory)."""
     return _same_metrics
+
+
+#: one run of every lab, as its command line (the fixture lab_runs makes them)
+LAB_RUNS = [
+    ["step-p", "--duration", "1.5s"],
+    ["tune-pd", "--duration", "1.5s"],
+    ["tune-pd", "--input", "sine", "--duration", "3s"],
+    ["calibrate-encoder", "--trials", "2", "--duration", "4s"],
+    ["place-poles", "--duration", "1.5s"],
+    ["observer", "--duration", "1.5s"],
+    ["lqr", "--duration", "3s"],
+    ["swingup", "--duration", "9s"],
+]
+
+
+@pytest.fixture(scope="session")
+def lab_runs(tmp_path_factory):
+    """One real simulator run of every lab (made once for the session)."""
+    from labcli.cli.main import main
+
+    folder = tmp_path_factory.mktemp("labruns")
+    paths = []
+    for i, args in enumerate(LAB_RUNS):
+        out = folder / f"{i:02d}-{args[0]}.h5"
+        try:
+            main([*args, "--out", str(out), "--json"])
+        except SystemExit as exc:
+            assert exc.code == 0, args
+        paths.append(out)
+    return paths

@@ -283,3 +283,21 @@ def test_a_tune_pd_sine_figure_shows_both_predictions_and_says_which_is_which(cl
     names = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert "measured x" in names and "predicted x (model)" in names
     assert "predicted x (±6 V)" in names
+
+
+def test_a_laid_out_figure_is_drawn_once_when_saved(lab_runs, tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    draws = []
+    draw = Figure.draw
+
+    def counted(self, renderer):
+        draws.append(renderer)
+        return draw(self, renderer)
+
+    monkeypatch.setattr(Figure, "draw", counted)
+    fig = plot_runs([read_run(lab_runs[0])])  # laid out, not saved
+    assert fig.get_layout_engine() is None  # else savefig draws it once more first
+    draws.clear()
+    fig.savefig(tmp_path / "f.png", dpi=110)
+    assert len(draws) == 1

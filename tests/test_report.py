@@ -101,3 +101,24 @@ def test_a_sine_run_is_reported_by_its_frequency_table_not_an_empty_metrics_tabl
 
     model = read_run(tmp_path / "s.h5").attrs["predicted_metrics"]["frequency_response"]
     assert [float(g) for _, g in rows] == pytest.approx([m["gain"] for m in model], rel=1e-3)
+
+
+def test_a_file_that_kills_its_worker_is_still_reported_without_its_figure(
+    two_runs, tmp_path, monkeypatch
+):
+    import os
+
+    pngs = report._pngs
+
+    def dies_on_the_second(run):
+        if run.path.name == two_runs[1].name:
+            os._exit(3)  # the worker dies (as on a file that crashes the HDF5 library)
+        return pngs(run)
+
+    monkeypatch.setattr(report, "_pngs", dies_on_the_second)  # the forked workers' too
+    out, skipped = write_report(two_runs, tmp_path / "a.html", jobs=2, cache=False)
+    page = out.read_text()
+    assert skipped == []
+    assert page.count("<h3>") == 2  # both runs, with their tables
+    assert "(no figure: the process drawing it died)" in page
+    assert len(_figures(page)) == 1

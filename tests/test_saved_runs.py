@@ -7,38 +7,11 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import LAB_RUNS
 from scipy.io import loadmat
 
 from labcli.analysis import step_metrics
 from labcli.storage import read_run
-
-LAB_RUNS = [
-    ["step-p", "--duration", "1.5s"],
-    ["tune-pd", "--duration", "1.5s"],
-    ["tune-pd", "--input", "sine", "--duration", "3s"],
-    ["calibrate-encoder", "--trials", "2", "--duration", "4s"],
-    ["place-poles", "--duration", "1.5s"],
-    ["observer", "--duration", "1.5s"],
-    ["lqr", "--duration", "3s"],
-    ["swingup", "--duration", "9s"],
-]
-
-
-@pytest.fixture(scope="module")
-def lab_runs(tmp_path_factory):
-    """One real simulator run of every lab (made once for this module)."""
-    from labcli.cli.main import main
-
-    folder = tmp_path_factory.mktemp("labruns")
-    paths = []
-    for i, args in enumerate(LAB_RUNS):
-        out = folder / f"{i:02d}-{args[0]}.h5"
-        try:
-            main([*args, "--out", str(out), "--json"])
-        except SystemExit as exc:
-            assert exc.code == 0, args
-        paths.append(out)
-    return paths
 
 
 def test_analyze_200_mixed_runs_with_two_broken_files(cli, lab_runs, tmp_path, capsys):

@@ -289,10 +289,9 @@ def rows(design: dict[str, Any]) -> list[MetricRow]:
 
 def figure(runs: list[Run]) -> Any:
     """Each stage's cart position and voltage."""
-    from labcli.plotting.common import pyplot, subs_of
+    from labcli.plotting.common import lay_out, new_figure, subs_of
 
-    plt = pyplot()
-    fig, (ax_x, ax_u) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig, (ax_x, ax_u) = new_figure(2, 6)
     for sub in subs_of(runs):
         label = sub.attrs.get("label") or sub.lab
         t = sub.signals["t"]
@@ -303,7 +302,7 @@ def figure(runs: list[Run]) -> Any:
     ax_u.set_xlabel("t [s]")
     ax_x.legend(fontsize=7, ncol=3)
     ax_x.set_title("identification experiment: each stage")
-    fig.tight_layout()
+    lay_out(fig)
     return fig
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from labcli.plotting.common import pyplot
+from labcli.plotting.common import lay_out, new_figure
 
 if TYPE_CHECKING:
     from labcli.responses import FrequencyResponse
@@ -39,8 +39,7 @@ def bode_figure(
     """
     import numpy as np
 
-    plt = pyplot()
-    fig, (ax_g, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    fig, (ax_g, ax_p) = new_figure(2, 6)
     lines = [r for r in (model, *others) if r is not None]
     for i, r in enumerate(lines):
         style = {"color": "tab:orange" if i == 0 else f"C{i + 2}", "lw": 1.4 if i == 0 else 1.1}
@@ -108,7 +107,7 @@ def bode_figure(
         ax.grid(alpha=0.3, which="both")
     if title:
         ax_g.set_title(title, fontsize=10)
-    fig.tight_layout()
+    lay_out(fig)
     return fig
 
 

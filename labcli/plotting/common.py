@@ -150,11 +150,23 @@ def fit_voltage_axis(ax: Any, run: Run) -> None:
         )
 
 
-def new_figure(rows: int, height: float, ratios: list[int] | None = None) -> tuple[Any, Any]:
-    """A figure of ``rows`` axes stacked on one time axis, ``height`` inches tall."""
-    plt = pyplot()
-    kw = {"gridspec_kw": {"height_ratios": ratios}} if ratios else {}
-    return plt.subplots(rows, 1, sharex=True, figsize=(8, height), **kw)
+def lay_out(fig: Any) -> None:
+    """Fit the axes and their labels into ``fig`` (tight layout) unless it has a layout
+    of its own; no layout engine is left on it, so that saving draws it once, not twice
+    (matplotlib draws a figure with an engine once more before saving it)."""
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
+        fig.set_layout_engine(None)
+
+
+def new_figure(
+    rows: int, height: float, ratios: list[int] | None = None, width: float = 8.0
+) -> tuple[Any, Any]:
+    """A figure of ``rows`` axes stacked on one time axis, ``width`` by ``height``
+    inches (reused in the report: :mod:`labcli.plotting.reuse`)."""
+    from labcli.plotting.reuse import figure
+
+    return figure(rows, height, ratios, width)
 
 
 def subs_of(runs: list[Run]) -> list[Run]:
@@ -174,9 +186,9 @@ def stem(run: Run) -> str:
 
 def save(fig: Any, path: str | Path, dpi: int = 110) -> Path:
     """Save ``fig`` to ``path`` and close it."""
-    plt = pyplot()
-    if fig.get_layout_engine() is None:
-        fig.tight_layout()
+    from labcli.plotting.reuse import done_with
+
+    lay_out(fig)
     fig.savefig(path, dpi=dpi)
-    plt.close(fig)
+    done_with(fig)
     return Path(path)

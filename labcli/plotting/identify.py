@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from labcli.plotting.common import pyplot
+from labcli.plotting.common import lay_out, pyplot
 
 
 def identify_figure(result: Any) -> Any:
@@ -46,5 +46,5 @@ def identify_figure(result: Any) -> Any:
             bottom.axhline(0.0, color="k", lw=0.5)
             bottom.set_ylabel(f"residual [{unit}]", fontsize=8)
             bottom.set_xlabel("t [s]")
-    fig.tight_layout()
+    lay_out(fig)
     return fig

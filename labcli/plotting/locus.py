@@ -6,7 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from labcli.plotting.common import pyplot
+from labcli.plotting.common import lay_out, new_figure
+from labcli.plotting.reuse import done_with
 
 
 def locus_branches(poles: Any) -> Any:
@@ -71,10 +72,9 @@ def sgrid(ax: Any, reach: float, zeta: float | None, omega_n: float | None) -> N
 def root_locus(poles: Any, gains: Any, path: str | Path, *args: Any, **kwargs: Any) -> Path:
     """Save :func:`root_locus_figure` of ``poles`` over ``gains`` (and its other
     arguments) to ``path``."""
-    plt = pyplot()
     fig = root_locus_figure(poles, gains, *args, **kwargs)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+    done_with(fig)
     return Path(path)
 
 
@@ -96,9 +96,8 @@ def root_locus_figure(
     """
     import numpy as np
 
-    plt = pyplot()
     poles = locus_branches(poles)
-    fig, ax = plt.subplots(figsize=(7, 6))
+    fig, ax = new_figure(1, 6, width=7)
     # the view is the dominant poles': a branch far faster than the rest (a filter's
     # pole) is left off it, and said so
     size = np.nanmedian(np.abs(poles), axis=0)
@@ -163,5 +162,5 @@ def root_locus_figure(
     ax.set_title(title, fontsize=10)
     ax.legend(loc="upper left", fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
+    lay_out(fig)
     return fig

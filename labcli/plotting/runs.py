@@ -7,7 +7,8 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from labcli.plotting.common import design_title, is_preview, pyplot, stem
+from labcli.plotting.common import design_title, is_preview, lay_out, stem
+from labcli.plotting.reuse import done_with
 
 if TYPE_CHECKING:
     from labcli.storage import Run
@@ -21,7 +22,7 @@ def extra_figures(run: Run) -> list[Any]:
     figures = lab.extra_figures(run) if lab is not None else []
     for fig in figures:
         fig.axes[0].set_title(f"{run.lab}: {design_title(run)} ({stem(run)})", fontsize=10)
-        fig.tight_layout()
+        lay_out(fig)
     return figures
 
 
@@ -29,7 +30,6 @@ def plot_runs(runs: list[Run], path: str | Path | None = None) -> Any:
     """Each lab's own figure; several runs (or stored runs) are overlaid. Returns it."""
     from labcli.labs.registry import get_lab
 
-    plt = pyplot()
     lab = runs[0].lab
     spec = get_lab(lab, "lab")
     fig = spec.preview_figure(runs) if all(is_preview(r) for r in runs) else spec.figure(runs)
@@ -46,8 +46,7 @@ def plot_runs(runs: list[Run], path: str | Path | None = None) -> Any:
         names = "prediction, nothing run"
     title = design_title(runs[0]) if len(runs) == 1 and not runs[0].runs else ""
     fig.axes[0].set_title(f"{lab}: {title} ({names})" if title else f"{lab}: {names}", fontsize=10)
-    if fig.get_layout_engine() is None:
-        fig.tight_layout()
+    lay_out(fig)
     if path is not None:
         from labcli.outputs import write_replacing
 
@@ -58,7 +57,7 @@ def plot_runs(runs: list[Run], path: str | Path | None = None) -> Any:
             else:  # an open file (a buffer the report reads)
                 fig.savefig(path, dpi=110)
         finally:
-            plt.close(fig)
+            done_with(fig)
     return fig
 
 

@@ -14,7 +14,6 @@ from labcli.plotting.common import (
     family,
     fit_voltage_axis,
     new_figure,
-    pyplot,
     stem,
     subs_of,
     track_limit_of,
@@ -303,8 +302,7 @@ def study_figure(runs: list[Run]) -> Any:
     it caught and stayed balanced, red when not."""
     import numpy as np
 
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = new_figure(1, 4)
     subs = subs_of(runs)
     t = np.array([s.metrics.get("catch_time") or np.nan for s in subs], dtype=float)
     ok = np.array([bool(s.metrics.get("balanced")) for s in subs])
@@ -462,8 +460,7 @@ def swingup_figure(runs: list[Run]) -> Any:
 
 def calibration_figure(runs: list[Run]) -> Any:
     """The calibrated encoder's counts in each trial."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = new_figure(1, 4)
     _calibration_axes(runs, ax)
     return fig
 
