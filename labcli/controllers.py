@@ -8,6 +8,7 @@ observer needs. Gains may be arrays of shape ``(n,)`` (one per rig, for sweeps).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -338,24 +339,9 @@ class StateFeedbackController:
 PUMP, BALANCE = 0, 1
 
 
-#: how far ahead a catch is planned [s], and the planning grid [s]
-CATCH_HORIZON, CATCH_STEP = 3.0, 0.01
-
-
-def catch_reach(A: NDArray, B: NDArray, K: NDArray) -> NDArray:
-    """``(steps, 4)``: the cart's position along the LQR's linear closed loop
-    ``A - B K`` from each unit initial state, every :data:`CATCH_STEP` seconds over
-    :data:`CATCH_HORIZON` (row ``k`` times a state is x at ``k * CATCH_STEP``)."""
-    from labcli.linear import expm
-
-    Phi = expm((np.asarray(A) - np.asarray(B) @ np.atleast_2d(K)) * CATCH_STEP)
-    steps = int(round(CATCH_HORIZON / CATCH_STEP)) + 1
-    rows = np.empty((steps, 4))
-    row = np.array([1.0, 0.0, 0.0, 0.0])
-    for k in range(steps):
-        rows[k] = row
-        row = row @ Phi
-    return rows
+#: a catch the plan put off is planned again this much later [s] (each plan costs a
+#: simulated catch, 200 steps: 2 ms interpreted)
+PLAN_EVERY = 0.01
 
 
 class SwingUpController:
@@ -387,6 +373,12 @@ class SwingUpController:
       centre without cancelling the pumping. With ``x_limit``, a cart heading for an
       end brakes once the deceleration it needs to stop short of the limit grows
       (:meth:`_wall`).
+
+    With ``x_limit`` a catch is also planned first, under the voltage limit
+    (:class:`~labcli.catch_plan.CatchPlan`): it is taken only if the LQR, saturating,
+    keeps the cart within ``x_limit`` and its rest point at 0 V within the rig's
+    ``coast`` limit (``coast``: coast limit [m], braking time [s], friction [m/s^2]),
+    both less ``catch_margin``; otherwise it is put off to a later moment or swing.
     """
 
     def __init__(
@@ -400,6 +392,7 @@ class SwingUpController:
         release: float,
         pump: dict[str, float],
         x_limit: float | None = None,
+        coast: tuple[float, float, float] | None = None,
     ) -> None:
         if law not in ("track", "course"):
             raise ValueError("law must be track or course")
@@ -407,7 +400,23 @@ class SwingUpController:
         self.vmax, self.threshold, self.release = vmax, threshold, release
         self.pump = dict(pump)
         self.x_limit = x_limit
-        self._reach = None if x_limit is None else catch_reach(observer.A, observer.B, self.K)
+        self._plan = None
+        if x_limit is not None:
+            from labcli.catch_plan import CatchPlan
+
+            margin = self.pump["catch_margin"]
+            # the rig's coast rule (coast limit, braking time, friction): none, no rule
+            limit, braking, friction = coast if coast is not None else (math.inf, 0.0, 0.0)
+            self._plan = CatchPlan.design(
+                observer.A,
+                observer.B,
+                self.K,
+                vmax,
+                x_limit - margin,
+                limit - margin,
+                braking,
+                friction,
+            )
         self.signals = (
             SignalSpec("mode", "", "controller mode: 0 pumping energy, 1 balancing (LQR)"),
             SignalSpec("energy", "J", "pendulum energy, 0 upright at rest"),
@@ -428,6 +437,7 @@ class SwingUpController:
         self._y = np.zeros((n, 2))
         self._x_catch = np.zeros(n)
         self._t_catch = np.zeros(n)
+        self._next_plan = np.full(n, -np.inf)
         plant = self.plant
         # the plant's constants, looked up once (a tick on the rig has a deadline)
         self._consts = (plant.a, plant.back_emf_damping, plant.force_per_volt)
@@ -484,8 +494,8 @@ class SwingUpController:
         near = np.abs(meas.theta) <= self.threshold
         able = (energy >= self.pump["catch_energy"]) | (np.abs(meas.theta) <= self.threshold / 3)
         catch = (self.mode == PUMP) & near & able
-        if self._reach is not None and catch.any():
-            catch &= self._stops_in_time(meas, ref)
+        if self._plan is not None and catch.any():
+            catch &= self._stops_in_time(meas, ref, catch)
         drop = (self.mode == BALANCE) & (np.abs(meas.theta) > self.release)
         if catch.any():
             start = np.column_stack([meas.x, meas.xdot, meas.theta, meas.thetadot])
@@ -510,16 +520,24 @@ class SwingUpController:
         y[:, 1] = meas.theta
         return u
 
-    def _stops_in_time(self, meas: Measurement, ref: NDArray) -> NDArray:
-        """True for rigs whose catch, planned on the linear model, stops the cart within
-        ``x_limit`` less the margin: the LQR holds the cart where it was caught, so a cart
-        caught moving fast toward an end runs on while the pendulum is brought upright.
-        A catch that would overrun is put off to a later swing."""
-        ref = np.broadcast_to(ref, meas.x.shape)
+    def _stops_in_time(self, meas: Measurement, ref: NDArray, asked: NDArray) -> NDArray:
+        """True for the rigs in ``asked`` whose catch, planned under the voltage limit
+        (:class:`~labcli.catch_plan.CatchPlan`), keeps the cart on the track: the LQR
+        holds the cart where it was caught, so a cart caught moving fast toward an end,
+        or a pendulum caught too fast for the voltage there is, runs the cart on. A
+        catch that would overrun is put off (planned again :data:`PLAN_EVERY` later, a
+        plan costs a simulated catch) to a later moment of the swing or a later swing."""
+        t = np.broadcast_to(meas.t, meas.x.shape)
+        due = asked & (t >= self._next_plan)
+        ok = np.zeros(len(asked), dtype=bool)
+        if not due.any():
+            return ok
+        ref = np.broadcast_to(ref, meas.x.shape)[due]
         # the LQR's target is where the cart was caught (plus the reference)
-        rel = np.column_stack([-ref, meas.xdot, meas.theta, meas.thetadot])
-        path = (ref + meas.x)[:, None] + rel @ self._reach.T
-        return np.max(np.abs(path), axis=1) <= self.x_limit - self.pump["catch_margin"]
+        start = np.column_stack([-ref, meas.xdot[due], meas.theta[due], meas.thetadot[due]])
+        ok[due] = self._plan.keeps_on_track(ref + meas.x[due], start)
+        self._next_plan = np.where(due & ~ok, t + PLAN_EVERY, self._next_plan)
+        return ok
 
     def applied(self, volts: NDArray) -> None:
         """Keep the observer running on what was applied."""

@@ -33,6 +33,7 @@ KERNEL_SOURCES = (
     "model.py",
     "tick.py",
     "linear.py",
+    "catch_plan.py",
     "backends/sim_kernel.py",
     "backends/sim_fast.py",
     "identification/replay.py",

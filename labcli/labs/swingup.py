@@ -218,6 +218,8 @@ def run_swingup(
     p_obs = pendulum.poles_from(None, d["observer_poles"], "--observer-poles")
     L, _ = observer_gain(A, C, p_obs)
 
+    rig = opts.params.rig
+
     def controller() -> SwingUpController:
         return SwingUpController(
             plant,
@@ -229,6 +231,7 @@ def run_swingup(
             release,
             pump,
             x_limit=opts.params.rig.track_limit if law == "track" else None,
+            coast=(rig.coast_limit, rig.braking_time, rig.braking_friction),
         )
 
     duration = opts.duration or d["duration"]
