@@ -256,7 +256,9 @@ def test_a_stop_in_the_loop_writes_0_V_and_an_interrupted_file(board, tmp_path, 
     assert doc["status"] == "interrupted" and doc["reason"] == words
     run = read_run(tmp_path / "run.h5")
     assert run.status == "interrupted" and run.reason == words
-    assert run.attrs["stop"]["volts"] == 0.0 and len(run.signals["t"]) >= 100
+    # the board marks "sampling" as it reads its 100th sample: the 99 before it had their
+    # whole tick (read, volts written) and are kept; the 100th may be cut by the stop
+    assert run.attrs["stop"]["volts"] == 0.0 and len(run.signals["t"]) >= 99
     _released(log)
 
 
