@@ -483,7 +483,7 @@ def bench_report() -> None:
         folder = folder_of(count)
         if count == 60:
             t_one = report(folder, work / "none", ["--jobs", "1", "--no-cache"])
-            line("60 runs, one process, every figure drawn (as before)", f"{t_one:.1f} s", "-")
+            line("60 runs, one process (--jobs 1 --no-cache)", f"{t_one:.1f} s", "-")
         cold = report(folder, work / f"cache{count}")
         cached = report(folder, work / f"cache{count}")
         target = "<= 6 s" if count == 60 else "-"

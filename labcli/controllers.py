@@ -411,7 +411,7 @@ class SwingUpController:
                 observer.A,
                 observer.B,
                 self.K,
-                vmax,
+                vmax * self.pump["catch_headroom"],
                 x_limit - margin,
                 limit - margin,
                 braking,

@@ -53,9 +53,9 @@ def _monte_carlo(readme_results, spread):
 
 
 def test_the_readme_monte_carlo_figures_hold(readme_results, params):
-    # the README says 49 to 50 of 50 within 10 % and 45 to 48 within 20 % (seed 0):
+    # the README says 49 to 50 of 50 within 10 % and 47 to 50 within 20 % (seed 0: 48):
     # its own commands' files say so, within the track, with no signals stored
-    for spread, at_least in ((10, 49), (20, 45)):
+    for spread, at_least in ((10, 49), (20, 48)):
         run = _monte_carlo(readme_results, spread)
         m = run.metrics
         assert m["runs"] == 50 and m["successes"] >= at_least, m

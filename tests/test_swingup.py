@@ -73,7 +73,7 @@ def test_the_monte_carlo_table_says_how_each_run_ended(params, tmp_path):
     from labcli.labs.swingup import run_swingup
 
     out = tmp_path / "mc.h5"
-    r = run_swingup(RunOptions(params=params, out=out, seed=0), monte_carlo=20, perturb=0.2)
+    r = run_swingup(RunOptions(params=params, out=out, seed=0), monte_carlo=20, perturb=0.35)
     m = r.measured
     failures = m["failures"]
     assert sum(failures.values()) == m["runs"] - m["successes"] > 0
@@ -145,7 +145,7 @@ def test_a_study_in_memory_keeps_its_samples_only_if_asked(params, monkeypatch):
         assert r.measured["runs"] == 3 and len(r.recording.runs) == 3
 
 
-@pytest.mark.parametrize(("spread", "at_least"), [(0.2, 45)])
+@pytest.mark.parametrize(("spread", "at_least"), [(0.2, 48)])
 @pytest.mark.parametrize("seed", [3])
 def test_the_swing_up_catches_on_scattered_rigs(params, spread, at_least, seed):
     # 50 virtual rigs with masses, friction and motor constants scattered by the spread
