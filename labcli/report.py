@@ -162,6 +162,8 @@ def page_png(fig: Any) -> bytes:
     """
     from PIL import Image
 
+    if fig.dpi != DPI:  # a lab's figure made outside the pool (pyplot's, 100 dpi)
+        fig.set_dpi(DPI)
     fig.canvas.draw()
     width, height = fig.canvas.get_width_height(physical=True)
     image = Image.frombuffer("RGBA", (width, height), fig.canvas.buffer_rgba(), "raw", "RGBA", 0, 1)

@@ -90,3 +90,13 @@ def test_the_page_figure_is_a_256_colour_png_at_the_report_resolution(lab_runs, 
     image = Image.open(io.BytesIO(png))
     assert image.format == "PNG" and image.mode == "P"
     assert image.size == (8 * 110, 6 * 110)  # the step figure: 8 by 6 inches
+
+
+def test_a_labs_own_pyplot_figure_is_drawn_at_the_report_resolution_too(empty_pool):
+    from PIL import Image
+
+    fig, ax = reuse.figure(1, 4)  # outside the pool: pyplot's, at its 100 dpi
+    ax.plot([0, 1], [0, 1])
+    image = Image.open(io.BytesIO(page_png(fig)))
+    reuse.done_with(fig)
+    assert image.size == (8 * 110, 4 * 110)
