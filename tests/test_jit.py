@@ -39,7 +39,8 @@ LABS = {
     # the pendulum, an observer and the supervisor (the block loop, sin and cos)
     "lqr": lambda p: run_lqr(RunOptions(params=p, no_save=True)),
     # a controller in Python: the Python loop calling the integrator on its own
-    "swingup": lambda p: run_swingup(RunOptions(params=p, no_save=True)),
+    # long enough to catch (at about 6 s): the plan, the LQR and the mode switch
+    "swingup": lambda p: run_swingup(RunOptions(params=p, no_save=True, duration=8.0)),
 }
 
 
@@ -125,8 +126,10 @@ def _numba_loaded(args: list[str], env: dict[str, str] | None = None) -> bool:
 def test_a_short_lab_never_loads_numba_and_a_long_batch_does():
     # a 3 s run of one rig and its prediction: about 0.2 s interpreted
     assert not _numba_loaded(["step-p", "--no-save", "--json"])
-    # 60 perturbed swing-ups of 10 s: minutes interpreted
-    assert _numba_loaded(["swingup", "--no-save", "--json", "--monte-carlo", "60"])
+    # 60 perturbed swing-ups of 2 s: 120 000 rig-ticks, 2 s saved by compiling
+    assert _numba_loaded(
+        ["swingup", "--no-save", "--json", "--monte-carlo", "60", "--duration", "2s"]
+    )
     # the user's word goes
     assert _numba_loaded(["step-p", "--no-save", "--json"], {"LABCLI_JIT": "compiled"})
 

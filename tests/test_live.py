@@ -191,8 +191,9 @@ def test_progress_yields_every_item_off_a_terminal():
 
 
 def test_a_monte_carlo_shows_its_progress(tmp_path):
-    text, _, code = run_in_terminal(["swingup", "--monte-carlo", "40", "--no-save"], tmp_path)
+    args = ["swingup", "--monte-carlo", "40", "--duration", "10s", "--no-save"]
+    text, _, code = run_in_terminal(args, tmp_path)
     assert code == 0, text
     assert "labcli swingup on sim (full speed): 40 runs" in text
-    frames = [float(t) for t in re.findall(r"(\d+\.\d\d) / 20\.00 s", text)]
+    frames = [float(t) for t in re.findall(r"(\d+\.\d\d) / 10\.00 s", text)]
     assert frames and frames == sorted(frames)

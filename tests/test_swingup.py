@@ -37,7 +37,7 @@ def test_catch_works_from_both_swing_directions(params, tmp_path):
     sides = []
     for thetadot0 in (2.0, -2.0):
         path = tmp_path / f"dir{thetadot0:+g}.h5"
-        r = run_swingup(RunOptions(params=params, out=path), thetadot0=thetadot0)
+        r = run_swingup(RunOptions(params=params, out=path, duration=14.0), thetadot0=thetadot0)
         s = read_run(path).signals
         sides.append(float(np.sign(s["theta"][int(np.argmax(s["mode"] > 0))])))
         assert r.measured["balanced"]
