@@ -57,7 +57,9 @@ class LabSpec:
         _CALL, "`rows(design) -> list[MetricRow]`: the metric table of a run of this design"
     )
     figure: Callable[..., Any] = _hook(
-        _CALL, "`figure(runs) -> Figure`: the lab's figure of one or several runs, overlaid"
+        _CALL,
+        "`figure(runs) -> Figure`: the lab's figure of one or several runs, overlaid (made "
+        "with `labcli.plotting.common.new_figure`, the report reuses it from run to run)",
     )
     OPTIONAL_SIGNALS: tuple[str, ...] = _hook(
         _VALUE,
