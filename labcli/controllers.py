@@ -374,11 +374,18 @@ class SwingUpController:
       end brakes once the deceleration it needs to stop short of the limit grows
       (:meth:`_wall`).
 
+    The acceleration becomes volts through the model and an inner velocity loop
+    (``k_velocity`` [V per m/s]) on the velocity the accelerations add up to (leaking
+    toward the measured one over ``velocity_leak`` [s]): a rig whose motor is weaker, or
+    whose cart is heavier or more damped, than the model's still gets the acceleration.
+
     With ``x_limit`` a catch is also planned first, under the voltage limit
     (:class:`~labcli.catch_plan.CatchPlan`): it is taken only if the LQR, saturating,
     keeps the cart within ``x_limit`` and its rest point at 0 V within the rig's
     ``coast`` limit (``coast``: coast limit [m], braking time [s], friction [m/s^2]),
-    both less ``catch_margin``; otherwise it is put off to a later moment or swing.
+    both less ``catch_margin``; otherwise it is put off to a later moment or swing. A
+    catch the rig cannot hold after all (its cart within ``let_go_margin`` of either
+    limit) lets the pendulum go and pumps again, braking the cart.
     """
 
     def __init__(
@@ -407,6 +414,7 @@ class SwingUpController:
             margin = self.pump["catch_margin"]
             # the rig's coast rule (coast limit, braking time, friction): none, no rule
             limit, braking, friction = coast if coast is not None else (math.inf, 0.0, 0.0)
+            self._coast = (limit, braking, friction)  # for _running_off
             self._plan = CatchPlan.design(
                 observer.A,
                 observer.B,
@@ -438,6 +446,8 @@ class SwingUpController:
         self._x_catch = np.zeros(n)
         self._t_catch = np.zeros(n)
         self._next_plan = np.full(n, -np.inf)
+        self._v_ref = np.zeros(n)
+        self._dt = dt
         plant = self.plant
         # the plant's constants, looked up once (a tick on the rig has a deadline)
         self._consts = (plant.a, plant.back_emf_damping, plant.force_per_volt)
@@ -464,7 +474,16 @@ class SwingUpController:
         if self.x_limit is not None:
             a = self._wall(meas, a)
         inv_mass, damping, per_volt = self._consts
-        return (a / inv_mass + damping * meas.xdot) / per_volt
+        # the model's volts for that acceleration, and an inner velocity loop: the cart
+        # should move at the velocity the commanded accelerations add up to, which a
+        # rig with a weaker motor or more damping than the model's does not without it
+        # (it stalled such rigs' pump short of upright); the loop's reference leaks
+        # toward the measured velocity, so that it never winds up
+        v_ref, dt = self._v_ref, self._dt
+        volts = (a / inv_mass + damping * meas.xdot) / per_volt
+        volts = volts + p["k_velocity"] * (v_ref - meas.xdot)
+        self._v_ref = v_ref + a * dt + (meas.xdot - v_ref) * (dt / p["velocity_leak"])
+        return volts
 
     def _wall(self, meas: Measurement, a: NDArray) -> NDArray:
         """Plan for the cart's stop while pumping: a cart heading for an end brakes, from
@@ -473,8 +492,11 @@ class SwingUpController:
         ``wall_full`` [m/s^2]."""
         p, v = self.pump, meas.xdot
         heading = np.sign(v)
-        room = np.maximum(self.x_limit - p["catch_margin"] - meas.x * heading, 1e-3)
-        need = v * v / (2.0 * room)
+        room = self.x_limit - p["catch_margin"] - meas.x * heading
+        need = v * v / (2.0 * np.maximum(room, 1e-3))
+        # past the margin and still heading out, however slowly: brake fully (a cart
+        # creeping outward needs little to stop, but is already where it should not be)
+        need = np.where(room <= 0.0, np.maximum(need, p["wall_full"]), need)
         w = np.minimum(
             np.maximum((need - p["wall_start"]) / (p["wall_full"] - p["wall_start"]), 0.0), 1.0
         )
@@ -497,12 +519,15 @@ class SwingUpController:
         if self._plan is not None and catch.any():
             catch &= self._stops_in_time(meas, ref, catch)
         drop = (self.mode == BALANCE) & (np.abs(meas.theta) > self.release)
+        if self._plan is not None:
+            drop |= (self.mode == BALANCE) & self._running_off(meas)
         if catch.any():
             start = np.column_stack([meas.x, meas.xdot, meas.theta, meas.thetadot])
             self.observer.x_hat[catch] = start[catch]
             self._x_catch = np.where(catch, meas.x, self._x_catch)
             self._t_catch = np.where(catch, meas.t, self._t_catch)
         self.mode = np.where(catch, BALANCE, np.where(drop, PUMP, self.mode))
+        self._v_ref = np.where(self.mode == PUMP, self._v_ref, meas.xdot)
         self.switches += catch | drop
         x_hat = self.observer.x_hat
         # hold the cart where it was caught, then bring it back to the reference
@@ -519,6 +544,19 @@ class SwingUpController:
         y[:, 0] = meas.x
         y[:, 1] = meas.theta
         return u
+
+    def _running_off(self, meas: Measurement) -> NDArray:
+        """True for a cart that comes within ``let_go_margin`` of the track limit, or
+        whose rest point at 0 V comes within it of the coast limit: a catch the plan
+        took on the model that a weaker rig cannot hold. Such a rig lets the pendulum
+        go and pumps again, its cart braked by :meth:`_wall`, before the run would have
+        to stop it at the end."""
+        from labcli.params import coast_distance
+
+        limit, braking, friction = self._coast
+        margin = self.pump["let_go_margin"]
+        rest = meas.x + coast_distance(meas.xdot, braking, friction)
+        return (np.abs(rest) > limit - margin) | (np.abs(meas.x) > self.x_limit - margin)
 
     def _stops_in_time(self, meas: Measurement, ref: NDArray, asked: NDArray) -> NDArray:
         """True for the rigs in ``asked`` whose catch, planned under the voltage limit

@@ -82,6 +82,8 @@ def _swing(params, law):
         "x_soft": 0.3,
         "catch_energy": 0.05,
         "return_time": 3.0,
+        "k_velocity": 4.0,
+        "velocity_leak": 0.3,
     }
     c = SwingUpController(
         params.plant,
@@ -117,6 +119,75 @@ def test_mode_switches_with_hysteresis(params):
     assert c.mode[0] == PUMP and c.switches[0] == 2
     c.step(meas(theta=0.2, thetadot=-0.1), np.zeros(1))  # too slow to reach the top
     assert c.mode[0] == PUMP
+
+
+def _planned_swing(params):
+    """The swing-up as the lab builds it: the sheet's pump, the plan and the rig's limits."""
+    from labcli.sheets import load_sheet
+    from labcli.state_feedback import LqrWeights, design_lqr
+
+    A, B = linearise(params.plant)
+    L, _ = observer_gain(A, output_matrix(), [-10 + 15j, -10 - 15j, -12 + 17j, -12 - 17j])
+    K, _ = design_lqr(params.plant, LqrWeights(q1=3.0, q3=3.0))
+    rig = params.rig
+    c = SwingUpController(
+        params.plant,
+        K,
+        LuenbergerObserver(A, B, output_matrix(), L),
+        "track",
+        6.0,
+        math.radians(15),
+        math.radians(30),
+        load_sheet("swingup")["pump"],
+        x_limit=rig.track_limit,
+        coast=(rig.coast_limit, rig.braking_time, rig.braking_friction),
+    )
+    c.reset(1, 1e-3)
+    return c
+
+
+def test_the_pumps_velocity_loop_adds_what_the_cart_falls_behind_by(params):
+    # the pump's volts are the model's for the commanded acceleration plus k_velocity
+    # times how far the cart's velocity falls behind what the accelerations add up to
+    c = _planned_swing(params)
+    p, plant = c.pump, params.plant
+    hanging = meas(theta=math.pi - 0.3, thetadot=2.0)  # pumping at a_max
+    first = c.step(hanging, np.zeros(1))[0]
+    model = (p["a_max"] - p["k_v"] * 0.0) / plant.a / plant.force_per_volt
+    assert first == pytest.approx(model, rel=1e-9)  # at rest and on time: the model's
+    # the cart did not move in that millisecond (a motor far weaker than the model's)
+    again = c.step(meas(theta=math.pi - 0.3, thetadot=2.0, t=1e-3), np.zeros(1))[0]
+    behind = p["a_max"] * 1e-3
+    assert again - first == pytest.approx(p["k_velocity"] * behind, rel=1e-6)
+    # the loop's reference leaks toward the measured velocity: no wind-up
+    for k in range(2, 3000):
+        c.step(meas(theta=math.pi - 0.3, thetadot=2.0, t=k * 1e-3), np.zeros(1))
+    leak_bound = p["a_max"] * p["velocity_leak"]  # the reference's steady lead [m/s]
+    assert c._v_ref[0] == pytest.approx(leak_bound, rel=0.01)
+
+
+def test_a_catch_the_rig_cannot_hold_lets_the_pendulum_go_before_the_end(params):
+    # a catch the plan took on the model that a weaker rig cannot hold: the balancing
+    # cart nears the end; it lets go and pumps again (braking) rather than be stopped
+    rig = params.rig
+    c = _planned_swing(params)
+    c.step(meas(x=0.0, theta=0.05), np.zeros(1))
+    assert c.mode[0] == BALANCE
+    inside = rig.track_limit - c.pump["let_go_margin"] - 0.01
+    c.step(meas(x=inside, xdot=0.0, theta=0.05, t=0.001), np.zeros(1))
+    assert c.mode[0] == BALANCE  # still room: it balances
+    u = c.step(meas(x=inside, xdot=0.6, theta=0.05, t=0.002), np.zeros(1))  # would coast out
+    assert c.mode[0] == PUMP and c.switches[0] == 2
+    assert u[0] < 0  # braked toward the centre
+
+
+def test_a_pumping_cart_creeping_past_the_margin_is_braked(params):
+    # however slowly it heads out past the wall's line, it is braked back
+    c = _planned_swing(params)
+    past = params.rig.track_limit - c.pump["catch_margin"] + 0.02
+    # the pump pushes outward here (thetadot cos theta < 0), faded but not to 0
+    u = c.step(meas(x=past, xdot=0.03, theta=2.5, thetadot=0.5), np.zeros(1))
+    assert c.mode[0] == PUMP and u[0] < 0
 
 
 def test_a_catch_the_saturated_plan_refuses_is_put_off_and_planned_again_later(params):

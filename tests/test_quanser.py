@@ -224,17 +224,17 @@ def test_a_first_sample_one_period_after_the_start_is_fresh(cli, standin, rate):
     assert _log(log)["max_acted_age"] <= 0.005
 
 
-def test_a_board_clock_half_a_percent_slow_or_fast(labcli_exe, tmp_path):
-    # 10 s at 0.5 % apart is 50 ms between the board's clock and the PC's, ten times the
+def test_a_board_clock_one_percent_slow_or_fast(labcli_exe, tmp_path):
+    # 5 s at 1 % apart is 50 ms between the board's clock and the PC's, ten times the
     # 5 ms a sample may age: a loop paced by the PC's clock would act on stale samples.
-    # The two runs at once: ten seconds of run time, not twenty
+    # The two runs at once: five seconds of run time, not ten
     runs = {}
-    for name, drift in (("slow", 0.005), ("fast", -0.005)):
+    for name, drift in (("slow", 0.01), ("fast", -0.01)):
         cfg = {"clock_drift": drift, "log": str(tmp_path / f"{name}.json")}
         env = {**os.environ, "PYTHONPATH": str(STANDIN), "QUANSER_STANDIN": json.dumps(cfg)}
         runs[name] = subprocess.Popen(
             [labcli_exe, "step-p", *ON_BOARD, "--json", "--no-save",
-             "--duration", "10s"],
+             "--duration", "5s"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
         )  # fmt: skip
     for name, proc in runs.items():
@@ -244,7 +244,7 @@ def test_a_board_clock_half_a_percent_slow_or_fast(labcli_exe, tmp_path):
         report = _log(tmp_path / f"{name}.json")
         # every voltage went out on a sample no older than --max-lag, by the board's clock
         assert report["max_acted_age"] <= 0.005, name
-        assert report["samples"] == 10_000 and report["violations"] == []
+        assert report["samples"] == 5_000 and report["violations"] == []
 
 
 def test_a_failure_while_the_board_starts_closes_it(cli, standin, tmp_path):

@@ -73,7 +73,8 @@ def test_the_monte_carlo_table_says_how_each_run_ended(params, tmp_path):
     from labcli.labs.swingup import run_swingup
 
     out = tmp_path / "mc.h5"
-    r = run_swingup(RunOptions(params=params, out=out, seed=0), monte_carlo=20, perturb=0.35)
+    # rigs scattered by 60 %, far beyond the course's: some fail, in more than one way
+    r = run_swingup(RunOptions(params=params, out=out, seed=0), monte_carlo=20, perturb=0.6)
     m = r.measured
     failures = m["failures"]
     assert sum(failures.values()) == m["runs"] - m["successes"] > 0
@@ -145,17 +146,33 @@ def test_a_study_in_memory_keeps_its_samples_only_if_asked(params, monkeypatch):
         assert r.measured["runs"] == 3 and len(r.recording.runs) == 3
 
 
-@pytest.mark.parametrize(("spread", "at_least"), [(0.2, 48)])
-@pytest.mark.parametrize("seed", [3])
-def test_the_swing_up_catches_on_scattered_rigs(params, spread, at_least, seed):
+@pytest.mark.parametrize(("spread", "seed", "at_least"), [(0.2, 3, 49), (0.3, 0, 45), (0.3, 4, 45)])
+def test_the_swing_up_catches_on_scattered_rigs(params, spread, seed, at_least):
     # 50 virtual rigs with masses, friction and motor constants scattered by the spread
-    # and encoder noise on: the catch must hold on nearly all of them, within the track
+    # and encoder noise on: the catch must hold on nearly all of them, and no cart may
+    # pass the track limit (the benchmark prints every seed: 500 of 500 at 20 %)
     r = run_swingup(
         RunOptions(params=params, no_save=True, seed=seed), monte_carlo=50, perturb=spread
     )
     m = r.measured
     assert m["successes"] >= at_least, m["failures"]
-    assert m["x_extreme"] <= params.rig.track_limit + 0.002
+    assert m["x_extreme"] < params.rig.track_limit
+    assert not any("track limit" in reason for reason in m["failures"] or {})
+
+
+def test_without_the_pumps_velocity_loop_rigs_unlike_the_model_stall(params, monkeypatch):
+    # the loop is what catches the 30 % rigs: with it off, rigs with a weaker motor or
+    # more damping than the model's never get the pendulum up (39 of 50 caught; 49 with it)
+    import copy
+
+    from labcli.labs import swingup
+
+    sheet = copy.deepcopy(swingup.load_sheet("swingup"))
+    sheet["pump"]["k_velocity"] = 0.0
+    monkeypatch.setattr(swingup, "load_sheet", lambda lab: sheet)
+    r = run_swingup(RunOptions(params=params, no_save=True, seed=0), monte_carlo=50, perturb=0.3)
+    m = r.measured
+    assert m["successes"] <= 42 and m["failures"]["never caught"] >= 5, m["failures"]
 
 
 def test_the_prelab_figure_is_the_swing_up_simulated_on_the_ideal_rig(params, tmp_path):
