@@ -397,8 +397,9 @@ def _peak_rss(cmd: list[str], env: dict | None = None) -> float:
 
 def bench_swingup_robustness() -> None:
     """Swing-up Monte Carlo success (not a timing: how often the swing-up catches and
-    balances on scattered virtual rigs): the ideal rig, +/-10 % on seeds 0-3, +/-20 % on
-    seeds 0-9 and +/-30 % on seeds 0 and 4, 50 rigs each, with the widest cart excursion."""
+    balances on scattered virtual rigs): the ideal rig, +/-10 % on seeds 0-3, +/-20 % and
+    +/-30 % on seeds 0-9 (issue 26 asks 45 of 50 at 30 % on seeds 0 and 4), 50 rigs each,
+    with the widest cart excursion."""
     from labcli.experiment import RunOptions
     from labcli.labs.swingup import run_swingup
     from labcli.params import load_params
@@ -406,7 +407,7 @@ def bench_swingup_robustness() -> None:
     params = load_params()
     print("swing-up Monte Carlo, 50 perturbed noisy rigs per seed: runs that caught and balanced")
     cases = [(0.0, 0, 50), *((0.1, s, 49) for s in range(4))]
-    cases += [*((0.2, s, 48) for s in range(10)), (0.3, 0, 45), (0.3, 4, 45)]
+    cases += [*((0.2, s, 48) for s in range(10)), *((0.3, s, 45) for s in range(10))]
     limit = params.rig.track_limit
     for spread, seed, target in cases:
         r = run_swingup(

@@ -53,13 +53,13 @@ def _monte_carlo(readme_results, spread):
 
 
 def test_the_readme_monte_carlo_figures_hold(readme_results, params):
-    # the README says 49 to 50 of 50 within 10 % and 47 to 50 within 20 % (seed 0: 48):
-    # its own commands' files say so, within the track, with no signals stored
-    for spread, at_least in ((10, 49), (20, 48)):
+    # the README says 50 of 50 within 10 % and 20 %, and 48 to 50 within 30 % (seed 0:
+    # 49): its own commands' files say so, within the track, with no signals stored
+    for spread, at_least in ((10, 50), (20, 50), (30, 48)):
         run = _monte_carlo(readme_results, spread)
         m = run.metrics
         assert m["runs"] == 50 and m["successes"] >= at_least, m
-        assert m["x_extreme"] <= params.rig.track_limit + 0.002
+        assert m["x_extreme"] < params.rig.track_limit
         assert m["success_rate"] == pytest.approx(m["successes"] / 50)
         assert m["catch_time_min"] <= m["catch_time_median"] <= m["catch_time_max"]
         assert len(run.runs) == 50 and run.attrs["signals_stored"] is False

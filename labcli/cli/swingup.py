@@ -114,9 +114,11 @@ def swingup(
     where it caught it and brings it back to the centre; if the pendulum falls out of
     the catch region it pumps again. The default law, track, commands a bounded
     cart acceleration a = sat(k_E (E_ref - E)) * (-sign(thetadot cos theta)) -
-    k_x x - k_v xdot through the motor model, fades the pump near the ends of the
-    track, and so keeps the cart on it; --law course is the lab book's bang-bang
-    law, which on a frictionless cart leaves the track.
+    k_x x - k_v xdot through the motor model and an inner velocity loop (a rig
+    whose motor is weaker than the model's still gets that acceleration), fades the
+    pump near the ends of the track, and so keeps the cart on it; a catch the rig
+    cannot hold lets go before the end and pumps again. --law course is the lab
+    book's bang-bang law, which on a frictionless cart leaves the track.
 
     Examples:
 

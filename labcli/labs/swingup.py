@@ -416,6 +416,11 @@ def design_items(design: dict[str, Any]) -> list[tuple[str, str]]:
             d["law"]
             + (
                 f": a_max {d['pump']['a_max']:g} m/s^2, E_ref {d['pump']['energy_ref']:g} J"
+                + (
+                    f", velocity loop {d['pump']['k_velocity']:g} V/(m/s)"
+                    if "k_velocity" in d["pump"]
+                    else ""
+                )
                 if d["law"] == "track"
                 else f": +/-{d['vmax']:g} V"
             ),
