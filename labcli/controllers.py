@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from labcli.params import coast_distance
 from labcli.storage import SignalSpec
 
 if TYPE_CHECKING:
@@ -489,7 +490,8 @@ class SwingUpController:
         """Plan for the cart's stop while pumping: a cart heading for an end brakes, from
         the moment the deceleration it needs to stop short of ``x_limit`` less the margin
         exceeds ``wall_start``, blending fully into that braking (times ``wall_gain``) by
-        ``wall_full`` [m/s^2]."""
+        ``wall_full`` [m/s^2]; a cart already past that line and heading out brakes
+        fully, however slowly it moves."""
         p, v = self.pump, meas.xdot
         heading = np.sign(v)
         room = self.x_limit - p["catch_margin"] - meas.x * heading
@@ -551,8 +553,6 @@ class SwingUpController:
         took on the model that a weaker rig cannot hold. Such a rig lets the pendulum
         go and pumps again, its cart braked by :meth:`_wall`, before the run would have
         to stop it at the end."""
-        from labcli.params import coast_distance
-
         limit, braking, friction = self._coast
         margin = self.pump["let_go_margin"]
         rest = meas.x + coast_distance(meas.xdot, braking, friction)
