@@ -192,26 +192,8 @@ def test_a_pumping_cart_creeping_past_the_margin_is_braked(params):
 
 def test_a_catch_the_saturated_plan_refuses_is_put_off_and_planned_again_later(params):
     from labcli.controllers import PLAN_EVERY
-    from labcli.sheets import load_sheet
-    from labcli.state_feedback import LqrWeights, design_lqr
 
-    A, B = linearise(params.plant)
-    L, _ = observer_gain(A, output_matrix(), [-10 + 15j, -10 - 15j, -12 + 17j, -12 - 17j])
-    K, _ = design_lqr(params.plant, LqrWeights(q1=3.0, q3=3.0))
-    rig = params.rig
-    c = SwingUpController(
-        params.plant,
-        K,
-        LuenbergerObserver(A, B, output_matrix(), L),
-        "track",
-        6.0,
-        math.radians(15),
-        math.radians(30),
-        load_sheet("swingup")["pump"],
-        x_limit=rig.track_limit,
-        coast=(rig.coast_limit, rig.braking_time, rig.braking_friction),
-    )
-    c.reset(1, 1e-3)
+    c = _planned_swing(params)
     # rising fast, the cart slow the wrong way: the linear plan said 0.33 m, it ran off
     c.step(meas(x=0.048, xdot=-0.356, theta=-0.235, thetadot=2.936, t=4.0), np.zeros(1))
     assert c.mode[0] == PUMP
