@@ -162,7 +162,7 @@ def test_the_swing_up_catches_on_scattered_rigs(params, spread, seed, at_least):
 
 def test_without_the_pumps_velocity_loop_rigs_unlike_the_model_stall(params, monkeypatch):
     # the loop is what catches the 30 % rigs: with it off, rigs with a weaker motor or
-    # more damping than the model's never get the pendulum up (39 of 50 caught; 49 with it)
+    # more damping than the model's never get the pendulum up (41 of 50 caught; 49 with it)
     import copy
 
     from labcli.labs import swingup
