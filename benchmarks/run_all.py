@@ -515,6 +515,11 @@ def bench_memory() -> None:
         long = _peak_rss([LABCLI, lab, "--duration", "3600s", "--no-save"])
         line(f"{lab} 3600 s against 10 s, --no-save", f"{long:.0f} / {short:.0f} MB", "-")
         line("growth", f"{long - short:.0f} MB", "<= 60 MB", long - short <= 60)
+    # the swing-up runs in Python (a mode supervisor): an hour of it takes about 6 minutes
+    short = _peak_rss([LABCLI, "swingup", "--duration", "60s", "--no-save"])
+    long = _peak_rss([LABCLI, "swingup", "--duration", "3600s", "--no-save"])
+    line("swingup 3600 s against 60 s, --no-save", f"{long:.0f} / {short:.0f} MB", "-")
+    line("growth", f"{long - short:.0f} MB", "<= 60 MB", long - short <= 60)
     mc = _peak_rss([LABCLI, "swingup", "--monte-carlo", "2000", "--no-save"])
     line("swingup --monte-carlo 2000 (batches of 100)", f"{mc:.0f} MB", "<= 2048 MB", mc <= 2048)
     shutil.rmtree(work, ignore_errors=True)

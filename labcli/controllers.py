@@ -555,8 +555,13 @@ class SwingUpController:
         to stop it at the end."""
         limit, braking, friction = self._coast
         margin = self.pump["let_go_margin"]
+        # the rest point is no farther out than |x| + braking time * |xdot|: on most
+        # ticks that bound settles it (a tick on the rig has a deadline)
+        x = np.abs(meas.x)
+        if not (x + braking * np.abs(meas.xdot) > min(limit, self.x_limit) - margin).any():
+            return np.zeros(len(x), dtype=bool)
         rest = meas.x + coast_distance(meas.xdot, braking, friction)
-        return (np.abs(rest) > limit - margin) | (np.abs(meas.x) > self.x_limit - margin)
+        return (np.abs(rest) > limit - margin) | (x > self.x_limit - margin)
 
     def _stops_in_time(self, meas: Measurement, ref: NDArray, asked: NDArray) -> NDArray:
         """True for the rigs in ``asked`` whose catch, planned under the voltage limit

@@ -16,6 +16,7 @@ from labcli.labs.lqr import run_lqr
 from labcli.labs.observer import run_observer
 from labcli.labs.place_poles import run_place_poles
 from labcli.labs.step_p import run_step_p
+from labcli.labs.swingup import run_swingup
 from labcli.labs.tune_pd import run_tune_pd
 from labcli.records import (
     ScratchSink,
@@ -110,6 +111,7 @@ LABS = {
     "lqr": (lambda opts: run_lqr(opts), {}),
     "place-poles": (lambda opts: run_place_poles(opts), {}),
     "observer": (lambda opts: run_observer(opts), {}),
+    "swingup": (lambda opts: run_swingup(opts), {}),
 }
 
 

@@ -7,7 +7,7 @@ import pytest
 from conftest import IDEAL
 
 from labcli.experiment import RunOptions
-from labcli.labs.swingup import run_swingup
+from labcli.labs.swingup import run_swingup, swingup_metrics
 from labcli.params import coast_distance, load_params
 from labcli.storage import read_run
 
@@ -51,6 +51,51 @@ def test_knocked_down_pendulum_is_swung_up_again(params):
     m = r.measured
     assert m["switches"] >= 3  # catch, fall out, catch again
     assert m["last_catch_time"] > 13.0 and m["balanced"] and r.status == "complete"
+    # read a chunk at a time (an hour's run is not loaded whole), whatever the chunks'
+    # size, the metrics are those of the whole record
+    s = r.recording.signals
+    for size in (1, 7, 4096):
+        assert swingup_metrics(s, 5.0, "complete", size=size) == _whole_record_metrics(s)
+
+
+def _whole_record_metrics(s, balanced_for=5.0, last=5.0):
+    """swingup_metrics as the whole record in memory gives them (the reference)."""
+    t, mode = s["t"], s["mode"]
+    entering = np.flatnonzero(np.diff(mode) > 0) + 1
+    catch = float(t[0]) if mode[0] == 1 else (float(t[entering[0]]) if len(entering) else None)
+    last_catch = float(t[entering[-1]]) if len(entering) else catch
+    ends = bool(mode[-1] == 1)
+    tail = t >= t[-1] - last
+    return {
+        "catch_time": catch,
+        "last_catch_time": last_catch,
+        "switches": int(np.count_nonzero(np.diff(mode))),
+        "x_min": float(s["x"].min()),
+        "x_max": float(s["x"].max()),
+        "u_max": float(np.abs(s["u"]).max()),
+        "rms_x": float(np.sqrt(np.mean(s["x"][tail] ** 2))) if ends else None,
+        "rms_theta": float(np.sqrt(np.mean(s["theta"][tail] ** 2))) if ends else None,
+        "balanced": ends and t[-1] - last_catch >= balanced_for,
+    }
+
+
+@pytest.mark.parametrize(
+    "mode",
+    [
+        [1, 1, 0, 0, 1, 1, 1, 1, 1, 1],  # balancing from the first sample, lost, caught
+        [0, 0, 0, 1, 1, 1, 0, 0, 0, 1],  # caught on a chunk's first sample (size 3)
+        [0, 0, 0, 0, 0, 0, 0, 0, 0, 0],  # never caught
+        [0, 1, 0, 1, 0, 1, 0, 1, 0, 0],  # caught and lost, ending pumping
+    ],
+)
+def test_the_metrics_read_by_chunks_are_the_whole_records(mode):
+    t = np.arange(10.0)
+    rng = np.random.default_rng(1)
+    s = {"t": t, "mode": np.array(mode, float), "x": rng.normal(size=10)}
+    s |= {"u": rng.normal(size=10), "theta": rng.normal(size=10)}
+    for size in (1, 2, 3, 4, 10):
+        got = swingup_metrics(s, 3.0, "complete", last=2.0, size=size)
+        assert got == _whole_record_metrics(s, balanced_for=3.0, last=2.0), size
 
 
 def test_course_law_on_the_ideal_rig_is_stopped_at_the_track_limit(tmp_path):

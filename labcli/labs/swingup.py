@@ -40,6 +40,7 @@ if TYPE_CHECKING:
 LAB = "swingup"
 SIGNALS = ("t", "x", "theta", "u", "mode")
 HEADLINES = ("catch_time", "success_rate")
+READS_IN_CHUNKS = True
 
 ROWS = [
     MetricRow("catch_time", "time of the catch", "s"),
@@ -63,37 +64,67 @@ METRIC_ROWS = (*ROWS, *MC_ROWS)
 
 
 def swingup_metrics(
-    s: dict[str, np.ndarray], balanced_for: float, status: str, last: float = 5.0
+    s: dict[str, Any],
+    balanced_for: float,
+    status: str,
+    last: float = 5.0,
+    size: int | None = None,
 ) -> dict[str, Any]:
-    """Catch time, switches, cart extremes, largest |V|, balance quality, success."""
+    """Catch time, switches, cart extremes, largest |V|, balance quality, success. The
+    signals are arrays or a long run's records on disk, read ``size`` samples at a time
+    (default :data:`labcli.step_long.CHUNK`: an hour's swing-up is not loaded whole)."""
+    from labcli.records import first_at_or_after
+    from labcli.step_long import CHUNK, chunks
+
     t, mode = s["t"], s["mode"]
-    if len(t) == 0:
+    n = len(t)
+    if n == 0:
         return {"catch_time": None, "balanced": False}
-    entering = np.flatnonzero(np.diff(mode) > 0) + 1
-    catch = float(t[entering[0]]) if len(entering) else None
+    first_in = last_in = None  # the first and last sample entering BALANCE
+    switches = 0
+    x_min, x_max, u_max = np.inf, -np.inf, 0.0
+    before = None  # the mode of the sample before the chunk
+    for a, b in chunks(n, size or CHUNK):
+        m = np.asarray(mode[a:b])
+        steps = np.diff(m) if before is None else np.diff(m, prepend=before)
+        offset = a + 1 if before is None else a
+        entering = np.flatnonzero(steps > 0)
+        if len(entering):
+            first_in = offset + int(entering[0]) if first_in is None else first_in
+            last_in = offset + int(entering[-1])
+        switches += int(np.count_nonzero(steps))
+        before = m[-1]
+        x = np.asarray(s["x"][a:b])
+        x_min, x_max = min(x_min, float(x.min())), max(x_max, float(x.max()))
+        u_max = max(u_max, float(np.abs(np.asarray(s["u"][a:b])).max()))
+    t_end = float(t[n - 1])
+    catch = float(t[first_in]) if first_in is not None else None
     if mode[0] == BALANCE:
         catch = float(t[0])
-    last_catch = float(t[entering[-1]]) if len(entering) else catch
-    ends_balancing = bool(mode[-1] == BALANCE)
+    last_catch = float(t[last_in]) if last_in is not None else catch
+    ends_balancing = bool(before == BALANCE)
     balanced_since = last_catch if ends_balancing else None
-    tail = t >= t[-1] - last
-    out = {
+    tail = first_at_or_after(t, t_end - last)
+
+    def rms(name: str) -> float | None:
+        return float(np.sqrt(np.mean(np.asarray(s[name][tail:n]) ** 2))) if ends_balancing else None
+
+    return {
         "catch_time": catch,
         "last_catch_time": last_catch,
-        "switches": int(np.count_nonzero(np.diff(mode))),
-        "x_min": float(s["x"].min()),
-        "x_max": float(s["x"].max()),
-        "u_max": float(np.abs(s["u"]).max()),
-        "rms_x": float(np.sqrt(np.mean(s["x"][tail] ** 2))) if ends_balancing else None,
-        "rms_theta": float(np.sqrt(np.mean(s["theta"][tail] ** 2))) if ends_balancing else None,
+        "switches": switches,
+        "x_min": x_min,
+        "x_max": x_max,
+        "u_max": u_max,
+        "rms_x": rms("x"),
+        "rms_theta": rms("theta"),
         "balanced": bool(
             status == "complete"
             and ends_balancing
             and balanced_since is not None
-            and t[-1] - balanced_since >= balanced_for
+            and t_end - balanced_since >= balanced_for
         ),
     }
-    return out
 
 
 def perturbed(params: Params, n: int, spread: float, noise: float, seed: int) -> Params:
