@@ -520,9 +520,10 @@ class SwingUpController:
         catch = (self.mode == PUMP) & near & able
         if self._plan is not None and catch.any():
             catch &= self._stops_in_time(meas, ref, catch)
-        drop = (self.mode == BALANCE) & (np.abs(meas.theta) > self.release)
-        if self._plan is not None:
-            drop |= (self.mode == BALANCE) & self._running_off(meas)
+        balancing = self.mode == BALANCE
+        drop = balancing & (np.abs(meas.theta) > self.release)
+        if self._plan is not None and balancing.any():  # no let-go check while pumping
+            drop |= balancing & self._running_off(meas)
         if catch.any():
             start = np.column_stack([meas.x, meas.xdot, meas.theta, meas.thetadot])
             self.observer.x_hat[catch] = start[catch]
