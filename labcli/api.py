@@ -64,7 +64,7 @@ def run_lab(
     """
     from labcli.experiment import RunOptions, check_shared
     from labcli.labs.registry import get_lab
-    from labcli.outputs import check_output
+    from labcli.outputs import check_distinct, check_output
     from labcli.params import Params, load_params
     from labcli.sheets import load_sheet
 
@@ -73,6 +73,10 @@ def run_lab(
     duration = None if duration is None else float(duration)
     check_shared(rate, duration, seed, out=None if out is None else Path(out), no_save=not save)
     if out is not None and not no_run:
+        from labcli.params import params_file
+
+        read = [] if isinstance(params, Params) else [("params", params_file(params))]
+        check_distinct([("--out", Path(out))], read)
         check_output(Path(out), "--out", force, make_parents=True)
     parameters = params if isinstance(params, Params) else load_params(params)
     opts = RunOptions(

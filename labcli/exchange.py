@@ -21,7 +21,7 @@ def export_csv(run: Run, folder: str | Path, force: bool = False) -> list[Path]:
     """One CSV per stored run with a header ``name [unit]``, and ``<file>-metrics.csv``:
     a row per stored run (its label, status and every scalar metric). Returns the files
     written; an existing file is refused unless ``force``."""
-    from labcli.outputs import check_output, write_all
+    from labcli.outputs import check_distinct, check_output, write_all
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -51,6 +51,8 @@ def export_csv(run: Run, folder: str | Path, force: bool = False) -> list[Path]:
         )
     metrics = check_output(folder / f"{stem}-metrics.csv", "--csv", force)
     files.append((metrics, _metrics_csv(subs)))
+    inputs = [("run", run.path)] if run.path else []
+    check_distinct([("--csv", path) for path, _ in files], inputs)
     write_all(files, "--csv")  # every file whole, or none of them
     return [path for path, _ in files]
 

@@ -30,7 +30,7 @@ from labcli.backends.base import BackendRequest, BackendUnavailable, merge_diagn
 from labcli.controllers import Controller
 from labcli.errors import LabcliError, UsageError
 from labcli.interrupts import uninterruptible
-from labcli.outputs import disk_full, remove_own
+from labcli.outputs import disk_full, release, remove_own
 from labcli.params import Params
 from labcli.records import ScratchSink, is_long, loaded, thinned
 from labcli.runner import (
@@ -492,19 +492,25 @@ def reserve_run_file(opts: RunOptions, lab: str) -> tuple[Path, Path]:
     rename once the run is stored (:func:`~labcli.outputs.install`), so that the old file
     survives whole until a complete new one takes its name. ``--force`` never replaces
     anything but a regular file that no other run is writing."""
-    from labcli.outputs import check_replaceable, create_exclusive, temporary_beside
+    from labcli.outputs import check_replaceable, create_exclusive, hold, release, temporary_beside
 
     if opts.out is None:
         path = default_run_path(lab, opts.runs_folder)
         return path, path
-    if not opts.force:
-        create_exclusive(opts.out)
-        return opts.out, opts.out
+    if not opts.force or not os.path.lexists(opts.out):
+        try:  # nothing to replace: the name is reserved as without --force
+            create_exclusive(opts.out)
+            return opts.out, opts.out
+        except UsageError:
+            if not opts.force:
+                raise
     check_replaceable(opts.out)
+    hold(opts.out)  # until the run replaces it: another run asked for it is refused
     opts.out.parent.mkdir(parents=True, exist_ok=True)
     try:
         return temporary_beside(opts.out), opts.out
     except OSError as exc:
+        release(opts.out)
         raise UsageError(f"--out: cannot write {opts.out}: {exc.strerror or exc}") from None
 
 
@@ -715,6 +721,8 @@ def _execute(
             opts.monitor.end(INTERRUPTED, "the backend could not start")
         with uninterruptible():
             _unstarted(path, writer, exc)
+            if path != final:
+                release(final)
         raise
     if opts.monitor is not None:
         opts.monitor.end(outcome.status, outcome.reason)
@@ -722,6 +730,8 @@ def _execute(
         # stopped before the first sample (during the board's start-up): nothing to keep
         writer.abandon()
         remove_own(path)
+        if path != final:
+            release(final)
         raise outcome.late or Interrupted(f"{outcome.reason}: nothing was recorded, no file kept")
     with uninterruptible():  # the file is finished whatever signal comes now
         ex = _finish(

@@ -46,6 +46,7 @@ def check_output(
             raise UsageError(f"{option}: {path} is a file, not a folder")
         parent = path if path.is_dir() else _existing_parent(path)
     else:
+        check_name_length(path, option)
         if path.is_dir():
             raise UsageError(f"{option}: {path} is a folder; give a file name")
         if os.path.lexists(path) and not force:
@@ -64,11 +65,87 @@ def check_output(
     return path
 
 
+def check_distinct(
+    outputs: Sequence[tuple[str, str | Path | None]],
+    inputs: Sequence[tuple[str, str | Path | None]] = (),
+) -> None:
+    """The one rule between what a command reads and what it writes: no output may be
+    one of the command's inputs, nor another of its outputs. Files are compared as the
+    operating system resolves them (a link, ``./``, ``..`` and a second hard link name
+    the file they lead to), so no spelling gets around it. ``--force`` does not lift it:
+    it replaces a file the user names, never the one the command is reading.
+
+    Parameters
+    ----------
+    outputs
+        ``(option, path)`` of each file the command would write; ``None`` paths are
+        skipped.
+    inputs
+        ``(what, path)`` of each file it reads (the runs, ``--params``, ``--validate``...).
+
+    Raises
+    ------
+    UsageError
+        Naming the output's option, the file and what else it is.
+    """
+    read = [(what, Path(p), file_identity(p)) for what, p in inputs if p is not None]
+    written: list[tuple[str, Path, tuple[object, ...]]] = []
+    for option, path in outputs:
+        if path is None:
+            continue
+        key = file_identity(path)
+        for what, source, other in read:
+            if key == other:
+                raise UsageError(
+                    f"{option}: {path} is {_also(what, source, path)}, which this command "
+                    "reads; labcli never writes over its own input, not even with --force: "
+                    "give another name"
+                )
+        for what, other_path, other in written:
+            if key == other:
+                raise UsageError(
+                    f"{option}: {path} is also {_also(what, other_path, path)}; each output "
+                    "needs a file of its own: give another name"
+                )
+        written.append((option, Path(path), key))
+
+
+def _also(what: str, source: Path, path: str | Path) -> str:
+    named = "" if str(source) == str(path) else f" {source}"
+    return f"{what}{named}" if what.startswith("--") else f"the input {what}{named}"
+
+
+def file_identity(path: str | Path) -> tuple[object, ...]:
+    """What a name resolves to: an existing file's device and inode (links followed),
+    else its absolute resolved path."""
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return ("path", os.path.realpath(path))
+    return ("file", st.st_dev, st.st_ino)
+
+
 def _existing_parent(path: Path) -> Path:
     for parent in (path, *path.parents):
         if parent.is_dir():
             return parent
     return Path(".")
+
+
+def check_name_length(path: Path, option: str) -> None:
+    """Refuse a file name longer than the file system takes (255 bytes on most), before
+    any work, rather than an ``OSError`` once the work is done."""
+    folder = _existing_parent(path.parent if str(path.parent) else Path("."))
+    try:
+        limit = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError, AttributeError):
+        limit = 255
+    size = len(os.fsencode(path.name))
+    if size > limit:
+        raise UsageError(
+            f"{option}: the name {path.name[:40]}... is {size} bytes long; this file system "
+            f"takes names of at most {limit} bytes: give a shorter name"
+        )
 
 
 def probe_writable(folder: Path, option: str, path: Path) -> None:
@@ -123,6 +200,8 @@ def being_written(path: str | Path) -> bool:
     exclusive lock); readers (a shared lock) do not count."""
     import fcntl
 
+    if os.path.abspath(path) in _HELD:
+        return False  # this process holds it (:func:`hold`): its own run replaces it
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except OSError:
@@ -143,7 +222,11 @@ def temporary_beside(path: str | Path) -> Path:
     """A new empty file beside ``path`` (``.<stem>-XXXX<suffix>``, so that a figure's
     format still follows the name), readable as a file the user creates would be."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=path.suffix, dir=path.parent or ".")
+    # the temporary name must fit the file system too: a long stem is cut (``.`` + stem
+    # + ``-`` + mkstemp's 8 characters + the suffix within 255 bytes)
+    room = 255 - 10 - len(os.fsencode(path.suffix))
+    stem = os.fsencode(path.stem)[: max(room, 1)].decode("utf-8", "ignore") or "x"
+    fd, tmp = tempfile.mkstemp(prefix=f".{stem}-", suffix=path.suffix, dir=path.parent or ".")
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)
@@ -151,10 +234,54 @@ def temporary_beside(path: str | Path) -> Path:
     return Path(tmp)
 
 
+#: the names this process holds for a run that will replace them (:func:`hold`): fds
+_HELD: dict[str, int] = {}
+
+
+def hold(path: Path, option: str = "--out") -> None:
+    """Hold the existing file ``path`` for this process until :func:`release` (or
+    :func:`install`): an exclusive lock on it, the lock a run being written holds, so
+    that another run asked to replace the same name at the same time is refused ("being
+    written by another run") instead of both saying saved while one is lost. Taken as
+    the options are checked, so that it spans the whole command; held once."""
+    import fcntl
+
+    if os.path.abspath(path) in _HELD:
+        return
+    busy = UsageError(
+        f"{option}: {path} is being written by another run; give another name, or wait "
+        "for that run to end"
+    )
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW)
+    except OSError as exc:
+        raise UsageError(f"{option}: cannot look at {path}: {exc.strerror or exc}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held, named = os.fstat(fd), os.stat(path)
+    except OSError:
+        os.close(fd)
+        raise busy from None
+    if (held.st_dev, held.st_ino) != (named.st_dev, named.st_ino):
+        os.close(fd)  # replaced between the open and the lock: another run has it
+        raise busy
+    _HELD[os.path.abspath(path)] = fd
+
+
+def release(path: Path | None) -> None:
+    """Let go of a name :func:`hold` took (nothing if it holds none)."""
+    if path is not None:
+        fd = _HELD.pop(os.path.abspath(path), None)
+        if fd is not None:
+            os.close(fd)
+
+
 def install(tmp: Path, path: Path, option: str = "--out") -> None:
     """Put the complete file ``tmp`` in place of ``path`` by a rename (atomic: a reader
     sees the old file or the new one, never a mix). Refused, with ``tmp`` removed, if
-    ``path`` has become something labcli does not replace (:func:`check_replaceable`)."""
+    ``path`` has become something labcli does not replace (:func:`check_replaceable`).
+    A hold on ``path`` (:func:`hold`) ends with it."""
+    release(path)
     try:
         check_replaceable(path, option)
     except UsageError:

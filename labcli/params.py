@@ -184,8 +184,30 @@ class Params:
         return json.dumps(self.to_dict())
 
     def replace(self, **sections: Any) -> Params:
-        """A copy with whole sections replaced, e.g. ``replace(sim=ideal_sim)``."""
-        return dataclasses.replace(self, **sections)
+        """A copy with whole sections replaced, e.g. ``replace(sim=ideal_sim)``.
+
+        A derived rig key (:func:`derived_rig_keys`: how the cart brakes, where it may
+        coast to) that followed its keys here follows them in the copy: a fitted friction
+        brings its braking with it. One the copy's rig sets to a value of its own, or
+        that this file gave explicitly, is kept as it is."""
+        import numpy as np
+
+        new = dataclasses.replace(self, **sections)
+        if not {"plant", "rig", "sim"} & set(sections):
+            return new
+        try:
+            before = derived_rig_keys(self.plant, self.sim)
+            after = derived_rig_keys(new.plant, new.sim)
+        except (TypeError, ValueError):  # a batch's per-rig arrays: the rig's are kept
+            return new
+        follow = {
+            key: float(after[key])
+            for key, value in before.items()
+            if _same(getattr(self.rig, key), value)
+            and _same(getattr(new.rig, key), value)
+            and np.ndim(after[key]) == 0
+        }
+        return dataclasses.replace(new, rig=dataclasses.replace(new.rig, **follow))
 
     def rigs(self, idx: Sequence[int], n: int) -> Params:
         """The parameters of the rigs ``idx`` of a batch of ``n`` (a Monte Carlo's):
@@ -207,6 +229,14 @@ class Params:
 
 
 _SECTIONS: dict[str, type] = {"plant": Plant, "rig": Rig, "sim": Sim}
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal floats (a per-rig array of a batch compares as never equal: it is set)."""
+    try:
+        return bool(a == b)
+    except (TypeError, ValueError):
+        return False
 
 
 def _check_type(value: Any, expected: type, key: str, where: str) -> Any:
@@ -262,6 +292,19 @@ def _build(section: str, table: Any, where: str) -> Any:
     return cls(**values)
 
 
+def params_file(path: str | Path | None = None) -> Path:
+    """The file a ``--params`` value names: the file itself, else a shipped one by its
+    name (``ip02``, ``ideal``), and ``None`` the shipped ``ip02``."""
+    from labcli.resources import shipped_params
+
+    if path is None:
+        return params_path("ip02")
+    file = Path(path)
+    if not file.exists():
+        file = shipped_params().get(str(path), file)  # a shipped file by its name
+    return file
+
+
 def load_params(path: str | Path | None = None) -> Params:
     """Load a parameters file; ``None`` loads the shipped ``data/params/ip02.toml``.
 
@@ -277,13 +320,8 @@ def load_params(path: str | Path | None = None) -> Params:
         If the file is missing or not TOML, or a key is unknown, missing or of the wrong
         type; the message names the key and the file.
     """
-    from labcli.resources import shipped_params
-
-    file = Path(path) if path is not None else params_path("ip02")
+    file = params_file(path)
     where = str(path) if path is not None else file.name
-    shipped = shipped_params()
-    if path is not None and not file.exists() and str(path) in shipped:
-        file, where = shipped[str(path)], str(path)  # a shipped file by its name
     import stat
 
     try:
@@ -297,6 +335,8 @@ def load_params(path: str | Path | None = None) -> Params:
         raise ParamsError(f"params file {where} is over 10 MB: not a parameter file")
     try:
         data = tomllib.loads(file.read_text(encoding="utf-8"))
+    except RecursionError:
+        raise ParamsError(f"{where} is not a parameter file: its tables nest too deep") from None
     except FileNotFoundError:
         raise ParamsError(f"params file {where} does not exist") from None
     except IsADirectoryError:

@@ -120,7 +120,12 @@ def parse_list(text: str, kind: Kind) -> list[float]:
     >>> [round(v, 4) for v in parse_list("90,180deg", ANGLE)]
     [1.5708, 3.1416]
     """
-    items = [item.strip() for item in str(text).split(",") if item.strip()]
+    items = [item.strip() for item in str(text).split(",")]
+    if any(items) and not all(items):
+        raise UsageError(
+            f"{text!r} has an empty item; give the values separated by single commas, e.g. 1,2,5"
+        )
+    items = [item for item in items if item]
     if len(items) > MAX_VALUES:
         raise UsageError(f"{len(items):,} values given; a list holds at most {MAX_VALUES:,}")
     if not items:

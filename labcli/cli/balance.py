@@ -154,7 +154,7 @@ def place_poles(
     from labcli.labs.place_poles import run_place_poles
 
     check_figure_path(bode, "--bode")
-    opts = common.run_options()
+    opts = common.run_options([("--bode", bode)])
     result = run_place_poles(
         opts,
         poles=poles,
@@ -171,7 +171,7 @@ def place_poles(
         from labcli.labs.place_poles import bode as bode_of
         from labcli.plotting import save
 
-        save(bode_of(result.recording or result.preview), bode)
+        save(bode_of(result.recording or result.preview), bode, option="--bode")
         result.notes.append(f"Bode figure saved to {bode}")
     return result
 

@@ -102,11 +102,7 @@ def calibrate_encoder(
     from labcli.labs.calibrate_encoder import calibrated_params, run_calibrate
     from labcli.params import dump_params
 
-    opts = common.run_options()
-    if save_params is not None:
-        from labcli.outputs import check_output
-
-        check_output(save_params, "--save-params", common.force)
+    opts = common.run_options([("--save-params", save_params)])
     result = run_calibrate(opts, length=length, angle=angle, trials=trials, channel=channel.value)
     if save_params is not None and result.measured and result.status == "complete":
         new = calibrated_params(opts, result)

@@ -97,6 +97,10 @@ def register(app: typer.Typer) -> None:
             raise UsageError(f"--duration: the check lasts (0, 600] s, got {duration:g} s")
         p = load_params(params)
         if save_params is not None:
+            from labcli.cli.options import read_by_every_command
+            from labcli.outputs import check_distinct
+
+            check_distinct([("--save-params", save_params)], read_by_every_command(params))
             check_output(save_params, "--save-params", force)
         result = check_hardware(
             p,

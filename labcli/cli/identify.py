@@ -89,6 +89,14 @@ def identify(
             "--jobs", "-j", min=1, max=64, help="Threads the replays run on. (default: 2)"
         ),
     ] = 2,
+    keep_worse: Annotated[
+        bool,
+        typer.Option(
+            "--keep-worse",
+            help="Write the fitted file even if it predicts the held-out runs worse than the "
+            "base (--force only replaces an existing file).",
+        ),
+    ] = False,
 ) -> Any:
     """Fit the rig in front of you from its own runs: its wiring sign, delay, actuator
     gain, friction and amplifier limit, and with the pendulum hanging its length and
@@ -97,7 +105,9 @@ def identify(
     Each run's recorded voltage is replayed on the simulator itself (the same physics the
     predictions use) and the keys are chosen so that it moves as the rig did. Some runs
     are held out and replayed on the base and on the fitted file: the fitted file (--out
-    FILE.toml) is written only if it predicts them better. A key the runs cannot
+    FILE.toml) is written only if it predicts them better, or as well (a tie), unless
+    --keep-worse; --force only lets it replace an existing file. No output may be one
+    of the runs, --validate or the base file, nor another output. A key the runs cannot
     determine keeps its base value and is named, with the experiment that would
     determine it (docs/identify.md).
 
@@ -126,7 +136,9 @@ def identify(
         return run_identification(opts, pendulum=pendulum, stages_of=stages)
     if pendulum or stages:
         raise UsageError("--pendulum and --stages go with --run (they choose its stages)")
-    _fit(common, runs, base, fit, validate or [], bootstrap, report, jobs)
+    if keep_worse and common.out is None:
+        raise UsageError("--keep-worse says to write the fitted file: give --out FILE.toml")
+    _fit(common, runs, base, fit, validate or [], bootstrap, report, jobs, keep_worse)
     raise typer.Exit(0)
 
 
@@ -139,25 +151,30 @@ def _fit(
     bootstrap: int,
     report: Path | None,
     jobs: int,
+    keep_worse: bool,
 ) -> None:
     """``labcli identify RUNS...``: the fit, its tables or JSON, and its files."""
     from labcli.identification.keys import parse_fit
     from labcli.identification.procedure import identify as fit_runs
-    from labcli.outputs import check_output, write_replacing
+    from labcli.outputs import check_distinct, check_output, write_all
+    from labcli.params import params_file
 
     keys = parse_fit(fit)
     out, plot, force = common.out, common.plot, common.force
-    if out is not None:
-        check_output(out, "--out", force)
+    base_option = "--base" if base is not None else "--params"
+    base = base or (None if common.params is None else str(common.params))
+    outputs = [("--out", out), ("--plot", plot), ("--report", report)]
+    inputs = [("run", r) for r in runs] + [("--validate", v) for v in validate]
+    check_distinct(outputs, [*inputs, (base_option, params_file(base))])
     if plot is not None:
         check_figure_path(plot)
-        check_output(plot, "--plot", force)
-    if report is not None:
-        check_output(report, "--report", force)
+    for option, path in outputs:
+        if path is not None:
+            check_output(path, option, force)
     progress = None if common.json else _progress()
     result = fit_runs(
         runs,
-        base=base or common.params or "ip02",
+        base=base or "ip02",
         fit=keys,
         validate=validate,
         bootstrap_count=bootstrap,
@@ -171,26 +188,28 @@ def _fit(
         typer.echo(json.dumps(result.to_dict(), indent=2, default=float))
     else:
         _print(result)
-    if not result.better and not force:
+    if not result.acceptable and not keep_worse:
         sys.stderr.write(
             "labcli: error: the fitted file predicts the held-out runs worse than the "
-            "base; nothing written (--force writes it anyway)\n"
+            "base; nothing written (--keep-worse writes it anyway)\n"
         )
         raise typer.Exit(1)
+    files = []
     if out is not None:
         text = result.toml(result.sources())
-        write_replacing(out, lambda p: p.write_text(text, encoding="utf-8"))
+        files.append((out, lambda p: p.write_text(text, encoding="utf-8")))
     if plot is not None or report is not None:
         from labcli.plotting.identify import identify_figure
 
         fig = identify_figure(result)
         if plot is not None:
-            write_replacing(plot, lambda p: fig.savefig(p, dpi=110))
+            files.append((plot, lambda p: fig.savefig(p, dpi=110)))
         if report is not None:
             from labcli.identification.page import report_html
 
             page = report_html(result, fig)
-            write_replacing(report, lambda p: p.write_text(page, encoding="utf-8"))
+            files.append((report, lambda p: p.write_text(page, encoding="utf-8")))
+    write_all(files)  # every output whole and in place together, or none of them
     if not common.json:
         for what, path in (("params", out), ("figure", plot), ("report", report)):
             if path is not None:

@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import inspect
 import math
+import os
 import shlex
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -325,6 +326,17 @@ def check_figure_path(path: Path | None, option: str = "--plot") -> None:
         raise UsageError(f"{option}: the folder {path.parent} does not exist")
 
 
+def read_by_every_command(params: str | Path | None = None) -> list[tuple[str, Path]]:
+    """The files a lab command reads: its ``--params`` file (or the shipped ip02), and
+    the lab sheets and parameter files labcli ships (no output may be one of them)."""
+    from labcli.params import params_file
+    from labcli.resources import lab_sheet_folder, shipped_params
+
+    shipped = [("a file labcli ships", p) for p in shipped_params().values()]
+    sheets = [("a lab sheet labcli ships", p) for p in sorted(lab_sheet_folder().glob("*.toml"))]
+    return [("--params", params_file(params)), *shipped, *sheets]
+
+
 @dataclass
 class Common:
     """The shared options of a lab command, as given."""
@@ -353,10 +365,14 @@ class Common:
     summary: Callable[[Any], None] | None = None  # prints the lab's design block
     announced: bool = False  # the design block is printed already (before the run)
 
-    def run_options(self) -> Any:
-        """Validate and turn into the library's :class:`~labcli.experiment.RunOptions`."""
+    def run_options(self, outputs: Sequence[tuple[str, Path | None]] = ()) -> Any:
+        """Validate and turn into the library's :class:`~labcli.experiment.RunOptions`.
+
+        ``outputs`` are the lab's own files (``--rlocus``, ``--save-params``...): each is
+        checked with ``--out`` and ``--plot`` (writable, not taken unless ``--force``, no
+        input of the command and no other of its outputs) before anything runs."""
         from labcli.experiment import RunOptions, check_shared
-        from labcli.outputs import check_output
+        from labcli.outputs import check_distinct, check_output
         from labcli.params import load_params
 
         rate = self.default_rate if self.rate is None else self.rate
@@ -372,10 +388,17 @@ class Common:
 
             check_display()
         params = load_params(self.params)
+        written = [("--out", None if self.no_run else self.out), ("--plot", self.plot), *outputs]
+        check_distinct(written, read_by_every_command(self.params))
         if self.out is not None and not self.no_run:
             check_output(self.out, "--out", self.force, make_parents=True)
-        if self.plot is not None:
-            check_output(self.plot, "--plot", self.force)
+            if self.force and not self.no_save and os.path.lexists(self.out):
+                from labcli.outputs import hold
+
+                hold(self.out)  # from now until the run replaces it
+        for option, path in written[1:]:
+            if path is not None:
+                check_output(path, option, self.force)
         return RunOptions(
             params=params,
             backend=self.backend.value,

@@ -50,8 +50,10 @@ def register(app: typer.Typer) -> None:
 
         Example: labcli params copy ip02 my-rig.toml
         """
-        from labcli.outputs import check_output, write_replacing
+        from labcli.cli.options import read_by_every_command
+        from labcli.outputs import check_distinct, check_output, write_replacing
 
+        check_distinct([("FILE", file)], [("NAME", _path(name)), *read_by_every_command()])
         check_output(file, "FILE", force)
         text = _path(name).read_text(encoding="utf-8")
         write_replacing(file, lambda p: p.write_text(text, encoding="utf-8"), "FILE")

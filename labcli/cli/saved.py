@@ -155,11 +155,12 @@ def analyze(
     check_limits(os_max, tr_max)
     if not 0 < settling_band < 100:
         raise UsageError(f"--settling-band: a band in (0, 100) %, got {settling_band:g} %")
-    if csv is not None:
-        from labcli.outputs import check_output
-
-        check_output(csv, "--csv", force)
     files = expand_paths(paths)
+    if csv is not None:
+        from labcli.outputs import check_distinct, check_output
+
+        check_distinct([("--csv", csv)], [("run", f) for f in files])
+        check_output(csv, "--csv", force)
     limits = Limits(os_max, tr_max, settling_band / 100.0, parse_yfinal(yfinal), parse_yinit(yinit))
     tasks = [(str(f), limits, per_run) for f in files]
     rows = _run_tasks(tasks, jobs, show=len(files) > 5 and not json_out)
@@ -232,11 +233,12 @@ def plot(
     Example: labcli plot runs/a.h5 runs/b.h5 -o compare.png
     """
     from labcli.cli.options import check_figure_path
-    from labcli.outputs import check_output
+    from labcli.outputs import check_distinct, check_output
     from labcli.plotting import plot_runs
 
     target = out or runs[0].with_suffix(".png")
     check_figure_path(target, "-o")
+    check_distinct([("-o", target)], [("run", r) for r in runs])
     check_output(target, "-o", force)
     loaded, failed = _read_all(runs)
     if not loaded:
@@ -276,11 +278,12 @@ def export(
       labcli export runs/a.h5 --mat a.mat
     """
     from labcli.exchange import export_csv, export_mat
-    from labcli.outputs import check_output
+    from labcli.outputs import check_distinct, check_output
     from labcli.storage import read_run
 
     if csv is None and mat is None:
         raise UsageError("give --csv FOLDER or --mat FILE (or both)")
+    check_distinct([("--mat", mat)], [("run", run)])
     if csv is not None:
         check_output(csv, "--csv", folder=True)
     if mat is not None:
@@ -352,7 +355,7 @@ def import_(
     from labcli.cli.output import fmt
     from labcli.exchange import import_file, parse_map
     from labcli.labs.registry import get_lab, ordered_metrics
-    from labcli.outputs import check_output
+    from labcli.outputs import check_distinct, check_output
 
     get_lab(lab)
     if out is not None and len(files) > 1:
@@ -364,7 +367,15 @@ def import_(
         if not file.is_file():
             raise UsageError(f"{file}: no such file")
     # every target is checked before anything is written
-    targets = [check_output(out or f.with_suffix(".h5"), "--out", force) for f in files]
+    targets = [out or f.with_suffix(".h5") for f in files]
+    check_distinct(
+        [
+            ("--out" if out is not None else f"the run file of {f}", t)
+            for f, t in zip(files, targets, strict=True)
+        ],
+        [("file", f) for f in files],
+    )
+    targets = [check_output(t, "--out", force) for t in targets]
     names = columns.split(",") if columns else None
     signals = parse_map(mapping)
     if len(files) == 1:
@@ -416,11 +427,12 @@ def report(
       labcli report 'runs/2026-12-*' -o week50.html --force
     """
     from labcli.cli.live import progress_bar
-    from labcli.outputs import check_output
+    from labcli.outputs import check_distinct, check_output
     from labcli.report import write_report
 
-    check_output(out, "-o", force)
     files = expand_paths(paths)
+    check_distinct([("-o", out)], [("run", f) for f in files])
+    check_output(out, "-o", force)
     with progress_bar(len(files), "drawing the figures", len(files) > 5) as advance:
         path, skipped = write_report(files, out, jobs, advance, cache=not no_cache)
     for name, why in skipped:

@@ -184,7 +184,7 @@ def step_p(
     check_figure_path(rlocus, "--rlocus")
     k_range_ = flat(k_range)
     sweep_ = flat(sweep)
-    opts = common.run_options()
+    opts = common.run_options([("--rlocus", rlocus)])
     result = run_step_p(
         opts,
         K=k,

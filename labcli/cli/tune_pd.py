@@ -231,7 +231,7 @@ def tune_pd(
     if zeros is not None and len(zeros) > 1 and not search:
         raise UsageError("--zero: a list of zeros goes with --search; give one zero to run")
     grid = flat(kd_range)
-    opts = common.run_options()
+    opts = common.run_options([("--rlocus", None if rlocus is None else Path(rlocus))])
     result = run_tune_pd(
         opts,
         Kd=kd,

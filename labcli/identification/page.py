@@ -29,14 +29,16 @@ def report_html(result: Any, fig: Any) -> str:
         for v in result.validation
     )
     notes = "".join(f"<li>{html.escape(n)}</li>" for n in result.notes)
-    verdict = "better" if result.better else "worse"
+    verdict = {"better": "better", "tie": "as well as the base (a tie)", "worse": "worse"}[
+        result.verdict
+    ]
     return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>labcli identify</title>
 <style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}
 td,th{{padding:2px 8px;border-bottom:1px solid #ddd;text-align:left}}</style></head>
 <body><h1>labcli identify</h1>
 <p>Fitted to {len(result.runs)} run(s) in {result.seconds:.1f} s; on the held-out runs the
-fitted file predicts {verdict} than the base.</p>
+fitted file predicts {verdict}{"" if result.verdict == "tie" else " than the base"}.</p>
 <h2>Fitted keys</h2><table><tr><th>key</th><th>base</th><th>fitted</th>
 <th>95 % interval</th><th>not identifiable because</th></tr>{"".join(rows)}</table>
 <h2>Validation (replayed)</h2><table><tr><th>run</th><th>lab</th><th>rms base [mm]</th>

@@ -38,6 +38,10 @@ from labcli.params import Params, dump_params, load_params
 
 #: a run that drives the motor to this share of the amplifier's limit reaches it
 REACHES_LIMIT = 0.9
+#: a fit whose held-out RMS is within this share of the base's predicts them as well
+TIE_SHARE = 1e-3
+#: or within this [m] a held-out run (a twentieth of an encoder count): a tie
+TIE_FLOOR = 1e-6
 #: how much of an upright (unstable) run a replay is compared over [s]
 UPRIGHT_WINDOW = 0.5
 
@@ -88,11 +92,27 @@ class Identification:
     evaluations: int = 0
 
     @property
-    def better(self) -> bool:
-        """True if the fitted file predicts the held-out runs better than the base."""
+    def verdict(self) -> str:
+        """How the fitted file predicts the held-out runs against the base: ``better``,
+        ``tie`` (within :data:`TIE_SHARE` of the base's RMS or :data:`TIE_FLOOR`, far
+        below an encoder count: the same prediction) or ``worse``."""
         base = sum(v.rms_base for v in self.validation)
         fitted = sum(v.rms_fitted for v in self.validation)
-        return fitted < base
+        tie = max(TIE_SHARE * base, TIE_FLOOR * len(self.validation))
+        if fitted < base - tie:
+            return "better"
+        return "tie" if fitted <= base + tie else "worse"
+
+    @property
+    def better(self) -> bool:
+        """True if the fitted file predicts the held-out runs better than the base
+        (beyond a tie)."""
+        return self.verdict == "better"
+
+    @property
+    def acceptable(self) -> bool:
+        """True if the fit may be written without ``--keep-worse``: better, or a tie."""
+        return self.verdict != "worse"
 
     def to_dict(self) -> dict[str, Any]:
         """``labcli identify --json``."""
@@ -103,6 +123,7 @@ class Identification:
             "runs": self.runs,
             "held_out": self.held_out,
             "better": self.better,
+            "verdict": self.verdict,
             "notes": self.notes,
             "seconds": self.seconds,
             "evaluations": self.evaluations,
@@ -180,6 +201,22 @@ def _chosen(
     return list(fit), {k: "not asked for (--fit)" for k in KEYS if k not in fit}
 
 
+def _once_each(paths: Sequence[str | Path]) -> None:
+    """Refuse a run file given twice (by any name): it would count twice in the fit, or
+    be fitted and held out at once."""
+    from labcli.outputs import file_identity
+
+    seen: dict[tuple[object, ...], str | Path] = {}
+    for path in paths:
+        first = seen.setdefault(file_identity(path), path)
+        if first is not path:
+            same = "" if str(first) == str(path) else f" (as {first})"
+            raise UsageError(
+                f"{path}: this run file is given twice{same}; give each run once (a held-out "
+                "run, --validate, is not also fitted)"
+            )
+
+
 def identify(
     paths: Sequence[str | Path],
     base: Params | str | Path | None = None,
@@ -216,11 +253,13 @@ def identify(
         For bad runs, keys or an unknown base (see :func:`load_records`).
     """
     started = time.perf_counter()
+    _once_each([*paths, *validate])
     base = base if isinstance(base, Params) else load_params(base)
-    records = load_records(paths)
+    rigs: dict[tuple[Any, ...], str] = {}
+    records = load_records(paths, rigs=rigs)
     notes: list[str] = []
     if validate:
-        held = load_records(validate, option="--validate")
+        held = load_records(validate, option="--validate", rigs=rigs)
         if round(held[0].rate, 6) != round(records[0].rate, 6):
             raise UsageError(
                 f"--validate: its runs are at {held[0].rate:g} Hz, the fitted ones at "

@@ -110,22 +110,71 @@ def _motor_sign(attrs: dict) -> int:
     return -1 if sign < 0 else 1
 
 
-def load_records(paths: Sequence[str | Path], option: str = "RUNS") -> list[Record]:
+def rig_of(attrs: dict) -> tuple[Any, ...] | None:
+    """Which rig a run was recorded on, as far as its file says: the simulator's physics
+    (its ``[plant]`` and ``[sim]``), or the board of a real rig; None for an imported run
+    (or a file that does not say)."""
+    import json
+
+    backend, params = attrs.get("backend"), attrs.get("params")
+    if not isinstance(params, dict):
+        return None
+    if backend == "sim":
+        physics = {k: params.get(k) for k in ("plant", "sim")}
+        return ("sim", json.dumps(physics, sort_keys=True, default=str))
+    if backend == "quanser":
+        rig = params.get("rig") or {}
+        return ("quanser", str(rig.get("board_type")), str(rig.get("board_id")))
+    return None
+
+
+def _rig_words(first: tuple[Any, ...], other: tuple[Any, ...]) -> str:
+    if first[0] != other[0]:
+        return "the simulator and a real rig"
+    if first[0] == "sim":
+        return "the simulator with other [plant] or [sim] values"
+    return "real rigs on different boards"
+
+
+def load_records(
+    paths: Sequence[str | Path],
+    option: str = "RUNS",
+    rigs: dict[tuple[Any, ...], str] | None = None,
+) -> list[Record]:
     """Every stored run of the files ``paths``, checked: each has the time, voltage and
     cart position, a known lab, the same sample rate as the others, and enough motion
     to fit to (a cart that moves, or a pendulum that swings).
 
+    ``rigs`` (which rig each earlier file was recorded on) carries the check that every
+    run is of one rig across calls (the fitted runs, then ``--validate``).
+
     Raises
     ------
     UsageError
-        A file without a run the fit can use, runs at different rates, a lab labcli does
-        not know, or a run whose cart never moved (one line naming the file).
+        A file without a run the fit can use, a damaged file, runs at different rates or
+        of different rigs, a lab labcli does not know, a signal that is not finite, or a
+        run whose cart never moved (one line naming the file).
     """
+    from labcli.errors import RunFileError
     from labcli.storage import read_run
 
     records: list[Record] = []
+    rigs = {} if rigs is None else rigs  # the rig of each run read so far, with its file
     for path in paths:
-        run = read_run(path)
+        try:
+            run = read_run(path)
+        except RunFileError as exc:  # a damaged input is bad input here: one line, exit 2
+            raise UsageError(str(exc)) from None
+        rig = rig_of(run.attrs)
+        if rig is not None:
+            rigs.setdefault(rig, str(path))
+            if len(rigs) > 1:
+                first_rig, first = next(iter(rigs.items()))
+                raise UsageError(
+                    f"{option}: {first} and {path} were recorded on different rigs ("
+                    f"{_rig_words(first_rig, rig)}); identify fits one rig at a time: give "
+                    "runs of one rig"
+                )
         subs = run.runs or [run]
         for i, sub in enumerate(subs):
             name = str(path) if not run.runs else f"{path}#{i + 1}"
@@ -146,6 +195,15 @@ def load_records(paths: Sequence[str | Path], option: str = "RUNS") -> list[Reco
             x = np.asarray(sub.signals["x"], float)
             theta = np.asarray(sub.signals.get("theta", np.zeros_like(x)), float)
             pose = _pose(lab, sub.attrs, theta)
+            signals = {"u": u, "x": x, **({"theta": theta} if pose != "absent" else {})}
+            for signal, values in signals.items():
+                bad = np.flatnonzero(~np.isfinite(values))
+                if len(bad):
+                    raise UsageError(
+                        f"{name}: {signal} holds {len(bad)} value(s) that are not finite "
+                        f"(NaN or inf), the first at sample {bad[0]}; identify fits runs "
+                        "whose voltage and positions are numbers throughout"
+                    )
             if len(u) < 10:
                 raise UsageError(f"{name}: {len(u)} sample(s); identify needs a run of 10 or more")
             travel = float(np.ptp(x))

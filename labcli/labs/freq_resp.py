@@ -8,6 +8,7 @@ gain and phase beside the model's, the measured bandwidth and peak.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -53,8 +54,6 @@ LAB = "freq-resp"
 SIGNALS = ("t", "x", "ref", "u")
 OPTIONAL_SIGNALS = ("u",)
 HEADLINES = ("bandwidth", "peak_db")
-#: the highest frequency a run accepts [rad/s] (20 samples a period at 1 kHz)
-MAX_OMEGA = 300.0
 #: the span of the model's response for its bandwidth and peak [rad/s]
 MODEL_SPAN = (0.01, 1000.0)
 
@@ -139,11 +138,19 @@ def run_freq_resp(
     model = loop.frequency_response(log_grid(*MODEL_SPAN, 4000))
     predicted: dict[str, Any] = model.summary()
     if chirp is not None:
-        check_omegas(list(chirp), MAX_OMEGA, "--chirp")
+        check_omegas(list(chirp), opts.rate, "--chirp")
         if amp == 0:
             raise UsageError("--amp: the amplitude must not be zero")
         c = sheet["chirp"]
         duration = opts.duration or c["sweep"] + c["hold"]
+        shortest = 2.0 * math.pi / chirp[0] + c["hold"]
+        if duration < shortest:
+            raise UsageError(
+                f"--duration: a chirp from {chirp[0]:g} rad/s sweeps for at least one period "
+                f"of it ({2.0 * math.pi / chirp[0]:.4g} s), then holds {c['hold']:g} s at "
+                f"{chirp[1]:g} rad/s: give at least {math.ceil(shortest * 100) / 100:g}s, got "
+                f"{duration:g} s"
+            )
         reference = Chirp(amp, chirp[0], chirp[1], duration - c["hold"])
         refs, plans = [reference], [RunPlan(label="chirp")]
         design.update(amp=amp, chirp=list(chirp), sweep=reference.sweep)
@@ -154,7 +161,7 @@ def run_freq_resp(
         transient = (
             s["transient"] if opts.duration is None else min(s["transient"], opts.duration / 3)
         )
-        sweep = plan_sweep(amp, wanted, transient, s["periods"], MAX_OMEGA, opts.duration)
+        sweep = plan_sweep(amp, wanted, transient, s["periods"], opts.rate, opts.duration)
         refs, plans, duration = sweep.references, sweep.plans(), sweep.duration
         design.update(amp=sweep.amp, omegas=list(sweep.omegas), transient=sweep.transient)
         at = np.asarray(sweep.omegas)

@@ -50,8 +50,6 @@ if TYPE_CHECKING:
     from labcli.storage import Run
 
 LAB = "place-poles"
-#: the highest sine frequency of a run [rad/s]
-MAX_OMEGA = 300.0
 SIGNALS = ("t", "x", "theta", "u", "u_cmd", "ref")
 OPTIONAL_SIGNALS = ("u_cmd", "ref")
 HEADLINES = ("theta_max", "runs")
@@ -102,7 +100,7 @@ def run_place_poles(
             list(sine["omegas"] if omegas is None else omegas),
             sine["transient"],
             sine["periods"],
-            MAX_OMEGA,
+            opts.rate,
             opts.duration,
         )
         design.update(amp=sweep.amp, omegas=list(sweep.omegas), transient=sweep.transient)

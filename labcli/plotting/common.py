@@ -184,11 +184,15 @@ def stem(run: Run) -> str:
     return Path(run.path).stem if run.path else "not saved"
 
 
-def save(fig: Any, path: str | Path, dpi: int = 110) -> Path:
-    """Save ``fig`` to ``path`` and close it."""
+def save(fig: Any, path: str | Path, dpi: int = 110, option: str = "--plot") -> Path:
+    """Save ``fig`` to ``path`` whole (written beside it, then renamed over it) and close
+    it; ``option`` names the file in a message."""
+    from labcli.outputs import write_replacing
     from labcli.plotting.reuse import done_with
 
     lay_out(fig)
-    fig.savefig(path, dpi=dpi)
-    done_with(fig)
+    try:
+        write_replacing(Path(path), lambda p: fig.savefig(p, dpi=dpi), option)
+    finally:
+        done_with(fig)
     return Path(path)

@@ -72,9 +72,13 @@ def sgrid(ax: Any, reach: float, zeta: float | None, omega_n: float | None) -> N
 def root_locus(poles: Any, gains: Any, path: str | Path, *args: Any, **kwargs: Any) -> Path:
     """Save :func:`root_locus_figure` of ``poles`` over ``gains`` (and its other
     arguments) to ``path``."""
+    from labcli.outputs import write_replacing
+
     fig = root_locus_figure(poles, gains, *args, **kwargs)
-    fig.savefig(path, dpi=110)
-    done_with(fig)
+    try:
+        write_replacing(Path(path), lambda p: fig.savefig(p, dpi=110), "--rlocus")
+    finally:
+        done_with(fig)
     return Path(path)
 
 

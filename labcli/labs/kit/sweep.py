@@ -28,15 +28,27 @@ if TYPE_CHECKING:
 MAX_RUNS = 20
 
 
-def check_omegas(omegas: Sequence[float], max_omega: float, option: str = "--omega") -> None:
-    """Each frequency in (0, ``max_omega``] rad/s, at most :data:`MAX_RUNS` of them."""
+#: the fewest samples a period of a sine the loop tracks and measures
+SAMPLES_PER_PERIOD = 20
+
+
+def max_omega(rate: float) -> float:
+    """The highest frequency [rad/s] a loop at ``rate`` [Hz] samples
+    :data:`SAMPLES_PER_PERIOD` times a period (314.2 rad/s at 1 kHz)."""
+    return 2.0 * math.pi * rate / SAMPLES_PER_PERIOD
+
+
+def check_omegas(omegas: Sequence[float], rate: float, option: str = "--omega") -> None:
+    """Each frequency in (0, :func:`max_omega` of ``rate``] rad/s, at most
+    :data:`MAX_RUNS` of them."""
     if not omegas:
         raise UsageError(f"{option}: give at least one frequency, e.g. 1,2,5rad/s")
+    top = max_omega(rate)
     for w in omegas:
-        if not 0 < w <= max_omega:
+        if not 0 < w <= top:
             raise UsageError(
-                f"{option}: a frequency lies in (0, {max_omega:g}] rad/s (the loop samples "
-                f"it 20 times a period at 1 kHz), got {w:g} rad/s"
+                f"{option}: a frequency lies in (0, {top:.4g}] rad/s (the loop samples it "
+                f"{SAMPLES_PER_PERIOD} times a period at {rate:g} Hz), got {w:g} rad/s"
             )
     if len(omegas) > MAX_RUNS:
         raise UsageError(f"{option}: at most {MAX_RUNS} frequencies in one file, got {len(omegas)}")
@@ -73,12 +85,13 @@ def plan_sweep(
     omegas: Sequence[float],
     transient: float,
     periods: int,
-    max_omega: float,
+    rate: float,
     duration: float | None = None,
 ) -> SinePlan:
     """Check the sweep and plan it: a run lasts the transient, then ``periods`` periods
-    of the lowest frequency (or ``duration`` [s] if given)."""
-    check_omegas(omegas, max_omega)
+    of the lowest frequency (or ``duration`` [s] if given); ``rate`` [Hz] is the loop's,
+    which bounds the frequencies (:func:`check_omegas`)."""
+    check_omegas(omegas, rate)
     if amp == 0:
         raise UsageError("--amp: the amplitude must not be zero")
     longest = 2 * math.pi / min(omegas)
