@@ -39,6 +39,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from labcli.errors import UsageError
+
 STEP_METRICS = (
     "rise_time",
     "settling_time",
@@ -479,6 +481,12 @@ def step_metrics(
         Times relative to ``t[0]``; ``None`` where a metric is not reached. ``peak`` is
         the peak absolute value of ``y``, as MATLAB's ``Peak``.
 
+    Raises
+    ------
+    labcli.errors.UsageError
+        When ``t`` and ``y`` are not one-dimensional records of the same length with at
+        least 2 samples, hold a NaN or an inf, or ``t`` does not increase.
+
     Examples
     --------
     MATLAB's ``stepinfo`` examples. ``H = tf([8 18 32], [1 6 14 24])`` with
@@ -538,13 +546,49 @@ def step_metrics(
     ...                    settling_band=0.02 * 1.111224).settling_time, 4)
     2.8
     """
-    y = np.asarray(y, dtype=float)
-    if y.ndim != 1 or len(y) < 2 or len(np.asarray(t)) != len(y):
-        return StepMetrics(None, None, None, None, None, None, None)
+    t, y = _checked_record(t, y)
+    for label, value in (("reference", reference), ("final", final), ("initial", initial)):
+        if value is not None and not math.isfinite(value):
+            raise UsageError(f"step_metrics: {label} must be a finite number, got {value}")
     batch = step_metrics_batch(
         t, y[None, :], reference, settling_band, tail, final, initial=initial, discrete=discrete
     )
     return first_metrics(batch, reference)
+
+
+def _checked_record(t: ArrayLike, y: ArrayLike) -> tuple[NDArray, NDArray]:
+    """``t`` and ``y`` as float arrays, or a :class:`~labcli.errors.UsageError` naming what
+    is wrong with them (one line, as the commands' messages)."""
+    try:
+        t = np.asarray(t, dtype=float)
+        y = np.asarray(y, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise UsageError(f"step_metrics: t and y must be arrays of numbers ({e})") from None
+    if t.ndim != 1 or y.ndim != 1:
+        raise UsageError(
+            f"step_metrics: t and y must be one-dimensional, got shapes {t.shape} and {y.shape}"
+            " (use step_metrics_batch for many responses)"
+        )
+    if len(t) != len(y):
+        raise UsageError(
+            f"step_metrics: t has {len(t)} samples and y {len(y)}; give one time per sample"
+        )
+    if len(y) < 2:
+        raise UsageError(f"step_metrics: a step response needs at least 2 samples, got {len(y)}")
+    for label, values in (("t", t), ("y", y)):
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise UsageError(
+                f"step_metrics: {label} holds {bad.size} value(s) that are not finite"
+                f" (NaN or inf), the first at sample {bad[0]}"
+            )
+    steps = np.flatnonzero(np.diff(t) <= 0)
+    if steps.size:
+        raise UsageError(
+            f"step_metrics: t must increase from sample to sample; t[{steps[0] + 1}] ="
+            f" {t[steps[0] + 1]:g} s follows t[{steps[0]}] = {t[steps[0]]:g} s"
+        )
+    return t, y
 
 
 def first_metrics(batch: dict[str, NDArray], reference: float | None) -> StepMetrics:

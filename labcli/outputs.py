@@ -240,24 +240,36 @@ _HELD: dict[str, int] = {}
 
 def hold(path: Path, option: str = "--out") -> None:
     """Hold the existing file ``path`` for this process until :func:`release` (or
-    :func:`install`): an exclusive lock on it, the lock a run being written holds, so
-    that another run asked to replace the same name at the same time is refused ("being
-    written by another run") instead of both saying saved while one is lost. Taken as
-    the options are checked, so that it spans the whole command; held once."""
+    :func:`install`), so that another run asked to replace the same name at the same
+    time is refused ("being written by another run") instead of both saying saved while
+    one is lost. Taken as the options are checked, so that it spans the whole command;
+    held once.
+
+    The hold is an open-file-description write lock on the whole file (Linux's
+    ``F_OFD_SETLK``): it excludes another labcli's hold and nothing else; HDF5's own
+    ``flock`` locks (a reader's, a writer's) are separate locks, so a reader holding the
+    old file open does not stop ``--force`` replacing it. Where that lock is not to be
+    had (another system, a file this user may not write), nothing is held."""
     import fcntl
+    import struct
 
     if os.path.abspath(path) in _HELD:
         return
+    ofd_lock = getattr(fcntl, "F_OFD_SETLK", None)
+    if ofd_lock is None:
+        return
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_NONBLOCK | os.O_NOFOLLOW)
+    except OSError:
+        return  # not ours to write: replacing it needs only the folder, so nothing held
+    # struct flock: l_type, l_whence, l_start, l_len (0: the whole file), l_pid (0)
+    whole = struct.pack("hhqqi4x", fcntl.F_WRLCK, os.SEEK_SET, 0, 0, 0)
     busy = UsageError(
         f"{option}: {path} is being written by another run; give another name, or wait "
         "for that run to end"
     )
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW)
-    except OSError as exc:
-        raise UsageError(f"{option}: cannot look at {path}: {exc.strerror or exc}") from None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.fcntl(fd, ofd_lock, whole)
         held, named = os.fstat(fd), os.stat(path)
     except OSError:
         os.close(fd)
@@ -274,6 +286,13 @@ def release(path: Path | None) -> None:
         fd = _HELD.pop(os.path.abspath(path), None)
         if fd is not None:
             os.close(fd)
+
+
+def release_all() -> None:
+    """Let go of every name this process holds (a command's end, however it ended)."""
+    for fd in _HELD.values():
+        os.close(fd)
+    _HELD.clear()
 
 
 def install(tmp: Path, path: Path, option: str = "--out") -> None:

@@ -232,9 +232,10 @@ _SECTIONS: dict[str, type] = {"plant": Plant, "rig": Rig, "sim": Sim}
 
 
 def _same(a: Any, b: Any) -> bool:
-    """Equal floats (a per-rig array of a batch compares as never equal: it is set)."""
+    """Equal floats, to rounding (``0.397`` written for ``0.814 / 2 - 0.01``); a per-rig
+    array of a batch compares as never equal: it is set."""
     try:
-        return bool(a == b)
+        return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-12)
     except (TypeError, ValueError):
         return False
 

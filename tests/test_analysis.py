@@ -50,7 +50,6 @@ def test_not_reached_is_a_value_not_a_crash():
     flat = step_metrics(t, np.zeros_like(t), reference=0.15)
     assert flat.rise_time is None and flat.overshoot is None
     assert flat.steady_state_error == pytest.approx(0.15)
-    assert step_metrics([0.0], [0.0]).rise_time is None
 
 
 def test_negative_steps_and_non_zero_start():
@@ -299,3 +298,51 @@ def test_the_steady_state_error_is_the_records_whatever_yfinal_is():
     assert m.steady_state_error == pytest.approx(0.008, abs=1e-5)
     assert m.final_value == 0.15  # the metrics aim at the value given
     assert step_metrics(t, y, reference=0.15).steady_state_error == pytest.approx(0.008, abs=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("t", "y", "message"),
+    [
+        ([], [], "step_metrics: a step response needs at least 2 samples, got 0"),
+        ([0.0], [0.0], "step_metrics: a step response needs at least 2 samples, got 1"),
+        ([0, 1, 2], [0, 1], "step_metrics: t has 3 samples and y 2; give one time per sample"),
+        (
+            [0, 1, 2],
+            [0, np.nan, 1],
+            "step_metrics: y holds 1 value(s) that are not finite (NaN or inf), the first at"
+            " sample 1",
+        ),
+        (
+            [0, np.inf, 2],
+            [0, 1, 1],
+            "step_metrics: t holds 1 value(s) that are not finite (NaN or inf), the first at"
+            " sample 1",
+        ),
+        (
+            [0, 2, 1],
+            [0, 1, 1],
+            "step_metrics: t must increase from sample to sample; t[2] = 1 s follows t[1] = 2 s",
+        ),
+        (
+            [0, 1],
+            [[0, 1], [0, 1]],
+            "step_metrics: t and y must be one-dimensional, got shapes (2,) and (2, 2)"
+            " (use step_metrics_batch for many responses)",
+        ),
+    ],
+)
+def test_bad_records_are_refused_in_one_line(t, y, message):
+    """Issue 37 point 9: the Python API refuses empty, mismatched and NaN records."""
+    from labcli.errors import UsageError
+
+    with pytest.raises(UsageError) as caught:
+        step_metrics(t, y)
+    assert str(caught.value) == message
+    assert caught.value.exit_code == 2
+
+
+def test_a_non_finite_target_is_refused():
+    from labcli.errors import UsageError
+
+    with pytest.raises(UsageError, match="step_metrics: final must be a finite number, got nan"):
+        step_metrics([0.0, 1.0], [0.0, 1.0], final=float("nan"))

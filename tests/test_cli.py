@@ -278,7 +278,8 @@ def test_place_poles_sine_json_lists_frequency_response(cli):
         (["place-poles", "--poles=-1,-2,abc,-4"], "'abc' is not a complex number"),
         (
             ["place-poles", "--ref", "sine", "--omega", "0"],
-            "--omega: a frequency lies in (0, 300] rad/s",
+            "--omega: a frequency lies in (0, 314.2] rad/s (the loop samples it 20 times a period"
+            " at 1000 Hz), got 0 rad/s",
         ),
         (["observer", "--poles=-1,-2,-3"], "3 poles given"),
         (["lqr", "--q1", "-1"], "--q1: a state weight must be zero or positive, got -1"),

@@ -132,7 +132,14 @@ def test_the_figure_is_the_bode_of_the_model_and_the_measured_points(cli, tmp_pa
         (["--omega", "1", "--chirp", "1:5"], "--omega and --chirp are two ways to measure"),
         (["--chirp", "20:0.5"], "the band's low end must be positive and below its high end"),
         (["--chirp", "5"], "is not a band; write low:high"),
-        (["--omega", "400rad/s"], "a frequency lies in (0, 300] rad/s"),
+        (["--omega", "400rad/s"], "a frequency lies in (0, 314.2] rad/s"),
+        (["--omega", "100rad/s", "--rate", "200Hz"], "a frequency lies in (0, 62.83] rad/s"),
+        (["--omega", "1,,2"], "'1,,2' has an empty item"),
+        (
+            ["--chirp", "0.5:20rad/s", "--duration", "1s"],
+            "--duration: a chirp from 0.5 rad/s sweeps for at least one period of it (12.57 s),"
+            " then holds 2 s at 20 rad/s: give at least 14.57s, got 1 s",
+        ),
         (["--k", "-1"], "--k: the gain must be positive"),
         (["--amp", "0"], "--amp: the amplitude must not be zero"),
     ],

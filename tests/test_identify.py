@@ -190,7 +190,7 @@ def test_a_fit_that_predicts_worse_than_the_base_writes_nothing(bench, capsys, t
         "--validate", "book.h5", "--out", "worse.toml", capsys=capsys,
     )  # fmt: skip
     assert code == 1 and doc["better"] is False
-    assert err.strip().endswith("nothing written (--force writes it anyway)")
+    assert err.strip().endswith("nothing written (--keep-worse writes it anyway)")
     assert not (folder / "worse.toml").exists()
 
 
@@ -305,3 +305,206 @@ def test_the_experiment_then_the_fit_recovers_every_key(tmp_path, capsys):
     assert f["rig.motor_sign"]["value"] == 1
     assert doc["held_out"] == ["stage3.h5", "stage7.h5"]
     assert all(v["rms_fitted"] < v["rms_base"] / 5 for v in doc["validation"])
+
+
+def _bad_copy(folder: Path, name: str, signal: str, change) -> str:
+    """k8-n0.h5 with its ``signal`` replaced by ``change(signal)``."""
+    import shutil
+
+    shutil.copy(folder / "k8-n0.h5", folder / name)
+    with h5py.File(folder / name, "r+") as f:
+        data = f["signals"][signal][()]
+        del f["signals"][signal]
+        f["signals"][signal] = change(data)
+    return name
+
+
+_NOT_WITH_FORCE = (
+    "which this command reads; labcli never writes over its own input, not even with "
+    "--force: give another name"
+)
+
+
+@pytest.mark.parametrize(
+    "case, args, message",
+    [
+        (
+            "out over a run",
+            ["k8-n0.h5", "k16-n0.h5", "--out", "k8-n0.h5", "--force"],
+            f"--out: k8-n0.h5 is the input run, {_NOT_WITH_FORCE}",
+        ),
+        (
+            "report over a run",
+            ["k8-n0.h5", "k16-n0.h5", "--report", "k16-n0.h5", "--force"],
+            f"--report: k16-n0.h5 is the input run, {_NOT_WITH_FORCE}",
+        ),
+        (
+            "out over the held-out run",
+            ["k8-n0.h5", "k16-n0.h5", "--validate", "k30-n0.h5", "--out", "k30-n0.h5", "--force"],
+            f"--out: k30-n0.h5 is --validate, {_NOT_WITH_FORCE}",
+        ),
+        (
+            "a link to a run",
+            ["k8-n0.h5", "--out", "link.h5", "--force"],
+            f"--out: link.h5 is the input run k8-n0.h5, {_NOT_WITH_FORCE}",
+        ),
+        (
+            "./ spelling",
+            ["k8-n0.h5", "--out", "./k8-n0.h5", "--force"],
+            f"--out: k8-n0.h5 is the input run, {_NOT_WITH_FORCE}",
+        ),
+        (
+            "out over --params",
+            ["k8-n0.h5", "--params", "mine.toml", "--out", "mine.toml", "--force"],
+            f"--out: mine.toml is --params, {_NOT_WITH_FORCE}",
+        ),
+        (
+            "plot over --base",
+            ["k8-n0.h5", "--base", "mine.toml", "--plot", "mine.toml", "--force"],
+            f"--plot: mine.toml is --base, {_NOT_WITH_FORCE}",
+        ),
+        (
+            "two outputs on one path",
+            ["k8-n0.h5", "--out", "a.toml", "--report", "a.toml"],
+            "--report: a.toml is also --out; each output needs a file of its own: give "
+            "another name",
+        ),
+        (
+            "a run given twice",
+            ["k16-n0.h5", "k16-n0.h5"],
+            "k16-n0.h5: this run file is given twice; give each run once (a held-out run, "
+            "--validate, is not also fitted)",
+        ),
+        (
+            "a fitted run held out too",
+            ["k16-n0.h5", "k8-n0.h5", "--validate", "k16-n0.h5"],
+            "k16-n0.h5: this run file is given twice",
+        ),
+        (
+            "two rigs",
+            ["k8-n0.h5", "k16-n3.h5"],
+            "RUNS: k8-n0.h5 and k16-n3.h5 were recorded on different rigs (the simulator "
+            "with other [plant] or [sim] values); identify fits one rig at a time: give "
+            "runs of one rig",
+        ),
+        (
+            "a held-out run of another rig",
+            ["k8-n0.h5", "--validate", "k16-n3.h5"],
+            "--validate: k8-n0.h5 and k16-n3.h5 were recorded on different rigs",
+        ),
+        (
+            "a 303-character name",
+            ["k8-n0.h5", "--out", "a" * 298 + ".toml"],
+            "--out: the name aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa... is 303 bytes long; "
+            "this file system takes names of at most 255 bytes: give a shorter name",
+        ),
+        (
+            "NaN in u",
+            ["k16-n0.h5", "nan-u.h5"],
+            "nan-u.h5: u holds 1 value(s) that are not finite (NaN or inf), the first at "
+            "sample 100; identify fits runs whose voltage and positions are numbers "
+            "throughout",
+        ),
+        ("inf in u", ["inf-u.h5"], "inf-u.h5: u holds 1 value(s) that are not finite"),
+        (
+            "x shorter than t",
+            ["short-x.h5"],
+            "short-x.h5: /signals/x has 700 samples but the time axis t has 1500",
+        ),
+        (
+            "x of int8",
+            ["int8-x.h5"],
+            "int8-x.h5: /signals/x holds int8 values of shape (1500,); a signal holds "
+            "floating-point numbers, one row per sample",
+        ),
+        (
+            "--keep-worse without --out",
+            ["k8-n0.h5", "--keep-worse"],
+            "--keep-worse says to write the fitted file: give --out FILE.toml",
+        ),
+    ],
+)
+def test_an_output_never_replaces_an_input_and_bad_runs_are_refused(
+    bench, capsys, case, args, message
+):
+    """Issue 37 points 1 and 6: refused before any work, exit 2, one line, even with
+    --force; every file in the folder is as it was and nothing is added."""
+    import numpy as np
+
+    folder, _ = bench
+    if not (folder / "link.h5").exists():
+        (folder / "link.h5").symlink_to("k8-n0.h5")
+        (folder / "mine.toml").write_text((folder / "secret-0.toml").read_text())
+        nan_at = np.arange(1500) == 100
+        _bad_copy(folder, "nan-u.h5", "u", lambda u: np.where(nan_at, np.nan, u))
+        _bad_copy(folder, "inf-u.h5", "u", lambda u: np.where(np.arange(1500) == 7, np.inf, u))
+        _bad_copy(folder, "short-x.h5", "x", lambda x: x[:700])
+        _bad_copy(folder, "int8-x.h5", "x", lambda x: (x * 1000).astype("i1"))
+    before = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+    capsys.readouterr()
+    code = _labcli("identify", *args, cwd=folder)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.count("\n") == 1 and err.startswith(f"labcli: error: {message}"), err
+    after = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+    assert after == before
+
+
+def test_force_replaces_a_file_and_only_keep_worse_writes_a_worse_fit(bench, capsys):
+    """Issue 37 point 3: --force over an existing file does not consent to a fit worse
+    than the base (exit 1, the file as it was); --keep-worse does."""
+    folder, made = bench
+    assert _labcli("step-p", "--duration", "2s", "--out", "book2.h5", cwd=folder) == 0
+    (folder / "good.toml").write_text("# my rig\n")
+    fit = [made[("k8", 0.0)], made[("k30", 0.0)], "--fit", "sim.actuator_gain"]
+    fit += ["--validate", "book2.h5", "--out", "good.toml", "--force"]
+    code, doc, err = _identify(folder, *fit, capsys=capsys)
+    assert code == 1 and doc["verdict"] == "worse", err
+    assert err.strip().endswith("nothing written (--keep-worse writes it anyway)")
+    assert (folder / "good.toml").read_text() == "# my rig\n"
+    code, doc, err = _identify(folder, *fit, "--keep-worse", capsys=capsys)
+    assert code == 0 and doc["verdict"] == "worse", err
+    gain = doc["fitted"]["sim.actuator_gain"]["value"]
+    assert load_params(folder / "good.toml").sim.actuator_gain == pytest.approx(gain)
+
+
+def test_a_fit_within_the_noise_of_the_base_is_a_tie_and_written():
+    """Issue 37 point 4: the experiment's own file recorded on the base rig fitted back
+    to it differs from the base by 1e-5 mm of RMS: a tie, written without consent."""
+    from labcli.identification.procedure import Identification, Validation
+
+    def result(base: float, fitted: float) -> Identification:
+        v = Validation("ident.h5#3", "identify", base, fitted, {}, {}, {})
+        params = load_params()
+        return Identification(params, params, {}, [v], {}, ["ident.h5#3"], ["ident.h5#3"], 1.0)
+
+    tie = result(6.5686e-6, 6.5704e-6)  # the issue's figures [m]
+    assert tie.verdict == "tie" and tie.acceptable and not tie.better
+    assert result(6.0e-3, 6.004e-3).verdict == "tie"  # within a thousandth of the base
+    assert result(6.0e-3, 6.1e-3).verdict == "worse" and not result(6.0e-3, 6.1e-3).acceptable
+    assert result(6.0e-3, 3.0e-3).verdict == "better"
+
+
+def test_outputs_go_in_place_together_or_not_at_all(bench, capsys, monkeypatch):
+    """Issue 37 point 5: the params file, its figure and its report are written together;
+    when one of them cannot be written, none is left (nor a temporary file)."""
+    import labcli.identification.page as page
+
+    folder, made = bench
+    fit = [made[("k8", 0.0)], made[("k16", 0.0)], "--fit", "sim.actuator_gain"]
+    names = {"--out": "all.toml", "--plot": "all.png", "--report": "all.html"}
+    args = [a for option, name in names.items() for a in (option, name)]
+    real = page.report_html
+    monkeypatch.setattr(page, "report_html", lambda *a: real(*a) + "\ud800")  # unwritable
+    code, _, err = _identify(folder, *fit, *args, capsys=capsys)
+    assert code == 1, err
+    assert not any((folder / name).exists() for name in names.values())
+    assert not [p for p in folder.iterdir() if p.name.startswith(".all")]
+    monkeypatch.setattr(page, "report_html", real)
+    code, doc, err = _identify(folder, *fit, *args, capsys=capsys)
+    assert code == 0, err
+    assert load_params(folder / "all.toml").sim.actuator_gain == pytest.approx(
+        doc["fitted"]["sim.actuator_gain"]["value"]
+    )
+    assert (folder / "all.png").read_bytes()[:4] == b"\x89PNG"
+    assert "<html" in (folder / "all.html").read_text()[:200].lower()

@@ -20,28 +20,28 @@ from labcli.storage import Run
 
 
 def test_a_sweep_plans_one_labelled_run_per_frequency():
-    sweep = plan_sweep(0.1, [1.0, 2.0, 5.0], transient=4.0, periods=3, max_omega=300.0)
+    sweep = plan_sweep(0.1, [1.0, 2.0, 5.0], transient=4.0, periods=3, rate=1000.0)
     assert sweep.duration == pytest.approx(4.0 + 3 * 2 * math.pi + 0.2)
     assert [r.omega for r in sweep.references] == [1.0, 2.0, 5.0]
     plans = sweep.plans()
     assert [p.label for p in plans] == ["omega=1 rad/s", "omega=2 rad/s", "omega=5 rad/s"]
     assert plans[2].settings == {"omega": 5.0, "amp": 0.1}
-    assert plan_sweep(0.1, [1.0], 4.0, 3, 300.0, duration=9.0).duration == 9.0
+    assert plan_sweep(0.1, [1.0], 4.0, 3, 1000.0, duration=9.0).duration == 9.0
 
 
 @pytest.mark.parametrize(
     ("amp", "omegas", "message"),
     [
         (0.1, [], "--omega: give at least one frequency"),
-        (0.1, [0.0], "--omega: a frequency lies in (0, 300] rad/s"),
-        (0.1, [301.0], "got 301 rad/s"),
+        (0.1, [0.0], "--omega: a frequency lies in (0, 314.2] rad/s"),
+        (0.1, [315.0], "got 315 rad/s"),
         (0.1, [1.0] * (MAX_RUNS + 1), f"at most {MAX_RUNS} frequencies in one file"),
         (0.0, [1.0], "--amp: the amplitude must not be zero"),
     ],
 )
 def test_a_bad_sweep_is_refused(amp, omegas, message):
     with pytest.raises(UsageError, match=message.replace("(", r"\(").replace(")", r"\)")):
-        plan_sweep(amp, omegas, 4.0, 3, 300.0)
+        plan_sweep(amp, omegas, 4.0, 3, 1000.0)
 
 
 def _run(omega, gain, phase, transient=1.0, settings=True, vmax=6.0, u_peak=1.0):

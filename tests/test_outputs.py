@@ -80,6 +80,9 @@ def test_force_does_not_replace_a_run_file_another_run_is_writing(cli, tmp_path)
 
 
 def test_three_force_writers_at_once_leave_one_whole_run(labcli_exe, tmp_path):
+    """Issue 37 point 7: of three ``--force`` runs on one name at once, those that overlap
+    another are refused (exit 2, "being written by another run"); every one that says
+    saved is the file left, whole."""
     (tmp_path / "old.h5").write_bytes(b"an old file")
     procs = [
         subprocess.Popen(
@@ -90,11 +93,48 @@ def test_three_force_writers_at_once_leave_one_whole_run(labcli_exe, tmp_path):
         )
         for _ in range(3)
     ]
+    saved = []
     for proc in procs:
         out, err = proc.communicate(timeout=300)
-        assert proc.returncode == 0, err.decode()
+        if proc.returncode == 0:
+            saved.append(out)
+        else:
+            assert proc.returncode == 2, err.decode()
+            assert "--out: old.h5 is being written by another run" in err.decode()
+    assert saved
     run = read_run(tmp_path / "old.h5")
     assert run.status == "complete" and len(run.signals["t"]) == 500
+    assert _leftovers(tmp_path) == []
+
+
+def test_a_force_run_is_refused_while_another_replaces_the_same_name(cli, labcli_exe, tmp_path):
+    """Deterministic: while one ``--realtime --force`` run is writing its replacement of
+    old.h5 (its temporary file beside it is the sign), a second ``--force`` run on the
+    name is refused, exit 2, and the first one's file is the one left."""
+    import time
+
+    (tmp_path / "old.h5").write_bytes(b"an old file")
+    first = subprocess.Popen(
+        [labcli_exe, "step-p", "--realtime", "--duration", "2s", "--out", "old.h5", "--force"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 120
+    while not _leftovers(tmp_path):  # its temporary .old-*.h5: it holds old.h5
+        assert first.poll() is None, first.communicate()
+        assert time.monotonic() < deadline, "the first run never started"
+        time.sleep(0.02)
+    r = cli(*RUN, "--out", "old.h5", "--force")
+    assert r.code == 2
+    assert r.err == (
+        "labcli: error: --out: old.h5 is being written by another run; give another name, "
+        "or wait for that run to end\n"
+    )
+    out, err = first.communicate(timeout=120)
+    assert first.returncode == 0, err.decode()
+    run = read_run(tmp_path / "old.h5")
+    assert run.status == "complete" and len(run.signals["t"]) == 2000
     assert _leftovers(tmp_path) == []
 
 
@@ -119,6 +159,7 @@ def _make(kind, target, tmp_path):
 
 @pytest.mark.parametrize("kind", ["fifo", "device", "folder", "symlink"])
 def test_force_refuses_anything_but_a_regular_file_and_removes_nothing(cli, tmp_path, kind):
+    assert cli(*RUN, "--out", "a.h5").code == 0
     for name, args in (
         ("target.h5", (*RUN, "--out", "target.h5", "--force")),
         ("target.png", (*RUN, "--no-save", "--plot", "target.png", "--force")),
@@ -142,7 +183,7 @@ def test_force_refuses_anything_but_a_regular_file_and_removes_nothing(cli, tmp_
 
 def test_every_other_output_is_refused_if_it_exists_unless_force(cli, tmp_path):
     assert cli(*RUN, "--out", "a.h5").code == 0
-    for name in ("fig.png", "notes.txt", "m.mat", "report.html", "rig.toml"):
+    for name in ("fig.png", "notes.txt", "m.mat", "report.html", "rig.toml", "rl.png", "b.png"):
         (tmp_path / name).write_text("mine")
     commands = [
         (("step-p", "--duration", "0.5s", "--no-save", "--plot", "fig.png"), "fig.png", "--plot"),
@@ -150,6 +191,8 @@ def test_every_other_output_is_refused_if_it_exists_unless_force(cli, tmp_path):
         (("export", "a.h5", "--mat", "m.mat"), "m.mat", "--mat"),
         (("report", "a.h5", "-o", "report.html"), "report.html", "-o"),
         (("params", "copy", "ip02", "rig.toml"), "rig.toml", "FILE"),
+        (("step-p", "--no-run", "--rlocus", "rl.png"), "rl.png", "--rlocus"),
+        (("place-poles", "--ref", "sine", "--no-run", "--bode", "b.png"), "b.png", "--bode"),
     ]
     for args, name, option in commands:
         r = cli(*args)
@@ -278,3 +321,71 @@ def test_a_failure_at_the_last_step_leaves_no_partial_output(
     assert r.err.count("\n") == 1 and "Traceback" not in r.err
     after = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
     assert sorted(set(after) - set(before)) == []
+
+
+_OWN_INPUT = (
+    "which this command reads; labcli never writes over its own input, not even with "
+    "--force: give another name"
+)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            ("analyze", "a.h5", "b.h5", "--csv", "b.h5"),
+            f"--csv: b.h5 is the input run, {_OWN_INPUT}",
+        ),
+        (("export", "a.h5", "--mat", "a.h5"), f"--mat: a.h5 is the input run, {_OWN_INPUT}"),
+        (("report", "a.h5", "-o", "a.h5"), f"-o: a.h5 is the input run, {_OWN_INPUT}"),
+        (("plot", "a.h5", "-o", "alias.png"), f"-o: alias.png is the input run a.h5, {_OWN_INPUT}"),
+        (
+            ("import", "rows/a.csv", "--lab", "step-p", "--out", "rows/a.csv"),
+            f"--out: rows/a.csv is the input file, {_OWN_INPUT}",
+        ),
+        (
+            ("step-p", "--params", "mine.toml", "--out", "mine.toml"),
+            f"--out: mine.toml is --params, {_OWN_INPUT}",
+        ),
+        (
+            (
+                "calibrate-encoder",
+                "--length",
+                "11in",
+                "--params",
+                "mine.toml",
+                "--save-params",
+                "./mine.toml",
+            ),
+            f"--save-params: mine.toml is --params, {_OWN_INPUT}",
+        ),  # fmt: skip
+        (
+            ("hardware", "check", "--params", "mine.toml", "--save-params", "mine.toml"),
+            f"--save-params: mine.toml is --params, {_OWN_INPUT}",
+        ),
+        (
+            ("step-p", "--duration", "0.5s", "--plot", "f.png", "--rlocus", "f.png"),
+            "--rlocus: f.png is also --plot; each output needs a file of its own",
+        ),
+    ],
+)
+def test_no_command_writes_over_its_own_input_even_with_force(cli, tmp_path, args, message):
+    """Issue 37: the one rule, in every command that writes: no output is one of its
+    inputs (compared as files: a link, ``./``), nor another of its outputs; refused
+    before any work, exit 2, even with --force, and every file as it was."""
+    for name in ("a.h5", "b.h5"):
+        assert cli(*RUN, "--out", name).code == 0
+    assert cli("export", "a.h5", "--csv", "rows").code == 0
+    (tmp_path / "mine.toml").write_text(_shipped_text())
+    (tmp_path / "alias.png").symlink_to("a.h5")
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    r = cli(*args, "--force")
+    assert r.code == 2, r.err
+    assert r.err.count("\n") == 1 and r.err.startswith(f"labcli: error: {message}"), r.err
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+
+
+def _shipped_text() -> str:
+    from labcli.resources import params_path
+
+    return params_path("ip02").read_text()

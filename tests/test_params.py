@@ -1,11 +1,19 @@
 import dataclasses
 import math
 import tomllib
+from dataclasses import asdict
 
 import pytest
 
 from labcli.errors import ParamsError
-from labcli.params import coast_distance, dump_params, load_params
+from labcli.params import (
+    COAST_MARGIN,
+    coast_distance,
+    dump_params,
+    equivalent_mass,
+    load_params,
+    model_braking_time,
+)
 from labcli.resources import params_path
 
 
@@ -153,3 +161,55 @@ def test_a_written_file_leaves_the_braking_keys_to_follow_the_friction(tmp_path,
     (tmp_path / "stiffer.toml").write_text(stiffer)
     loaded = load_params(tmp_path / "stiffer.toml")
     assert loaded.rig.braking_friction == pytest.approx(2 * params.rig.braking_friction)
+
+
+@pytest.mark.parametrize(
+    ("key", "section", "change", "expected"),
+    [
+        (
+            "braking_time",
+            "sim",
+            {"cart_viscous_damping": 0.8},
+            lambda p: model_braking_time(p.plant, 0.8),
+        ),
+        (
+            "braking_friction",
+            "sim",
+            {"cart_coulomb_friction": 0.15},
+            lambda p: 0.15 / equivalent_mass(p.plant),
+        ),
+        ("coast_limit", "plant", {"track_length": 0.7}, lambda p: 0.35 - COAST_MARGIN),
+    ],
+)
+def test_each_derived_key_follows_its_source_and_a_set_one_is_kept(
+    params, key, section, change, expected
+):
+    """Issue 37 point 2: every derived rig key moves with the key it derives from when a
+    section is replaced (a fit's, an edit's); one the rig sets to its own value stays."""
+    new = getattr(params, section).__class__(**{**asdict(getattr(params, section)), **change})
+    moved = params.replace(**{section: new})
+    assert getattr(moved.rig, key) == pytest.approx(expected(moved))
+    assert getattr(moved.rig, key) != pytest.approx(getattr(params.rig, key))
+    own = params.replace(rig=dataclasses.replace(params.rig, **{key: 0.123}))
+    assert getattr(own.replace(**{section: new}).rig, key) == 0.123
+
+
+def test_a_fitted_friction_brings_its_coast_into_the_written_file(tmp_path, params):
+    """The issue's rig: 0.15 N Coulomb friction and 0.8 N s/m viscous damping coast
+    97.4 mm from 0.84 m/s at 0 V; the file written for it predicts the same coast (the
+    base's braking values gave 77.8 mm, a stop 20 mm too late)."""
+    sim = dataclasses.replace(params.sim, cart_coulomb_friction=0.15, cart_viscous_damping=0.8)
+    (tmp_path / "fitted.toml").write_text(dump_params(params.replace(sim=sim)))
+    rig = load_params(tmp_path / "fitted.toml").rig
+    coast = coast_distance(0.84, rig.braking_time, rig.braking_friction)
+    assert coast == pytest.approx(0.0974, abs=5e-4)
+    assert coast_distance(0.84, params.rig.braking_time, params.rig.braking_friction) == (
+        pytest.approx(0.0778, abs=5e-4)
+    )
+
+
+def test_a_file_nested_too_deep_is_one_line(tmp_path):
+    """Issue 37 point 6: a TOML nested 50,000 deep is refused, not a RecursionError."""
+    (tmp_path / "deep.toml").write_text("a = " + "[" * 50000 + "]" * 50000 + "\n")
+    with pytest.raises(ParamsError, match="is not a parameter file: its tables nest too deep"):
+        load_params(tmp_path / "deep.toml")

@@ -90,3 +90,55 @@ def test_sigkill_leaves_a_readable_file_with_all_but_the_last_second(labcli_exe,
     t = run.signals["t"]
     assert t[-1] >= t0 + (killed - wall0) - 1.0
     assert len(run.signals["x"]) == len(t) and run.attrs["lab"] == "step-p"
+
+
+_SLOW_FIT = """
+import sys, threading, time
+from pathlib import Path
+import labcli.identification.fit as fit
+
+ready, real = Path(sys.argv[1]), fit.replay
+
+
+def slow_replay(*args):
+    # each replay takes a second, as a long run's does: a stop meets the threads busy
+    ready.touch()
+    time.sleep(1.0)
+    return real(*args)
+
+
+fit.replay = slow_replay
+sys.argv = ["labcli", "identify", *sys.argv[2:]]
+from labcli.cli.main import main
+
+main()
+"""
+
+
+@pytest.mark.slow
+def test_a_second_ctrl_c_during_a_fit_still_exits_130_in_one_line(cli, tmp_path):
+    """Issue 37: the first Ctrl-C stops the fit; a second one, while the fit's threads
+    finish the replays under way, is held: exit 130, one line, no traceback."""
+    import sys
+
+    for k in ("8", "16.2"):
+        assert cli("step-p", "--k", k, "--duration", "1s", "--out", f"k{k}.h5").code == 0
+    ready = tmp_path / "fitting"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _SLOW_FIT, str(ready), "k8.h5", "k16.2.h5"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while not ready.exists():  # the sign that the fit's threads are replaying
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the fit never started"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    said = proc.stderr.readline()  # the first press acted on: labcli is ending
+    proc.send_signal(signal.SIGINT)  # the second, while any replay thread is still busy
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, said + err
+    assert said + err == "labcli: interrupted: interrupted by the user (Ctrl-C)\n"

@@ -35,6 +35,22 @@ def backend_class(name: str) -> Any:
     return getattr(import_module(module), cls)
 
 
+def rig_identity(name: Any, params: Any) -> tuple[str, ...] | None:
+    """Which rig a run of backend ``name`` was recorded on, from the ``params`` its file
+    stores (see :meth:`.base.Backend.rig_identity`); None for a backend labcli does not
+    know (an imported run) or a file that does not say."""
+    if name not in BACKENDS or not isinstance(params, dict):
+        return None
+    return backend_class(name).rig_identity(params)
+
+
+def rig_difference(first: tuple[str, ...], other: tuple[str, ...]) -> str:
+    """How rigs ``first`` and ``other`` (two :func:`rig_identity` answers) differ, in words."""
+    if first[0] != other[0]:
+        return f"the {first[0]} backend and the {other[0]} backend"
+    return backend_class(first[0]).rig_difference
+
+
 def batch_backends() -> list[str]:
     """The backends that step many rigs at once (sweeps and Monte Carlo studies)."""
     return [name for name in BACKENDS if backend_class(name).batch]

@@ -184,6 +184,14 @@ class Backend(Protocol):
     def diagnostics(self) -> dict[str, Any] | None:
         """What the device reported about the run (None: nothing to report)."""
 
+    @classmethod
+    def rig_identity(cls, params: dict[str, Any]) -> tuple[str, ...] | None:
+        """Which rig a run of this backend was recorded on, from the ``params`` its file
+        stores: runs with equal identities are of one rig (None: the file does not say)."""
+
+    #: how two rigs of this backend differ, in words ("real rigs on different boards")
+    rig_difference: str
+
 
 class CountingBackend:
     """The conversion every backend shares: raw counts in, SI units out.

@@ -79,6 +79,14 @@ class QuanserBackend(CountingBackend):
     name = "quanser"
     n = 1
     batch = False
+    rig_difference = "real rigs on different boards"
+
+    @classmethod
+    def rig_identity(cls, params: dict[str, Any]) -> tuple[str, ...] | None:
+        """A real rig is known by the board it is wired to (its type and number)."""
+        rig = params.get("rig") or {}
+        return (cls.name, str(rig.get("board_type")), str(rig.get("board_id")))
+
     paced = True
     attended = True
     counts_dtype = "i8"

@@ -24,6 +24,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -92,6 +93,16 @@ class SimBackend(CountingBackend):
 
     name = "sim"
     batch = True
+    rig_difference = "the simulator with other [plant] or [sim] values"
+
+    @classmethod
+    def rig_identity(cls, params: dict[str, Any]) -> tuple[str, ...] | None:
+        """The simulated rig is its physics: the run's ``[plant]`` and ``[sim]`` tables."""
+        import json
+
+        physics = {k: params.get(k) for k in ("plant", "sim")}
+        return (cls.name, json.dumps(physics, sort_keys=True, default=str))
+
     attended = False
 
     @classmethod

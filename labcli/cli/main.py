@@ -178,6 +178,41 @@ def _fail(message: str, code: int) -> None:
     sys.exit(code)
 
 
+def _ending(argv: list[str] | None) -> None:
+    """A stopped labcli is ending already: a further stop signal is ignored, so that a
+    second Ctrl-C cannot cut Python's exit short (it would die of the signal, exit -2,
+    with a traceback). Only as the program itself (``argv`` None): a caller's process
+    keeps its handlers."""
+    if argv is None:
+        from labcli.interrupts import STOP_SIGNALS
+
+        for stop in STOP_SIGNALS:
+            signal.signal(stop, signal.SIG_IGN)
+
+
+def _stopped_inside(exc: BaseException) -> bool:
+    """True if a stop signal's ``KeyboardInterrupt`` caused ``exc`` (a library that turns
+    it into an error of its own, as Python's import of an extension does)."""
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return False
+
+
+def _command(argv: list[str] | None) -> object:
+    """Run the command; whatever happens, the names it held for replacing are let go."""
+    from labcli.outputs import release_all
+
+    try:
+        return build_app()(args=argv, prog_name="labcli", standalone_mode=False)
+    finally:
+        release_all()
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the CLI with ``argv`` (default: ``sys.argv[1:]``)."""
     import warnings
@@ -195,15 +230,17 @@ def main(argv: list[str] | None = None) -> None:
 
     EARLY_LINE.say(sys.argv[1:] if argv is None else list(argv), {lab.name for lab in all_labs()})
     try:
-        code = build_app()(args=argv, prog_name="labcli", standalone_mode=False)
+        code = _command(argv)
     except Stopped as exc:
         EARLY_LINE.wipe()
+        _ending(argv)
         sys.stderr.write(f"labcli: interrupted: {exc}\n")
         sys.exit(130)
     except LabcliError as exc:
         _fail(str(exc), exc.exit_code)
     except KeyboardInterrupt as exc:
         EARLY_LINE.wipe()
+        _ending(argv)
         reason = getattr(exc, "reason", None)
         sys.stderr.write(f"labcli: interrupted{': ' + reason if reason else ''}\n")
         sys.exit(130)
@@ -219,7 +256,12 @@ def main(argv: list[str] | None = None) -> None:
                 sys.exit(0)
             _fail(message, int(exc.exit_code))
         if type(exc).__name__ == "Abort":  # Ctrl-C at a prompt
+            _ending(argv)
             sys.stderr.write("labcli: aborted\n")
+            sys.exit(130)
+        if _stopped_inside(exc):  # a Ctrl-C inside an import becomes an ImportError
+            _ending(argv)
+            sys.stderr.write("labcli: interrupted: interrupted by the user (Ctrl-C)\n")
             sys.exit(130)
         if os.environ.get("LABCLI_DEBUG"):
             raise

@@ -163,8 +163,17 @@ class Replayer:
         if len(chunks) == 1:
             x, th = part(chunks[0])
         else:
-            with ThreadPoolExecutor(len(chunks)) as pool:
+            from labcli.interrupts import uninterruptible
+
+            pool = ThreadPoolExecutor(len(chunks))
+            try:
                 parts = list(pool.map(part, chunks))
+            finally:
+                # a stop waits here for the replays under way (a fraction of a second),
+                # held from a second Ctrl-C: a thread left running is joined as Python
+                # exits, where a signal kills it with a traceback (exit -2, not 130)
+                with uninterruptible():
+                    pool.shutdown(wait=True, cancel_futures=True)
             x = np.concatenate([p[0] for p in parts])
             th = np.concatenate([p[1] for p in parts])
         return x, th

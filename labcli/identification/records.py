@@ -111,29 +111,12 @@ def _motor_sign(attrs: dict) -> int:
 
 
 def rig_of(attrs: dict) -> tuple[Any, ...] | None:
-    """Which rig a run was recorded on, as far as its file says: the simulator's physics
-    (its ``[plant]`` and ``[sim]``), or the board of a real rig; None for an imported run
+    """Which rig a run was recorded on, as far as its file says (the backend decides what
+    makes a rig: the simulator's physics, a real rig's board); None for an imported run
     (or a file that does not say)."""
-    import json
+    from labcli.backends import rig_identity
 
-    backend, params = attrs.get("backend"), attrs.get("params")
-    if not isinstance(params, dict):
-        return None
-    if backend == "sim":
-        physics = {k: params.get(k) for k in ("plant", "sim")}
-        return ("sim", json.dumps(physics, sort_keys=True, default=str))
-    if backend == "quanser":
-        rig = params.get("rig") or {}
-        return ("quanser", str(rig.get("board_type")), str(rig.get("board_id")))
-    return None
-
-
-def _rig_words(first: tuple[Any, ...], other: tuple[Any, ...]) -> str:
-    if first[0] != other[0]:
-        return "the simulator and a real rig"
-    if first[0] == "sim":
-        return "the simulator with other [plant] or [sim] values"
-    return "real rigs on different boards"
+    return rig_identity(attrs.get("backend"), attrs.get("params"))
 
 
 def load_records(
@@ -155,6 +138,7 @@ def load_records(
         of different rigs, a lab labcli does not know, a signal that is not finite, or a
         run whose cart never moved (one line naming the file).
     """
+    from labcli.backends import rig_difference
     from labcli.errors import RunFileError
     from labcli.storage import read_run
 
@@ -172,7 +156,7 @@ def load_records(
                 first_rig, first = next(iter(rigs.items()))
                 raise UsageError(
                     f"{option}: {first} and {path} were recorded on different rigs ("
-                    f"{_rig_words(first_rig, rig)}); identify fits one rig at a time: give "
+                    f"{rig_difference(first_rig, rig)}); identify fits one rig at a time: give "
                     "runs of one rig"
                 )
         subs = run.runs or [run]
