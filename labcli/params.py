@@ -184,28 +184,29 @@ class Params:
         return json.dumps(self.to_dict())
 
     def replace(self, **sections: Any) -> Params:
-        """A copy with whole sections replaced, e.g. ``replace(sim=ideal_sim)``.
+        """A copy with whole sections replaced, e.g. ``replace(sim=ideal_sim)``: a model
+        variant of the same rig, whose rig keys (its safety stop's braking) stay as they
+        are. A new rig (a fit) is :meth:`refitted`."""
+        return dataclasses.replace(self, **sections)
 
-        A derived rig key (:func:`derived_rig_keys`: how the cart brakes, where it may
-        coast to) that followed its keys here follows them in the copy: a fitted friction
-        brings its braking with it. One the copy's rig sets to a value of its own, or
-        that this file gave explicitly, is kept as it is."""
+    def refitted(self, **sections: Any) -> Params:
+        """A copy with whole sections replaced by those of another rig (a fit's), whose
+        derived rig keys (:func:`derived_rig_keys`: how the cart brakes, where it may
+        coast to) follow their keys: a fitted friction brings its braking with it. A key
+        this rig sets to a value of its own (not its derivation), or that the new
+        sections set, is kept as it is."""
         import numpy as np
 
         new = dataclasses.replace(self, **sections)
-        if not {"plant", "rig", "sim"} & set(sections):
-            return new
-        try:
-            before = derived_rig_keys(self.plant, self.sim)
-            after = derived_rig_keys(new.plant, new.sim)
-        except (TypeError, ValueError):  # a batch's per-rig arrays: the rig's are kept
-            return new
+        before = derived_rig_keys(self.plant, self.sim)
+        after = derived_rig_keys(new.plant, new.sim)
         follow = {
             key: float(after[key])
             for key, value in before.items()
-            if _same(getattr(self.rig, key), value)
+            if np.ndim(after[key]) == 0
+            and not _same(after[key], value)
+            and _same(getattr(self.rig, key), value)
             and _same(getattr(new.rig, key), value)
-            and np.ndim(after[key]) == 0
         }
         return dataclasses.replace(new, rig=dataclasses.replace(new.rig, **follow))
 

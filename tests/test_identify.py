@@ -12,7 +12,7 @@ import h5py
 import pytest
 
 from labcli.cli.main import main
-from labcli.params import load_params
+from labcli.params import derived_rig_keys, load_params
 from labcli.storage import read_run
 
 #: the secret rig: gain +30 %, viscous damping -30 %, Coulomb friction +30 %, 3 ms delay
@@ -156,6 +156,11 @@ def test_identify_recovers_a_secret_rig_and_predicts_its_held_out_run(bench, cap
     assert abs(base["overshoot"] - truth["overshoot"]) > 1.0
     written = load_params(folder / f"fit-{noise:g}.toml")
     assert written.sim.actuator_gain == pytest.approx(f["sim.actuator_gain"]["value"])
+    # the track-safety stop's braking follows the fitted friction (issue 37 point 2)
+    own = derived_rig_keys(written.plant, written.sim)
+    for key in ("braking_time", "braking_friction", "coast_limit"):
+        assert getattr(written.rig, key) == pytest.approx(own[key], rel=1e-9), key
+    assert written.rig.braking_friction != pytest.approx(load_params().rig.braking_friction)
     assert written.sim.actuation_delay == pytest.approx(f["sim.actuation_delay"]["value"] / 1000)
     text = (folder / f"fit-{noise:g}.toml").read_text()
     assert re.search(

@@ -187,11 +187,13 @@ def test_each_derived_key_follows_its_source_and_a_set_one_is_kept(
     """Issue 37 point 2: every derived rig key moves with the key it derives from when a
     section is replaced (a fit's, an edit's); one the rig sets to its own value stays."""
     new = getattr(params, section).__class__(**{**asdict(getattr(params, section)), **change})
-    moved = params.replace(**{section: new})
+    moved = params.refitted(**{section: new})
     assert getattr(moved.rig, key) == pytest.approx(expected(moved))
     assert getattr(moved.rig, key) != pytest.approx(getattr(params.rig, key))
     own = params.replace(rig=dataclasses.replace(params.rig, **{key: 0.123}))
-    assert getattr(own.replace(**{section: new}).rig, key) == 0.123
+    assert getattr(own.refitted(**{section: new}).rig, key) == 0.123
+    # a model variant of the same rig (the ideal prediction's) keeps the rig's safety keys
+    assert getattr(params.replace(**{section: new}).rig, key) == getattr(params.rig, key)
 
 
 def test_a_fitted_friction_brings_its_coast_into_the_written_file(tmp_path, params):
@@ -199,7 +201,7 @@ def test_a_fitted_friction_brings_its_coast_into_the_written_file(tmp_path, para
     97.4 mm from 0.84 m/s at 0 V; the file written for it predicts the same coast (the
     base's braking values gave 77.8 mm, a stop 20 mm too late)."""
     sim = dataclasses.replace(params.sim, cart_coulomb_friction=0.15, cart_viscous_damping=0.8)
-    (tmp_path / "fitted.toml").write_text(dump_params(params.replace(sim=sim)))
+    (tmp_path / "fitted.toml").write_text(dump_params(params.refitted(sim=sim)))
     rig = load_params(tmp_path / "fitted.toml").rig
     coast = coast_distance(0.84, rig.braking_time, rig.braking_friction)
     assert coast == pytest.approx(0.0974, abs=5e-4)

@@ -214,13 +214,27 @@ def _command(argv: list[str] | None) -> object:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Run the CLI with ``argv`` (default: ``sys.argv[1:]``)."""
+    """Run the CLI with ``argv`` (default: ``sys.argv[1:]``, as the program ``labcli``).
+
+    SIGTERM and SIGHUP stop a command as Ctrl-C does while it runs; called with ``argv``
+    (from Python, a test), the caller's handlers are put back when it returns."""
+    stops = (signal.SIGTERM, signal.SIGHUP)
+    previous = {stop: signal.getsignal(stop) for stop in stops}
+    for stop in stops:
+        signal.signal(stop, _terminate)
+    try:
+        _main(argv)
+    finally:
+        if argv is not None:
+            for stop, handler in previous.items():
+                signal.signal(stop, handler if handler is not None else signal.SIG_DFL)
+
+
+def _main(argv: list[str] | None) -> None:
     import warnings
 
     from labcli.errors import LabcliError, Stopped
 
-    for stop in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(stop, _terminate)
     # numbers the user gave are checked where they enter; a numerical library's warning on
     # the way (an overflow in a design that is then refused) is not for the user to read
     warnings.filterwarnings("ignore", category=RuntimeWarning)

@@ -426,7 +426,7 @@ def apply(base: Params, keys: dict[str, KeyFit], rate: float) -> Params:
     sim = dataclasses.replace(base.sim, **changes["sim"])
     if sim.cart_static_friction < sim.cart_coulomb_friction:
         sim = dataclasses.replace(sim, cart_static_friction=sim.cart_coulomb_friction)
-    return base.replace(
+    return base.refitted(
         plant=dataclasses.replace(base.plant, **changes["plant"]),
         rig=dataclasses.replace(base.rig, **changes["rig"]),
         sim=sim,
