@@ -170,6 +170,10 @@ class Params:
     rig: Rig
     sim: Sim
     source: str = "ip02"
+    #: what is not known about the rig: ``"section.key" -> (low, high)`` in the key's
+    #: unit, from each key's ``interval = [low, high]`` (a fit's 95 % interval, a
+    #: datasheet's tolerance); the robust design draws rigs from it
+    intervals: dict[str, tuple[float, float]] = field(default_factory=dict, compare=False)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """The parameters as plain JSON-ready dictionaries (SI units)."""
@@ -260,7 +264,9 @@ def _check_type(value: Any, expected: type, key: str, where: str) -> Any:
     return value
 
 
-def _build(section: str, table: Any, where: str) -> Any:
+def _build(
+    section: str, table: Any, where: str, intervals: dict[str, tuple[float, float]] | None = None
+) -> Any:
     cls = _SECTIONS[section]
     if not isinstance(table, dict):
         raise ParamsError(f"{where}: [{section}] must be a table")
@@ -279,10 +285,14 @@ def _build(section: str, table: Any, where: str) -> Any:
                 continue
             raise ParamsError(f"{where}: missing key {key}")
         entry = table[name]
+        interval = None
         if isinstance(entry, dict):
-            extra = set(entry) - {"value", "unit", "source"}
+            extra = set(entry) - {"value", "unit", "source", "interval"}
             if "value" not in entry or extra:
-                raise ParamsError(f"{where}: {key} must be a value or {{ value, unit, source }}")
+                raise ParamsError(
+                    f"{where}: {key} must be a value or {{ value, unit, source, interval }}"
+                )
+            interval = entry.get("interval")
             unit = entry.get("unit", spec.metadata["unit"])
             if unit != spec.metadata["unit"]:
                 raise ParamsError(
@@ -291,7 +301,38 @@ def _build(section: str, table: Any, where: str) -> Any:
             entry = entry["value"]
         expected = {"float": float, "int": int, "bool": bool, "str": str}[spec.type]
         values[name] = _check_type(entry, expected, key, where)
+        if interval is not None:
+            low, high = check_interval(key, interval, float(values[name]), where)
+            if intervals is not None:
+                intervals[key] = (low, high)
     return cls(**values)
+
+
+def check_interval(key: str, interval: Any, value: float, where: str) -> tuple[float, float]:
+    """``interval = [low, high]`` of ``key``: two numbers, ``low <= value <= high``, both
+    inside the key's allowed range (:data:`RANGES`); ``(low, high)`` as floats."""
+    ok = (
+        isinstance(interval, list | tuple)
+        and len(interval) == 2
+        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in interval)
+    )
+    if not ok:
+        raise ParamsError(f"{where}: {key}'s interval must be [low, high], two numbers")
+    low, high = float(interval[0]), float(interval[1])
+    if not (math.isfinite(low) and math.isfinite(high) and low <= value <= high):
+        raise ParamsError(
+            f"{where}: {key}'s interval [{low:g}, {high:g}] must hold its value {value:g}"
+        )
+    if key not in RANGES:
+        raise ParamsError(f"{where}: {key} takes no interval (it is not a number of the rig)")
+    lo, hi, lo_open, hi_open = RANGES[key]
+    for end in (low, high):
+        if not ((end > lo if lo_open else end >= lo) and (end < hi if hi_open else end <= hi)):
+            raise ParamsError(
+                f"{where}: {key}'s interval [{low:g}, {high:g}] must lie in "
+                f"{_interval(lo, hi, lo_open, hi_open)}"
+            )
+    return low, high
 
 
 def params_file(path: str | Path | None = None) -> Path:
@@ -351,12 +392,15 @@ def load_params(path: str | Path | None = None) -> Params:
     for section in _SECTIONS:
         if section not in data:
             raise ParamsError(f"{where}: missing table [{section}]")
-    built = {name: _build(name, data[name], where) for name in _SECTIONS}
+    intervals: dict[str, tuple[float, float]] = {}
+    built = {name: _build(name, data[name], where, intervals) for name in _SECTIONS}
     derived = derived_rig_keys(built["plant"], built["sim"])
     missing = {k: v for k, v in derived.items() if math.isnan(getattr(built["rig"], k))}
     built["rig"] = dataclasses.replace(built["rig"], **missing)
     _validate(built, where)
-    return Params(plant=built["plant"], rig=built["rig"], sim=built["sim"], source=where)
+    return Params(
+        plant=built["plant"], rig=built["rig"], sim=built["sim"], source=where, intervals=intervals
+    )
 
 
 #: the physically possible (and safe) range of each number: (low, high, low open, high open)
@@ -526,8 +570,10 @@ def dump_params(params: Params, sources: dict[str, str] | None = None) -> str:
                 else repr(value)
             )
             src = sources.get(f"{section}.{spec.name}", spec.metadata["doc"])
+            interval = params.intervals.get(f"{section}.{spec.name}")
+            spread = f", interval = [{interval[0]!r}, {interval[1]!r}]" if interval else ""
             lines.append(
-                f'{spec.name} = {{ value = {text}, unit = "{spec.metadata["unit"]}", '
+                f'{spec.name} = {{ value = {text}, unit = "{spec.metadata["unit"]}"{spread}, '
                 f"source = {json.dumps(src)} }}"
             )
         lines.append("")

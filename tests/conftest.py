@@ -111,13 +111,12 @@ def run_in_pty(cmd, cwd, env, stdout_pipe=False, answer=None):
 
 #: the README's commands, run in a process of their own (tests/readme_commands.py)
 _README_RUN: dict = {}
+#: where a pytest-xdist worker finds the README's results (set by the controlling process)
+README_RESULTS_ENV = "LABCLI_TEST_README_RESULTS"
 
 
-def pytest_collection_finish(session):
-    """Start the README's commands as the session begins, if test_readme's tests are to
-    run: the minute they take uses the core the tests leave idle."""
-    if not any(item.path.name == "test_readme.py" for item in session.items):
-        return
+def _start_readme_commands() -> Path:
+    """Start the README's commands in a process of their own; the file of its results."""
     import subprocess
     import tempfile
 
@@ -135,6 +134,35 @@ def pytest_collection_finish(session):
         text=True,
     )
     _README_RUN.update(proc=proc, results=results, root=root)
+    return results
+
+
+def _in_parallel(config) -> bool:
+    """True in the controlling process of a pytest-xdist run (``-n 2``)."""
+    return bool(getattr(config.option, "numprocesses", None)) and not hasattr(config, "workerinput")
+
+
+def pytest_sessionstart(session):
+    """With pytest-xdist, the controlling process starts the README's commands, once for
+    every worker (each worker starting its own ran them twice, a core's worth of work),
+    if the session's paths include test_readme.py; the workers find their results
+    through the environment they inherit."""
+    if not _in_parallel(session.config):
+        return
+    args = [str(a) for a in session.config.args]
+    if any(a.rstrip("/").endswith("tests") or "test_readme" in a for a in args) or not args:
+        os.environ[README_RESULTS_ENV] = str(_start_readme_commands())
+
+
+def pytest_collection_finish(session):
+    """Start the README's commands as the session begins, if test_readme's tests are to
+    run: the minute they take uses the core the tests leave idle (a worker of a parallel
+    run leaves that to the controlling process)."""
+    if hasattr(session.config, "workerinput"):
+        return
+    if not any(item.path.name == "test_readme.py" for item in session.items):
+        return
+    _start_readme_commands()
 
 
 def pytest_sessionfinish(session, exitstatus):
@@ -150,12 +178,24 @@ def pytest_sessionfinish(session, exitstatus):
 
 @pytest.fixture(scope="session")
 def readme_results():
-    """What each README command did (waits for the process that runs them to end)."""
+    """What each README command did (waits for the process that runs them to end, or,
+    in a worker of a parallel run, for its results file: the sign that it has)."""
+    import time
+
     proc = _README_RUN.get("proc")
-    assert proc is not None, "the README's commands were not started"
-    _, err = proc.communicate()
-    assert proc.returncode == 0, err[-3000:]
-    return json.loads(_README_RUN["results"].read_text())
+    if proc is not None:
+        _, err = proc.communicate()
+        assert proc.returncode == 0, err[-3000:]
+        return json.loads(_README_RUN["results"].read_text())
+    shared = os.environ.get(README_RESULTS_ENV)
+    assert shared, "the README's commands were not started"
+    results, failed = Path(shared), Path(shared).with_suffix(".failed")
+    deadline = time.monotonic() + 1800
+    while not results.exists():
+        assert not failed.exists(), failed.read_text()[-3000:]
+        assert time.monotonic() < deadline, "the README's commands never finished"
+        time.sleep(0.2)
+    return json.loads(results.read_text())
 
 
 def _same_metrics(got: dict | None, expected: dict | None) -> None:

@@ -1,6 +1,7 @@
 """Runs every ``$ labcli ...`` command of the README as a user would: typed into a shell
 (globs and all), from a temporary folder outside the checkout, one folder per console
-block, in the README's order. Writes what each did to a JSON file.
+block, each block's commands in the README's order (two blocks at a time: they share no
+file). Writes what each did to a JSON file.
 
 It runs as a process of its own (``python readme_commands.py FOLDER RESULTS``), started
 when the test session begins (``conftest.py``) so that the minute the README's commands
@@ -14,6 +15,7 @@ import json
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -63,32 +65,56 @@ def inputs(folder: Path, labcli: str) -> None:
     scipy.io.savemat(folder / "simout.mat", {"t": t, "cart_pos": x, "setpoint": ref})
 
 
-def main(root: Path, results: Path) -> None:
-    labcli = str(Path(sys.executable).parent / "labcli")
+def run_block(folder: Path, block: list[str], labcli: str) -> list[dict]:
+    """The commands of one console block, in order, in ``folder``; what each did."""
+    folder.mkdir(parents=True)
+    if any(" runs/" in c or "old/" in c for c in block):
+        inputs(folder, labcli)
     done = []
-    for i, block in enumerate(console_blocks((REPO / "README.md").read_text())):
-        folder = root / f"block-{i}"
-        folder.mkdir(parents=True)
-        if any(" runs/" in c or "old/" in c for c in block):
-            inputs(folder, labcli)
-        for command in block:
-            if command.startswith("labcli analyze runs/"):
-                # the README shows a file in runs/ that is not a run, named with its reason
-                (folder / "runs" / "notes.h5").write_text("not a run\n")
-            shell = f"{Path(labcli).parent}/{command}"  # the environment's labcli
-            r = subprocess.run(["bash", "-c", shell], cwd=folder, capture_output=True, text=True)
-            (folder / "runs" / "notes.h5").unlink(missing_ok=True)
-            done.append(
-                {
-                    "command": command,
-                    "folder": str(folder),
-                    "code": r.returncode,
-                    "out": r.stdout[-4000:],
-                    "err": r.stderr[-4000:],
-                }
-            )
-    results.write_text(json.dumps(done))
+    for command in block:
+        if command.startswith("labcli analyze runs/"):
+            # the README shows a file in runs/ that is not a run, named with its reason
+            (folder / "runs" / "notes.h5").write_text("not a run\n")
+        shell = f"{Path(labcli).parent}/{command}"  # the environment's labcli
+        started = time.perf_counter()
+        r = subprocess.run(["bash", "-c", shell], cwd=folder, capture_output=True, text=True)
+        seconds = time.perf_counter() - started
+        (folder / "runs" / "notes.h5").unlink(missing_ok=True)
+        done.append(
+            {
+                "command": command,
+                "folder": str(folder),
+                "code": r.returncode,
+                "out": r.stdout[-4000:],
+                "err": r.stderr[-4000:],
+                "seconds": seconds,  # for a person finding the slow ones, not a test
+            }
+        )
+    return done
+
+
+def main(root: Path, results: Path) -> None:
+    """Every block in a folder of its own; the blocks (independent of each other) two at
+    a time, the longest first, so that the identify fit's block is not the last to start."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    labcli = str(Path(sys.executable).parent / "labcli")
+    blocks = console_blocks((REPO / "README.md").read_text())
+    order = sorted(range(len(blocks)), key=lambda i: "labcli identify" not in " ".join(blocks[i]))
+    with ThreadPoolExecutor(2) as pool:
+        futures = {i: pool.submit(run_block, root / f"block-{i}", blocks[i], labcli) for i in order}
+        done = [r for i in range(len(blocks)) for r in futures[i].result()]
+    partial = results.with_suffix(".partial")
+    partial.write_text(json.dumps(done))
+    partial.replace(results)  # whole, or not there: a test process waits for it
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]), Path(sys.argv[2]))
+    try:
+        main(Path(sys.argv[1]), Path(sys.argv[2]))
+    except BaseException:
+        import traceback
+
+        # the test processes wait for the results or this file, whichever comes
+        Path(sys.argv[2]).with_suffix(".failed").write_text(traceback.format_exc())
+        raise

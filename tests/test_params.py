@@ -215,3 +215,39 @@ def test_a_file_nested_too_deep_is_one_line(tmp_path):
     (tmp_path / "deep.toml").write_text("a = " + "[" * 50000 + "]" * 50000 + "\n")
     with pytest.raises(ParamsError, match="is not a parameter file: its tables nest too deep"):
         load_params(tmp_path / "deep.toml")
+
+
+def _with_interval(tmp_path, interval: str) -> str:
+    text = params_path("ip02").read_text().replace(
+        'actuator_gain = { value = 1.375, unit = "V/V",',
+        f'actuator_gain = {{ value = 1.375, unit = "V/V", interval = {interval},',
+    )
+    (tmp_path / "spread.toml").write_text(text)
+    return str(tmp_path / "spread.toml")
+
+
+def test_a_key_carries_its_interval_and_every_writer_keeps_it(tmp_path):
+    """Issue 39: ``interval = [low, high]`` in a key's table is what is not known about
+    it; it is read, written back by labcli, and read again the same."""
+    p = load_params(_with_interval(tmp_path, "[1.2, 1.6]"))
+    assert p.intervals == {"sim.actuator_gain": (1.2, 1.6)}
+    (tmp_path / "again.toml").write_text(dump_params(p))
+    assert load_params(tmp_path / "again.toml").intervals == p.intervals
+    moved = p.refitted(sim=dataclasses.replace(p.sim, cart_coulomb_friction=0.3))
+    assert moved.intervals == p.intervals and load_params().intervals == {}
+
+
+@pytest.mark.parametrize(
+    ("interval", "message"),
+    [
+        ("[1.4, 1.6]", "sim.actuator_gain's interval [1.4, 1.6] must hold its value 1.375"),
+        ("[1.6, 1.2]", "sim.actuator_gain's interval [1.6, 1.2] must hold its value 1.375"),
+        ("[1.2]", "sim.actuator_gain's interval must be [low, high], two numbers"),
+        ('["a", 2]', "sim.actuator_gain's interval must be [low, high], two numbers"),
+        ("[0, 2]", "sim.actuator_gain's interval [0, 2] must lie in (0, 10]"),
+    ],
+)
+def test_a_bad_interval_is_one_line(tmp_path, interval, message):
+    with pytest.raises(ParamsError) as caught:
+        load_params(_with_interval(tmp_path, interval))
+    assert message in str(caught.value) and "\n" not in str(caught.value)

@@ -135,3 +135,86 @@ def test_the_sweep_table_fits_80_columns_without_cutting_a_value(cli, monkeypatc
     table = r.out[r.out.index("gain sweep") :]
     assert "…" not in table and max(len(line) for line in table.splitlines()) <= 80
     assert "[mm]" in table and "0.4195" in table  # units in the headers, numbers whole
+
+
+_ROBUST = ["--search", "--design-model", "robust", "--k-range", "12:15:0.5", "--robust", "40"]
+_ROBUST += ["--duration", "2s"]
+
+
+def test_the_robust_search_gives_each_gain_its_odds_in_json(cli):
+    r = cli("step-p", *_ROBUST, "--scatter", "sim.actuator_gain=1.1:1.6", "--no-run", "--json")
+    assert r.code == 0, r.err
+    robust = r.json["design"]["robust"]
+    assert set(robust) == {
+        "rigs", "seed", "scatter", "specs", "candidates", "best", "rig_runs", "seconds"
+    }  # fmt: skip
+    assert robust["rigs"] == 40 and robust["scatter"] == {"sim.actuator_gain": [1.1, 1.6]}
+    assert [c["K"] for c in robust["candidates"]] == [12.0, 12.5, 13.0, 13.5, 14.0, 14.5, 15.0]
+    assert robust["rig_runs"] == 7 * 40
+    for c in robust["candidates"]:
+        assert c["p_low"] <= c["p_meet"] <= c["p_high"] and c["rigs"] == 40
+        assert set(c["p_each"]) == {"rise_time", "overshoot"}
+    best = robust["best"]
+    assert best["p_meet"] == max(c["p_meet"] for c in robust["candidates"])
+    assert r.json["design"]["K"] == best["K"]
+
+
+def test_intervals_in_the_params_file_are_the_scatter(cli, tmp_path):
+    from labcli.resources import params_path
+
+    text = params_path("ip02").read_text()
+    text = text.replace(
+        'actuator_gain = { value = 1.375, unit = "V/V",',
+        'actuator_gain = { value = 1.375, unit = "V/V", interval = [1.1, 1.6],',
+    )
+    (tmp_path / "spread.toml").write_text(text)
+    given = cli("step-p", *_ROBUST, "--scatter", "sim.actuator_gain=1.1:1.6", "--no-run", "--json")
+    read = cli("step-p", *_ROBUST, "--params", "spread.toml", "--no-run", "--json")
+    assert given.code == read.code == 0, read.err
+    a, b = given.json["design"]["robust"], read.json["design"]["robust"]
+    assert a["candidates"] == b["candidates"] and a["best"] == b["best"]
+
+
+def test_a_spec_no_gain_meets_is_an_answer_and_runs_nothing(cli, tmp_path):
+    r = cli("step-p", *_ROBUST, "--scatter", "sim.actuator_gain=10%", "--tr-max", "0.05s", "--json")
+    assert r.code == 0, r.err
+    assert r.json["design"]["robust"]["best"] is None and r.json["design"]["K"] is None
+    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").iterdir())
+
+
+def test_the_chosen_gain_runs_and_says_its_odds(cli):
+    r = cli("step-p", *_ROBUST, "--scatter", "sim.actuator_gain=1.1:1.6")
+    assert r.code == 0, r.err
+    said = " ".join(r.out.split())  # the terminal wraps the notes
+    assert "robust search: K = " in said and "of 40 rigs drawn (95 % interval" in said
+    assert "P meet" in said  # the table of the best candidates
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            ["--search", "--design-model", "robust"],
+            "--design-model robust draws rigs from what is not known about yours: give "
+            "--scatter KEY=LOW:HIGH",
+        ),
+        (["--robust", "10"], "--robust and --scatter go with --search --design-model robust"),
+        (
+            ["--design-model", "robust", "--scatter", "plant.M=5%"],
+            "--design-model robust chooses the gain of --search: give --search",
+        ),
+        (
+            ["--search", "--design-model", "robust", "--scatter", "sim.nope=1:2"],
+            "--scatter: 'sim.nope' is not a key labcli scatters",
+        ),
+        (
+            ["--search", "--design-model", "robust", "--scatter", "plant.M=5%", "--robust", "0"],
+            "--robust: the rigs drawn lie in [1, 100000], got 0",
+        ),
+        (["--search", "--design-model", "worst"], "--design-model: 'worst' is not one of"),
+    ],
+)
+def test_bad_robust_options_are_one_line_exit_2(cli, args, message):
+    r = cli("step-p", *args, "--no-run")
+    assert r.code == 2, r.err
+    assert r.err.count("\n") == 1 and message in r.err, r.err

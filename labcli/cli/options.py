@@ -254,17 +254,46 @@ def push_options(lab: str, example: str, panel: str | None = None) -> tuple[Any,
 
 
 def design_model_option(panel: str | None = None) -> Any:
-    """``--design-model linear|limited``: whose answer a search runs."""
+    """``--design-model linear|limited|rig|robust``: whose answer a search runs."""
     return Annotated[
         str,
         typer.Option(
-            metavar="linear|limited",
-            help="Whose answer --search takes: the course's linear model, or the limited "
+            metavar="linear|limited|rig|robust",
+            help="Whose answer --search takes: the course's linear model; the limited "
             "model (the loop as it runs: sampled, with the voltage limit, on the ideal "
-            "rig). Both are reported. (default: linear)",
+            "rig; both are reported); rig (the params file's own friction, gain and delay, "
+            "run on the simulator); or robust (the design most likely to meet the limits "
+            "on rigs drawn from --scatter, with its odds). (default: linear)",
             rich_help_panel=panel,
         ),
     ]
+
+
+def robust_options(panel: str | None = None) -> tuple[Any, Any]:
+    """``--robust N`` and ``--scatter KEY=LOW:HIGH|KEY=PCT%`` (repeatable): the robust
+    search's rigs and what is not known about them."""
+    rigs = Annotated[
+        int | None,
+        typer.Option(
+            "--robust",
+            metavar="N",
+            help="Rigs the robust search draws (--design-model robust). (default: 400)",
+            rich_help_panel=panel,
+        ),
+    ]
+    scatter = Annotated[
+        list[str] | None,
+        typer.Option(
+            "--scatter",
+            metavar="KEY=LOW:HIGH|KEY=PCT%",
+            help="What is not known about the rig, for --design-model robust: a key's "
+            "range (sim.actuator_gain=1.2:1.6) or share of its value (plant.M=10%), each "
+            "uniform; repeat for more keys. (default: the interval = [low, high] of each "
+            "key of the params file that has one)",
+            rich_help_panel=panel,
+        ),
+    ]
+    return rigs, scatter
 
 
 def allow_unstable_option(panel: str | None = None) -> Any:

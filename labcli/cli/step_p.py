@@ -17,15 +17,17 @@ from labcli.cli.options import (
     os_max_option,
     quantity_list,
     quantity_option,
+    robust_options,
     tr_max_option,
 )
-from labcli.cli.output import console, print_design
+from labcli.cli.output import console, print_design, print_robust
 
 if TYPE_CHECKING:
     from labcli.experiment import LabResult
 
 LAB = "step-p"
 _DESIGN = "Design (Labs 3 and 4)"
+_ROBUST, _SCATTER = robust_options(_DESIGN)
 
 
 def _rlocus(opts, result, path: Path, grid: list[float] | None) -> None:
@@ -67,6 +69,8 @@ def _print_design(result: Any) -> None:
 def _print_tables(result) -> None:
     if "sweep" in result.extra:
         _print_sweep(result.extra["sweep"])
+    if result.design.get("robust"):
+        print_robust(result.design["robust"], ("K", "K\n[V/m]"))
 
 
 def _print_sweep(entries) -> None:
@@ -151,6 +155,8 @@ def step_p(
         ),
     ] = False,
     design_model: design_model_option(_DESIGN) = "linear",
+    robust: _ROBUST = None,
+    scatter: _SCATTER = None,
     rlocus: Annotated[
         Path | None,
         typer.Option(
@@ -175,6 +181,8 @@ def step_p(
 
       labcli step-p --search --design-model limited      (the answer the rig follows)
 
+      labcli step-p --search --design-model robust --scatter sim.actuator_gain=10%
+
       labcli step-p --sweep 20:70:2 --run-sweep --json
 
       labcli step-p --no-run --rlocus locus.png      (the pre-lab: prediction only)
@@ -196,6 +204,8 @@ def step_p(
         sweep=sweep_,
         run_sweep=run_sweep,
         design_model=design_model,
+        robust=robust,
+        scatter=scatter,
     )
     if rlocus is not None:
         _rlocus(opts, result, rlocus, k_range_ or sweep_)

@@ -20,6 +20,7 @@ import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -141,17 +142,40 @@ class Replayer:
         delay = np.rint(get("sim.actuation_delay")).astype(np.int64)
         return P, act, delay
 
+    def _start(self, values: dict[str, np.ndarray], n: int, record: Record) -> np.ndarray:
+        """The replay's first state of ``n`` rigs: at rest, the swing where the encoder
+        read it, give or take what the nuisance keys say (a count of quantisation, a
+        release not quite at rest)."""
+        start = np.zeros((n, 4))
+        start[:, 2] = record.theta[0] + np.broadcast_to(values.get(START_ANGLE, 0.0), (n,))
+        start[:, 3] = np.broadcast_to(values.get(START_RATE, 0.0), (n,))
+        return start
+
+    def _in_threads(self, part: Callable[[slice], Any], n: int) -> list[Any]:
+        """``part`` of each slice of ``n`` rigs, the slices split across :attr:`jobs`
+        threads (the replay holds no lock of Python's)."""
+        chunks = [slice(a[0], a[-1] + 1) for a in np.array_split(np.arange(n), self.jobs) if len(a)]
+        if len(chunks) == 1:
+            return [part(chunks[0])]
+        from labcli.interrupts import uninterruptible
+
+        pool = ThreadPoolExecutor(len(chunks))
+        try:
+            return list(pool.map(part, chunks))
+        finally:
+            # a stop waits here for the replays under way (a fraction of a second), held
+            # from a second Ctrl-C: a thread left running is joined as Python exits,
+            # where a signal kills it with a traceback (exit -2, not 130)
+            with uninterruptible():
+                pool.shutdown(wait=True, cancel_futures=True)
+
     def simulate(
         self, values: dict[str, np.ndarray], n: int, record: Record
     ) -> tuple[np.ndarray, np.ndarray]:
         """x and the true angle theta ``(n, T)`` of ``n`` rigs replaying
         ``record``, the population split across :attr:`jobs` threads."""
         P, act, delay = self.tables(values, n, record)
-        start = np.zeros((n, 4))
-        # the swing's start as the encoder read it, give or take what the nuisance keys
-        # say (a count of quantisation, a release not quite at rest)
-        start[:, 2] = record.theta[0] + np.broadcast_to(values.get(START_ANGLE, 0.0), (n,))
-        start[:, 3] = np.broadcast_to(values.get(START_RATE, 0.0), (n,))
+        start = self._start(values, n, record)
         half = float(self.base.plant.half_track)
 
         def part(sl: slice) -> tuple[np.ndarray, np.ndarray]:
@@ -159,45 +183,59 @@ class Replayer:
                 record.u, P[sl], act[sl], delay[sl], record.rate, record.pendulum, half, start[sl]
             )
 
-        chunks = [slice(a[0], a[-1] + 1) for a in np.array_split(np.arange(n), self.jobs) if len(a)]
-        if len(chunks) == 1:
-            x, th = part(chunks[0])
-        else:
-            from labcli.interrupts import uninterruptible
+        parts = self._in_threads(part, n)
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
-            pool = ThreadPoolExecutor(len(chunks))
-            try:
-                parts = list(pool.map(part, chunks))
-            finally:
-                # a stop waits here for the replays under way (a fraction of a second),
-                # held from a second Ctrl-C: a thread left running is joined as Python
-                # exits, where a signal kills it with a traceback (exit -2, not 130)
-                with uninterruptible():
-                    pool.shutdown(wait=True, cancel_futures=True)
-            x = np.concatenate([p[0] for p in parts])
-            th = np.concatenate([p[1] for p in parts])
-        return x, th
+    def _scaled(self, r: int, x: np.ndarray, th: np.ndarray) -> np.ndarray:
+        """The scaled differences between replay ``x``, ``th`` and record ``r``."""
+        record = self.records[r]
+        x_scale, theta_scale = self._scales[r]
+        res = (x - record.x) / x_scale
+        if self.signal == "both":
+            res = np.concatenate([res, wrap(th - record.theta) / theta_scale], axis=1)
+        return res
+
+    @property
+    def _scales(self) -> list[tuple[float, float]]:
+        """Each run's ranges of ``x`` and of the unwrapped angle (at least 1e-3)."""
+        if not hasattr(self, "_scale_cache"):
+            self._scale_cache = [
+                (
+                    max(float(np.ptp(r.x)), 1e-3),
+                    max(float(np.ptp(np.unwrap(r.theta))), 1e-3) if len(r.theta) else 1e-3,
+                )
+                for r in self.records
+            ]
+        return self._scale_cache
 
     def residuals(self, values: dict[str, np.ndarray], n: int, record: Record) -> np.ndarray:
         """``(n, T)`` (or ``(n, 2T)`` with the pendulum) scaled differences between the
         replay and the recording."""
         x, th = self.simulate(values, n, record)
-        res = (x - record.x) / max(float(np.ptp(record.x)), 1e-3)
-        if self.signal == "both":
-            scale = max(float(np.ptp(np.unwrap(record.theta))), 1e-3)
-            res = np.concatenate([res, wrap(th - record.theta) / scale], axis=1)
-        return res
+        return self._scaled(self.records.index(record), x, th)
 
     def cost(self, values: dict[str, np.ndarray], n: int) -> np.ndarray:
-        """The weighted mean squared scaled residual of ``n`` rigs over every run."""
-        total = np.zeros(n)
-        for r, record in enumerate(self.records):
-            sq = self.residuals(values, n, record) ** 2
-            parts = np.array_split(sq, BLOCKS, axis=1)
-            for b, block in enumerate(parts):
-                if block.shape[1]:
-                    total += self.weights[r, b] * block.mean(axis=1)
-        return total / self.weights.sum()
+        """The weighted mean squared scaled residual of ``n`` rigs over every run; each
+        thread replays its share of the rigs through every run (one hand-over a call)."""
+        tables = [self.tables(values, n, record) for record in self.records]
+        starts = [self._start(values, n, record) for record in self.records]
+        half = float(self.base.plant.half_track)
+
+        def part(sl: slice) -> np.ndarray:
+            total = np.zeros(sl.stop - sl.start)
+            for r, record in enumerate(self.records):
+                P, act, delay = tables[r]
+                x, th = replay(
+                    record.u, P[sl], act[sl], delay[sl], record.rate, record.pendulum, half,
+                    starts[r][sl],
+                )  # fmt: skip
+                sq = self._scaled(r, x, th) ** 2
+                for b, block in enumerate(np.array_split(sq, BLOCKS, axis=1)):
+                    if block.shape[1]:
+                        total += self.weights[r, b] * block.mean(axis=1)
+            return total
+
+        return np.concatenate(self._in_threads(part, n)) / self.weights.sum()
 
 
 @dataclass
@@ -256,7 +294,7 @@ def search(
 
     generation = {"i": 0}
 
-    def tell(*_args, **_kw) -> bool:
+    def tell(*_args: Any, **_kw: Any) -> bool:
         generation["i"] += 1
         if progress is not None:
             progress(f"global search, generation {generation['i']}")

@@ -130,8 +130,18 @@ class Identification:
         }
 
     def toml(self, sources: dict[str, str]) -> str:
-        """The fitted params file (every fitted key with its source)."""
-        return dump_params(self.params, sources)
+        """The fitted params file (every fitted key with its source, and its 95 %
+        interval as the key's ``interval``, which the robust design draws rigs from)."""
+        intervals = dict(self.params.intervals)  # a key left at the base keeps its own
+        for k, f in self.keys.items():
+            if not f.identifiable:
+                continue
+            intervals.pop(k, None)  # the base's no longer describes a fitted value
+            if f.low is not None and f.high is not None and k != "sim.actuation_delay":
+                # (the delay is fitted in whole ticks: it carries no interval in seconds)
+                value = float(_section_value(self.params, k))
+                intervals[k] = (min(f.low, value), max(f.high, value))
+        return dump_params(dataclasses.replace(self.params, intervals=intervals), sources)
 
     def sources(self, today: _dt.date | None = None) -> dict[str, str]:
         """Each fitted key's ``source``: labcli identify, the date, the runs, the interval."""
@@ -144,6 +154,11 @@ class Identification:
             interval = f", 95 % interval [{f.low:.4g}, {f.high:.4g}]" if f.low is not None else ""
             out[k] = f"fitted by labcli identify on {day} from {runs}{interval}"
         return out
+
+
+def _section_value(params: Params, key: str) -> Any:
+    section, name = key.split(".")
+    return getattr(getattr(params, section), name)
 
 
 def _static_is_flat(replayer: Replayer, values: dict[str, float], cost: float) -> bool:

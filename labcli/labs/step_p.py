@@ -81,6 +81,8 @@ def run_step_p(
     sweep: list[float] | None = None,
     run_sweep: bool = False,
     design_model: str = "linear",
+    robust: int | None = None,
+    scatter: list[str] | None = None,
 ) -> LabResult:
     """Design, predict, run and compare the proportional step response.
 
@@ -101,8 +103,15 @@ def run_step_p(
     sweep
         Gains to predict (and with ``run_sweep`` to run, all in one file) [V/m].
     design_model
-        Whose answer the search runs: ``linear`` (the course's model) or ``limited``
-        (the loop as it runs on the ideal rig); both are reported.
+        Whose answer the search runs: ``linear`` (the course's model), ``limited``
+        (the loop as it runs on the ideal rig; both are reported), ``rig`` (the params
+        file's own realism, as ``predicted_rig`` predicts) or ``robust`` (the gain most
+        likely to meet the limits on rigs drawn from what is not known: ``scatter``).
+    robust
+        Rigs the robust search draws (default :data:`labcli.robust.DEFAULT_RIGS`).
+    scatter
+        What is not known about the rig, ``KEY=LOW:HIGH`` or ``KEY=PCT%`` each
+        (default: the ``interval`` of each key of the params file that has one).
     """
     sheet = load_sheet(LAB)
     defaults = sheet["defaults"]
@@ -116,6 +125,7 @@ def run_step_p(
         os_max, tr_max = spec["os_max"], spec["tr_max"]
     check_limits(os_max, tr_max)
     check_design_model(design_model)
+    ranges = check_robust(design_model, robust, scatter, opts.params, search)
     if run_sweep and sweep is None:
         raise UsageError(
             "--run-sweep runs the gains of --sweep: give them, e.g. --sweep 10,16.2,25 --run-sweep"
@@ -160,13 +170,24 @@ def run_step_p(
             _answer_note(answer, which, os_max, tr_max, duration)
             for answer, which in ((found, "linear model"), (on_rig, "limited model"))
         )
-        if not chosen.feasible:
+        if design_model in ("rig", "robust"):
+            answer = robust_gain(opts, grid, step, duration, ranges, robust, tr_max, os_max)
+            design["robust"] = answer.to_dict()
+            notes.append(robust_note(answer, design_model, os_max, tr_max))
+            if answer.best is None:
+                design.update(K=None, **second_order_bounds(os_max, tr_max))
+                return LabResult(LAB, design, None, rows=[], notes=notes)
+            K = answer.best.settings["K"]
+            notes.append(f"runs K = {K:g} V/m, the {design_model} search's answer (--design-model)")
+            chosen = None
+        if chosen is not None and not chosen.feasible:
             design.update(K=None, **second_order_bounds(os_max, tr_max))
             result = LabResult(LAB, design, None, rows=[], notes=notes)
             result.notes.append(_no_gain_note(chosen.bounds, os_max, tr_max))
             return result
-        K = chosen.best
-        notes.append(f"runs K = {K:g} V/m, the {design_model} model's answer (--design-model)")
+        if chosen is not None:
+            K = chosen.best
+            notes.append(f"runs K = {K:g} V/m, the {design_model} model's answer (--design-model)")
     K = defaults["k"] if K is None else K
     check_gain(K)
     design.update(proportional_design(plant, K))
@@ -202,13 +223,13 @@ def run_step_p(
     return result
 
 
-DESIGN_MODELS = ("linear", "limited")
+DESIGN_MODELS = ("linear", "limited", "rig", "robust")
 #: the most gains one run file holds (refused before any prediction is made)
 MAX_RUN_SWEEP = 500
 
 
 def check_design_model(name: str) -> None:
-    """``--design-model`` is ``linear`` or ``limited``."""
+    """``--design-model`` is one of :data:`DESIGN_MODELS`."""
     if name not in DESIGN_MODELS:
         raise UsageError(f"--design-model: {name!r} is not one of {', '.join(DESIGN_MODELS)}")
 
@@ -431,3 +452,95 @@ def design_items(design: dict[str, Any]) -> list[tuple[str, str]]:
 
 
 procedure = run_step_p
+
+
+def check_robust(
+    design_model: str,
+    robust: int | None,
+    scatter: list[str] | None,
+    params: Any,
+    search: bool,
+) -> dict[str, tuple[float, float]]:
+    """The ranges the robust search draws rigs from (``--scatter``, else the params
+    file's intervals), checked with its options before any work."""
+    from labcli.robust import parse_scatter
+
+    if design_model not in ("rig", "robust"):
+        if robust is not None or scatter:
+            raise UsageError("--robust and --scatter go with --search --design-model robust")
+        return {}
+    if not search:
+        raise UsageError(
+            f"--design-model {design_model} chooses the gain of --search: give --search"
+        )
+    if design_model == "rig":
+        if robust is not None or scatter:
+            raise UsageError(
+                "--design-model rig searches the params file's own rig; --robust and "
+                "--scatter go with --design-model robust"
+            )
+        return {}
+    if robust is not None and not 1 <= robust <= 100_000:
+        raise UsageError(f"--robust: the rigs drawn lie in [1, 100000], got {robust}")
+    ranges = parse_scatter(scatter, params)
+    if not ranges:
+        raise UsageError(
+            "--design-model robust draws rigs from what is not known about yours: give "
+            "--scatter KEY=LOW:HIGH (or KEY=PCT%), or a params file whose keys carry "
+            "interval = [low, high] (labcli identify --bootstrap writes them)"
+        )
+    return ranges
+
+
+def robust_gain(
+    opts: RunOptions,
+    grid: Any,
+    step: float,
+    duration: float,
+    ranges: dict[str, tuple[float, float]],
+    robust: int | None,
+    tr_max: float | None,
+    os_max: float | None,
+) -> Any:
+    """The robust (or, with no ranges, the rig) search over the gains ``grid``: each
+    gain run on the simulator as ``--params`` of each drawn rig would run it (the rig
+    search: on the params file's own rig, its seed and noise, so the chosen gain's run
+    there measures what the search saw)."""
+    from labcli.experiment import rig_request
+    from labcli.robust import DEFAULT_RIGS, robust_search
+
+    params = opts.params
+    rigs = (robust or DEFAULT_RIGS) if ranges else 1
+    return robust_search(
+        params,
+        rig_request(opts, LAB, params=params),
+        [{"K": float(k)} for k in grid],
+        lambda idx: ProportionalController(np.asarray(grid, float)[idx]),
+        step,
+        opts.rate,
+        duration,
+        opts.seed,
+        ranges,
+        rigs,
+        tr_max,
+        os_max,
+    )
+
+
+def robust_note(answer: Any, design_model: str, os_max: float | None, tr_max: float | None) -> str:
+    """One line: the robust search's answer and its odds, or that none meets the spec."""
+    spec = _limits_text(os_max, tr_max)
+    if answer.best is None:
+        return (
+            f"{design_model} search: no gain meets {spec} on any of the {answer.rigs} "
+            "rig(s) drawn; nothing run"
+        )
+    best = answer.best
+    low, high = best.interval()
+    if design_model == "rig":
+        return f"rig search: K = {best.settings['K']:g} V/m meets {spec} on the params file's rig"
+    return (
+        f"robust search: K = {best.settings['K']:g} V/m meets {spec} on "
+        f"{best.p_meet:.0%} of {answer.rigs} rigs drawn (95 % interval "
+        f"[{low:.0%}, {high:.0%}])"
+    )
