@@ -187,7 +187,7 @@ def test_the_chosen_gain_runs_and_says_its_odds(cli):
     assert r.code == 0, r.err
     said = " ".join(r.out.split())  # the terminal wraps the notes
     assert "robust search: K = " in said and "of 40 rigs drawn (95 % interval" in said
-    assert "P meet" in said  # the table of the best candidates
+    assert "robust search: 40 rig(s) (sim.actuator_gain in [1.1, 1.6])" in said  # its table
 
 
 @pytest.mark.parametrize(

@@ -95,3 +95,24 @@ def test_the_help_examples_figures_are_the_models(cli):
     predicted = cli("tune-pd", "--kd", "5.62", "--zero", "12", "--no-run", "--json").json
     assert f"{predicted['predicted']['rise_time']:.4f}" == f"{tr:.4f}"
     assert f"{predicted['predicted']['overshoot']:.2f}" == f"{mp:.2f}"
+
+
+def test_the_robust_search_shows_the_pre_lab_zero_hopeless_and_finds_one_that_works(cli):
+    """Issue 39's seed: on the course rig with its gain, mass, damping and friction each
+    within 10 %, the pre-lab zero at 12 meets tr <= 0.2 s and Mp <= 5 % on no rig; at 25
+    a larger Kd meets it on most, the group's Kd = 4.7 on far fewer."""
+    scatter = []
+    for key in ("sim.actuator_gain", "plant.M", "sim.cart_viscous_damping"):
+        scatter += ["--scatter", f"{key}=10%"]
+    r = cli(
+        "tune-pd", "--search", "--zero", "12,25", "--kd-range", "4.7,8", "--design-model",
+        "robust", *scatter, "--scatter", "sim.cart_coulomb_friction=10%", "--robust", "60",
+        "--json",
+    )  # fmt: skip
+    assert r.code == 0, r.err
+    robust = r.json["design"]["robust"]
+    p = {(c["zero"], c["Kd"]): c["p_meet"] for c in robust["candidates"]}
+    assert p[(12.0, 4.7)] == 0 and p[(12.0, 8.0)] == 0
+    assert p[(25.0, 8.0)] >= 0.7 and p[(25.0, 4.7)] <= 0.6 and p[(25.0, 4.7)] < p[(25.0, 8.0)]
+    assert robust["per_zero"]["12"] is None and robust["per_zero"]["25"]["Kd"] == 8.0
+    assert robust["best"]["zero"] == 25.0 and robust["rigs"] == 60

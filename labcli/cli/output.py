@@ -125,8 +125,8 @@ ROBUST_ROWS = 8
 
 def print_robust(robust: dict[str, Any], *settings: tuple[str, str]) -> None:
     """The robust search's best candidates (``design.robust``): P of meeting every limit
-    with its 95 % interval, P of each limit alone, the rise time's 5/50/95 % over the
-    rigs, the 95 % overshoot and settling time, the shares saturated and stopped.
+    with its 95 % interval, the rise time's 5-95 % range over the rigs, the 95 %
+    overshoot, the shares saturated and stopped (``--json`` has each limit's P alone).
     ``settings`` are the design's keys and their column heads."""
     from rich.table import Table
     from rich.text import Text
@@ -143,18 +143,16 @@ def print_robust(robust: dict[str, Any], *settings: tuple[str, str]) -> None:
         title_justify="left",
     )
     heads = [head for _, head in settings]
-    heads += ["P\nmeet", "95 %\ninterval", "P\ntr", "P\nMp", "tr 5-95 %\n[s]"]
-    heads += ["Mp 95\n[%]", "Ts 95\n[s]", "sat/\nstop"]
+    heads += ["P\nmeet", "95 %\ninterval", "tr 5-95 %\n[s]", "Mp 95\n[%]"]
+    heads.append("sat/\nstop")
     for col in heads:
         table.add_column(Text(col), justify="right", no_wrap=True)
     for c in ranked:
         q = c["quantiles"]
         row = [format(c[key], "g") for key, _ in settings]
         row += [f"{c['p_meet']:.2f}", f"{c['p_low']:.2f}-{c['p_high']:.2f}"]
-        row += [num(c["p_each"].get("rise_time"), ".2f"), num(c["p_each"].get("overshoot"), ".2f")]
         low, _, high = q["rise_time"]
-        row.append(f"{num(low)}-{num(high)}")
-        row += [num(q["overshoot_95"]), num(q["settling_time_95"])]
+        row += [f"{num(low)}-{num(high)}", num(q["overshoot_95"])]
         row.append(f"{c['saturated']:.0%}/{c['aborted']:.0%}")
         table.add_row(*row)
     console().print(table)

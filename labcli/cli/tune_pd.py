@@ -12,6 +12,7 @@ from labcli import units
 from labcli.cli.options import (
     Common,
     check_figure_path,
+    design_model_option,
     flat,
     lab_command,
     os_max_option,
@@ -19,9 +20,10 @@ from labcli.cli.options import (
     quantity,
     quantity_list,
     quantity_option,
+    robust_options,
     tr_max_option,
 )
-from labcli.cli.output import print_design
+from labcli.cli.output import print_design, print_robust
 from labcli.errors import UsageError
 from labcli.sheets import default, load_sheet
 
@@ -30,6 +32,7 @@ if TYPE_CHECKING:
 
 LAB = "tune-pd"
 _DESIGN = "Design (Lab 4)"
+_ROBUST, _SCATTER = robust_options(_DESIGN)
 _INPUT = "Reference signal"
 
 
@@ -66,6 +69,11 @@ def _print_design(result: Any) -> None:
     print_design(design_items(result.design))
 
 
+def _print_tables(result: Any) -> None:
+    if result.design.get("robust"):
+        print_robust(result.design["robust"], ("zero", "zero\n[1/s]"), ("Kd", "Kd\n[V s/m]"))
+
+
 def _rlocus(opts, result, path: str, zeros, grid: list[float] | None = None) -> None:
     import numpy as np
 
@@ -99,7 +107,7 @@ def _rlocus(opts, result, path: str, zeros, grid: list[float] | None = None) -> 
     result.notes.append(f"root locus saved to {path}")
 
 
-@lab_command(summary=_print_design)
+@lab_command(summary=_print_design, tables=_print_tables)
 def tune_pd(
     common: Common,
     kd: quantity_option("--kd", units.NUMBER, "Derivative gain Kd.", LAB, metavar="V*s/m") = None,
@@ -192,6 +200,9 @@ def tune_pd(
     ] = None,
     os_max: os_max_option("(default with --search: 5%)", _DESIGN) = None,
     tr_max: tr_max_option("(default with --search: 0.2s)", _DESIGN) = None,
+    design_model: design_model_option(_DESIGN) = "linear",
+    robust: _ROBUST = None,
+    scatter: _SCATTER = None,
     rlocus: Annotated[
         str | None,
         typer.Option(
@@ -213,6 +224,9 @@ def tune_pd(
       labcli tune-pd --kd 5.62 --zero 12 --no-run     (the model: tr 0.1420 s, Mp 5.31 %)
 
       labcli tune-pd --search --tr-max 0.2s --os-max 5% --zero 12,15,25
+
+      labcli tune-pd --search --zero 12,25 --kd-range 2:8:0.5 --design-model robust
+        --scatter sim.actuator_gain=10% --scatter plant.M=10%      (with the odds)
 
       labcli tune-pd --kd 4.7 --zero 12 --input sine --amp 0.1m --freq 1Hz
 
@@ -245,6 +259,9 @@ def tune_pd(
         search=search,
         zeros=zeros,
         kd_grid=grid,
+        design_model=design_model,
+        robust=robust,
+        scatter=scatter,
         os_max=os_max,
         tr_max=tr_max,
     )

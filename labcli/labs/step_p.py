@@ -34,6 +34,7 @@ from labcli.experiment import (
     rig_request,
 )
 from labcli.formatting import fmt
+from labcli.labs.kit.robust import ON_RIGS, check_robust, robust_note, search_on_rigs
 from labcli.labs.kit.step import (
     CART_INSTRUCTION,
     STEP_ROWS,
@@ -170,8 +171,19 @@ def run_step_p(
             _answer_note(answer, which, os_max, tr_max, duration)
             for answer, which in ((found, "linear model"), (on_rig, "limited model"))
         )
-        if design_model in ("rig", "robust"):
-            answer = robust_gain(opts, grid, step, duration, ranges, robust, tr_max, os_max)
+        if design_model in ON_RIGS:
+            answer = search_on_rigs(
+                opts,
+                LAB,
+                [{"K": float(k)} for k in grid],
+                lambda idx: ProportionalController(grid[idx]),
+                step,
+                duration,
+                ranges,
+                robust,
+                tr_max,
+                os_max,
+            )
             design["robust"] = answer.to_dict()
             notes.append(robust_note(answer, design_model, os_max, tr_max))
             if answer.best is None:
@@ -452,95 +464,3 @@ def design_items(design: dict[str, Any]) -> list[tuple[str, str]]:
 
 
 procedure = run_step_p
-
-
-def check_robust(
-    design_model: str,
-    robust: int | None,
-    scatter: list[str] | None,
-    params: Any,
-    search: bool,
-) -> dict[str, tuple[float, float]]:
-    """The ranges the robust search draws rigs from (``--scatter``, else the params
-    file's intervals), checked with its options before any work."""
-    from labcli.robust import parse_scatter
-
-    if design_model not in ("rig", "robust"):
-        if robust is not None or scatter:
-            raise UsageError("--robust and --scatter go with --search --design-model robust")
-        return {}
-    if not search:
-        raise UsageError(
-            f"--design-model {design_model} chooses the gain of --search: give --search"
-        )
-    if design_model == "rig":
-        if robust is not None or scatter:
-            raise UsageError(
-                "--design-model rig searches the params file's own rig; --robust and "
-                "--scatter go with --design-model robust"
-            )
-        return {}
-    if robust is not None and not 1 <= robust <= 100_000:
-        raise UsageError(f"--robust: the rigs drawn lie in [1, 100000], got {robust}")
-    ranges = parse_scatter(scatter, params)
-    if not ranges:
-        raise UsageError(
-            "--design-model robust draws rigs from what is not known about yours: give "
-            "--scatter KEY=LOW:HIGH (or KEY=PCT%), or a params file whose keys carry "
-            "interval = [low, high] (labcli identify --bootstrap writes them)"
-        )
-    return ranges
-
-
-def robust_gain(
-    opts: RunOptions,
-    grid: Any,
-    step: float,
-    duration: float,
-    ranges: dict[str, tuple[float, float]],
-    robust: int | None,
-    tr_max: float | None,
-    os_max: float | None,
-) -> Any:
-    """The robust (or, with no ranges, the rig) search over the gains ``grid``: each
-    gain run on the simulator as ``--params`` of each drawn rig would run it (the rig
-    search: on the params file's own rig, its seed and noise, so the chosen gain's run
-    there measures what the search saw)."""
-    from labcli.experiment import rig_request
-    from labcli.robust import DEFAULT_RIGS, robust_search
-
-    params = opts.params
-    rigs = (robust or DEFAULT_RIGS) if ranges else 1
-    return robust_search(
-        params,
-        rig_request(opts, LAB, params=params),
-        [{"K": float(k)} for k in grid],
-        lambda idx: ProportionalController(np.asarray(grid, float)[idx]),
-        step,
-        opts.rate,
-        duration,
-        opts.seed,
-        ranges,
-        rigs,
-        tr_max,
-        os_max,
-    )
-
-
-def robust_note(answer: Any, design_model: str, os_max: float | None, tr_max: float | None) -> str:
-    """One line: the robust search's answer and its odds, or that none meets the spec."""
-    spec = _limits_text(os_max, tr_max)
-    if answer.best is None:
-        return (
-            f"{design_model} search: no gain meets {spec} on any of the {answer.rigs} "
-            "rig(s) drawn; nothing run"
-        )
-    best = answer.best
-    low, high = best.interval()
-    if design_model == "rig":
-        return f"rig search: K = {best.settings['K']:g} V/m meets {spec} on the params file's rig"
-    return (
-        f"robust search: K = {best.settings['K']:g} V/m meets {spec} on "
-        f"{best.p_meet:.0%} of {answer.rigs} rigs drawn (95 % interval "
-        f"[{low:.0%}, {high:.0%}])"
-    )

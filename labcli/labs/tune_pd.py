@@ -179,6 +179,65 @@ def search_pd(
     return result
 
 
+def _search_on_rigs(
+    result: LabResult,
+    opts: RunOptions,
+    zeros: list[tuple[str, float]],
+    kd_grid: np.ndarray,
+    pole: float,
+    os_max: float,
+    tr_max: float,
+    step: float,
+    design_model: str,
+    ranges: dict[str, tuple[float, float]],
+    robust: int | None,
+) -> None:
+    """Every (zero, Kd) of the grid on the simulator's rigs (``design.robust``), and per
+    zero the design most likely to meet the limits (``design.robust.per_zero``)."""
+    from labcli.labs.kit.robust import robust_note, search_on_rigs, settings_text
+
+    duration = (
+        opts.duration
+        if opts.duration is not None
+        else load_sheet(LAB)["inputs"]["step"]["duration"]
+    )
+    kd = np.tile(kd_grid, len(zeros))
+    a = np.repeat([z for _, z in zeros], len(kd_grid))
+    grid = [{"Kd": float(k), "zero": float(z)} for k, z in zip(kd, a, strict=True)]
+    answer = search_on_rigs(
+        opts,
+        LAB,
+        grid,
+        lambda idx: LeadController(kd[idx], a[idx], pole),
+        step,
+        duration,
+        ranges,
+        robust,
+        tr_max,
+        os_max,
+    )
+    robust_doc = answer.to_dict()
+    per_zero = {}
+    for text, value in zeros:
+        mine = [c for c in answer.candidates if c.settings["zero"] == value]
+        top = max(mine, key=lambda c: c.p_meet)
+        low, high = top.interval()
+        per_zero[text] = {**top.to_dict()} if top.p_meet > 0 else None
+        result.notes.append(
+            f"zero a = {text} on the {design_model} search: "
+            + (
+                f"{settings_text({'Kd': top.settings['Kd']})} meets the limits on "
+                f"{top.p_meet:.0%} of {answer.rigs} rig(s) (95 % interval [{low:.0%}, {high:.0%}])"
+                if top.p_meet > 0
+                else f"no Kd meets the limits on any of the {answer.rigs} rig(s)"
+            )
+        )
+    robust_doc["per_zero"] = per_zero
+    result.design["robust"] = robust_doc
+    result.design["design_model"] = design_model
+    result.notes.append(robust_note(answer, design_model, os_max, tr_max))
+
+
 def _interval_text(interval: list[float] | None) -> str:
     return "no Kd" if interval is None else f"Kd in [{interval[0]:g}, {interval[1]:g}]"
 
@@ -231,6 +290,9 @@ def run_tune_pd(
     kd_grid: list[float] | None = None,
     os_max: float | None = None,
     tr_max: float | None = None,
+    design_model: str = "linear",
+    robust: int | None = None,
+    scatter: list[str] | None = None,
 ) -> LabResult:
     """Design, predict, run and compare the PD loop on one reference signal.
 
@@ -244,10 +306,20 @@ def run_tune_pd(
     search
         Instead: for each of ``zeros`` (text as given, value), the interval of ``kd_grid``
         meeting ``os_max`` [%] and ``tr_max`` [s] on the model.
+    design_model, robust, scatter
+        ``rig`` or ``robust``: the search also runs every (zero, Kd) on the simulator,
+        on the params file's own rig or on ``robust`` rigs drawn from ``scatter``
+        (``KEY=LOW:HIGH`` or ``KEY=PCT%``; default: the params file's intervals), and
+        reports each zero's design most likely to meet the limits, with its odds.
     """
+    from labcli.labs.kit.robust import check_robust
+    from labcli.labs.step_p import check_design_model
+
     sheet = load_sheet(LAB)
     d = sheet["defaults"]
     pole = d["pole"] if pole is None else pole
+    check_design_model(design_model)
+    ranges = check_robust(design_model, robust, scatter, opts.params, search, "the design")
     if search:
         spec = sheet["specifications"]["lab4"]
         os_max = spec["os_max"] if os_max is None else os_max
@@ -260,7 +332,13 @@ def run_tune_pd(
         )
         if len(grid) == 0 or grid.min() <= 0:
             raise UsageError("--kd-range: the gains must be positive, e.g. 2:6:0.01")
-        return search_pd(opts, zeros, grid, pole, os_max, tr_max, amp or d["step"])
+        result = search_pd(opts, zeros, grid, pole, os_max, tr_max, amp or d["step"])
+        if design_model in ("rig", "robust"):
+            _search_on_rigs(
+                result, opts, zeros, grid, pole, os_max, tr_max, amp or d["step"], design_model,
+                ranges, robust,
+            )  # fmt: skip
+        return result
     Kd = d["kd"] if Kd is None else Kd
     zero = d["zero"] if zero is None else zero
     check_pd(Kd, zero, pole)
