@@ -218,9 +218,13 @@ def test_a_file_nested_too_deep_is_one_line(tmp_path):
 
 
 def _with_interval(tmp_path, interval: str) -> str:
-    text = params_path("ip02").read_text().replace(
-        'actuator_gain = { value = 1.375, unit = "V/V",',
-        f'actuator_gain = {{ value = 1.375, unit = "V/V", interval = {interval},',
+    text = (
+        params_path("ip02")
+        .read_text()
+        .replace(
+            'actuator_gain = { value = 1.375, unit = "V/V",',
+            f'actuator_gain = {{ value = 1.375, unit = "V/V", interval = {interval},',
+        )
     )
     (tmp_path / "spread.toml").write_text(text)
     return str(tmp_path / "spread.toml")
