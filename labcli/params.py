@@ -571,7 +571,9 @@ def dump_params(params: Params, sources: dict[str, str] | None = None) -> str:
             )
             src = sources.get(f"{section}.{spec.name}", spec.metadata["doc"])
             interval = params.intervals.get(f"{section}.{spec.name}")
-            spread = f", interval = [{interval[0]!r}, {interval[1]!r}]" if interval else ""
+            spread = (
+                f", interval = [{float(interval[0])!r}, {float(interval[1])!r}]" if interval else ""
+            )
             lines.append(
                 f'{spec.name} = {{ value = {text}, unit = "{spec.metadata["unit"]}"{spread}, '
                 f"source = {json.dumps(src)} }}"

@@ -31,7 +31,7 @@ from labcli.params import RANGES, Params
 #: rigs drawn by default (``--robust N``)
 DEFAULT_RIGS = 400
 #: members of one batch of the kernel (the memory one batch holds: members x samples)
-CHUNK_MEMBERS = 2000
+CHUNK_MEMBERS = 500
 #: the level of the intervals on P
 LEVEL = 0.95
 
@@ -256,6 +256,34 @@ def judge(
     return meets, each, np.where(aborted, -np.inf, margin)
 
 
+class _StepSink:
+    """Keeps what the step metrics need of every rig: the cart's position ``(n, steps)``
+    and the largest voltage asked for (not the other signals: a batch's memory is its
+    members times its samples)."""
+
+    takes_rigs = True
+
+    def __init__(self, n: int, steps: int) -> None:
+        self.t = np.zeros(steps)
+        self.x = np.zeros((n, steps))
+        self.peak = np.zeros(n)
+
+    def append(self, run: int, block: dict[str, NDArray], start: int | None = None) -> None:
+        """Copy the block's ``t`` and ``x`` ``(samples, rigs)`` into place, and keep the
+        largest ``|u_cmd|`` (the loop hands each signal apart; ``start`` is given)."""
+        at = 0 if start is None else start
+        for name, values in block.items():
+            if name == "t":
+                self.t[at : at + len(values)] = values
+            elif name == "x":
+                self.x[:, at : at + len(values)] = values.T
+            elif name == "u_cmd" and len(values):
+                self.peak = np.maximum(self.peak, np.nanmax(np.abs(values), axis=0))
+
+    def flush(self) -> None:
+        """Nothing to make durable."""
+
+
 def step_runs(
     params: Params,
     request: Any,
@@ -278,7 +306,6 @@ def step_runs(
 
     from labcli.analysis import step_metrics_batch
     from labcli.backends import model_backend
-    from labcli.limited import _ArraySink
     from labcli.runner import RunSpec, run_loop
     from labcli.signals import Step
 
@@ -297,18 +324,20 @@ def step_runs(
         batch = with_rigs(params, values, rig_of)
         m = len(members)
         req = replace(request, params=batch, n=m, seeds=(seed,) * m, realtime=False)
-        sink = _ArraySink(m, spec.samples)
+        sink = _StepSink(m, spec.samples)
         outcome = run_loop(
             model_backend(req), controller_of(design_of), Step(step).values, spec, batch.rig, sink
         )
         if outcome.late is not None:
             raise outcome.late
         stopped = np.array([r.reason is not None for r in outcome.rigs])
-        x = sink.arrays["x"]
-        metrics = step_metrics_batch(sink.t, np.nan_to_num(x), reference=step)
+        for i, rig in enumerate(outcome.rigs):  # what follows a rig's end is not its own
+            if rig.samples < spec.samples:
+                sink.x[i, rig.samples :] = sink.x[i, max(rig.samples - 1, 0)]
+        metrics = step_metrics_batch(sink.t, sink.x, reference=step)
         for name in ("rise_time", "overshoot", "settling_time"):
             out[name][members] = np.where(stopped, np.nan, metrics[name])
-        asked = np.nanmax(np.abs(sink.arrays["u_cmd"]), axis=1)
+        asked = sink.peak
         out["peak_volts"][members] = asked
         out["saturated"][members] = asked >= vmax * (1 - 1e-9)
         out["aborted"][members] = stopped

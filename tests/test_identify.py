@@ -161,6 +161,13 @@ def test_identify_recovers_a_secret_rig_and_predicts_its_held_out_run(bench, cap
     for key in ("braking_time", "braking_friction", "coast_limit"):
         assert getattr(written.rig, key) == pytest.approx(own[key], rel=1e-9), key
     assert written.rig.braking_friction != pytest.approx(load_params().rig.braking_friction)
+    # each fitted key's 95 % interval is written as its interval (the robust design's)
+    low, high = written.intervals["sim.actuator_gain"]
+    assert low <= written.sim.actuator_gain <= high
+    assert (low, high) == pytest.approx(
+        (f["sim.actuator_gain"]["low"], f["sim.actuator_gain"]["high"])
+    )
+    assert "sim.actuation_delay" not in written.intervals
     assert written.sim.actuation_delay == pytest.approx(f["sim.actuation_delay"]["value"] / 1000)
     text = (folder / f"fit-{noise:g}.toml").read_text()
     assert re.search(

@@ -106,7 +106,9 @@ def test_design_model_limited_runs_the_limited_answer(cli):
     assert d["K"] == d["limited"]["K"] == 8.0
     bad = cli("step-p", "--search", "--design-model", "exact")
     assert bad.code == 2
-    assert bad.err.strip() == "labcli: error: --design-model: 'exact' is not one of linear, limited"
+    assert bad.err.strip() == (
+        "labcli: error: --design-model: 'exact' is not one of linear, limited, rig, robust"
+    )
 
 
 def test_the_run_file_holds_the_limited_prediction(cli, tmp_path):

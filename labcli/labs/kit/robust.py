@@ -26,16 +26,17 @@ def check_robust(
     """The ranges the robust search draws rigs from (``--scatter``, else the params
     file's intervals), checked with its options before any work; empty for every other
     design model (and ``rig``: the params file's own rig)."""
-    from labcli.robust import parse_scatter
+    from labcli.robust import DEFAULT_RIGS, parse_scatter
 
     if design_model not in ON_RIGS:
-        if robust is not None or scatter:
+        # (the default typed, as --help shows it, is accepted: it changes nothing)
+        if (robust is not None and robust != DEFAULT_RIGS) or scatter:
             raise UsageError("--robust and --scatter go with --search --design-model robust")
         return {}
     if not search:
         raise UsageError(f"--design-model {design_model} chooses {what} of --search: give --search")
     if design_model == "rig":
-        if robust is not None or scatter:
+        if (robust is not None and robust != DEFAULT_RIGS) or scatter:
             raise UsageError(
                 "--design-model rig searches the params file's own rig; --robust and "
                 "--scatter go with --design-model robust"
