@@ -325,13 +325,10 @@ def check_interval(key: str, interval: Any, value: float, where: str) -> tuple[f
         )
     if key not in RANGES:
         raise ParamsError(f"{where}: {key} takes no interval (it is not a number of the rig)")
-    lo, hi, lo_open, hi_open = RANGES[key]
-    for end in (low, high):
-        if not ((end > lo if lo_open else end >= lo) and (end < hi if hi_open else end <= hi)):
-            raise ParamsError(
-                f"{where}: {key}'s interval [{low:g}, {high:g}] must lie in "
-                f"{_interval(lo, hi, lo_open, hi_open)}"
-            )
+    if not (in_range(key, low) and in_range(key, high)):
+        raise ParamsError(
+            f"{where}: {key}'s interval [{low:g}, {high:g}] must lie in {range_text(key)}"
+        )
     return low, high
 
 
@@ -505,6 +502,19 @@ def _interval(low: float, high: float, low_open: bool, high_open: bool) -> str:
     return f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
 
 
+def in_range(key: str, value: float) -> bool:
+    """True if ``value`` lies in the allowed range of ``key`` (:data:`RANGES`)."""
+    low, high, low_open, high_open = RANGES[key]
+    return (value > low if low_open else value >= low) and (
+        value < high if high_open else value <= high
+    )
+
+
+def range_text(key: str) -> str:
+    """The allowed range of ``key`` as written in messages, e.g. ``(0, 10]``."""
+    return _interval(*RANGES[key])
+
+
 def _validate(built: dict[str, Any], where: str) -> None:
     """Refuse values that are physically impossible or defeat the safety limits, naming
     the key and the range it must lie in."""
@@ -513,10 +523,7 @@ def _validate(built: dict[str, Any], where: str) -> None:
         obj = built[section]
         value = getattr(obj, name)
         unit = next(f.metadata["unit"] for f in fields(obj) if f.name == name)
-        ok = (value > low if low_open else value >= low) and (
-            value < high if high_open else value <= high
-        )
-        if not ok:
+        if not in_range(key, value):
             raise ParamsError(
                 f"{where}: {key} must lie in {_interval(low, high, low_open, high_open)}"
                 f"{' ' + unit if unit not in ('', '1') else ''}, got {value:g}"

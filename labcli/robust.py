@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labcli.errors import UsageError
-from labcli.params import RANGES, Params
+from labcli.params import RANGES, Params, in_range, range_text
 
 #: rigs drawn by default (``--robust N``)
 DEFAULT_RIGS = 400
@@ -99,13 +99,10 @@ def parse_scatter(texts: Sequence[str] | None, params: Params) -> dict[str, tupl
             raise UsageError(
                 f"--scatter: {key}={spread} is reversed or not finite; give LOW <= HIGH"
             )
-        lo, hi, lo_open, hi_open = RANGES[key]
-        for end in (low, high):
-            if not ((end > lo if lo_open else end >= lo) and (end < hi if hi_open else end <= hi)):
-                raise UsageError(
-                    f"--scatter: {key}={spread} leaves the key's allowed range "
-                    f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-                )
+        if not (in_range(key, low) and in_range(key, high)):
+            raise UsageError(
+                f"--scatter: {key}={spread} leaves the key's allowed range {range_text(key)}"
+            )
         out[key] = (low, high)
     return out
 

@@ -140,6 +140,10 @@ def test_the_figure_is_the_bode_of_the_model_and_the_measured_points(cli, tmp_pa
             "--duration: a chirp from 0.5 rad/s sweeps for at least one period of it (12.57 s),"
             " then holds 2 s at 20 rad/s: give at least 14.57s, got 1 s",
         ),
+        (  # the second case: it ran, then aborted on a non-finite u_cmd
+            ["--chirp", "0.5:20rad/s", "--duration", "2s"],
+            "give at least 14.57s, got 2 s",
+        ),
         (["--k", "-1"], "--k: the gain must be positive"),
         (["--amp", "0"], "--amp: the amplitude must not be zero"),
     ],

@@ -324,14 +324,27 @@ def test_a_killed_analyze_worker_loses_no_file(labcli_exe, tmp_path):
     children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
 
     def workers() -> list[int]:
+        """The pool's workers: the children but multiprocessing's resource tracker (a
+        child too, started when the pool makes its first lock: killing it is not the
+        case under test)."""
+        found = []
         try:
-            return [int(p) for p in children.read_text().split()]
+            pids = [int(p) for p in children.read_text().split()]
         except OSError:
             return []
+        for pid in pids:
+            try:
+                command = Path(f"/proc/{pid}/cmdline").read_bytes()
+            except OSError:
+                continue
+            if b"resource_tracker" not in command:
+                found.append(pid)
+        return found
 
     _wait_for(lambda: len(workers()) >= 2, proc, "the workers")
     os.kill(workers()[-1], signal.SIGKILL)
     out, err = proc.communicate(timeout=TIMEOUT)
+    assert proc.returncode == 0 and out.strip(), err
     rows = json.loads(out)
     assert len(rows) == 301 and all(r["error"] is None for r in rows), err
     assert proc.returncode == 0 and "analysed 301 file(s), 0 failed" in err
