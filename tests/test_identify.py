@@ -520,3 +520,23 @@ def test_outputs_go_in_place_together_or_not_at_all(bench, capsys, monkeypatch):
     )
     assert (folder / "all.png").read_bytes()[:4] == b"\x89PNG"
     assert "<html" in (folder / "all.html").read_text()[:200].lower()
+
+
+def test_a_fit_of_the_base_rigs_runs_is_no_worse_than_the_base(tmp_path, capsys):
+    """Issue 39 point 6: runs recorded on the base rig itself fit back to it: the search
+    (once trapped at an actuator gain of 3.97 against 1.375, or a damping of 29.9 N s/m
+    that replayed a held-out run 105 mm off) ends no worse than the base on its own
+    runs, and the held-out run replays as well as on the base (a tie, written)."""
+    for k in ("8", "16.2"):
+        assert (
+            _labcli("step-p", "--k", k, "--duration", "2s", "--out", f"k{k}.h5", cwd=tmp_path) == 0
+        )
+    for runs in (["k8.h5"], ["k8.h5", "k16.2.h5"]):
+        code, doc, err = _identify(tmp_path, *runs, "--out", f"fit{len(runs)}.toml", capsys=capsys)
+        assert code == 0, err
+        assert doc["verdict"] in ("tie", "better"), doc["validation"]
+        (v,) = doc["validation"]
+        assert v["rms_fitted"] <= v["rms_base"] * 1.001 + 1e-6
+        f = doc["fitted"]
+        assert f["sim.actuator_gain"]["value"] == pytest.approx(1.375, rel=0.03)
+        assert f["sim.cart_viscous_damping"]["value"] == pytest.approx(2.0, rel=0.05)

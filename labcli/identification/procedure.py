@@ -30,6 +30,7 @@ from labcli.identification.fit import (
     base_value,
     bootstrap,
     judge,
+    refit,
     search,
 )
 from labcli.identification.keys import CART_KEYS, KEYS, PENDULUM_KEYS
@@ -159,6 +160,32 @@ class Identification:
 def _section_value(params: Params, key: str) -> Any:
     section, name = key.split(".")
     return getattr(getattr(params, section), name)
+
+
+def no_worse_than_base(
+    replayer: Replayer,
+    found: StageFit,
+    fixed: dict[str, float],
+    base: Params,
+    rate: float,
+    limits: dict[str, tuple[float, float]] | None,
+) -> StageFit:
+    """``found``, or where the base itself replays the training runs better (a search
+    trapped far from it: one step-p run of the base rig once fitted a gain of 3.97
+    against the base's 1.375, 85 times worse on its own run), the local polish from the
+    base, whichever replays them best: a fit is never worse than its base on the runs
+    it was fitted to."""
+    start = {k: base_value(base, k, rate) for k in found.values}
+    trial = {k: np.array([v]) for k, v in {**fixed, **start}.items()}
+    base_cost = float(replayer.cost(trial, 1)[0])
+    if base_cost >= found.cost:
+        return found
+    polished = refit(replayer, list(found.values), start, fixed, limits)
+    trial = {k: np.array([v]) for k, v in {**fixed, **polished}.items()}
+    cost = float(replayer.cost(trial, 1)[0])
+    if cost > base_cost:  # (refit never ends worse than where it starts)
+        polished, cost = start, base_cost
+    return dataclasses.replace(found, values=polished, cost=cost)
 
 
 def _static_is_flat(replayer: Replayer, values: dict[str, float], cost: float) -> bool:
@@ -360,6 +387,7 @@ def identify(
             evaluations += found.evaluations
             for k in nuisance:  # held where the search put them, as the runs' own start
                 fixed[k] = found.values.pop(k)
+        found = no_worse_than_base(replayer, found, fixed, base, rate, limits)
         verdicts = judge(replayer, found, stage_keys, fixed, limits)
         if bootstrap_count > 0:
             intervals = bootstrap(
