@@ -182,11 +182,19 @@ def test_a_spec_no_gain_meets_is_an_answer_and_runs_nothing(cli, tmp_path):
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").iterdir())
 
 
-def test_the_chosen_gain_runs_and_says_its_odds(cli):
-    r = cli("step-p", *_ROBUST, "--scatter", "sim.actuator_gain=1.1:1.6")
+def test_the_chosen_gain_runs_and_says_its_odds(cli, tmp_path):
+    import re
+
+    r = cli("step-p", *_ROBUST, "--scatter", "sim.actuator_gain=1.1:1.6", "--out", "odds.h5")
     assert r.code == 0, r.err
     said = " ".join(r.out.split())  # the terminal wraps the notes
     assert "robust search: K = " in said and "of 40 rigs drawn (95 % interval" in said
+    best = read_run(tmp_path / "odds.h5").attrs["design"]["robust"]["best"]
+    odds = f"{best['p_meet']:.2f} [{best['p_low']:.2f}, {best['p_high']:.2f}] (40 rigs)"
+    assert f"P on your rig {odds}" in said  # the design block
+    assert re.search(r"this run (meets|misses) ", said)
+    assert cli("report", "odds.h5", "-o", "odds.html").code == 0
+    assert f'P on your rig</td><td class="name">{odds}' in (tmp_path / "odds.html").read_text()
     assert "robust search: 40 rig(s) (sim.actuator_gain in [1.1, 1.6])" in said  # its table
 
 

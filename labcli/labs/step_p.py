@@ -34,7 +34,14 @@ from labcli.experiment import (
     rig_request,
 )
 from labcli.formatting import fmt
-from labcli.labs.kit.robust import ON_RIGS, check_robust, robust_note, search_on_rigs
+from labcli.labs.kit.robust import (
+    ON_RIGS,
+    check_robust,
+    odds_items,
+    robust_note,
+    run_verdict,
+    search_on_rigs,
+)
 from labcli.labs.kit.step import (
     CART_INSTRUCTION,
     STEP_ROWS,
@@ -232,6 +239,8 @@ def run_step_p(
     plan = RunPlan(predicted=prediction.signals(), limited=limited.signals())
     del prediction  # the plan holds it until it is written
     result.record(execute(opts, LAB, jobs, meta, [plan]))
+    if design.get("robust"):
+        result.notes.append(run_verdict(result.measured, os_max, tr_max))
     return result
 
 
@@ -442,6 +451,7 @@ def design_items(design: dict[str, Any]) -> list[tuple[str, str]]:
                     + " (limited)",
                 )
             )
+    items.extend(odds_items(d))
     if d.get("zeta_min") is not None or d.get("omega_n_min") is not None:
         items.append(
             (

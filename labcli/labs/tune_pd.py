@@ -36,6 +36,7 @@ from labcli.experiment import (
     rig_request,
 )
 from labcli.formatting import fmt
+from labcli.labs.kit.robust import odds_items
 from labcli.labs.kit.step import (
     CART_INSTRUCTION,
     STEP_ROWS,
@@ -479,7 +480,8 @@ def design_items(design: dict[str, Any]) -> list[tuple[str, str]]:
                 f"Kd on {s['kd_range'][0]:g}..{s['kd_range'][1]:g} "
                 f"({s['kd_range'][2]} gains), p = {d['pole']:g}, Mp <= "
                 f"{fmt(s['os_max'], '%')}, tr <= {fmt(s['tr_max'], 's')}",
-            )
+            ),
+            *odds_items(d),
         ]
     else:
         return [

@@ -119,3 +119,43 @@ def robust_note(answer: Any, design_model: str, os_max: float | None, tr_max: fl
         f"{best.p_meet:.0%} of {answer.rigs} rigs drawn (95 % interval "
         f"[{low:.0%}, {high:.0%}])"
     )
+
+
+def odds_items(design: dict[str, Any]) -> list[tuple[str, str]]:
+    """The design block's lines of a robust search (``design.robust``): the rigs it drew
+    and, for the design chosen, "P on your rig 0.90 [0.87, 0.93] (400 rigs)"; the
+    terminal and the report both show them."""
+    robust = design.get("robust")
+    if not robust:
+        return []
+    spread = ", ".join(
+        f"{k} in [{lo:.4g}, {hi:.4g}]" for k, (lo, hi) in (robust.get("scatter") or {}).items()
+    )
+    items = [("robust search", f"{robust['rigs']} rig(s)" + (f": {spread}" if spread else ""))]
+    best = robust.get("best")
+    if best is None:
+        items.append(("P on your rig", "no design meets the spec on any rig drawn"))
+    else:
+        items.append(
+            (
+                "P on your rig",
+                f"{best['p_meet']:.2f} [{best['p_low']:.2f}, {best['p_high']:.2f}] "
+                f"({best['rigs']} rigs)",
+            )
+        )
+    return items
+
+
+def run_verdict(measured: dict[str, Any] | None, os_max: float | None, tr_max: float | None) -> str:
+    """Whether the run of the chosen design met the limits the search chose it for."""
+    if not measured:
+        return "the run measured nothing to judge"
+    tr, mp = measured.get("rise_time"), measured.get("overshoot")
+    misses = []
+    if tr_max is not None and (tr is None or tr > tr_max):
+        misses.append("tr " + ("not reached" if tr is None else f"{tr:.4g} s > {tr_max:g} s"))
+    if os_max is not None and (mp is None or mp > os_max):
+        misses.append("Mp " + ("not reached" if mp is None else f"{mp:.4g} % > {os_max:g} %"))
+    if misses:
+        return "this run misses the limits: " + ", ".join(misses)
+    return f"this run meets {_limits(os_max, tr_max)}"
