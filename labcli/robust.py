@@ -31,7 +31,7 @@ from labcli.params import RANGES, Params, in_range, range_text
 #: rigs drawn by default (``--robust N``)
 DEFAULT_RIGS = 400
 #: members of one batch of the kernel (the memory one batch holds: members x samples)
-CHUNK_MEMBERS = 500
+CHUNK_MEMBERS = 400
 #: the level of the intervals on P
 LEVEL = 0.95
 
@@ -290,15 +290,15 @@ def step_runs(
     duration: float,
     seed: int,
     values: dict[str, NDArray],
-    designs: int,
-    rigs: int,
+    design_of_member: NDArray,
+    rig_of_member: NDArray,
 ) -> dict[str, NDArray]:
-    """Every design on every drawn rig, ``(designs, rigs)`` arrays of the step metrics
-    the lab's analysis takes, the largest voltage asked for, saturation and aborts.
+    """Design ``design_of_member[i]`` on drawn rig ``rig_of_member[i]`` for each member
+    ``i``: arrays of the step metrics the lab's analysis takes, the largest voltage asked
+    for, saturation and aborts, one entry per member.
 
-    Member ``d * rigs + j`` is design ``d`` on rig ``j``, in batches of
-    :data:`CHUNK_MEMBERS` that keep only the metrics; every member's noise is drawn from
-    ``seed``, as the run of that rig alone."""
+    The members run in batches of :data:`CHUNK_MEMBERS` that keep only the metrics;
+    every member's noise is drawn from ``seed``, as the run of that rig alone."""
     from dataclasses import replace
 
     from labcli.analysis import step_metrics_batch
@@ -306,7 +306,7 @@ def step_runs(
     from labcli.runner import RunSpec, run_loop
     from labcli.signals import Step
 
-    total = designs * rigs
+    total = len(design_of_member)
     out = {
         name: np.full(total, np.nan)
         for name in ("rise_time", "overshoot", "settling_time", "peak_volts")
@@ -317,7 +317,7 @@ def step_runs(
     vmax = float(params.rig.vmax)
     for a in range(0, total, CHUNK_MEMBERS):
         members = np.arange(a, min(a + CHUNK_MEMBERS, total))
-        design_of, rig_of = members // rigs, members % rigs
+        design_of, rig_of = design_of_member[members], rig_of_member[members]
         batch = with_rigs(params, values, rig_of)
         m = len(members)
         req = replace(request, params=batch, n=m, seeds=(seed,) * m, realtime=False)
@@ -338,7 +338,7 @@ def step_runs(
         out["peak_volts"][members] = asked
         out["saturated"][members] = asked >= vmax * (1 - 1e-9)
         out["aborted"][members] = stopped
-    return {k: v.reshape(designs, rigs) for k, v in out.items()}
+    return out
 
 
 def choose(candidates: list[Candidate]) -> Candidate | None:
@@ -350,10 +350,25 @@ def choose(candidates: list[Candidate]) -> Candidate | None:
     top = max(c.p_meet for c in candidates)
     if top <= 0:
         return None
-    n = candidates[0].rigs
-    se = math.sqrt(top * (1 - top) / n) if n else 0.0
-    close = [c for c in candidates if c.p_meet >= top - se]
+    leader = max(candidates, key=lambda c: (c.p_meet, c.rigs))
+    se = math.sqrt(top * (1 - top) / leader.rigs) if leader.rigs else 0.0
+    # only those run on as many rigs as the leader: a candidate left behind by the race
+    # has a P of fewer rigs, not one to weigh against the leader's
+    close = [c for c in candidates if c.p_meet >= top - se and c.rigs == leader.rigs]
     return min(close, key=lambda c: (-round(c.margin, 9), float(np.median(c.peak_volts))))
+
+
+#: the racing's first round of rigs; each later round doubles the rigs run so far
+FIRST_ROUND = 50
+
+
+def rounds(rigs: int) -> list[int]:
+    """How many rigs have run after each round of the race: :data:`FIRST_ROUND`, then
+    doubling, ending at ``rigs`` (one round when there are no more than that)."""
+    out = [min(rigs, FIRST_ROUND)]
+    while out[-1] < rigs:
+        out.append(min(rigs, 2 * out[-1]))
+    return out
 
 
 def robust_search(
@@ -370,34 +385,64 @@ def robust_search(
     tr_max: float | None,
     os_max: float | None,
 ) -> RobustAnswer:
-    """P(meet) of each design of ``grid`` (its settings, e.g. ``{"K": 16.2}``) on
+    """P(meet) of each design of ``grid`` (its settings, e.g. ``{"K": 16.2}``) on up to
     ``rigs`` rigs drawn from ``scatter``; ``controller_of(design indices)`` is their
     runtime controller, one per member.
 
-    With no scatter (or a zero-width one) every rig is the params file's own, so P is 1
-    or 0: the ``rig`` search."""
+    A race (successive halving): every design runs on the first rigs; after each round
+    (:func:`rounds`) a design goes on only while its interval's upper end still reaches
+    the leader's lower end, so that the rigs go to the designs that may be the best.
+    Every design runs on the same rigs in the same order (common random numbers), and
+    each reports the rigs it ran on. With no scatter (or a zero-width one) every rig is
+    the params file's own, so P is 1 or 0: the ``rig`` search."""
     import time
 
     started = time.perf_counter()
     values = draw_rigs(params, scatter, rigs, seed)
-    runs = step_runs(
-        params, request, controller_of, step, rate, duration, seed, values, len(grid), rigs
-    )
+    names = ("rise_time", "overshoot", "settling_time", "peak_volts", "saturated", "aborted")
+    runs: list[dict[str, list[NDArray]]] = [{n: [] for n in names} for _ in grid]
+    alive = np.arange(len(grid))
+    done = 0
+    for upto in rounds(rigs):
+        fresh = np.arange(done, upto)
+        designs = np.repeat(alive, len(fresh))
+        on = np.tile(fresh, len(alive))
+        out = step_runs(params, request, controller_of, step, rate, duration, seed, values,
+                        designs, on)  # fmt: skip
+        for k, d in enumerate(alive):
+            part = slice(k * len(fresh), (k + 1) * len(fresh))
+            for n in names:
+                runs[d][n].append(out[n][part])
+        done = upto
+        meets = {
+            int(d): judge(
+                np.concatenate(runs[d]["rise_time"]),
+                np.concatenate(runs[d]["overshoot"]),
+                np.concatenate(runs[d]["aborted"]),
+                tr_max,
+                os_max,
+            )[0]
+            for d in alive
+        }
+        bounds = {d: clopper_pearson(int(np.count_nonzero(m)), len(m)) for d, m in meets.items()}
+        floor = max(low for low, _ in bounds.values())
+        alive = np.array([d for d in alive if bounds[int(d)][1] >= floor], dtype=int)
     candidates = []
     for d, settings in enumerate(grid):
+        got = {n: np.concatenate(runs[d][n]) for n in names}
         meets, each, margin = judge(
-            runs["rise_time"][d], runs["overshoot"][d], runs["aborted"][d], tr_max, os_max
+            got["rise_time"], got["overshoot"], got["aborted"], tr_max, os_max
         )
         candidates.append(
             Candidate(
                 dict(settings),
                 meets,
-                runs["rise_time"][d],
-                runs["overshoot"][d],
-                runs["settling_time"][d],
-                runs["peak_volts"][d],
-                runs["saturated"][d],
-                runs["aborted"][d],
+                got["rise_time"],
+                got["overshoot"],
+                got["settling_time"],
+                got["peak_volts"],
+                got["saturated"].astype(bool),
+                got["aborted"].astype(bool),
                 margin=float(np.median(margin)),
                 p_each={k: float(np.mean(v)) for k, v in each.items()},
             )

@@ -13,7 +13,7 @@ import labcli
 from labcli.backends.base import BackendRequest
 from labcli.controllers import ProportionalController
 from labcli.errors import UsageError
-from labcli.robust import clopper_pearson, draw_rigs, parse_scatter, robust_search
+from labcli.robust import clopper_pearson, draw_rigs, parse_scatter, robust_search, rounds
 
 GAINS = np.array([12.5, 13.5, 14.5])
 #: the one uncertain key: the actuator's gain, over a range where P is neither 0 nor 1
@@ -68,13 +68,25 @@ def test_p_agrees_with_brute_force_and_its_intervals_hold_it(params, brute):
     held = 0
     for c in answer.candidates:
         truth = brute[c.settings["K"]]
-        sigma = np.sqrt(truth * (1 - truth) / rigs)
+        sigma = np.sqrt(truth * (1 - truth) / c.rigs)  # a design left by the race ran on fewer
         assert abs(c.p_meet - truth) <= 3.5 * sigma + 0.04, (c.settings, c.p_meet, truth)
         low, high = c.interval()
         held += low <= truth <= high
-        assert c.rigs == rigs
+        assert c.rigs in rounds(rigs)
     assert held >= 0.8 * len(answer.candidates)
     assert brute[answer.best.settings["K"]] >= max(brute.values()) - 0.05
+    assert answer.best.rigs == rigs
+
+
+def test_the_race_spends_the_rigs_on_the_designs_that_may_win(params):
+    """A design whose interval's top falls below the leader's bottom stops early; the
+    rest run on every rig (the race's rounds: 50, then 100, then 200)."""
+    assert rounds(200) == [50, 100, 200] and rounds(40) == [40] and rounds(120) == [50, 100, 120]
+    grid = np.array([10.0, 12.5, 14.5, 20.0])  # 10 V/m: too slow on every rig
+    answer = _search(params, {"sim.actuator_gain": (LOW, HIGH)}, 200, grid=grid)
+    runs = {c.settings["K"]: c.rigs for c in answer.candidates}
+    assert runs[10.0] == 50 and runs[20.0] == 200
+    assert answer.to_dict()["rig_runs"] == sum(runs.values()) < 4 * 200
 
 
 def test_a_zero_width_scatter_is_the_rigs_own_run(params):
