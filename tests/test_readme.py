@@ -61,6 +61,12 @@ def test_the_readme_monte_carlo_figures_hold(readme_results, params):
         assert m["runs"] == 50 and m["successes"] >= at_least, m
         assert m["x_extreme"] < params.rig.track_limit
         assert m["success_rate"] == pytest.approx(m["successes"] / 50)
+        # the catch rate's exact 95 % interval (issue 39: the same interval as P's)
+        assert m["success_rate_low"] <= m["success_rate"] <= m["success_rate_high"]
+        if m["successes"] == 50:
+            assert m["success_rate_high"] == 1.0 and m["success_rate_low"] == pytest.approx(
+                0.9289, abs=1e-4
+            )
         assert m["catch_time_min"] <= m["catch_time_median"] <= m["catch_time_max"]
         assert len(run.runs) == 50 and run.attrs["signals_stored"] is False
         assert sum(bool(s.metrics["balanced"]) for s in run.runs) == m["successes"]

@@ -55,6 +55,8 @@ ROWS = [
 MC_ROWS = [
     MetricRow("successes", "runs that caught and stayed balanced", ""),
     MetricRow("success_rate", "success rate", ""),
+    MetricRow("success_rate_low", "success rate, 95 % interval from", ""),
+    MetricRow("success_rate_high", "success rate, 95 % interval to", ""),
     MetricRow("catch_time_median", "median catch time", "s"),
     MetricRow("catch_time_p90", "90th percentile catch time", "s"),
     MetricRow("x_extreme", "largest |x| over all runs", "m"),
@@ -362,10 +364,16 @@ def combine(per_run: list[dict[str, Any]], run: Run) -> dict[str, Any]:
     catches = np.array([m["catch_time"] for m in per_run if m.get("catch_time") is not None])
     ok = sum(bool(m.get("balanced")) for m in per_run)
     extremes = [max(abs(m["x_min"]), abs(m["x_max"])) for m in per_run if "x_min" in m]
+    from labcli.robust import clopper_pearson
+
+    # the rate of the perturbed rigs' population, not just of these: its exact interval
+    low, high = clopper_pearson(ok, n) if n else (None, None)
     return {
         "runs": n,
         "successes": ok,
         "success_rate": ok / n if n else None,
+        "success_rate_low": low,
+        "success_rate_high": high,
         "catch_time_median": float(np.median(catches)) if len(catches) else None,
         "catch_time_p90": float(np.percentile(catches, 90)) if len(catches) else None,
         "catch_time_min": float(catches.min()) if len(catches) else None,
