@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from labcli.backends.base import POSES, BackendRequest, CountingBackend, Push
-from labcli.backends.sim_kernel import advance, kernel, pack
+from labcli.backends.sim_kernel import actuator, advance, kernel, pack
 from labcli.params import Params
 
 
@@ -157,10 +157,7 @@ class SimBackend(CountingBackend):
             or np.any(np.asarray(sim.pendulum_noise_counts) > 0)
         )
         self._quantise = bool(sim.encoder_quantisation)
-        self._to_dac = 1.0 / rig.amplifier_gain
-        self._dac_range = rig.dac_range if sim.output_saturation else None
-        self._to_motor = rig.amplifier_gain * np.asarray(sim.actuator_gain, float)
-        self._amp_limit = np.asarray(sim.amplifier_limit, float)
+        self._actuator = actuator(rig, sim, n)
         self.opened = False
 
     # -- Backend interface -------------------------------------------------------------
@@ -208,11 +205,11 @@ class SimBackend(CountingBackend):
 
     def write_volts(self, volts: np.ndarray) -> None:
         """Hold ``volts`` [V] at the motor from this tick on (after the delay)."""
-        dac = np.asarray(volts, float) * self._to_dac
-        if self._dac_range is not None:
-            dac = np.minimum(np.maximum(dac, -self._dac_range), self._dac_range)
-        motor = dac * self._to_motor
-        self._queue[self._qpos] = np.minimum(np.maximum(motor, -self._amp_limit), self._amp_limit)
+        to_dac, dac_range, to_motor, amp_limit = self._actuator.T
+        dac = np.asarray(volts, float) * to_dac
+        dac = np.minimum(np.maximum(dac, -dac_range), dac_range)
+        motor = dac * to_motor
+        self._queue[self._qpos] = np.minimum(np.maximum(motor, -amp_limit), amp_limit)
         self._qpos = (self._qpos + 1) % len(self._queue)
         self._volts = self._queue[self._qpos]
 
@@ -294,11 +291,7 @@ class SimBackend(CountingBackend):
                 1.0 if self.zero_pose == "hanging" else 0.0,
             ]
         )
-        actuator = np.zeros((n, 4))
-        actuator[:, 0] = self._to_dac
-        actuator[:, 1] = math.inf if self._dac_range is None else self._dac_range
-        actuator[:, 2] = self._to_motor
-        actuator[:, 3] = self._amp_limit
+        path = self._actuator
         qpos = np.array([self._qpos], dtype=np.int64)
         volts = np.array(self._volts, dtype=float)
         counts = np.empty((m, n, 2))
@@ -320,7 +313,7 @@ class SimBackend(CountingBackend):
             np.ascontiguousarray(
                 np.broadcast_to(np.asarray(sim.pendulum_noise_counts, float), (n,))
             ),
-            actuator,
+            path,
             self._queue,
             qpos,
             volts,

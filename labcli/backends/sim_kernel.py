@@ -168,6 +168,35 @@ def advance(
     )
 
 
+#: columns of the actuator table (:func:`actuator`): volts to DAC (with the wiring sign),
+#: the DAC's range, DAC to motor volts, the amplifier's limit
+ACTUATOR_COLUMNS = ("to_dac", "dac_range", "to_motor", "amp_limit")
+
+
+def actuator(rig: object, sim: object, n: int, wiring: object = 1.0) -> np.ndarray:
+    """The actuator path of ``n`` rigs, ``(n, 4)`` of :data:`ACTUATOR_COLUMNS`: the one
+    place it is built, for the simulator's write, its compiled block loop and identify's
+    replay. A voltage ``u`` reaches the motor as ``clip(clip(u * to_dac, dac_range) *
+    to_motor, amp_limit)``.
+
+    Parameters
+    ----------
+    rig, sim
+        The rig's amplifier gain [V/V] and DAC range [V]; the realism's actuator gain
+        [V/V], amplifier limit [V] and output saturation (possibly per-rig arrays).
+    wiring
+        The sign of the motor's wiring (+1 or -1, per rig or one for all).
+    """
+    import math
+
+    act = np.empty((n, 4))
+    act[:, 0] = np.broadcast_to(np.asarray(wiring, float), (n,)) / rig.amplifier_gain
+    act[:, 1] = rig.dac_range if sim.output_saturation else math.inf
+    act[:, 2] = rig.amplifier_gain * np.broadcast_to(np.asarray(sim.actuator_gain, float), (n,))
+    act[:, 3] = np.broadcast_to(np.asarray(sim.amplifier_limit, float), (n,))
+    return act
+
+
 def pack(plant: object, sim: object, n: int) -> np.ndarray:
     """The kernel's parameter table ``(n, 11)`` from (possibly per-rig) parameters."""
     cols = [

@@ -16,7 +16,6 @@ the edge of its search range, or its interval is wider than that range.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -24,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from labcli.backends.sim_kernel import pack
+from labcli.backends.sim_kernel import actuator, pack
 from labcli.identification.keys import KEYS
 from labcli.identification.records import Record, wrap
 from labcli.identification.replay import replay
@@ -130,15 +129,14 @@ class Replayer:
             cart_coulomb_friction=coulomb,
             cart_static_friction=np.maximum(get("sim.cart_static_friction"), coulomb),
             pivot_damping=get("sim.pivot_damping"),
+            actuator_gain=get("sim.actuator_gain"),
+            amplifier_limit=get("sim.amplifier_limit"),
         )
         P = pack(plant, changed, n)
         P[:, 2] = get("plant.Lp")
-        act = np.empty((n, 4))
-        # the physical wiring times the sign the run was made with: the direction it moved
-        act[:, 0] = get("rig.motor_sign") * record.motor_sign / rig.amplifier_gain
-        act[:, 1] = rig.dac_range if sim.output_saturation else math.inf
-        act[:, 2] = rig.amplifier_gain * get("sim.actuator_gain")
-        act[:, 3] = get("sim.amplifier_limit")
+        # the simulator's own actuator path; the wiring is the candidate's sign times the
+        # sign the run was made with (the direction it moved)
+        act = actuator(rig, changed, n, wiring=get("rig.motor_sign") * record.motor_sign)
         delay = np.rint(get("sim.actuation_delay")).astype(np.int64)
         return P, act, delay
 

@@ -16,11 +16,11 @@ from collections.abc import Callable
 import numpy as np
 
 from labcli import jit
+from labcli.backends.sim_kernel import ACTUATOR_COLUMNS as _ACTUATOR_COLUMNS
 from labcli.backends.sim_kernel import _advance
 
-#: columns of the actuator table: volts to DAC (with the wiring sign), DAC range,
-#: DAC to motor volts, amplifier limit
-ACTUATOR_COLUMNS = ("to_dac", "dac_range", "to_motor", "amp_limit")
+#: columns of the actuator table (built by :func:`labcli.backends.sim_kernel.actuator`)
+ACTUATOR_COLUMNS = _ACTUATOR_COLUMNS
 
 
 def _replay(u, P, act, delay, h, substeps, pendulum, half_track, start, out_x, out_th):
