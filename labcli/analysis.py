@@ -9,7 +9,8 @@ risen to 90 %). They are measured from an initial value ``yinit`` to a final val
 recorded data:
 
 - the final value is the mean of the last 10 % of the run (at least its last three
-  samples), not its last noisy sample, unless a final value is given;
+  samples), not its last noisy sample, unless a final value is given (``final="last"``,
+  ``analyze --yfinal last``: the last sample, exactly as MATLAB and python-control);
 - the initial value is the first sample (MATLAB: 0), estimated robustly on a noisy
   record (see below), unless an initial value is given;
 - a record whose tail has not settled (its drift or its spread there exceeds the
@@ -81,8 +82,9 @@ class AnalysisOptions:
         Settling band as a fraction of the step (MATLAB's ``SettlingTimeThreshold``).
     yfinal
         The final value step metrics are measured against: None (the tail mean of the
-        record), ``"reference"`` (the run's reference step) or a value in the signal's
-        units (MATLAB's ``stepinfo(y, t, yfinal)``).
+        record), ``"reference"`` (the run's reference step), ``"last"`` (the last sample,
+        as MATLAB's ``stepinfo(y, t)`` and python-control's ``step_info`` take it) or a
+        value in the signal's units (MATLAB's ``stepinfo(y, t, yfinal)``).
     yinit
         The value before the step, step metrics are measured from: None (the record's
         first sample) or a value in the signal's units (MATLAB's
@@ -445,7 +447,7 @@ def step_metrics(
     reference: float | None = None,
     settling_band: float = 0.02,
     tail: float = 0.10,
-    final: float | None = None,
+    final: float | str | None = None,
     initial: float | None = None,
     discrete: bool = False,
 ) -> StepMetrics:
@@ -465,8 +467,11 @@ def step_metrics(
     tail
         Fraction of the run (by time) whose mean is the final value.
     final
-        A known final value (model predictions, MATLAB's ``yfinal``); default: the tail
-        mean, if the tail has settled.
+        A known final value (model predictions, MATLAB's ``yfinal``); ``"last"``: the
+        last sample, as MATLAB's ``stepinfo(y, t)`` and python-control's ``step_info``
+        take it when given none (exact on a model's response; on a noisy record the
+        default is the better estimate); default: the tail mean, if the tail has
+        settled.
     initial
         The value before the step (MATLAB's ``yinit``); default: the first sample. A
         system with direct feedthrough has moved by its first sample: give
@@ -547,6 +552,12 @@ def step_metrics(
     2.8
     """
     t, y = _checked_record(t, y)
+    if isinstance(final, str):
+        if final != "last":
+            raise UsageError(
+                f"step_metrics: final is a number or 'last' (the last sample), got {final!r}"
+            )
+        final = float(y[-1])
     for label, value in (("reference", reference), ("final", final), ("initial", initial)):
         if value is not None and not math.isfinite(value):
             raise UsageError(f"step_metrics: {label} must be a finite number, got {value}")

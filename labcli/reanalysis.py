@@ -27,7 +27,7 @@ class Limits:
     os_max: float | None = None  # %
     tr_max: float | None = None  # s
     settling_band: float = 0.02  # fraction
-    yfinal: float | str | None = None  # None (tail mean), "reference" or a value
+    yfinal: float | str | None = None  # None (tail mean), "reference", "last" or a value
     yinit: float | None = None  # None (the first sample) or a value
 
     @property

@@ -395,3 +395,19 @@ def test_import_of_many_files_imports_each_beside_it_and_names_the_failures(
     assert r.code == 2 and "--out names one run file, and 2 files were given" in r.err
     r = cli("import", "a.csv", "b.csv", "--lab", "step-p")  # a.h5 exists: nothing written
     assert r.code == 2 and "a.h5" in r.err
+
+
+def test_analyze_yfinal_last_measures_against_the_last_sample(cli, tmp_path):
+    """Issue 41 point 5: ``--yfinal last`` is MATLAB's ``stepinfo(y, t)`` (and
+    python-control's ``step_info``): the final value is the last sample."""
+    import json
+
+    assert cli("step-p", "--k", "8", "--duration", "2s", "--out", "k8.h5").code == 0
+    x = read_run(tmp_path / "k8.h5").signals["x"]
+    last = json.loads(cli("analyze", "k8.h5", "--yfinal", "last", "--json").out)[0]["metrics"]
+    mean = json.loads(cli("analyze", "k8.h5", "--json").out)[0]["metrics"]
+    assert last["final_value"] == float(x[-1]) != mean["final_value"]
+    # the steady-state error stays where the record came to rest (its tail mean)
+    assert last["steady_state_error"] == mean["steady_state_error"]
+    bad = cli("analyze", "k8.h5", "--yfinal", "end")
+    assert bad.code == 2 and "or 'ref' for the run's reference step, 'last' for its" in bad.err

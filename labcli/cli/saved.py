@@ -52,18 +52,22 @@ def expand_paths(paths: list[str]) -> list[Path]:
 
 
 def parse_yfinal(text: str | None) -> float | str | None:
-    """``--yfinal``: None, ``"reference"`` (typed ``ref`` or ``reference``) or a
-    position [m]."""
+    """``--yfinal``: None, ``"reference"`` (typed ``ref`` or ``reference``), ``"last"``
+    (the last sample, MATLAB's ``stepinfo(y, t)``) or a position [m]."""
     from labcli import units
 
     if text is None:
         return None
     if text.strip().lower() in ("ref", "reference"):
         return "reference"
+    if text.strip().lower() == "last":
+        return "last"
     try:
         return units.parse_quantity(text, units.LENGTH)
     except UsageError as exc:
-        raise UsageError(f"--yfinal: {exc}; or 'ref' for the run's reference step") from None
+        raise UsageError(
+            f"--yfinal: {exc}; or 'ref' for the run's reference step, 'last' for its last sample"
+        ) from None
 
 
 def parse_yinit(text: str | None) -> float | None:
@@ -104,10 +108,11 @@ def analyze(
     yfinal: Annotated[
         str | None,
         typer.Option(
-            metavar="ref|VALUE",
+            metavar="ref|last|VALUE",
             help="Final value step metrics are measured against, as MATLAB's "
-            "stepinfo(y, t, yfinal): 'ref' (the run's reference step) or a position "
-            "(0.15m). Default: the mean of the last 10 % of the run, if it settled.",
+            "stepinfo(y, t, yfinal): 'ref' (the run's reference step), 'last' (its last "
+            "sample, as stepinfo(y, t) with none) or a position (0.15m). Default: the mean "
+            "of the last 10 % of the run, if it settled.",
         ),
     ] = None,
     yinit: Annotated[

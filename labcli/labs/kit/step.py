@@ -81,6 +81,8 @@ def step_analysis(run: Run, options: AnalysisOptions, since: float = 0.0) -> dic
     final = options.yfinal
     if final == "reference":
         final = reference
+    elif final == "last":  # MATLAB's stepinfo(y, t): the last sample (a long run's too)
+        final = float(x[len(x) - 1])
     if long:
         from labcli.step_long import step_metrics_long as measure
     else:
