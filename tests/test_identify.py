@@ -128,6 +128,11 @@ def test_identify_recovers_a_secret_rig_and_predicts_its_held_out_run(bench, cap
         assert f[f"sim.{key}"]["identifiable"], f[f"sim.{key}"]
         assert f[f"sim.{key}"]["value"] == pytest.approx(SECRET[key], rel=tol), key
     assert abs(f["sim.actuation_delay"]["value"] - 3) <= 1
+    # the delay is fitted in ticks and said in its own unit too (issue 39 point 6)
+    delay = f["sim.actuation_delay"]
+    assert delay["unit"] == "ticks" and f["sim.actuator_gain"]["unit"] == "V/V"
+    assert delay["seconds"]["value"] == pytest.approx(delay["value"] / 1000.0)
+    assert delay["seconds"]["base"] == pytest.approx(delay["base"] / 1000.0)
     assert f["sim.amplifier_limit"]["value"] == pytest.approx(5.0, rel=tol)
     assert f["rig.motor_sign"]["value"] == 1
     # no hanging pendulum: its keys are named and left at the base

@@ -249,12 +249,16 @@ def _print(result: Any) -> None:
     out = console()
     t = Table("key", "base", "fitted", "95 % interval", title="fitted keys", title_justify="left")
     kept = []
+    rate = result.rate
     for key, f in result.keys.items():
+        base, value = f.shown(f.base, rate), f.shown(f.value, rate)
         if f.identifiable:
-            interval = f"[{f.low:.4g}, {f.high:.4g}]" if f.low is not None else ""
-            t.add_row(key, f"{f.base:.4g}", f"{f.value:.4g}", interval)
+            interval = (
+                f"[{f.shown(f.low, rate)}, {f.shown(f.high, rate)}]" if f.low is not None else ""
+            )
+            t.add_row(key, base, value, interval)
         else:
-            t.add_row(key, f"{f.base:.4g}", f"{f.value:.4g} (not fitted)", "")
+            t.add_row(key, base, f"{value} (not fitted)", "")
             kept.append(f"{key}: {f.why}")
     out.print(t)
     for line in kept:

@@ -63,16 +63,34 @@ class KeyFit:
     identifiable: bool = True
     why: str | None = None
 
-    def to_dict(self) -> dict:
-        """The key's entry of ``--json``'s ``fitted``."""
-        return {
+    def to_dict(self, rate: float | None = None) -> dict:
+        """The key's entry of ``--json``'s ``fitted``: ``value``, ``low``, ``high`` and
+        ``base`` in ``unit``; the delay, fitted in whole ticks of the runs' ``rate``
+        [Hz], adds ``seconds``: the same four in its own unit."""
+        out = {
             "value": self.value,
             "low": self.low,
             "high": self.high,
             "base": self.base,
             "identifiable": self.identifiable,
             "why": self.why,
+            "unit": "ticks" if self.key == "sim.actuation_delay" else KEYS[self.key].unit,
         }
+        if self.key == "sim.actuation_delay" and rate:
+            out["seconds"] = {
+                k: (None if v is None else v / rate)
+                for k, v in (("value", self.value), ("low", self.low), ("high", self.high),
+                             ("base", self.base))
+            }  # fmt: skip
+        return out
+
+    def shown(self, value: float | None, rate: float | None) -> str:
+        """``value`` as the terminal shows it: the delay in ms with its ticks beside it."""
+        if value is None:
+            return ""
+        if self.key == "sim.actuation_delay" and rate:
+            return f"{value / rate * 1000:.4g} ms ({value:.3g} ticks)"
+        return f"{value:.4g}"
 
 
 def base_value(base: Params, key: str, rate: float) -> float:

@@ -91,6 +91,8 @@ class Identification:
     notes: list[str] = field(default_factory=list)
     #: candidate rigs the searches replayed
     evaluations: int = 0
+    #: the runs' sample rate [Hz]: the delay is fitted in its ticks
+    rate: float | None = None
 
     @property
     def verdict(self) -> str:
@@ -118,7 +120,7 @@ class Identification:
     def to_dict(self) -> dict[str, Any]:
         """``labcli identify --json``."""
         return {
-            "fitted": {k: f.to_dict() for k, f in self.keys.items()},
+            "fitted": {k: f.to_dict(self.rate) for k, f in self.keys.items()},
             "validation": [v.to_dict() for v in self.validation],
             "cost": self.cost,
             "runs": self.runs,
@@ -448,6 +450,7 @@ def identify(
         time.perf_counter() - started,
         notes,
         evaluations,
+        rate,
     )
 
 
