@@ -301,3 +301,29 @@ def test_a_laid_out_figure_is_drawn_once_when_saved(lab_runs, tmp_path, monkeypa
     draws.clear()
     fig.savefig(tmp_path / "f.png", dpi=110)
     assert len(draws) == 1
+
+
+def test_a_robust_search_draws_p_against_the_gain_with_its_band(cli, tmp_path):
+    """Issue 39: ``--plot`` of a robust search that ran nothing draws P(meet) of each
+    candidate against Kd, one line and interval band per zero, the chosen one marked."""
+    from labcli.plotting.odds import odds_figure
+
+    r = cli(
+        "tune-pd", "--search", "--zero", "12,25", "--kd-range", "3:8:1", "--design-model",
+        "robust", "--scatter", "sim.actuator_gain=10%", "--robust", "30", "--plot", "odds.png",
+        "--json",
+    )  # fmt: skip
+    assert r.code == 0, r.err
+    image = _image(tmp_path / "odds.png")
+    assert _pixels(image, "tab:blue") > 200 and _pixels(image, "tab:orange") > 200  # two zeros
+    robust = r.json["design"]["robust"]
+    fig = odds_figure(robust)
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "Kd [V s/m]" and [t.get_text() for t in ax.get_legend().texts] == [
+        "zero 12 1/s",
+        "zero 25 1/s",
+        "chosen",
+    ]
+    line = ax.lines[1]  # zero 25: P at each Kd, as the JSON says
+    by_kd = {c["Kd"]: c["p_meet"] for c in robust["candidates"] if c["zero"] == 25.0}
+    assert list(line.get_ydata()) == [by_kd[k] for k in line.get_xdata()]

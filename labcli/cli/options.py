@@ -908,6 +908,13 @@ def save_figure(result: Any, path: Path) -> str:
     """Write the lab's figure of the run to ``path``; the note to print."""
     from labcli.plotting import plot_file, plot_runs
 
+    robust = (result.design or {}).get("robust")
+    if robust and not result.run:  # a robust search that ran nothing: its odds
+        from labcli.plotting.common import save
+        from labcli.plotting.odds import odds_figure
+
+        save(odds_figure(robust), path)
+        return f"figure of the robust search's odds saved to {path}"
     if result.run:
         plot_file(result.run, path)  # the whole stored run, prediction included
     elif result.recording is not None:

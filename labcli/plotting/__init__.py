@@ -5,6 +5,7 @@ a figure is asked for), one module per kind of figure:
 - :mod:`~labcli.plotting.time`: signals over time (steps, tracking, balance, swing-up);
 - :mod:`~labcli.plotting.bode`: a model's and measured frequency responses;
 - :mod:`~labcli.plotting.locus`: root loci with sgrid lines;
+- :mod:`~labcli.plotting.odds`: a robust search's P(meet) against the gain;
 - :mod:`~labcli.plotting.runs`: a run's figure whichever its lab (through the registry).
 
 No module here imports a lab: a lab's figure hook calls these.
