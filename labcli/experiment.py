@@ -136,6 +136,9 @@ class RunOptions:
     #: with the run file's root attributes (``lab``, ``design``, ...): the CLI prints the
     #: design block here, so that it is on the screen while the run goes
     announce: Callable[[dict[str, Any]], None] | None = None
+    #: progress(what, done, total) of long work before a run (a robust search's rig
+    #: runs); None says nothing
+    progress: Callable[[str, int, int], None] | None = None
 
 
 class RunMonitor(Protocol):

@@ -292,13 +292,15 @@ def step_runs(
     values: dict[str, NDArray],
     design_of_member: NDArray,
     rig_of_member: NDArray,
+    advance: Callable[[int], None] | None = None,
 ) -> dict[str, NDArray]:
     """Design ``design_of_member[i]`` on drawn rig ``rig_of_member[i]`` for each member
     ``i``: arrays of the step metrics the lab's analysis takes, the largest voltage asked
     for, saturation and aborts, one entry per member.
 
     The members run in batches of :data:`CHUNK_MEMBERS` that keep only the metrics;
-    every member's noise is drawn from ``seed``, as the run of that rig alone."""
+    every member's noise is drawn from ``seed``, as the run of that rig alone.
+    ``advance(members done)`` is called after each batch."""
     from dataclasses import replace
 
     from labcli.analysis import step_metrics_batch
@@ -338,6 +340,8 @@ def step_runs(
         out["peak_volts"][members] = asked
         out["saturated"][members] = asked >= vmax * (1 - 1e-9)
         out["aborted"][members] = stopped
+        if advance is not None:
+            advance(int(members[-1]) + 1)
     return out
 
 
@@ -384,6 +388,7 @@ def robust_search(
     rigs: int,
     tr_max: float | None,
     os_max: float | None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> RobustAnswer:
     """P(meet) of each design of ``grid`` (its settings, e.g. ``{"K": 16.2}``) on up to
     ``rigs`` rigs drawn from ``scatter``; ``controller_of(design indices)`` is their
@@ -394,7 +399,9 @@ def robust_search(
     the leader's lower end, so that the rigs go to the designs that may be the best.
     Every design runs on the same rigs in the same order (common random numbers), and
     each reports the rigs it ran on. With no scatter (or a zero-width one) every rig is
-    the params file's own, so P is 1 or 0: the ``rig`` search."""
+    the params file's own, so P is 1 or 0: the ``rig`` search. ``progress(what, done,
+    total)`` hears of the rig runs as each round ends (the total: those done and those
+    the race's survivors have left)."""
     import time
 
     started = time.perf_counter()
@@ -403,17 +410,26 @@ def robust_search(
     runs: list[dict[str, list[NDArray]]] = [{n: [] for n in names} for _ in grid]
     alive = np.arange(len(grid))
     done = 0
+    ran = 0
+    say = progress or (lambda what, done, total: None)
+    say("robust search", 0, len(grid) * rigs)
     for upto in rounds(rigs):
         fresh = np.arange(done, upto)
         designs = np.repeat(alive, len(fresh))
         on = np.tile(fresh, len(alive))
+        left = len(designs) + len(alive) * (rigs - upto)  # if every survivor runs on
+
+        def advance(members: int, ran: int = ran, left: int = left) -> None:
+            say("robust search", ran + members, ran + left)
+
         out = step_runs(params, request, controller_of, step, rate, duration, seed, values,
-                        designs, on)  # fmt: skip
+                        designs, on, advance)  # fmt: skip
         for k, d in enumerate(alive):
             part = slice(k * len(fresh), (k + 1) * len(fresh))
             for n in names:
                 runs[d][n].append(out[n][part])
         done = upto
+        ran += len(designs)
         meets = {
             int(d): judge(
                 np.concatenate(runs[d]["rise_time"]),
@@ -427,6 +443,7 @@ def robust_search(
         bounds = {d: clopper_pearson(int(np.count_nonzero(m)), len(m)) for d, m in meets.items()}
         floor = max(low for low, _ in bounds.values())
         alive = np.array([d for d in alive if bounds[int(d)][1] >= floor], dtype=int)
+        say("robust search", ran, ran + len(alive) * (rigs - done))
     candidates = []
     for d, settings in enumerate(grid):
         got = {n: np.concatenate(runs[d][n]) for n in names}

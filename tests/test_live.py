@@ -197,3 +197,13 @@ def test_a_monte_carlo_shows_its_progress(tmp_path):
     assert "labcli swingup on sim (full speed): 40 runs" in text
     frames = [float(t) for t in re.findall(r"(\d+\.\d\d) / 10\.00 s", text)]
     assert frames and frames == sorted(frames)
+
+
+def test_a_robust_search_shows_its_progress_in_a_terminal(tmp_path):
+    """The robust search's rig runs, a bar on stderr while they go (gone at the end)."""
+    args = ["step-p", "--search", "--design-model", "robust", "--scatter"]
+    args += ["sim.actuator_gain=10%", "--robust", "120", "--k-range", "10:20:1", "--no-run"]
+    text, _, code = run_in_terminal(args, tmp_path)
+    assert code == 0, text
+    shares = [int(p) for p in re.findall(r"robust search\s.*?(\d+)%", text)]
+    assert shares and shares == sorted(shares) and shares[0] < 100, text[-2000:]

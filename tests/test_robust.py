@@ -157,3 +157,16 @@ def test_a_scatter_is_absolute_or_a_share_and_defaults_to_the_files_intervals(pa
     spread = dataclasses.replace(params, intervals={"sim.actuator_gain": (1.2, 1.6)})
     assert parse_scatter(None, spread) == {"sim.actuator_gain": (1.2, 1.6)}
     assert parse_scatter(None, params) == {}
+
+
+def test_progress_hears_of_every_rig_run(params):
+    heard = []
+    robust_search(
+        params, BackendRequest(params=params), [{"K": float(k)} for k in GAINS],
+        lambda d: ProportionalController(GAINS[d]), 0.15, 1000.0, 1.0, 0,
+        {"sim.actuator_gain": (LOW, HIGH)}, 120, TR_MAX, OS_MAX,
+        progress=lambda what, done, total: heard.append((what, done, total)),
+    )  # fmt: skip
+    done = [d for _, d, _ in heard]
+    assert done == sorted(done) and heard[0][1:] == (0, 3 * 120)
+    assert heard[-1][1] == heard[-1][2]  # the total shrinks as the race leaves designs

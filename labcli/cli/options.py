@@ -451,6 +451,7 @@ class Common:
             prelab=self.plot is not None,
             monitor=self.live_panel(),
             announce=None if self.json else self.announce,
+            progress=None if self.json else WorkProgress(),
         )
 
     def live_panel(self) -> Any:
@@ -902,6 +903,33 @@ def finish(result: Any, common: Common, cmd: LabCommand) -> None:
         if cmd.tables is not None:
             cmd.tables(result)
     print_result(result, common.json)
+
+
+class WorkProgress:
+    """A transient progress bar on stderr for long work before a run (a terminal only):
+    ``progress(what, done, total)``, gone once ``done`` reaches ``total``."""
+
+    def __init__(self) -> None:
+        self._bar: Any = None
+        self._task: Any = None
+
+    def __call__(self, what: str, done: int, total: int) -> None:
+        if not sys.stderr.isatty():
+            return
+        if self._bar is None:
+            if done >= total:  # nothing left: no bar to show
+                return
+            from rich.progress import Progress
+
+            from labcli.cli.live import stderr_console
+
+            self._bar = Progress(transient=True, console=stderr_console())
+            self._bar.start()
+            self._task = self._bar.add_task(what, total=total)
+        self._bar.update(self._task, completed=done, total=total, description=what)
+        if done >= total:
+            self._bar.stop()
+            self._bar = None
 
 
 def save_figure(result: Any, path: Path) -> str:

@@ -87,6 +87,7 @@ def search_on_rigs(
         rigs,
         tr_max,
         os_max,
+        opts.progress,
     )
 
 
