@@ -90,8 +90,14 @@ def _pooled(
     try:
         # a Ctrl-C inside submit() could leave the pool's lock held and the shutdown
         # below waiting on it for ever: it is held until every chunk is submitted
+        futures = {}
         with uninterruptible():
-            futures = {pool.submit(partial(_many, work), [tasks[i] for i in c]): c for c in chunks}
+            for k, c in enumerate(chunks):
+                try:
+                    futures[pool.submit(partial(_many, work), [tasks[i] for i in c])] = c
+                except BrokenProcessPool:  # a worker died while the chunks went out
+                    lost.extend(i for rest in chunks[k:] for i in rest)
+                    break
         for future, chunk in futures.items():
             try:
                 for i, value in zip(chunk, future.result(), strict=True):
@@ -103,4 +109,4 @@ def _pooled(
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
-    return lost
+    return sorted(lost)  # in the tasks' order: the retry finds the one that kills

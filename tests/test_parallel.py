@@ -49,3 +49,34 @@ def test_the_tasks_a_death_left_undone_are_retried_on_one_worker_not_one_each():
     # two workers first, then one worker for the retry and one more after each death;
     # a process per retried task (the old retry) started over a hundred
     assert len(out) == 200 and len(pids) <= 2 + 1 + 2
+
+
+def test_a_worker_dying_while_the_chunks_go_out_loses_no_task(monkeypatch):
+    """A worker killed while the pool is still being handed its chunks breaks the pool
+    inside ``submit``: the chunks not yet handed over are run again, in order, like those
+    of a worker that dies later (the analyze run killed under load ended in an internal
+    error, BrokenProcessPool)."""
+    import concurrent.futures
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+
+    class BreaksOnThirdSubmit:
+        submitted = 0
+
+        def __init__(self, max_workers, initializer):
+            pass
+
+        def submit(self, fn, *args):
+            BreaksOnThirdSubmit.submitted += 1
+            if BreaksOnThirdSubmit.submitted == 3:
+                raise BrokenProcessPool("a child process terminated abruptly")
+            done = Future()
+            done.set_result(fn(*args))
+            return done
+
+        def shutdown(self, wait=True, cancel_futures=False):
+            pass
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", BreaksOnThirdSubmit)
+    tasks = list(range(200))
+    assert map_tasks(square, tasks, 2, died=lambda t: None) == [t * t for t in tasks]
