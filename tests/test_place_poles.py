@@ -60,3 +60,13 @@ def test_a_sine_run_that_saturates_is_left_out_of_the_comparison(cli):
         high["excluded"]
         == f"{100 * high['saturated_share']:.0f} % of the fit's ticks at the 6 V limit"
     )
+
+
+def test_poles_that_start_with_a_minus_need_no_equals_sign(cli):
+    """Issue 41 point 6: ``--poles -1.9+10j,...`` as the README writes it now."""
+    spaced = cli(
+        "place-poles", "--poles", "-1.9+10j,-1.9-10j,-1.6+3j,-1.6-3j", "--no-run", "--json"
+    )
+    equals = cli("place-poles", "--poles=-1.9+10j,-1.9-10j,-1.6+3j,-1.6-3j", "--no-run", "--json")
+    assert spaced.code == equals.code == 0, spaced.err
+    assert spaced.json["design"]["K"] == equals.json["design"]["K"]

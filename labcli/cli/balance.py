@@ -86,8 +86,8 @@ def place_poles(
         str | None,
         typer.Option(
             metavar="P1,P2,P3,P4",
-            help="Closed-loop poles, complex ones in conjugate pairs; "
-            f"write --poles=... since they start with a minus. {shown('place-poles', 'poles')}",
+            help="Closed-loop poles, complex ones in conjugate pairs (--poles "
+            f"-1.9+10j,-1.9-10j,-1.6+3j,-1.6-3j). {shown('place-poles', 'poles')}",
             rich_help_panel=_DESIGN,
         ),
     ] = None,
@@ -145,7 +145,7 @@ def place_poles(
 
       labcli place-poles --no-run --json
 
-      labcli place-poles --poles=-1.9+10j,-1.9-10j,-1.6+3j,-1.6-3j --push 3s,6s
+      labcli place-poles --poles -1.9+10j,-1.9-10j,-1.6+3j,-1.6-3j --push 3s,6s
 
       labcli place-poles --ref sine --amp 0.1m --omega 1,2,5 --bode bode.png
 
@@ -183,7 +183,7 @@ def observer(
         str | None,
         typer.Option(
             metavar="P1,P2,P3,P4",
-            help=f"Observer poles, eig(A - L C); write --poles=... {shown('observer', 'poles')}",
+            help=f"Observer poles, eig(A - L C). {shown('observer', 'poles')}",
             rich_help_panel=_DESIGN,
         ),
     ] = None,
@@ -209,7 +209,7 @@ def observer(
 
       labcli observer --no-run
 
-      labcli observer --poles=-10+15j,-10-15j,-12+17j,-12-17j --json
+      labcli observer --poles -10+15j,-10-15j,-12+17j,-12-17j --json
     """
     from labcli.labs.observer import run_observer
 
