@@ -125,6 +125,15 @@ class Replayer:
         self.jobs = max(1, int(jobs))
         self.rate = self.records[0].rate
         self.weights = np.ones((len(self.records), BLOCKS))
+        # each run's range of x and of the unwrapped angle (at least 1e-3): the scales of
+        # its residuals
+        self._scales = [
+            (
+                max(float(np.ptp(r.x)), 1e-3),
+                max(float(np.ptp(np.unwrap(r.theta))), 1e-3) if len(r.theta) else 1e-3,
+            )
+            for r in self.records
+        ]
 
     def tables(
         self, values: dict[str, np.ndarray], n: int, record: Record
@@ -210,19 +219,6 @@ class Replayer:
         if self.signal == "both":
             res = np.concatenate([res, wrap(th - record.theta) / theta_scale], axis=1)
         return res
-
-    @property
-    def _scales(self) -> list[tuple[float, float]]:
-        """Each run's ranges of ``x`` and of the unwrapped angle (at least 1e-3)."""
-        if not hasattr(self, "_scale_cache"):
-            self._scale_cache = [
-                (
-                    max(float(np.ptp(r.x)), 1e-3),
-                    max(float(np.ptp(np.unwrap(r.theta))), 1e-3) if len(r.theta) else 1e-3,
-                )
-                for r in self.records
-            ]
-        return self._scale_cache
 
     def residuals(self, values: dict[str, np.ndarray], n: int, record: Record) -> np.ndarray:
         """``(n, T)`` (or ``(n, 2T)`` with the pendulum) scaled differences between the

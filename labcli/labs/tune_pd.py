@@ -196,7 +196,39 @@ def _search_on_rigs(
     """Every (zero, Kd) of the grid on the simulator's rigs (``design.robust``), and per
     zero the design most likely to meet the limits (``design.robust.per_zero``)."""
     from labcli.labs.kit.robust import robust_note, search_on_rigs, settings_text
+    from labcli.robust import choose
 
+    duration, kd, a, controller_of = _pd_grid(opts, zeros, kd_grid, pole)
+    grid = [{"Kd": float(k), "zero": float(z)} for k, z in zip(kd, a, strict=True)]
+    answer = search_on_rigs(
+        opts, LAB, grid, controller_of, step, duration, ranges, robust, tr_max, os_max
+    )
+    robust_doc = answer.to_dict()
+    per_zero = {}
+    for text, value in zeros:
+        # each zero's best as the whole search chooses (ties by margin, then volts)
+        top = choose([c for c in answer.candidates if c.settings["zero"] == value])
+        per_zero[text] = None if top is None else top.to_dict()
+        if top is None:
+            said = f"no Kd meets the limits on any of the {answer.rigs} rig(s)"
+        else:
+            low, high = top.interval()
+            said = (
+                f"{settings_text({'Kd': top.settings['Kd']})} meets the limits on "
+                f"{top.p_meet:.0%} of {top.rigs} rig(s) (95 % interval [{low:.0%}, {high:.0%}])"
+            )
+        result.notes.append(f"zero a = {text} on the {design_model} search: {said}")
+    robust_doc["per_zero"] = per_zero
+    result.design["robust"] = robust_doc
+    result.design["design_model"] = design_model
+    result.notes.append(robust_note(answer, design_model, os_max, tr_max))
+
+
+def _pd_grid(
+    opts: RunOptions, zeros: list[tuple[str, float]], kd_grid: np.ndarray, pole: float
+) -> tuple[float, np.ndarray, np.ndarray, Any]:
+    """The searches' grid: every (zero, Kd) as one design, zero by zero: the duration of
+    each design's step [s], its Kd and zero ``(designs,)``, and ``controller_of(indices)``."""
     duration = (
         opts.duration
         if opts.duration is not None
@@ -204,39 +236,7 @@ def _search_on_rigs(
     )
     kd = np.tile(kd_grid, len(zeros))
     a = np.repeat([z for _, z in zeros], len(kd_grid))
-    grid = [{"Kd": float(k), "zero": float(z)} for k, z in zip(kd, a, strict=True)]
-    answer = search_on_rigs(
-        opts,
-        LAB,
-        grid,
-        lambda idx: LeadController(kd[idx], a[idx], pole),
-        step,
-        duration,
-        ranges,
-        robust,
-        tr_max,
-        os_max,
-    )
-    robust_doc = answer.to_dict()
-    per_zero = {}
-    for text, value in zeros:
-        mine = [c for c in answer.candidates if c.settings["zero"] == value]
-        top = max(mine, key=lambda c: c.p_meet)
-        low, high = top.interval()
-        per_zero[text] = {**top.to_dict()} if top.p_meet > 0 else None
-        result.notes.append(
-            f"zero a = {text} on the {design_model} search: "
-            + (
-                f"{settings_text({'Kd': top.settings['Kd']})} meets the limits on "
-                f"{top.p_meet:.0%} of {answer.rigs} rig(s) (95 % interval [{low:.0%}, {high:.0%}])"
-                if top.p_meet > 0
-                else f"no Kd meets the limits on any of the {answer.rigs} rig(s)"
-            )
-        )
-    robust_doc["per_zero"] = per_zero
-    result.design["robust"] = robust_doc
-    result.design["design_model"] = design_model
-    result.notes.append(robust_note(answer, design_model, os_max, tr_max))
+    return duration, kd, a, lambda idx: LeadController(kd[idx], a[idx], pole)
 
 
 def _interval_text(interval: list[float] | None) -> str:
@@ -256,16 +256,8 @@ def _limited_search(
     batch on the ideal rig, run for the step's default duration, with the keys of the
     linear search."""
     n = len(kd_grid)
-    duration = (
-        opts.duration
-        if opts.duration is not None
-        else load_sheet(LAB)["inputs"]["step"]["duration"]
-    )
-    kd = np.tile(kd_grid, len(zeros))
-    a = np.repeat([z for _, z in zeros], n)
-    _, metrics = limited_step_sweep(
-        opts, lambda idx: LeadController(kd[idx], a[idx], pole), step, duration, n * len(zeros)
-    )
+    duration, _, _, controller_of = _pd_grid(opts, zeros, kd_grid, pole)
+    _, metrics = limited_step_sweep(opts, controller_of, step, duration, n * len(zeros))
     out: dict[str, Any] = {"kd_range": {}, "kd_best": {}}
     for j, (text, _) in enumerate(zeros):
         part = {name: values[j * n : (j + 1) * n] for name, values in metrics.items()}
