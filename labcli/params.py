@@ -174,6 +174,9 @@ class Params:
     #: unit, from each key's ``interval = [low, high]`` (a fit's 95 % interval, a
     #: datasheet's tolerance); the robust design draws rigs from it
     intervals: dict[str, tuple[float, float]] = field(default_factory=dict, compare=False)
+    #: where each key's value came from as its file says, ``"section.key" -> (source,
+    #: value)``: a writer keeps the source of every key still at that value
+    sources: dict[str, tuple[str, Any]] = field(default_factory=dict, compare=False)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """The parameters as plain JSON-ready dictionaries (SI units)."""
@@ -265,7 +268,11 @@ def _check_type(value: Any, expected: type, key: str, where: str) -> Any:
 
 
 def _build(
-    section: str, table: Any, where: str, intervals: dict[str, tuple[float, float]] | None = None
+    section: str,
+    table: Any,
+    where: str,
+    intervals: dict[str, tuple[float, float]] | None = None,
+    sources: dict[str, tuple[str, Any]] | None = None,
 ) -> Any:
     cls = _SECTIONS[section]
     if not isinstance(table, dict):
@@ -285,7 +292,7 @@ def _build(
                 continue
             raise ParamsError(f"{where}: missing key {key}")
         entry = table[name]
-        interval = None
+        interval = source = None
         if isinstance(entry, dict):
             extra = set(entry) - {"value", "unit", "source", "interval"}
             if "value" not in entry or extra:
@@ -293,6 +300,7 @@ def _build(
                     f"{where}: {key} must be a value or {{ value, unit, source, interval }}"
                 )
             interval = entry.get("interval")
+            source = entry.get("source")
             unit = entry.get("unit", spec.metadata["unit"])
             if unit != spec.metadata["unit"]:
                 raise ParamsError(
@@ -301,6 +309,8 @@ def _build(
             entry = entry["value"]
         expected = {"float": float, "int": int, "bool": bool, "str": str}[spec.type]
         values[name] = _check_type(entry, expected, key, where)
+        if sources is not None and isinstance(source, str):
+            sources[key] = (source, values[name])
         if interval is not None:
             low, high = check_interval(key, interval, float(values[name]), where)
             if intervals is not None:
@@ -390,13 +400,19 @@ def load_params(path: str | Path | None = None) -> Params:
         if section not in data:
             raise ParamsError(f"{where}: missing table [{section}]")
     intervals: dict[str, tuple[float, float]] = {}
-    built = {name: _build(name, data[name], where, intervals) for name in _SECTIONS}
+    sources: dict[str, tuple[str, Any]] = {}
+    built = {name: _build(name, data[name], where, intervals, sources) for name in _SECTIONS}
     derived = derived_rig_keys(built["plant"], built["sim"])
     missing = {k: v for k, v in derived.items() if math.isnan(getattr(built["rig"], k))}
     built["rig"] = dataclasses.replace(built["rig"], **missing)
     _validate(built, where)
     return Params(
-        plant=built["plant"], rig=built["rig"], sim=built["sim"], source=where, intervals=intervals
+        plant=built["plant"],
+        rig=built["rig"],
+        sim=built["sim"],
+        source=where,
+        intervals=intervals,
+        sources=sources,
     )
 
 
@@ -576,7 +592,9 @@ def dump_params(params: Params, sources: dict[str, str] | None = None) -> str:
                 if isinstance(value, str)
                 else repr(value)
             )
-            src = sources.get(f"{section}.{spec.name}", spec.metadata["doc"])
+            key = f"{section}.{spec.name}"
+            kept, given = params.sources.get(key, (None, None))
+            src = sources.get(key) or (kept if given == value else None) or spec.metadata["doc"]
             interval = params.intervals.get(f"{section}.{spec.name}")
             spread = (
                 f", interval = [{float(interval[0])!r}, {float(interval[1])!r}]" if interval else ""

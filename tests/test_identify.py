@@ -545,3 +545,102 @@ def test_a_fit_of_the_base_rigs_runs_is_no_worse_than_the_base(tmp_path, capsys)
         f = doc["fitted"]
         assert f["sim.actuator_gain"]["value"] == pytest.approx(1.375, rel=0.03)
         assert f["sim.cart_viscous_damping"]["value"] == pytest.approx(2.0, rel=0.05)
+
+
+def _drawn_rig(i: int, noise: float):
+    """Rig ``i`` of the coverage test: gain, damping and friction drawn about the
+    book's, a static friction above the Coulomb, a delay of 0 to 4 ticks."""
+    import dataclasses
+
+    import numpy as np
+
+    base = load_params()
+    rng = np.random.default_rng(100 + i)
+    truth = {
+        "actuator_gain": 1.375 * rng.uniform(0.8, 1.3),
+        "cart_viscous_damping": 2.0 * rng.uniform(0.7, 1.3),
+        "cart_coulomb_friction": 0.45 * rng.uniform(0.7, 1.3),
+    }
+    static = truth["cart_coulomb_friction"] * rng.uniform(1.0, 1.4)
+    sim = dataclasses.replace(
+        base.sim,
+        **truth,
+        cart_static_friction=static,
+        cart_noise_counts=noise,
+        actuation_delay=0.001 * int(rng.integers(0, 5)),
+    )
+    return base, base.refitted(sim=sim), truth
+
+
+@pytest.mark.parametrize("noise, rigs", [(3.0, 30), (0.0, 8)])
+def test_the_95_percent_intervals_hold_the_true_rig(tmp_path, noise, rigs):
+    """Issue 39 point 6: over simulated rigs (three step-p runs each, one held out), the
+    95 % intervals identify gives for the gain, the damping and the Coulomb friction
+    hold the true value at least 90 % of the time: with 3 counts of encoder noise, and
+    with none, where the encoder's quantisation alone once made intervals a
+    hundredth as wide as the error (an actuator gain [1.600022, 1.600026] about 1.6)."""
+    import labcli
+    from labcli.identification.procedure import identify
+
+    held, total, widths = 0, 0, []
+    for i in range(rigs):
+        base, rig, truth = _drawn_rig(i, noise)
+        runs = []
+        for k in (8, 16.2, 30):
+            path = tmp_path / f"r{i}-k{k}.h5"
+            labcli.run_lab("step-p", params=rig, K=k, duration=1.0, seed=i, out=path)
+            runs.append(path)
+        fit = identify(runs, base=base, seed=i)
+        for name, value in truth.items():
+            key = fit.keys[f"sim.{name}"]
+            assert key.identifiable, (i, name, key.why)
+            total += 1
+            held += key.low <= value <= key.high
+            widths.append((key.high - key.low) / value)
+    print(f"coverage {held} of {total}, widest {max(widths):.3%}")
+    assert held / total >= 0.9, f"{held} of {total}"
+    # and no wider than a rig needs: each interval within a few per cent of its value
+    assert max(widths) < 0.05
+
+
+def test_a_static_friction_no_run_sees_is_the_fitted_coulomb_and_sources_are_kept(tmp_path):
+    """Issue 39 point 6: a rig of 0.2 N Coulomb friction whose runs never stick is
+    written with its static friction at the fitted Coulomb's (not the base's 0.45 N),
+    so a 1 cm step that moves the rig 4.9 mm moves the fitted file's cart the same; at
+    the base's static friction it would not move. Issue 41 point 2: each key the fit
+    left alone keeps its file's source, and a fitted key's names its runs once."""
+    import dataclasses
+
+    import labcli
+    from labcli.identification.procedure import identify
+
+    base = load_params()
+    rig = base.refitted(
+        sim=dataclasses.replace(base.sim, cart_static_friction=0.2, cart_coulomb_friction=0.2)
+    )
+    runs = []
+    for k in (8, 16.2, 30):
+        runs.append(tmp_path / f"k{k}.h5")
+        labcli.run_lab("step-p", params=rig, K=k, duration=1.0, out=runs[-1])
+    fit = identify(runs, base=base)
+    static = fit.keys["sim.cart_static_friction"]
+    assert not static.identifiable and static.why.endswith("set to the fitted Coulomb friction")
+    coulomb = fit.keys["sim.cart_coulomb_friction"].value
+    assert coulomb == pytest.approx(0.2, rel=0.01)
+    assert static.value == fit.params.sim.cart_static_friction == coulomb
+    written = tmp_path / "fit.toml"
+    written.write_text(fit.toml(fit.sources()))
+    held = fit.params.refitted(sim=dataclasses.replace(fit.params.sim, cart_static_friction=0.45))
+    moved = {}
+    for name, params in (("rig", rig), ("fitted", str(written)), ("held", held)):
+        doc = labcli.run_lab("step-p", params=params, K=16.2, step=0.01, duration=1.0, save=False)
+        moved[name] = doc["measured"]["final_value"]
+    assert moved["rig"] == pytest.approx(0.0049, abs=2e-4)
+    assert moved["fitted"] == pytest.approx(moved["rig"], abs=2e-4)
+    assert moved["held"] == 0.0
+    text = written.read_text()
+    assert 'M = { value = 0.94, unit = "kg", source = "LABBOOK 1: cart mass with motor" }' in text
+    (gain,) = [line for line in text.splitlines() if line.startswith("actuator_gain =")]
+    assert gain.count("k8.h5") == 1 and "k16.2.h5" in gain
+    (line,) = [line for line in text.splitlines() if line.startswith("cart_static_friction =")]
+    assert "set by labcli identify" in line and "set to the fitted Coulomb friction" in line

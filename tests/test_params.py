@@ -153,7 +153,8 @@ def test_a_written_file_leaves_the_braking_keys_to_follow_the_friction(tmp_path,
     """braking_time and braking_friction follow [sim]'s friction (a fitted rig's, say):
     a file written by labcli leaves them out, so that a changed friction moves them."""
     text = dump_params(params)
-    assert "braking_time" not in text and "braking_friction" not in text
+    lines = [line.split(" = ")[0] for line in text.splitlines()]
+    assert "braking_time" not in lines and "braking_friction" not in lines
     assert "coast_limit = { value = 0.397," in text  # the shipped file sets it: kept
     stiffer = text.replace(
         "cart_coulomb_friction = { value = 0.45,", "cart_coulomb_friction = { value = 0.9,"

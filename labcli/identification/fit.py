@@ -34,9 +34,13 @@ BLOCKS = 4
 #: a key whose cost rises by less than this share of the best cost (plus the floor) when
 #: moved by a tenth of its value is flat
 FLAT_SHARE = 0.01
-FLAT_FLOOR = 1e-7
+#: (the floor only absorbs arithmetic: a replay is deterministic, and a noise-free run's
+#: cost, a twelfth of a squared count, is far below any fixed share of a noisy one's)
+FLAT_FLOOR = 1e-13
 #: a correlation above this binds two keys
 BOUND_CORRELATION = 0.995
+#: the length of the runs' stretches whose residuals the intervals treat as dependent [s]
+CLUSTER_SECONDS = 0.1
 #: where a swinging pendulum's replay ends: the angle from hanging [rad]
 SWING_LIMIT = 0.6
 #: nuisance keys of the pendulum's fit (not written to a params file): the swing's true
@@ -127,7 +131,7 @@ class Replayer:
         self.weights = np.ones((len(self.records), BLOCKS))
         # each run's range of x and of the unwrapped angle (at least 1e-3): the scales of
         # its residuals
-        self._scales = [
+        self.scales = [
             (
                 max(float(np.ptp(r.x)), 1e-3),
                 max(float(np.ptp(np.unwrap(r.theta))), 1e-3) if len(r.theta) else 1e-3,
@@ -214,7 +218,7 @@ class Replayer:
     def _scaled(self, r: int, x: np.ndarray, th: np.ndarray) -> np.ndarray:
         """The scaled differences between replay ``x``, ``th`` and record ``r``."""
         record = self.records[r]
-        x_scale, theta_scale = self._scales[r]
+        x_scale, theta_scale = self.scales[r]
         res = (x - record.x) / x_scale
         if self.signal == "both":
             res = np.concatenate([res, wrap(th - record.theta) / theta_scale], axis=1)
@@ -225,6 +229,21 @@ class Replayer:
         replay and the recording."""
         x, th = self.simulate(values, n, record)
         return self._scaled(self.records.index(record), x, th)
+
+    def weighted_residuals(self, values: dict[str, np.ndarray], n: int) -> np.ndarray:
+        """``(n, N)`` residuals of every run whose squares sum to :meth:`cost`."""
+        out = []
+        for r, record in enumerate(self.records):
+            res = self.residuals(values, n, record)
+            T = len(record.u)
+            blocks = np.array_split(np.arange(T), BLOCKS)
+            share = np.zeros(T)
+            for b, rows in enumerate(blocks):
+                if len(rows):
+                    share[rows] = self.weights[r, b] / len(rows)
+            width = res.shape[1] // T  # the angle's columns follow the cart's
+            out.append(res * np.sqrt(np.tile(share, width) / self.weights.sum()))
+        return np.concatenate(out, axis=1)
 
     def cost(self, values: dict[str, np.ndarray], n: int) -> np.ndarray:
         """The weighted mean squared scaled residual of ``n`` rigs over every run; each
@@ -348,8 +367,60 @@ def search(
         )
         if polished.fun <= found.fun:
             best[cont] = polished.x
+        best, used = _gauss_newton(replayer, names, best, cont, fixed, bounds)
+        counter["n"] += used
     values = {k: float(v[0]) for k, v in _vector_to_values(names, best[:, None]).items()}
     return StageFit(values, float(batch(best[:, None])[0]), evaluations=counter["n"])
+
+
+def _gauss_newton(
+    replayer: Replayer,
+    names: Sequence[str],
+    best: np.ndarray,
+    cont: Sequence[int],
+    fixed: dict[str, float],
+    bounds: list,
+) -> tuple[np.ndarray, int]:
+    """The least-squares finish of the search from ``best`` (trust-region steps on the
+    replays' residuals, each Jacobian one batch of replays): the polish's direction
+    search stops short of the minimum by more than the noise-free runs' spread, which
+    the intervals would then miss. Returns the new ``best`` (never worse) and the
+    replays it took."""
+    from scipy.optimize import least_squares
+
+    lo, hi = np.array([bounds[i] for i in cont], float).T
+    used = {"n": 0}
+
+    def at(Z: np.ndarray) -> np.ndarray:
+        X = np.repeat(best[:, None], Z.shape[1], axis=1)
+        X[list(cont)] = Z
+        S = X.shape[1]
+        used["n"] += S
+        values = {**{k: np.full(S, v) for k, v in fixed.items()}, **_vector_to_values(names, X)}
+        return replayer.weighted_residuals(values, S)
+
+    def fun(z: np.ndarray) -> np.ndarray:
+        return at(np.asarray(z, float)[:, None])[0]
+
+    def jac(z: np.ndarray) -> np.ndarray:
+        z = np.asarray(z, float)
+        h = 1e-4 * np.abs(z) + 1e-6 * (hi - lo)
+        h = np.where(z + h > hi, -h, h)
+        Z = np.repeat(z[:, None], len(z) + 1, axis=1)
+        Z[np.arange(len(z)), np.arange(1, len(z) + 1)] += h
+        R = at(Z)
+        return ((R[1:] - R[0]) / h[:, None]).T
+
+    x0 = np.clip(best[list(cont)], lo, hi)
+    start = fun(x0)
+    try:
+        out = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale="jac", max_nfev=40)
+    except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - a degenerate Jacobian
+        return best, used["n"]
+    if float(out.fun @ out.fun) < float(start @ start):
+        best = best.copy()
+        best[list(cont)] = out.x
+    return best, used["n"]
 
 
 def _around(
@@ -494,24 +565,24 @@ def judge(
             if n == "sim.cart_coulomb_friction" and "sim.cart_static_friction" in best:
                 values["sim.cart_static_friction"] = values["sim.cart_static_friction"].copy()
                 values["sim.cart_static_friction"][j + 1] += steps[j]
-        res = np.concatenate(
-            [replayer.residuals(values, S, rec) for rec in replayer.records], axis=1
-        )
+        parts = [replayer.residuals(values, S, rec) for rec in replayer.records]
+        res = np.concatenate(parts, axis=1)
         J = ((res[1:] - res[0]) / steps[:, None]).T  # (N, K)
-        N = J.shape[0]
-        rss = float(np.sum(res[0] ** 2))
-        s2 = rss / max(N - len(cont), 1)
-        JtJ = J.T @ J
-        try:
-            cov = s2 * np.linalg.pinv(JtJ)
-        except np.linalg.LinAlgError:  # pragma: no cover - pinv converges on finite input
-            cov = np.full((len(cont), len(cont)), np.inf)
+        cov, z = _covariance(
+            J,
+            res[0],
+            _stretches(replayer.records, parts),
+            _counts(replayer.records, parts, replayer.scales),
+        )
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        # which keys the runs tell apart is the Jacobian's own (the noise aside)
+        shape = np.linalg.pinv(J.T @ J)
+        spread = np.sqrt(np.maximum(np.diag(shape), 0.0))
         with np.errstate(invalid="ignore", divide="ignore"):
-            corr = cov / np.outer(sd, sd)
+            corr = shape / np.outer(spread, spread)
         for j, n in enumerate(cont):
-            out[n]["low"] = best[n] - 1.96 * sd[j]
-            out[n]["high"] = best[n] + 1.96 * sd[j]
+            out[n]["low"] = best[n] - z * sd[j]
+            out[n]["high"] = best[n] + z * sd[j]
             for i, other in enumerate(cont):
                 if i != j and np.isfinite(corr[i, j]) and abs(corr[i, j]) > BOUND_CORRELATION:
                     if out[n]["why"] is None:
@@ -526,6 +597,75 @@ def judge(
         if out[n]["why"] is None and (at_low or hi - best[n] < edge):
             out[n]["why"] = f"the best value sits at the edge of the search range [{lo:g}, {hi:g}]"
     return out
+
+
+def _stretches(records: Sequence[Record], parts: Sequence[np.ndarray]) -> np.ndarray:
+    """The stretch of each residual column for the sandwich covariance: at least
+    :data:`CLUSTER_SECONDS` of one run (its x and angle columns together)."""
+    ids, first = [], 0
+    for record, part in zip(records, parts, strict=True):
+        T = len(record.u)
+        width = max(int(round(CLUSTER_SECONDS * record.rate)), 1)
+        block = np.arange(T) // width
+        ids.append(first + np.tile(block, part.shape[1] // T))
+        first += int(block[-1]) + 1
+    return np.concatenate(ids)
+
+
+def _counts(
+    records: Sequence[Record], parts: Sequence[np.ndarray], scales: Sequence[tuple[float, float]]
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each residual column: the run of samples over which its encoder read one
+    count (its quantisation error is one draw there), and the size of that count in the
+    residuals' scaled units (the smallest step the signal takes; 0 if it never moves)."""
+    ids, size, first = [], [], 0
+    for record, part, scale in zip(records, parts, scales, strict=True):
+        signals = [record.x, record.theta][: part.shape[1] // len(record.u)]
+        for signal, unit in zip(signals, scale, strict=False):
+            steps = np.abs(np.diff(signal))
+            moved = steps > 1e-12
+            count = float(np.min(steps[moved])) if moved.any() else 0.0
+            run = np.concatenate([[0], np.cumsum(moved)])
+            ids.append(first + run)
+            first += int(run[-1]) + 1
+            size.append(np.full(len(signal), count / unit))
+    return np.concatenate(ids), np.concatenate(size)
+
+
+def _covariance(
+    J: np.ndarray,
+    r: np.ndarray,
+    stretches: np.ndarray,
+    counts: tuple[np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, float]:
+    """The covariance of least-squares estimates with Jacobian ``J`` ``(N, k)`` and
+    residuals ``r`` ``(N,)``, and the two-sided 95 % quantile to scale it by.
+
+    Two sources, added. The noise: the residuals of a replay are not independent (a
+    misfit spans a swing), so the spread is taken from whole ``stretches`` of the runs
+    (the cluster-robust sandwich, with its small-sample factor and Student's t on the
+    stretches' degrees of freedom), never narrower than with independent residuals.
+    The encoders' quantisation: an error uniform over one count (variance 1/12 of its
+    square) that is one draw for as long as the encoder reads the same count, which the
+    residuals cannot show (a cart at rest keeps one error to the run's end, and a
+    noise-free fit absorbs it)."""
+    from scipy.stats import t as student
+
+    N, k = J.shape
+    inverse = np.linalg.pinv(J.T @ J)
+    naive = float(r @ r) / max(N - k, 1) * inverse
+    B = int(stretches.max()) + 1
+    scores = np.zeros((B, k))
+    np.add.at(scores, stretches, J * r[:, None])
+    dof = max(B - k, 1)
+    robust = inverse @ (scores.T @ scores) @ inverse * (B / dof) * ((N - 1) / max(N - k, 1))
+    scale = np.sqrt(np.maximum(np.diag(naive), 0) / np.maximum(np.diag(robust), 1e-300))
+    noise = robust * np.outer(np.maximum(scale, 1.0), np.maximum(scale, 1.0))
+    run, size = counts
+    gain = (J @ inverse) * size[:, None]  # each column's influence on the estimates
+    draws = np.zeros((int(run.max()) + 1, k))
+    np.add.at(draws, run, gain)
+    return noise + draws.T @ draws / 12.0, float(student.ppf(0.975, dof))
 
 
 def bootstrap(

@@ -149,10 +149,12 @@ class Identification:
     def sources(self, today: _dt.date | None = None) -> dict[str, str]:
         """Each fitted key's ``source``: labcli identify, the date, the runs, the interval."""
         day = (today or _dt.date.today()).isoformat()
-        runs = ", ".join(Path(r.split("#")[0]).name for r in dict.fromkeys(self.runs))
+        runs = ", ".join(dict.fromkeys(Path(r.split("#")[0]).name for r in self.runs))
         out = {}
         for k, f in self.keys.items():
             if not f.identifiable:
+                if f.value != f.base:  # the static friction at the fitted Coulomb's
+                    out[k] = f"set by labcli identify on {day} from {runs}: {f.why}"
                 continue
             interval = f", 95 % interval [{f.low:.4g}, {f.high:.4g}]" if f.low is not None else ""
             out[k] = f"fitted by labcli identify on {day} from {runs}{interval}"
@@ -396,7 +398,11 @@ def identify(
                 replayer, found, stage_keys, fixed, bootstrap_count, seed, progress, limits
             )
             for k, (lo, hi) in intervals.items():
-                verdicts[k]["low"], verdicts[k]["high"] = lo, hi
+                # a few blocks' refits cannot see the encoders' quantisation: the
+                # bootstrap widens the Jacobian's interval, never narrows it
+                v = verdicts[k]
+                v["low"] = lo if v["low"] is None else min(lo, v["low"])
+                v["high"] = hi if v["high"] is None else max(hi, v["high"])
         if "sim.amplifier_limit" in stage_keys:
             motor = (
                 _reach(recs, base)
@@ -432,8 +438,14 @@ def identify(
         if k not in keys:
             b = base_value(base, k, rate)
             keys[k] = KeyFit(k, b, b, identifiable=False, why=why)
+    static, coulomb = keys["sim.cart_static_friction"], keys["sim.cart_coulomb_friction"]
+    if not static.identifiable and coulomb.identifiable and coulomb.fitted is not None:
+        # runs that never see a breakaway are replayed as well by a static friction at
+        # the Coulomb friction as by any above it; the base's own would hold a cart the
+        # fitted rig lets move (a 1 cm step of a rig with a lower Coulomb friction)
+        static.value = coulomb.value
+        static.why = f"{static.why}; set to the fitted Coulomb friction"
     params = apply(base, keys, rate)
-    static = keys["sim.cart_static_friction"]
     if params.sim.cart_static_friction != static.value:
         static.value = float(params.sim.cart_static_friction)
         static.why = f"{static.why}; raised to the fitted Coulomb friction (never below it)"
@@ -460,7 +472,7 @@ def apply(base: Params, keys: dict[str, KeyFit], rate: float) -> Params:
     sections = {"plant": base.plant, "rig": base.rig, "sim": base.sim}
     changes: dict[str, dict[str, Any]] = {s: {} for s in sections}
     for k, f in keys.items():
-        if not f.identifiable:
+        if not f.identifiable and f.value == f.base:
             continue
         section, name = k.split(".")
         value: Any = f.value
