@@ -6,6 +6,7 @@ import os
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -409,9 +410,9 @@ def test_a_pulled_cable_is_named_and_the_samples_before_it_are_kept(cli, standin
     assert r.code == 1 and "Traceback" not in r.err
     # the write of the 500th sample is the first call to fail
     assert r.err.splitlines()[-1] == (
-        "run aborted: board disconnected at t = 0.499 s (the device is no longer connected "
-        "(HIL error -1029)): its watchdog puts 0 V on the motor; check the board's cable and "
-        "power"
+        "run aborted: board disconnected at t = 0.499 s: the device is no longer connected "
+        "(HIL error -1029: the board is disconnected): its watchdog puts 0 V on the motor; "
+        "check the board's cable and power"
     )
     run = read_run(tmp_path / "u.h5")
     assert run.status == "aborted" and run.reason.startswith("board disconnected")
@@ -1051,3 +1052,98 @@ def test_without_the_sdk_nobody_is_asked_to_ready_the_rig_first(cli, monkeypatch
     assert r.code == 1 and r.err.count("\n") == 1, r.err
     assert r.err.startswith("labcli: error: --backend quanser needs Quanser's HIL SDK")
     assert not asked and "press Enter" not in r.err
+
+
+@pytest.mark.parametrize(
+    ("code", "says"),
+    [
+        (108, "board not found): check that it is plugged in and powered"),
+        (109, "board in use by another program): stop the program that has it"),
+        (1073, "the board is already open): another labcli"),
+        (599, "the watchdog has expired and must be cleared): an earlier program"),
+    ],
+)
+def test_a_board_that_will_not_open_is_named_with_what_to_do(cli, standin, tmp_path, code, says):
+    """Issue 40 point 8: each code met at the open is named in the one line, with what
+    to do, and no run file is left."""
+    standin(fail_open=code)
+    r = cli("step-p", *ON_BOARD, "--out", "o.h5")
+    assert r.code == 1 and "Traceback" not in r.err
+    (line,) = r.err.strip().splitlines()[-1:]
+    assert f"(HIL error -{code}: {says}" in line, line
+    assert not (tmp_path / "o.h5").exists()
+
+
+@pytest.mark.parametrize(
+    ("code", "name"), [(1160, "the device is disconnected"), (1164, "device input/output error")]
+)
+def test_a_board_that_stops_answering_is_named_and_the_run_kept(cli, standin, tmp_path, code, name):
+    """Issue 40 point 8: a device gone (1160) or failing (1164) mid-run ends it as a
+    disconnection, named, with the samples before it kept and the motor at 0 V."""
+    log = standin(fail_at={"sample": 300, "code": code})
+    r = cli("step-p", *ON_BOARD, "--out", "g.h5", "--duration", "1s")
+    assert r.code == 1 and "Traceback" not in r.err
+    line = r.err.splitlines()[-1]
+    assert line.startswith("run aborted: board disconnected at t = 0.299 s: ")
+    assert f"(HIL error -{code}: {name}): " in line
+    run = read_run(tmp_path / "g.h5")
+    assert run.status == "aborted" and len(run.signals["t"]) == 299
+    assert _log(log)["last_volts"] == 0.0
+
+
+def test_a_non_finite_voltage_never_reaches_the_board(standin, params):
+    """Issue 40 point 7: a NaN (or an infinity) passes a clip; the backend writes 0 V
+    instead, and the run ends naming the value. The stand-in refuses a NaN as the board
+    does (1360, its output kept), so a NaN written would fail this test."""
+    from labcli.backends.quanser import QuanserBackend
+    from labcli.errors import RunAborted
+
+    log = standin()
+    for bad in (float("nan"), float("inf")):
+        backend = QuanserBackend(params)
+        backend.open(1000.0)
+        try:
+            backend.read_counts()
+            assert backend.write_volts(np.array([1.0])) is True
+            with pytest.raises(RunAborted, match=r"the motor voltage was (nan|inf) \(not a finite"):
+                backend.write_volts(np.array([bad]))
+        finally:
+            backend.close()
+        report = _log(log)
+        assert report["violations"] == [] and report["last_volts"] == 0.0
+
+
+def test_a_long_garbage_collection_during_the_centring_and_the_check_changes_nothing(
+    cli, standin, tmp_path
+):
+    """Issue 40 point 1: every board session (the centring's, the check's, the run's)
+    runs with the cyclic collector off, collected before the board's watchdog starts. A
+    collection made to take 200 ms (a gc callback: twice the watchdog's timeout) whenever
+    one starts while a board is open would expire the watchdog; none starts."""
+    import gc
+
+    standin(start_x=0.1)
+    import quanser.hardware as board
+
+    during: list[str] = []
+
+    def slow(phase, info):
+        if phase == "start" and board.OPEN_CARDS:
+            during.append(f"generation {info['generation']}")
+            time.sleep(0.2)
+
+    gc.callbacks.append(slow)
+    try:
+        r = cli("step-p", "--backend", "quanser", "--yes", "--centre", "--duration", "1s",
+                "--out", "c.h5", "--json")  # fmt: skip
+        assert r.code == 0, r.err
+        assert r.json["status"] == "complete"
+        assert abs(r.json["timing"]["centring"]["error"]) < 0.005
+        standin(hand=HAND, hand_sessions=[board._SESSIONS])  # the hand, then the pulse
+        r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
+        assert r.code == 0, r.out[-600:]
+        assert r.json["status"] == "pass" and r.json["pulse"]["gain"]["ok"], r.out
+    finally:
+        gc.callbacks.remove(slow)
+    assert during == []
+    assert gc.isenabled()  # on again once the sessions closed

@@ -41,6 +41,50 @@ PRIORITY_BOOST = 10
 #: [qerr] the codes labcli names (the binding raises them negative, -QERR_...)
 BUFFER_OVERFLOW = 111  # QERR_BUFFER_OVERFLOW: the task's buffer overflowed
 DEVICE_DISCONNECTED = 1029  # the board is gone (a USB cable pulled)
+WATCHDOG_MUST_BE_CLEARED = 599  # the watchdog has expired and must be cleared
+ANALOG_OUTPUT_IS_NAN = 1360  # QERR_ANALOG_OUTPUT_IS_NAN: the board keeps its last output
+#: codes after which the board no longer answers: it is only closed
+GONE = {DEVICE_DISCONNECTED, 1160, 1164}
+
+#: [qerr] every code labcli names, with what it means and what to do (docs/hardware.md
+#: has the same table)
+BOARD_ERRORS: dict[int, tuple[str, str]] = {
+    108: (
+        "board not found",
+        "check that it is plugged in and powered, and rig.board_type / rig.board_id "
+        "(or --board-type / --board-id): the first board of a type is 0",
+    ),
+    109: (
+        "board in use by another program",
+        "stop the program that has it (a QUARC model, Simulink, another labcli) and run again",
+    ),
+    599: (
+        "the watchdog has expired and must be cleared",
+        "an earlier program left it expired: labcli clears it at open; unplug and replug "
+        "the board if this persists",
+    ),
+    1029: (
+        "the board is disconnected",
+        "its watchdog puts 0 V on the motor; check the board's cable and power",
+    ),
+    1073: (
+        "the board is already open",
+        "another labcli (or this one's earlier run, still closing) has it: wait for it or stop it",
+    ),
+    1160: (
+        "the device is disconnected",
+        "its watchdog puts 0 V on the motor; check the USB cable and the board's power",
+    ),
+    1164: (
+        "device input/output error",
+        "the board stopped answering (a loose cable, a USB hub, power saving): plug it into "
+        "the PC itself and run again",
+    ),
+    1360: (
+        "an analog output was not a number",
+        "labcli never writes one (it writes 0 V and ends the run): report it as a bug",
+    ),
+}
 
 INSTALL_HINT = (
     "--backend quanser needs Quanser's HIL SDK for Python (module quanser.hardware): install "
@@ -161,6 +205,7 @@ class QuanserBackend(CountingBackend):
         self._written = False
         self._overran = False
         self._gone = False  # the board was disconnected
+        self._gc_was_on: bool | None = None  # the collector's state before the open
         self.ticks = 0
         self.centring: dict[str, Any] | None = None  # the move before the run, if made
         self._niceness: int | None = None  # the process's own, while raised for the run
@@ -193,6 +238,15 @@ class QuanserBackend(CountingBackend):
         except ImportError:
             raise BackendUnavailable(INSTALL_HINT) from None
         self._HIL, self._HILError, self._Clock = HIL, HILError, Clock
+        import gc
+
+        # every board session (a lab's, the centring's, the check's) runs with the cyclic
+        # collector off: a full collection of a large heap (189 ms measured) outlasts the
+        # watchdog. Collected now, before the watchdog runs; on again at close
+        if self._gc_was_on is None:
+            self._gc_was_on = gc.isenabled()
+            gc.collect()
+            gc.disable()
         rig = self.params.rig
         self._enc = np.array(
             [rig.cart_encoder_channel, rig.pendulum_encoder_channel], dtype=np.uint32
@@ -434,12 +488,11 @@ class QuanserBackend(CountingBackend):
                 f"fell behind: more than {depth} samples ({depth / self.rate * 1000:.0f} ms) "
                 f"waited in the board's buffer at t = {t:.3f} s ({_message(exc)})"
             )
-        if code == DEVICE_DISCONNECTED:
+        if code == WATCHDOG_MUST_BE_CLEARED:
+            return WatchdogExpired()
+        if code in GONE:
             self._gone = True
-            return RunAborted(
-                f"board disconnected at t = {t:.3f} s ({_message(exc)}): its watchdog puts 0 V "
-                "on the motor; check the board's cable and power"
-            )
+            return RunAborted(f"board disconnected at t = {t:.3f} s: {_message(exc)}")
         return RunAborted(f"board error {doing} at t = {t:.3f} s: {_message(exc)}")
 
     def sample_age(self) -> tuple[float, bool]:
@@ -504,6 +557,17 @@ class QuanserBackend(CountingBackend):
         board (``task_stop_all``, ``task_delete_all``). A board that is gone (a pulled
         cable) is only closed."""
         self._restore_priority()
+        try:
+            self._close_board()
+        finally:
+            if self._gc_was_on is not None:  # the board is closed: the collector may run
+                import gc
+
+                if self._gc_was_on:
+                    gc.enable()
+                self._gc_was_on = None
+
+    def _close_board(self) -> None:
         if self.card is None:
             return
         expired = self._expired()
@@ -567,6 +631,15 @@ class QuanserBackend(CountingBackend):
 
     def _write(self, motor_volts: float) -> None:
         rig = self.params.rig
+        if not math.isfinite(motor_volts):
+            # a clip passes a NaN: the board would refuse it (1360) and keep its last
+            # output, so 0 V goes out instead and the run ends naming the value
+            self._volts[0] = 0.0
+            self.card.write_analog(self._ao, len(self._ao), self._volts)
+            raise RunAborted(
+                f"the motor voltage was {motor_volts} (not a finite number) at "
+                f"t = {self.ticks / self.rate:.3f} s: 0 V written, the run stopped"
+            )
         # the converter is never asked for more than it has
         dac = rig.motor_sign * motor_volts / rig.amplifier_gain
         self._volts[0] = min(max(dac, -rig.dac_range), rig.dac_range)
@@ -597,4 +670,9 @@ def _message(exc: Any) -> str:
     except Exception:
         text = str(exc)
     code = getattr(exc, "error_code", None)
-    return f"{text} (HIL error {code})" if code is not None else str(text)
+    if code is None:
+        return str(text)
+    known = BOARD_ERRORS.get(abs(int(code)))
+    if known is None:
+        return f"{text} (HIL error {code})"
+    return f"{text} (HIL error {code}: {known[0]}): {known[1]}"

@@ -28,6 +28,10 @@ Configured with the environment variable QUANSER_STANDIN, a JSON object:
 - ``overrun_at``: raise a buffer-overflow HILError at that sample
 - ``unplug_at``: the USB cable is pulled at that sample: every call from then on raises
   -1029 (the board's own watchdog then puts the outputs to their expiration states)
+- ``fail_at``: {"sample": k, "code": c}: from sample k on every call raises -c (a board
+  that stops answering: 1160 disconnected, 1164 an I/O error), its outputs expired
+- a NaN or an infinity written to an analog output is refused with -1360
+  (QERR_ANALOG_OUTPUT_IS_NAN) and the output keeps its value
 - ``fail_start``: "watchdog_start" or "task_start" is refused (NOT_SUPPORTED)
 - ``clock_drift``: the board's crystal is off by this fraction (0.005: 0.5 % slow, each
   period 1.005 of the nominal; negative: fast), as every board's is by 50-100 ppm
@@ -80,6 +84,7 @@ INVALID_ARGUMENT = 1102  # the stand-in's code for an out-of-range argument
 SAMPLING_TOO_FAST = 1103  # the stand-in's code for a clock beyond the board's update rate
 EXPIRATION_MUST_BE_TRISTATE = 1104  # the stand-in's code: a Q8-series digital state
 DEVICE_DISCONNECTED = 1029  # a USB board whose cable was pulled (the issue's -1029)
+ANALOG_OUTPUT_IS_NAN = 1360  # QERR_ANALOG_OUTPUT_IS_NAN: the output keeps its value
 
 ERRORS = {
     CARD_NOT_FOUND: "the board could not be found: no such card type or identifier",
@@ -99,6 +104,13 @@ ERRORS = {
     EXPIRATION_MUST_BE_TRISTATE: "the digital expiration state of a Q8-series board must be "
     "tristate",
     DEVICE_DISCONNECTED: "the device is no longer connected",
+    ANALOG_OUTPUT_IS_NAN: "an analog output value is not a number",
+    108: "the board could not be found",
+    109: "the board is in use by another process",
+    599: "the watchdog has expired and must be cleared",
+    1073: "the board is already open",
+    1160: "the device has been disconnected",
+    1164: "an input/output error occurred on the device",
 }
 
 # boards the stand-in plays: analog outputs, digital outputs, Q8 series [q4]; [sdk] each
@@ -186,6 +198,10 @@ class _HILMeta(type):
         raise AttributeError(name)
 
 
+#: cards open in this process (a test asks whether a board session is under way)
+OPEN_CARDS = 0
+
+
 class HIL(metaclass=_HILMeta):
     def __init__(self, card_type: str, card_identifier: str) -> None:
         cfg = self.cfg = _config()
@@ -266,6 +282,8 @@ class HIL(metaclass=_HILMeta):
         self.last_due = 0.0
         self.max_acted_age = 0.0
         self.acted_ages: list[float] = []
+        global OPEN_CARDS
+        OPEN_CARDS += 1
 
     # -- checks -------------------------------------------------------------------------
 
@@ -273,6 +291,10 @@ class HIL(metaclass=_HILMeta):
         if self.cfg.get("unplug_at") is not None and self.samples >= int(self.cfg["unplug_at"]):
             self._expire_outputs()
             raise HILError(DEVICE_DISCONNECTED)
+        fail = self.cfg.get("fail_at")
+        if fail is not None and self.samples >= int(fail["sample"]):
+            self._expire_outputs()  # a board that stops answering: its watchdog acts
+            raise HILError(int(fail["code"]))
 
     def _expire_outputs(self) -> None:
         """The outputs go to their expiration states, by the board's own hand."""
@@ -389,6 +411,10 @@ class HIL(metaclass=_HILMeta):
         self._check(buffer, np.float64, "analog buffer")
         self._protected("write_analog")
         volts = float(buffer[0])
+        if not math.isfinite(volts):
+            # [qerr] QERR_ANALOG_OUTPUT_IS_NAN: refused, the output keeps its last value
+            self.violations.append(f"{volts} written to an analog output")
+            raise HILError(ANALOG_OUTPUT_IS_NAN)
         if abs(volts) > 10.0:  # [q4] the converters' range is +/-10 V
             self.violations.append(f"{volts:g} V asked of a +/-10 V converter")
         self.volts = volts
@@ -620,7 +646,9 @@ class HIL(metaclass=_HILMeta):
             self.coast_max_abs_x = max(self.coast_max_abs_x, abs(float(self.sim.state[0, 0])))
 
     def close(self) -> None:
-        global _CART_AT
+        global _CART_AT, OPEN_CARDS
+        if not self.closed:
+            OPEN_CARDS -= 1
         _mark(self.cfg, "closing")
         self._coast()
         _CART_AT = float(self.sim.state[0, 0])
