@@ -393,6 +393,20 @@ def load_params(path: str | Path | None = None) -> Params:
         raise ParamsError(f"params file {where} is a folder, not a TOML file") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ParamsError(f"{where} is not valid TOML: {exc}") from None
+    return _from_tables(data, where)
+
+
+def parse_params(text: str, where: str = "<text>") -> Params:
+    """The parameters of a file's ``text``, checked as :func:`load_params` checks a file
+    (a writer checks what it is about to write); ``where`` names it in a refusal."""
+    try:
+        data = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, RecursionError) as exc:
+        raise ParamsError(f"{where} is not valid TOML: {exc}") from None
+    return _from_tables(data, where)
+
+
+def _from_tables(data: dict[str, Any], where: str) -> Params:
     for key in data:
         if key not in _SECTIONS:
             raise ParamsError(f"{where}: unknown table [{key}] (known: {', '.join(_SECTIONS)})")

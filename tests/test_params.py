@@ -256,3 +256,14 @@ def test_a_bad_interval_is_one_line(tmp_path, interval, message):
     with pytest.raises(ParamsError) as caught:
         load_params(_with_interval(tmp_path, interval))
     assert message in str(caught.value) and "\n" not in str(caught.value)
+
+
+def test_parse_params_checks_text_as_load_params_checks_a_file():
+    """A writer checks what it is about to write: the same keys, the same refusals."""
+    from labcli.params import ParamsError, parse_params
+
+    text = dump_params(load_params())
+    assert parse_params(text).to_dict() == load_params().to_dict()
+    bad = text.replace("vmax = { value = 6.0,", "vmax = { value = 60.0,")
+    with pytest.raises(ParamsError, match=r"^new\.toml: rig\.vmax = 60 V needs"):
+        parse_params(bad, "new.toml")

@@ -583,6 +583,8 @@ def test_hardware_check_answered_by_a_person_names_a_reversed_motor(tmp_path):
         ({"amplifier_gain": 3.0}, 3.0, "rig.amplifier_gain", "set rig.amplifier_gain = 3 "),
         ({"cart_counts_scale": 0.5}, 0.5, "rig.cart_counts_per_m", "off by a factor 2 "),
         ({"cart_counts_scale": 4.0}, 4.0, "rig.cart_counts_per_m", "off by a factor 4 "),
+        ({"cart_counts_scale": 0.25}, 0.25, "rig.cart_counts_per_m", "off by a factor 4 "),
+        ({"cart_counts_scale": 2.0}, 2.0, "rig.cart_counts_per_m", "off by a factor 2 "),
     ],
 )
 def test_the_check_fails_a_gain_the_parameters_do_not_have(cli, standin, wrong, ratio, key, says):
@@ -1147,3 +1149,58 @@ def test_a_long_garbage_collection_during_the_centring_and_the_check_changes_not
         gc.callbacks.remove(slow)
     assert during == []
     assert gc.isenabled()  # on again once the sessions closed
+
+
+@pytest.mark.parametrize("stall", [0.03, 0.08])
+def test_the_check_pulse_is_timed_by_the_board_not_by_the_pc(cli, standin, stall):
+    """Issue 40 point 5: the program held up 30 or 80 ms just as the first pulse starts
+    (the stand-in's motor gets each voltage when it is written, as a converter does).
+    The pulse is counted in the board's samples from the period its first volt reached
+    the motor, so it stays 50 ms long: the gain is the file's to 5 % (a pulse counted
+    from the program's first write lasted 20 ms and measured a ratio near 0.4)."""
+    standin(hand=HAND, hand_sessions=[0], stall_at=350, stall_seconds=stall)
+    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
+    assert r.code == 0, r.json["problems"]
+    gain = r.json["pulse"]["gain"]
+    assert gain["ok"] and gain["ratio"] == pytest.approx(1.0, abs=0.05)
+    assert r.json["pulse"]["identified"]["ratio"] == pytest.approx(1.0, abs=0.05)
+
+
+def test_a_reversed_motor_is_named_by_its_sign_alone(cli, standin):
+    """Issue 40 point 5: a motor wired backwards gets the rig.motor_sign fix and
+    nothing else (no spurious gain: the moves per volt are the file's, reversed)."""
+    standin(hand=HAND, hand_sessions=[0], reverse_motor=True)
+    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
+    assert r.code == 1
+    assert r.json["fixes"] == {"rig.motor_sign": -1}
+    (problem,) = r.json["problems"]
+    assert "the motor is wired backwards; set rig.motor_sign = -1" in problem
+    assert r.json["pulse"]["gain"]["ratio"] == pytest.approx(1.0, abs=0.05)
+    assert r.json["pulse"]["identified"]["motor_sign"] == -1
+
+
+def test_save_params_writes_a_file_labcli_loads_that_never_raises_the_motor_voltage(
+    cli, standin, tmp_path
+):
+    """Issue 40 point 5: an amplifier at 0.4 of the file's gain: the corrected gain would
+    need 15 V of a 10 V converter for the file's 6 V, which labcli refuses at load;
+    --save-params lowers rig.vmax to the 4 V it can give (never raises it) and writes a
+    file labcli loads, which then passes the check."""
+    standin(hand=HAND, hand_sessions=[0], amplifier_gain=0.4)
+    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V", "--save-params", "weak.toml")
+    assert r.code == 1
+    assert r.json["fixes"] == {"rig.amplifier_gain": 0.4}
+    from labcli.params import load_params
+
+    saved = load_params(tmp_path / "weak.toml")
+    original = load_params()
+    assert saved.rig.amplifier_gain == 0.4
+    assert saved.rig.vmax == 4.0 <= original.rig.vmax
+    assert saved.rig.vmax <= saved.rig.dac_range * saved.rig.amplifier_gain
+    text = (tmp_path / "weak.toml").read_text()
+    assert "lowered by labcli hardware check" in text
+    import quanser.hardware as board
+
+    standin(hand=HAND, hand_sessions=[board._SESSIONS], amplifier_gain=0.4)
+    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V", "--params", "weak.toml")
+    assert r.code == 0 and r.json["status"] == "pass", r.json["problems"]

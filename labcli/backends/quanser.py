@@ -517,9 +517,17 @@ class QuanserBackend(CountingBackend):
         except self._HILError as exc:
             raise self._failure(exc, "writing the motor voltage") from None
         self._written = True
+        #: the board's sample period the voltage reached the motor in
+        self.landed = self.ticks + round(age * self.rate)
         if age > self._worst_acted:
             self._worst_acted = age
         return True
+
+    def board_sample(self) -> int:
+        """The index of the board's sample period now (the sample just read is
+        ``ticks``; a program held up since its read is that many periods on), judged by
+        the board's count."""
+        return self.ticks + round((self._age + time.perf_counter() - self._read_at) * self.rate)
 
     def advance(self) -> None:
         """Keep the watchdog alive once a voltage is written: on a tick not acted on it

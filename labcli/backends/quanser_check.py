@@ -223,21 +223,45 @@ def check_hardware(
 
 
 def _watch(
-    backend: Any, seconds: float, volts: float, hold: float, limit: float | None = None
+    backend: Any,
+    seconds: float,
+    volts: float,
+    hold: float,
+    limit: float | None = None,
+    drive: list | None = None,
 ) -> tuple[np.ndarray, bool]:
-    """Read both encoders for ``seconds`` [s], writing ``volts`` for the first ``hold``
-    seconds and 0 V after; 0 V at once, for good, once the cart is ``limit`` [m] from the
-    encoders' zero (the track limit, from where the cart was centred). Returns the counts
-    and whether the limit stopped it."""
+    """Read both encoders for ``seconds`` [s] of the board's samples, writing ``volts``
+    on every tick for ``hold`` seconds of the board's clock, counted from the sample
+    period the first of them reached the motor in (a program held up before it, or
+    between two of them, neither shortens nor stretches the pulse), and 0 V after; 0 V at
+    once, for good, once the cart is ``limit`` [m] from the encoders' zero (the track
+    limit, from where the cart was centred). Returns the counts and whether the limit
+    stopped it; ``drive`` gets the voltage the motor had in each sample period (what the
+    board was given, by when it arrived) and the period the pulse began in."""
     samples = []
     per_m = backend.rig.cart_counts_per_m
     stopped = False
-    for k in range(max(1, int(round(seconds * RATE)))):
+    length = round(hold * RATE)
+    first = backend.ticks
+    began: int | None = None
+    landed: list[tuple[int, float]] = []
+    for _ in range(max(1, int(round(seconds * RATE)))):
         samples.append(backend.read_counts()[0].copy())
         if limit is not None and abs(samples[-1][0] / per_m) > limit:
             stopped = True
-        backend.write_volts(np.array([volts if k / RATE < hold and not stopped else 0.0]))
+        on = volts != 0.0 and length > 0 and not stopped
+        on = on and (began is None or backend.board_sample() - first < began + length)
+        if backend.write_volts(np.array([volts if on else 0.0])) is not False:
+            at = int(getattr(backend, "landed", backend.ticks)) - first
+            if on and began is None:
+                began = at
+            landed.append((at, volts if on else 0.0))
         backend.advance()
+    if drive is not None:
+        u = np.zeros(len(samples))
+        for at, v in landed:
+            u[max(at, 0) :] = v
+        drive.append((u, 0 if began is None else began))
     return np.array(samples), stopped
 
 
@@ -299,17 +323,21 @@ def _pulse(
     if "rig.cart_counts_per_m" in result.fixes:  # judge with the encoder's true direction
         per_m = result.fixes["rig.cart_counts_per_m"]
     start = _watch(backend, settle + 0.1, 0.0, 0.0)[0][-1, 0]  # at rest before the pulse
-    at_end = round(duration * RATE)  # the sample at the end of the pulse
     pulses = []
     recorded = []
     for v in (volts, -volts, volts / 2, -volts / 2):
         before = start
-        after, stopped = _watch(backend, settle, v, duration, limit=rig.track_limit)
-        recorded.append((after, before, v))
+        drive: list = []
+        after, stopped = _watch(backend, settle, v, duration, limit=rig.track_limit, drive=drive)
+        ((u, began),) = drive
+        recorded.append((after, before, u))
+        # the sample at the end of the pulse, on the board's clock (the step the last of
+        # its volts drove shows one sample on)
+        at_end = min(began + round(duration * RATE), len(after) - 1)
         pulses.append(
             {
                 "volts": v,
-                "at_end": float((after[min(at_end, len(after) - 1), 0] - start) / per_m),
+                "at_end": float((after[at_end, 0] - start) / per_m),
                 "moved": float((after[-1, 0] - start) / per_m),
             }
         )
@@ -340,7 +368,7 @@ def _pulse(
             )
         gain = _judge_gain(pulses, params, duration, result, -1.0 if not direction_ok else 1.0)
     if traces is not None and abs(moved) >= MIN_MOVE and len(recorded) == 4 and not stopped:
-        traces.extend((counts, before, v, per_m) for counts, before, v in recorded)
+        traces.extend((counts, before, u, per_m) for counts, before, u in recorded)
     return {
         "volts": volts,
         "duration": duration,
@@ -369,13 +397,13 @@ def _judge_identified(result: CheckResult, traces: list, params: Params, duratio
 
 
 def identified_gain(
-    traces: list[tuple[np.ndarray, float, float, float]], params: Params, duration: float
+    traces: list[tuple[np.ndarray, float, np.ndarray, float]], params: Params, duration: float
 ) -> dict[str, Any]:
     """The actuator's gain and the wiring sign from the pulses, by identify's cart stage
     (:mod:`labcli.identification`): each pulse's voltage replayed on the simulator, the
     gain, the Coulomb and the viscous friction searched, the sign by which way replays
-    better. ``traces`` are each pulse's counts, the cart count before it, its volts and
-    the counts per metre.
+    better. ``traces`` are each pulse's counts, the cart count before it, the voltage
+    the motor had in each sample period and the counts per metre.
 
     Returns ``{actuator_gain, file_actuator_gain, ratio, ok, motor_sign}``: the gain
     fitted over the file's (``ratio``, :data:`GAIN_BAND` is ``ok``) and the
@@ -385,9 +413,7 @@ def identified_gain(
     from labcli.identification.records import Record
 
     records = []
-    for i, (counts, before, volts, per_m) in enumerate(traces):
-        k = np.arange(len(counts))
-        u = np.where(k / RATE < duration, volts, 0.0)
+    for i, (counts, before, u, per_m) in enumerate(traces):
         x = (counts[:, 0] - before) / per_m
         records.append(
             Record(f"pulse {i + 1}", "hardware-check", "absent", RATE, u, x, np.zeros_like(x),

@@ -132,14 +132,32 @@ def _ask(instruction: str) -> None:
 
 
 def _save(params: Any, result: Any, path: Path, dump_params: Any) -> None:
+    """Write the corrected file: one labcli loads, whose limit at the motor is never
+    above the original's (an amplifier found weaker than the file says lowers
+    ``rig.vmax`` to what the converter can give through it, never raises it)."""
     import dataclasses
 
+    from labcli.errors import RunAborted
+    from labcli.params import ParamsError, parse_params
+
     changes = {k.split(".", 1)[1]: v for k, v in result.fixes.items()}
-    fixed = params.replace(rig=dataclasses.replace(params.rig, **changes))
+    rig = dataclasses.replace(params.rig, **changes)
     sources = {key: "corrected by labcli hardware check" for key in result.fixes}
+    reach = rig.dac_range * abs(rig.amplifier_gain)
+    if rig.vmax > reach:
+        rig = dataclasses.replace(rig, vmax=float(f"{reach:.3g}"))
+        sources["rig.vmax"] = (
+            f"lowered by labcli hardware check to what the +/-{rig.dac_range:g} V converter "
+            f"gives through the amplifier's gain {rig.amplifier_gain:g}"
+        )
+    fixed = params.replace(rig=rig)
+    text = dump_params(fixed, sources)
+    try:
+        parse_params(text, str(path))
+    except ParamsError as exc:  # never written: a file labcli would refuse
+        raise RunAborted(f"--save-params: the corrected file was not written: {exc}") from None
     from labcli.outputs import write_replacing
 
-    text = dump_params(fixed, sources)
     write_replacing(path, lambda p: p.write_text(text, encoding="utf-8"), "--save-params")
 
 

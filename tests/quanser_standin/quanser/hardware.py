@@ -282,6 +282,7 @@ class HIL(metaclass=_HILMeta):
         self.last_due = 0.0
         self.max_acted_age = 0.0
         self.acted_ages: list[float] = []
+        self.pending: list[tuple[float, float]] = []  # (arrival [s], motor volts) to come
         global OPEN_CARDS
         OPEN_CARDS += 1
 
@@ -296,12 +297,13 @@ class HIL(metaclass=_HILMeta):
             self._expire_outputs()  # a board that stops answering: its watchdog acts
             raise HILError(int(fail["code"]))
 
-    def _expire_outputs(self) -> None:
-        """The outputs go to their expiration states, by the board's own hand."""
+    def _expire_outputs(self, at: float | None = None) -> None:
+        """The outputs go to their expiration states, by the board's own hand (at the
+        moment ``at`` the watchdog ran out, on the PC's clock)."""
         self.volts = self.analog_expiration.get(int(self.rig.motor_output_channel), 0.0)
         for line, state in self.digital_expiration.items():
             self.digital[line] = state
-        self._apply()
+        self._apply(at)
 
     def _amplifier_on(self) -> bool:
         """Whether the amplifier passes a voltage: always, unless its enable line is wired
@@ -310,11 +312,27 @@ class HIL(metaclass=_HILMeta):
             return True
         return self.digital.get(int(self.enable_channel)) == DigitalState.HIGH
 
-    def _apply(self) -> None:
-        """The motor's voltage: the analog output through the amplifier as it really is."""
+    def _apply(self, at: float | None = None) -> None:
+        """The motor's voltage: the analog output through the amplifier as it really is.
+
+        Once the board's clock runs, a voltage reaches the motor when it is written, on
+        the wall clock, as a real converter's does: it drives the steps of the rig from the
+        sample period it arrived in (before half of it) on. A program held up between a
+        sample and its write moves the motor that much later, and a pulse timed by the
+        program's writes is as long as the program made it."""
         sign = -1.0 if self.cfg.get("reverse_motor") else 1.0
         on = self._amplifier_on()
-        self.sim.write_volts(np.array([sign * self.volts * self.amplifier_gain if on else 0.0]))
+        motor = sign * self.volts * self.amplifier_gain if on else 0.0
+        if self.task is not None and self.task.get("started") and self.samples > 0:
+            self.pending.append((time.perf_counter() if at is None else at, motor))
+        else:
+            self._drive_until(None)  # in order: what came before, then this
+            self.sim.write_volts(np.array([motor]))
+
+    def _drive_until(self, moment: float | None) -> None:
+        """The motor gets every voltage written before ``moment`` (None: all of them)."""
+        while self.pending and (moment is None or self.pending[0][0] <= moment):
+            self.sim.write_volts(np.array([self.pending.pop(0)[1]]))
 
     def _call(self, name: str) -> None:
         self.calls.append(name)
@@ -335,7 +353,7 @@ class HIL(metaclass=_HILMeta):
         w = self.watchdog
         if w is not None and not self.expired and time.perf_counter() - w["last"] > w["timeout"]:
             self.expired = self.ever_expired = True
-            self._expire_outputs()
+            self._expire_outputs(w["last"] + w["timeout"])
 
     def watchdog_is_expired(self) -> bool:
         self._watchdog_tick()
@@ -512,6 +530,9 @@ class HIL(metaclass=_HILMeta):
         cfg = self.cfg
         k = self.samples
         if k > 0:
+            # the step from sample k-1 to k, driven by what reached the motor by the middle
+            # of that period (every write of the program so far is known: it is here)
+            self._drive_until(task["t0"] + (k - 0.5) * task["period"])
             self.sim.advance()
             self._hand()
             self._watch_track(time.perf_counter())
@@ -639,6 +660,7 @@ class HIL(metaclass=_HILMeta):
     def _coast(self) -> None:
         """The cart runs on after the program let go, at the outputs' last voltage (the
         board keeps it; a closed board's are 0 V)."""
+        self._drive_until(None)
         steps = int(float(self.cfg.get("coast", 1.5)) / self.sim.dt)
         for _ in range(steps):
             self.sim.advance()
