@@ -43,6 +43,7 @@ from labcli.runner import (
     RigOutcome,
     RunOutcome,
     RunSpec,
+    acting,
     run_loop,
     tick_statistics,
 )
@@ -118,6 +119,9 @@ class RunOptions:
     prompt: Prompt | None = None
     force: bool = False
     watchdog: bool = True
+    #: on a rig with a person at it, a lab of several runs goes on after an aborted one
+    #: (``--keep-going``); by default it stops at the first
+    keep_going: bool = False
     max_lag: float = 0.005
     #: centre the cart before each run on a rig that has a person at it: True
     #: (``--centre``), False (``--no-centre``), None: the lab's own choice (the cart labs
@@ -485,6 +489,16 @@ def run_jobs(
             status, reason, error = out.status, out.reason, out.error
         if out.status == INTERRUPTED or out.late is not None:
             return RunOutcome(status, reason, rigs, error, stop_time, out.late)
+        if (
+            out.status == ABORTED
+            and job.backend.attended
+            and not opts.keep_going
+            and i + 1 < len(jobs)
+        ):
+            # a real rig's run that fell behind or was stopped: the next would meet the
+            # same PC or the same rig (and identify would fit runs that say nothing)
+            reason = f"{reason}; the runs after it were not made (--keep-going makes them)"
+            return RunOutcome(status, reason, rigs, error, stop_time)
     return RunOutcome(status, reason, rigs, error, stop_time)
 
 
@@ -843,7 +857,7 @@ def _finish(
     }
     if writer is not None:
         writer.close_stream(outcome.status, outcome.reason, runs, stop=stop)
-    wanted = (*spec.signals, "compute_time") if diagnostics else spec.signals
+    wanted = (*spec.signals, "compute_time", "acted") if diagnostics else spec.signals
     if memory is None:
         recording = read_run(path, load_signals=wanted, lazy=long)  # type: ignore[arg-type]
     else:
@@ -985,4 +999,6 @@ def _timing(recording: Run, diagnostics: list[dict[str, Any]], rate: float) -> d
     timing: dict[str, Any] = tick_statistics(np.concatenate(times) if times else np.zeros(0), rate)
     for key, value in merge_diagnostics(diagnostics).items():
         timing.setdefault(key, value)
+    acted = [s.signals["acted"] for s in subs if "acted" in s.signals]
+    timing.update(acting(acted, rate, timing.get("max_acted_lag"), timing.get("max_lag_allowed")))
     return timing

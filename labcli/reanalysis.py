@@ -17,7 +17,7 @@ from typing import Any
 from labcli.analysis import AnalysisOptions
 from labcli.errors import RunFileError
 from labcli.labs.registry import Lab, find_lab
-from labcli.storage import read_run
+from labcli.storage import read_run, timing_note
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,8 @@ class Row:
     error: str | None = None
     run: int | None = None
     passed: bool | None = None
+    #: the run's timing note when it did not keep its rate (:func:`storage.timing_note`)
+    timing: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         """JSON form (``labcli analyze --json``)."""
@@ -61,6 +63,9 @@ class Row:
             out["run"] = self.run
         if self.passed is not None:
             out["pass"] = self.passed
+        out["timing_ok"] = self.timing is None
+        if self.timing is not None:
+            out["timing_note"] = self.timing
         return out
 
 
@@ -106,12 +111,13 @@ def analyse_file(path: str | Path, limits: Limits = Limits(), per_run: bool = Fa
         )
     except Exception as exc:
         return [Row(path_s, lab, run.status, error=f"analysis failed: {type(exc).__name__}: {exc}")]
+    note = timing_note(run.attrs)
     if per_run and run.runs:
         return [
-            Row(path_s, lab, sub.status, m, run=i, passed=judge(spec, m, limits))
+            Row(path_s, lab, sub.status, m, run=i, passed=judge(spec, m, limits), timing=note)
             for i, (sub, m) in enumerate(zip(run.runs, per, strict=True))
         ]
-    return [Row(path_s, lab, run.status, metrics, passed=judge(spec, metrics, limits))]
+    return [Row(path_s, lab, run.status, metrics, passed=judge(spec, metrics, limits), timing=note)]
 
 
 def headline(lab: str, metrics: dict[str, Any] | None = None) -> str | None:
@@ -163,6 +169,7 @@ def list_runs(
                     "backend": r.attrs.get("backend"),
                     "settings": known.describe(r.attrs.get("design") or {}) if known else "",
                     "status": r.status,
+                    "timing_ok": timing_note(r.attrs) is None,
                     "headline": key,
                     "value": r.metrics.get(key) if key else None,
                 }

@@ -26,7 +26,7 @@ from labcli.errors import LabcliError
 from labcli.formatting import fmt
 from labcli.labs.registry import all_labs, find_lab
 from labcli.records import read_view
-from labcli.storage import Run, read_run
+from labcli.storage import Run, read_run, timing_note
 
 STYLE = """
 body { font-family: system-ui, sans-serif; max-width: 60em; margin: 2em auto; color: #222; }
@@ -36,6 +36,7 @@ td, th { border: 1px solid #ccc; padding: 0.2em 0.6em; text-align: right; }
 th { background: #f0f0f0; } td.name { text-align: left; }
 img.figure { max-width: 100%; border: 1px solid #ddd; }
 .meta { color: #666; font-size: 0.9em; }
+.warn { color: #b00; font-weight: bold; }
 """
 
 
@@ -321,6 +322,8 @@ def write_report(
                 + (f" ({html.escape(r.reason)})" if r.reason else "")
                 + "</p>"
             )
+            if timing_note(r.attrs):
+                parts.append(f"<p class='warn'>{html.escape(timing_note(r.attrs))}</p>")
             design = r.attrs.get("design") or {}
             parts.append(_design_table(design, known))
             rows = known.rows(design) if known else []

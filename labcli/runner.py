@@ -595,7 +595,10 @@ def run_loop(
                     x, theta, reading.theta_continuous, ref, active, held if stale else None
                 )
                 xdot, thetadot, u_cmd, u = out[:, 0], out[:, 1], out[:, 2], out[:, 3]
-                if not stale or verdict.any():  # a stop is always written: 0 V
+                # a stop is always written (0 V), and so is a motor held at 0 V: 0 V is
+                # safe on a sample of any age, and keeps the watchdog (a run that writes
+                # only 0 V is never ended for lag)
+                if not stale or verdict.any() or not held.any():
                     if backend.write_volts(u) is False:
                         stale = True  # held up since the read: the motor kept its voltage
                         u[:] = held
@@ -625,7 +628,7 @@ def run_loop(
                             reasons[i] = why
                 # a non-finite command always stops its rig, so where() never passes a NaN
                 u = np.where(active, held if stale else np.clip(u_cmd, -vmax, vmax), 0.0)
-                if not stale or stops is not None:
+                if not stale or stops is not None or not held.any():
                     if backend.write_volts(u) is False:
                         stale = True  # held up since the read: the motor kept its voltage
                         u = held.copy()
@@ -842,3 +845,54 @@ def tick_statistics(compute_time: NDArray, rate: float) -> dict[str, float | int
         "compute_max": float(np.max(compute_time)),
         "over_period": int(np.sum(compute_time > 1.0 / rate)),
     }
+
+
+#: a run that acted on fewer of its ticks than this is not a clean run at its rate
+ACTED_SHARE_OK = 0.95
+
+
+def acting(
+    acted: Sequence[NDArray], rate: float, worst: float | None, allowed: float | None
+) -> dict[str, Any]:
+    """How much of a paced run's ticks acted on a fresh sample (the ``acted`` signal of
+    each run), its stretches not acted on, and whether its timing is clean:
+    ``timing_ok`` is False when it acted on fewer than :data:`ACTED_SHARE_OK` of its
+    ticks or a sample it acted on was older than ``allowed`` [s] once its write returned
+    (``worst`` [s]); ``timing_note`` then says so in one line."""
+    flags = np.concatenate([np.asarray(a, float) for a in acted]) if acted else np.zeros(0)
+    if flags.size == 0:
+        return {}
+    share = float(np.mean(flags > 0))
+    stretches, longest = 0, 0
+    for a in acted:
+        idle = np.asarray(a, float) == 0
+        if idle.any():
+            edges = np.diff(np.concatenate([[0], idle.astype(np.int8), [0]]))
+            starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+            stretches += len(starts)
+            longest = max(longest, int(np.max(ends - starts)))
+    late = worst is not None and allowed is not None and worst > allowed
+    ok = share >= ACTED_SHARE_OK and not late
+    out: dict[str, Any] = {
+        "acted_share": share,
+        "stale_stretches": stretches,
+        "longest_stale": longest / rate,
+        "timing_ok": bool(ok),
+    }
+    if not ok:
+        why = []
+        if share < ACTED_SHARE_OK:
+            why.append(
+                f"it acted on {share:.0%} of its ticks (under {ACTED_SHARE_OK:.0%}; the "
+                f"longest stretch not acted on {longest / rate * 1000:.0f} ms)"
+            )
+        if late:
+            why.append(
+                f"a sample {worst * 1000:.1f} ms old was acted on (beyond --max-lag "
+                f"{allowed * 1000:g} ms, measured after its write)"
+            )
+        out["timing_note"] = (
+            "timing not clean: " + "; ".join(why) + ": the PC did not keep the lab's rate, "
+            "so its metrics are not the design's"
+        )
+    return out

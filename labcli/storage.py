@@ -887,3 +887,13 @@ def _write_table(f: Any, name: str, per_run: list[Mapping[str, Any]]) -> None:
         rows[k] = [m[k] if isinstance(m.get(k), str) else "" for m in per_run]
     ds = f.create_dataset(name, data=rows)
     ds.attrs["description"] = "the metrics of each stored run, a row per run (NaN: none)"
+
+
+def timing_note(attrs: Mapping[str, Any]) -> str | None:
+    """The one line a paced run's ``timing`` has when its timing was not clean (it acted
+    on fewer than 95 % of its ticks, or on a sample older than ``--max-lag``), else
+    None (a clean run, or one the simulator made at full speed)."""
+    timing = attrs.get("timing")
+    if isinstance(timing, Mapping) and timing.get("timing_ok") is False:
+        return str(timing.get("timing_note") or "timing not clean")
+    return None

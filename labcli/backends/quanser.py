@@ -12,7 +12,6 @@ end, supervisor stop, exception, Ctrl-C, watchdog expiry, buffer overflow) goes 
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
 from typing import Any
@@ -33,10 +32,8 @@ from labcli.backends.sample_age import SampleAge
 from labcli.errors import RunAborted, UsageError
 from labcli.params import Params
 
-#: how much the loop's process raises its scheduling priority for a run (its niceness
-#: lowered by this, where the system allows: as QUARC runs its models at a real-time
-#: priority), so that a busy PC takes its cores from other work first
-PRIORITY_BOOST = 10
+#: whether this process has said what priority its loop got (once per process)
+_PRIORITY_SAID = False
 
 #: [qerr] the codes labcli names (the binding raises them negative, -QERR_...)
 BUFFER_OVERFLOW = 111  # QERR_BUFFER_OVERFLOW: the task's buffer overflowed
@@ -200,15 +197,19 @@ class QuanserBackend(CountingBackend):
         self._stale = 0  # samples older than max_lag: not acted on
         self._worst_acted = 0.0  # the oldest sample a voltage was written for [s]
         self._withheld = 0  # writes not made: the sample had grown too old
+        self._acted_ages: list[float] = []  # each acted sample's age after its write [s]
         self._age = 0.0
         self._read_at = 0.0
         self._written = False
+        self._safe_at = 0.0  # when a safe voltage last went out (a fresh sample's, or 0 V)
+        self._reloaded_at = 0.0  # when the watchdog was last reloaded (or started)
+        self._held_up = 0.0  # the longest stretch without a fresh sample acted on [s]
         self._overran = False
         self._gone = False  # the board was disconnected
         self._gc_was_on: bool | None = None  # the collector's state before the open
         self.ticks = 0
         self.centring: dict[str, Any] | None = None  # the move before the run, if made
-        self._niceness: int | None = None  # the process's own, while raised for the run
+        self._unraise: Any = None  # gives the raised priority back
         self.priority: dict[str, Any] = {"raised": False}
 
     @staticmethod
@@ -407,17 +408,19 @@ class QuanserBackend(CountingBackend):
         """Start the watchdog and the board's clock, just before the first read. A board
         that refuses either has not run: its message, and no run file (BackendUnavailable
         before the first sample)."""
+        # before the watchdog runs: locking the memory faults every page in
+        self._raise_priority()
         what = "watchdog"
         try:
             if self.use_watchdog:
                 self.card.watchdog_start(self.watchdog_timeout)
                 self._watchdog_running = True
                 self.watchdog_setup["armed"] = True
+                self._reloaded_at = self._safe_at = time.perf_counter()
             what = "amplifier's enable line"
             if self.enable_line is not None:
                 self._enable(True)
             what = "sampling clock"
-            self._raise_priority()
             # HIL.INFINITE is missing in older releases of the Python binding
             infinite = getattr(self._HIL, "INFINITE", 0x7FFFFFFF)
             self.card.task_start(self.task, self._Clock.HARDWARE_CLOCK_0, self.rate, infinite)
@@ -429,29 +432,26 @@ class QuanserBackend(CountingBackend):
         self._started = True
 
     def _raise_priority(self) -> None:
-        """Lower the process's niceness by :data:`PRIORITY_BOOST` for the run (restored
-        at :meth:`close`); a system that does not allow it gets a note."""
-        try:
-            old = os.getpriority(os.PRIO_PROCESS, 0)
-            os.setpriority(os.PRIO_PROCESS, 0, old - PRIORITY_BOOST)
-        except (AttributeError, OSError) as exc:  # not POSIX, or not permitted
-            why = "not on this system" if isinstance(exc, AttributeError) else exc.strerror
+        """The loop's thread at a real-time priority, or raised, and its memory locked,
+        as the system allows (:mod:`labcli.backends.priority`; restored at
+        :meth:`close`); said once per process, and kept in the run's timing."""
+        from labcli.backends.priority import raise_priority, summary
+
+        self.priority, self._unraise = raise_priority()
+        global _PRIORITY_SAID
+        if not _PRIORITY_SAID:
+            _PRIORITY_SAID = True
+            print(f"labcli: {summary(self.priority)}", file=sys.stderr)
+        if not self.priority["raised"]:
             self.notes.append(
-                f"the loop ran at the normal priority ({why}): a busy PC may delay it; "
-                "run labcli with the right to raise it, or close other work"
+                f"the loop ran at the normal priority ({self.priority.get('why')}): a busy "
+                "PC may delay it; run labcli with the right to raise it, or close other work"
             )
-            self.priority = {"raised": False, "why": why}
-            return
-        self._niceness = old
-        self.priority = {"raised": True, "niceness": old - PRIORITY_BOOST}
 
     def _restore_priority(self) -> None:
-        if self._niceness is not None:
-            try:  # raising one's niceness back is always allowed
-                os.setpriority(os.PRIO_PROCESS, 0, self._niceness)
-            except OSError:
-                pass
-            self._niceness = None
+        if self._unraise is not None:
+            self._unraise()
+            self._unraise = None
 
     def read_counts(self) -> np.ndarray:
         """Wait for the board's next sample and return both encoders' counts; its age is
@@ -475,10 +475,24 @@ class QuanserBackend(CountingBackend):
             self._late += 1
         return self._counts.astype(np.int64).reshape(1, 2)
 
+    def _expiry(self) -> RunAborted:
+        """How an expired watchdog ended the run: the loop held up past its timeout
+        (labcli's own clock says no reload came in time) fell behind; a watchdog that
+        expired though it was reloaded in time is the board's."""
+        gap = time.perf_counter() - self._reloaded_at
+        if self._reloaded_at and gap > self.watchdog_timeout:
+            return FellBehind(
+                f"fell behind: no fresh sample for {gap * 1000:.0f} ms at t = "
+                f"{self.ticks / self.rate:.3f} s (the loop was held up longer than the "
+                f"{self.watchdog_timeout * 1000:.0f} ms watchdog allows): the board's "
+                "watchdog put 0 V on the motor"
+            )
+        return WatchdogExpired()
+
     def _failure(self, exc: Any, doing: str) -> RunAborted:
         """The run's end for a board error met while ``doing``: each its own line."""
         if self._expired():
-            return WatchdogExpired()
+            return self._expiry()
         code = abs(int(getattr(exc, "error_code", 0) or 0))
         t = self.ticks / self.rate
         if code == BUFFER_OVERFLOW:
@@ -489,7 +503,7 @@ class QuanserBackend(CountingBackend):
                 f"waited in the board's buffer at t = {t:.3f} s ({_message(exc)})"
             )
         if code == WATCHDOG_MUST_BE_CLEARED:
-            return WatchdogExpired()
+            return self._expiry()
         if code in GONE:
             self._gone = True
             return RunAborted(f"board disconnected at t = {t:.3f} s: {_message(exc)}")
@@ -508,19 +522,28 @@ class QuanserBackend(CountingBackend):
         computed from has grown older than ``max_lag`` since it was read (the program
         was held up between the two: the motor keeps its voltage). Returns whether it
         was written."""
-        age = self._age + time.perf_counter() - self._read_at
-        if age + self.margin > self.max_lag and self._started:
+        now = time.perf_counter()
+        age = self._age + now - self._read_at
+        value = float(np.asarray(volts).reshape(-1)[0])
+        fresh = not (age + self.margin > self.max_lag and self._started)
+        if not fresh and value != 0.0:  # 0 V is safe whatever the sample's age
             self._withheld += 1
             return False
         try:
-            self._write(float(np.asarray(volts).reshape(-1)[0]))
+            self._write(value)
         except self._HILError as exc:
             raise self._failure(exc, "writing the motor voltage") from None
         self._written = True
+        self._safe_at = now
         #: the board's sample period the voltage reached the motor in
         self.landed = self.ticks + round(age * self.rate)
-        if age > self._worst_acted:
-            self._worst_acted = age
+        if fresh:
+            # the age the board saw acted on: measured once the write has returned (the
+            # process may be preempted between the last check and the write)
+            after = self._age + time.perf_counter() - self._read_at
+            self._acted_ages.append(after)
+            if after > self._worst_acted:
+                self._worst_acted = after
         return True
 
     def board_sample(self) -> int:
@@ -534,14 +557,32 @@ class QuanserBackend(CountingBackend):
         runs on, so that a loop that stops acting for longer than its timeout ends at 0 V
         by the board's hand; an expired watchdog ends the run."""
         self.ticks += 1
-        if not self._written and self.use_watchdog:
-            return
+        now = time.perf_counter()
+        gap = now - self._safe_at if self._started else 0.0
+        self._held_up = max(self._held_up, gap)
+        if not self._written and self.use_watchdog and gap > self.watchdog_timeout * 0.8:
+            # no fresh sample acted on for most of the watchdog's time: labcli ends the
+            # run itself, at 0 V, and names why (the watchdog would end it blaming the
+            # board)
+            try:
+                self._write(0.0)
+            except Exception:  # the teardown writes 0 V again
+                pass
+            raise FellBehind(
+                f"fell behind: no fresh sample for {gap * 1000:.0f} ms at t = "
+                f"{self.ticks / self.rate:.3f} s (every sample was older than --max-lag "
+                f"{self.max_lag * 1000:g} ms; the loop was up to {self.lag * 1000:.0f} ms "
+                "late): 0 V written"
+            )
         try:
+            # a tick that wrote a safe voltage, or one that keeps what the motor has while
+            # the loop catches up (for less than the watchdog's time: above)
             alive = self.card.watchdog_reload()
         except self._HILError as exc:
             raise self._failure(exc, "reloading the watchdog") from None
         if not alive:
-            raise WatchdogExpired()
+            raise self._expiry()
+        self._reloaded_at = now
 
     def safe_stop(self) -> None:
         """0 V now; never raises. After an expiry the board has put 0 V itself and refuses
@@ -623,6 +664,9 @@ class QuanserBackend(CountingBackend):
             "missed_samples": missed,
             "max_lag": self.lag,
             "max_acted_lag": self._worst_acted,
+            "acted_lag_p99": (
+                float(np.percentile(self._acted_ages, 99)) if self._acted_ages else None
+            ),
             "max_lag_allowed": self.max_lag,
             "watchdog": dict(self.watchdog_setup),
             "centring": self.centring,

@@ -386,6 +386,7 @@ class Common:
     board_id: str | None = None
     force: bool = False
     no_watchdog: bool = False
+    keep_going: bool = False
     max_lag: float = 0.005
     centre: bool | None = None
     default_rate: float = 1000.0
@@ -445,6 +446,7 @@ class Common:
             prompt=None if self.yes else ask_at_the_rig,
             force=self.force,
             watchdog=not self.no_watchdog,
+            keep_going=self.keep_going,
             max_lag=self.max_lag,
             centre=self.centre,
             predict_rig=self.params is not None,
@@ -626,6 +628,19 @@ COMMON_OPTIONS: dict[str, tuple[Any, Any]] = {
                 "--no-watchdog",
                 help="Run on a board whose watchdog cannot put 0 V on the motor (a warning "
                 "every run).",
+                rich_help_panel=_RUN,
+            ),
+        ],
+        False,
+    ),
+    "keep_going": (
+        Annotated[
+            bool,
+            typer.Option(
+                "--keep-going",
+                help="On the board, in a lab of several runs (freq-resp, --run-sweep, "
+                "identify --run): go on to the next run after one is aborted (it fell "
+                "behind, the supervisor stopped it); by default the lab stops there.",
                 rich_help_panel=_RUN,
             ),
         ],

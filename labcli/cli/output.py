@@ -80,6 +80,8 @@ def print_table(result: Any) -> None:
             + summary,
             soft_wrap=True,
         )
+    if timing and timing.get("timing_note"):
+        out.print(timing["timing_note"], markup=False, soft_wrap=True)
     if result.run:
         out.print(f"run saved to {result.run}")
     if result.status != "complete":

@@ -505,6 +505,8 @@ def _print_runs(items: list[dict[str, Any]], folder: Path) -> None:
             value = fmt(it["value"], r.unit, r.scale).replace(" ", "\u00a0")
             headline = f"{r.label}\n{value}"
         status = Text(it["status"])
+        if it.get("timing_ok") is False:
+            status.append("\ntiming not clean", style="bold red")
         if len(backends) > 1:
             status.append(f"\n{it['backend']}", style="dim")
         table.add_row(cell, it["settings"], status, headline)
@@ -573,7 +575,7 @@ def _print_rows(rows: list[Any], limits: Any, headline: Any) -> None:
         cells = [
             name,
             r.lab,
-            r.status,
+            r.status + ("\ntiming not clean" if r.timing else ""),
             _headline_cell(metric_row(key, r.lab), r.metrics.get(key), fmt)
             if key and not r.error
             else "-",
@@ -582,6 +584,8 @@ def _print_rows(rows: list[Any], limits: Any, headline: Any) -> None:
             cells.append("-" if r.passed is None else ("pass" if r.passed else "FAIL"))
         table.add_row(*cells)
     console().print(table)
+    for r in dict((r.path, r) for r in rows if r.timing).values():
+        console().print(f"{Path(r.path).name}: {r.timing}", markup=False, soft_wrap=True)
     for r in rows:
         if r.error:  # each failed file on its own line, whole, on stderr
             typer.echo(f"{r.path}: {r.error}", err=True)

@@ -72,6 +72,10 @@ def register(app: typer.Typer) -> None:
                 text = fmt(value, units[k]) if k in units else str(value)
                 meta.add_row(k.replace("_", " "), text)
         meta.add_row("status", r.status + (f" ({r.reason})" if r.reason else ""))
+        from labcli.storage import timing_note
+
+        if timing_note(r.attrs):
+            meta.add_row("timing", timing_note(r.attrs))
         if r.units.get("t") is not None or r.runs:
             meta.add_row("recorded", f"{len(r.runs) or 1} run(s)")
         out.print(meta)

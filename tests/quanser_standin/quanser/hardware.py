@@ -25,6 +25,8 @@ Configured with the environment variable QUANSER_STANDIN, a JSON object:
 - ``stall_at``, ``stall_seconds``: block that long at that sample (a stalled program)
 - ``slow_from``, ``slow_seconds``: from that sample on, every read takes that long (a
   program that cannot keep up)
+- ``behind_from``, ``behind_seconds``: from that sample on, each sample is read that long
+  after the board took it (a program that keeps the rate but runs behind)
 - ``overrun_at``: raise a buffer-overflow HILError at that sample
 - ``unplug_at``: the USB cable is pulled at that sample: every call from then on raises
   -1029 (the board's own watchdog then puts the outputs to their expiration states)
@@ -544,6 +546,12 @@ class HIL(metaclass=_HILMeta):
             time.sleep(float(cfg.get("slow_seconds", 0.002)))
         self._protected("task_read_encoder")  # a stall long enough expires the watchdog
         due = task["t0"] + k * task["period"]
+        if cfg.get("behind_from") is not None and k >= int(cfg["behind_from"]):
+            # a program that keeps the rate but runs this far behind the board (a busy
+            # PC that deschedules it): each sample read that much after it was taken
+            behind = due + float(cfg.get("behind_seconds", 0.01))
+            if time.perf_counter() < behind:
+                time.sleep(behind - time.perf_counter())
         now = time.perf_counter()
         # [hil.h] hil_task_set_buffer_overflow_mode: by default the next read after the
         # buffer overflows returns QERR_BUFFER_OVERFLOW
