@@ -495,7 +495,7 @@ def run_jobs(
             and not opts.keep_going
             and i + 1 < len(jobs)
         ):
-            # a real rig's run that fell behind or was stopped: the next would meet the
+            # a real rig's run that was aborted (late, or stopped): the next would meet the
             # same PC or the same rig (and identify would fit runs that say nothing)
             reason = f"{reason}; the runs after it were not made (--keep-going makes them)"
             return RunOutcome(status, reason, rigs, error, stop_time)

@@ -81,6 +81,17 @@ def summary(got: dict[str, Any]) -> str:
     return f"real-time priority: no{why}: the loop runs at {instead}; {HOW_TO_ALLOW}"
 
 
+def _threads() -> list[int]:
+    """The calling thread first, then every other Python thread of the process (the
+    run's writer among them: a thread at a lower priority holding the interpreter's
+    lock would hold the loop up, a priority inversion)."""
+    import threading
+
+    me = threading.get_native_id()
+    others = [t.native_id for t in threading.enumerate() if t.native_id not in (None, me)]
+    return [me, *others]
+
+
 def _realtime(got: dict[str, Any], undo: list[Callable[[], None]]) -> None:
     if not hasattr(os, "sched_setscheduler"):
         got["why"] = "not on this system"
@@ -96,14 +107,19 @@ def _realtime(got: dict[str, Any], undo: list[Callable[[], None]]) -> None:
         got["why"] = "the rtprio limit is 0"
         return
     priority = FIFO_PRIORITY if os.geteuid() == 0 else int(allowed)
-    try:
-        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError) as exc:
-        got["why"] = getattr(exc, "strerror", None) or str(exc)
-        return
+    for i, tid in enumerate(_threads()):
+        try:
+            policy, param = os.sched_getscheduler(tid), os.sched_getparam(tid)
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as exc:
+            if i == 0:  # the loop's own thread: no real-time priority
+                got["why"] = getattr(exc, "strerror", None) or str(exc)
+                return
+            continue  # a thread that ended meanwhile
+        undo.append(
+            lambda tid=tid, policy=policy, param=param: os.sched_setscheduler(tid, policy, param)
+        )
     got.update(raised=True, realtime=True, policy="SCHED_FIFO", priority=priority)
-    undo.append(lambda: os.sched_setscheduler(0, policy, param))
 
 
 def _nice(got: dict[str, Any], undo: list[Callable[[], None]]) -> None:

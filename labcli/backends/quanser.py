@@ -605,10 +605,12 @@ class QuanserBackend(CountingBackend):
         be stopped or deleted by its handle is stopped and deleted with every task of the
         board (``task_stop_all``, ``task_delete_all``). A board that is gone (a pulled
         cable) is only closed."""
-        self._restore_priority()
         try:
             self._close_board()
         finally:
+            # once the watchdog is stopped: unlocking a large process's memory can take
+            # longer than the watchdog allows
+            self._restore_priority()
             if self._gc_was_on is not None:  # the board is closed: the collector may run
                 import gc
 
