@@ -132,8 +132,8 @@ class Rig:
     stall_volts: float = _unit(
         "V",
         "a motor driven with at least this while its cart does not move for stall_time "
-        "ends the run (an end stop or a blocked cart)",
-        2.0,
+        "ends the run (an end stop, a blocked cart, an encoder that does not count)",
+        0.4,
     )
     stall_time: float = _unit("s", "how long a stall lasts before it ends a run", 0.3)
     amplifier_enable_channel: int = _unit(

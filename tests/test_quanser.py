@@ -513,7 +513,7 @@ HAND = {"cart": 0.1, "pendulum": 0.3}  # toward +x, and the pendulum's top towar
 
 def test_hardware_check_passes_a_correct_rig_without_driving_the_motor(cli, standin):
     log = standin(hand=HAND)
-    r = cli("hardware", "check", "--yes", "--json")
+    r = cli("hardware", "check", "--timing", "0s", "--yes", "--json")
     assert r.code == 0, r.err
     doc = r.json
     assert set(doc) >= {"board", "watchdog", "encoders", "pulse", "centre", "status"}
@@ -528,7 +528,7 @@ def test_hardware_check_passes_a_correct_rig_without_driving_the_motor(cli, stan
 
 def test_hardware_check_pulse_moves_a_correct_rig_toward_plus_x(cli, standin):
     log = standin(hand=HAND, hand_sessions=[0])  # the person's hand, before the pulse
-    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
+    r = cli("hardware", "check", "--timing", "0s", "--yes", "--json", "--pulse", "1V")
     assert r.code == 0, r.err
     pulse = r.json["pulse"]
     assert pulse["volts"] == 1.0 and pulse["duration"] == 0.05 and pulse["direction_ok"]
@@ -574,7 +574,10 @@ def _check_at_a_person_s_pace(tmp_path, cfg):
     exe = str(Path(sys.executable).parent / "labcli")
     person = _Person(pause=0.3)
     seen, _, code = run_in_pty(
-        [exe, "hardware", "check", "--pulse", "1V"], tmp_path, _standin_env(cfg), answer=person
+        [exe, "hardware", "check", "--timing", "0s", "--pulse", "1V"],
+        tmp_path,
+        _standin_env(cfg),
+        answer=person,
     )
     return seen.decode(errors="replace"), person.answered, code
 
@@ -611,7 +614,18 @@ def test_the_check_fails_a_gain_the_parameters_do_not_have(cli, standin, wrong, 
     """An amplifier at gain 3 where the file says 1 (a VoltPAQ-X2's switch), or counts per
     metre off by 2 or 4 (an encoder decoded in 2X or 1X): the check fails naming the key."""
     standin(hand=HAND, hand_sessions=[0], **wrong)
-    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V", "--duration", "1.4s")
+    r = cli(
+        "hardware",
+        "check",
+        "--timing",
+        "0s",
+        "--yes",
+        "--json",
+        "--pulse",
+        "1V",
+        "--duration",
+        "1.4s",
+    )
     assert r.code == 1, r.err
     doc = r.json
     assert doc["status"] == "fail"
@@ -632,7 +646,18 @@ def test_the_check_pulse_stops_at_the_track_limit(cli, standin, tmp_path):
     short = tmp_path / "short.toml"
     short.write_text(params_path().read_text().replace("value = 0.37, unit", "value = 0.002, unit"))
     log = standin(hand=HAND, hand_sessions=[0], params=str(short))
-    r = cli("hardware", "check", "--yes", "--json", "--pulse", "2V", "--params", str(short))
+    r = cli(
+        "hardware",
+        "check",
+        "--timing",
+        "0s",
+        "--yes",
+        "--json",
+        "--pulse",
+        "2V",
+        "--params",
+        str(short),
+    )
     assert r.code == 1
     assert any("stopped at the 0.002 m track limit" in p for p in r.json["problems"])
     assert _log(log)["last_volts"] == 0.0 and _log(log)["violations"] == []
@@ -641,11 +666,32 @@ def test_the_check_pulse_stops_at_the_track_limit(cli, standin, tmp_path):
 def test_hardware_check_finds_a_reversed_motor_and_names_the_key(cli, standin, tmp_path):
     # two checks, each a session for the encoders (moved by hand) and one for the pulse
     standin(hand=HAND, hand_sessions=[0, 2], reverse_motor=True)
-    r = cli("hardware", "check", "--yes", "--pulse", "1V", "--save-params", "fixed.toml")
+    r = cli(
+        "hardware",
+        "check",
+        "--timing",
+        "0s",
+        "--yes",
+        "--pulse",
+        "1V",
+        "--save-params",
+        "fixed.toml",
+    )
     assert r.code == 1
     assert "the motor is wired backwards; set rig.motor_sign = -1 in the parameters file" in r.err
     assert "check FAILED" in r.out
-    r = cli("hardware", "check", "--yes", "--pulse", "1V", "--params", "fixed.toml", "--json")
+    r = cli(
+        "hardware",
+        "check",
+        "--timing",
+        "0s",
+        "--yes",
+        "--pulse",
+        "1V",
+        "--params",
+        "fixed.toml",
+        "--json",
+    )
     assert r.code == 0 and r.json["status"] == "pass"  # the corrected file passes
 
 
@@ -658,7 +704,7 @@ def test_hardware_check_finds_a_reversed_motor_and_names_the_key(cli, standin, t
 )
 def test_hardware_check_finds_a_reversed_encoder_and_names_the_key(cli, standin, reverse, key):
     standin(hand=HAND, **{reverse: True})
-    r = cli("hardware", "check", "--yes", "--json")
+    r = cli("hardware", "check", "--timing", "0s", "--yes", "--json")
     assert r.code == 1 and r.json["status"] == "fail"
     (problem,) = r.json["problems"]
     assert f"set {key} in the parameters file" in problem
@@ -667,14 +713,14 @@ def test_hardware_check_finds_a_reversed_encoder_and_names_the_key(cli, standin,
 
 def test_hardware_check_names_an_encoder_that_did_not_move(cli, standin):
     standin(hand={"cart": 0.1})
-    r = cli("hardware", "check", "--yes", "--json")
+    r = cli("hardware", "check", "--timing", "0s", "--yes", "--json")
     assert r.code == 1
     assert "the pendulum encoder (channel 1) counted nothing" in r.json["problems"][0]
 
 
 def test_hardware_check_refuses_a_large_pulse(cli, standin):
     log = standin(hand=HAND)
-    r = cli("hardware", "check", "--yes", "--pulse", "3V")
+    r = cli("hardware", "check", "--timing", "0s", "--yes", "--pulse", "3V")
     assert r.code == 2 and r.err == (
         "labcli: error: --pulse: a check pulse lies in (0, 2] V, got 3 V\n"
     )
@@ -1074,7 +1120,7 @@ def test_a_second_ctrl_c_during_the_checks_close_cannot_leave_the_board_open(
         return real(card, task)
 
     monkeypatch.setattr(quanser, "_stop_task", stop_with_a_ctrl_c)
-    r = cli("hardware", "check", "--yes")
+    r = cli("hardware", "check", "--timing", "0s", "--yes")
     assert stops and r.code == 130, (r.code, r.err)
     assert "Traceback" not in r.err and r.err.count("\n") == 1
     report = _log(log)  # the stand-in writes its record as the board closes
@@ -1184,7 +1230,7 @@ def test_a_long_garbage_collection_during_the_centring_and_the_check_changes_not
         assert r.json["status"] == "complete"
         assert abs(r.json["timing"]["centring"]["error"]) < 0.005
         standin(hand=HAND, hand_sessions=[board._SESSIONS])  # the hand, then the pulse
-        r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
+        r = cli("hardware", "check", "--timing", "0s", "--yes", "--json", "--pulse", "1V")
         assert r.code == 0, r.out[-600:]
         assert r.json["status"] == "pass" and r.json["pulse"]["gain"]["ok"], r.out
     finally:
@@ -1203,7 +1249,7 @@ def test_the_check_pulse_is_timed_by_the_board_not_by_the_pc(cli, standin, stall
     samples; a pulse counted from the program's first write lasted 20 ms and measured
     a ratio near 0.4)."""
     standin(hand=HAND, hand_sessions=[0], stall_at=350, stall_seconds=stall)
-    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
+    r = cli("hardware", "check", "--timing", "0s", "--yes", "--json", "--pulse", "1V")
     assert r.code == 0, r.json["problems"]
     gain = r.json["pulse"]["gain"]
     assert gain["ok"] and gain["ratio"] == pytest.approx(1.0, abs=0.08)
@@ -1214,7 +1260,7 @@ def test_a_reversed_motor_is_named_by_its_sign_alone(cli, standin):
     """Issue 40 point 5: a motor wired backwards gets the rig.motor_sign fix and
     nothing else (no spurious gain: the moves per volt are the file's, reversed)."""
     standin(hand=HAND, hand_sessions=[0], reverse_motor=True)
-    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V")
+    r = cli("hardware", "check", "--timing", "0s", "--yes", "--json", "--pulse", "1V")
     assert r.code == 1
     assert r.json["fixes"] == {"rig.motor_sign": -1}
     (problem,) = r.json["problems"]
@@ -1231,7 +1277,18 @@ def test_save_params_writes_a_file_labcli_loads_that_never_raises_the_motor_volt
     --save-params lowers rig.vmax to the 4 V it can give (never raises it) and writes a
     file labcli loads, which then passes the check."""
     standin(hand=HAND, hand_sessions=[0], amplifier_gain=0.4)
-    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V", "--save-params", "weak.toml")
+    r = cli(
+        "hardware",
+        "check",
+        "--timing",
+        "0s",
+        "--yes",
+        "--json",
+        "--pulse",
+        "1V",
+        "--save-params",
+        "weak.toml",
+    )
     assert r.code == 1
     assert r.json["fixes"] == {"rig.amplifier_gain": 0.4}
     from labcli.params import load_params
@@ -1246,7 +1303,18 @@ def test_save_params_writes_a_file_labcli_loads_that_never_raises_the_motor_volt
     import quanser.hardware as board
 
     standin(hand=HAND, hand_sessions=[board._SESSIONS], amplifier_gain=0.4)
-    r = cli("hardware", "check", "--yes", "--json", "--pulse", "1V", "--params", "weak.toml")
+    r = cli(
+        "hardware",
+        "check",
+        "--timing",
+        "0s",
+        "--yes",
+        "--json",
+        "--pulse",
+        "1V",
+        "--params",
+        "weak.toml",
+    )
     assert r.code == 0 and r.json["status"] == "pass", r.json["problems"]
 
 
@@ -1324,3 +1392,58 @@ def test_a_lab_of_several_runs_stops_at_its_first_aborted_run(cli, standin, tmp_
     r = cli(*args, "--json", "--out", "b.h5", "--keep-going")
     run = read_run(tmp_path / "b.h5")
     assert [sub.status for sub in run.runs] == ["aborted", "aborted"]  # both were made
+
+
+@pytest.mark.parametrize(
+    ("case", "cfg", "args"),
+    [
+        # the encoder's cable cut at the start: the loop sees no motion, the cart runs on
+        ("frozen encoder", {"freeze_cart_encoder_at": 1}, ("--step", "0.1m")),
+        # nobody centred the cart: 2 cm from the +x stop, a 10 cm step pins it there at
+        # 1.3 V, under the 2 V the stall rule once needed
+        ("pinned off centre", {"start_x": 0.38}, ("--step", "0.1m")),
+    ],
+)
+def test_a_cart_that_does_not_move_under_the_drive_is_a_stall_within_half_a_second(
+    cli, standin, case, cfg, args
+):
+    """Issue 40 point 6: a cart that does not move while its motor is driven above what
+    static friction needs (rig.stall_volts 0.4 V: twice the 0.19 V) is a stall, ended
+    within 0.5 s at 0 V; the stand-in measures how long its cart was pinned on an end
+    stop with a voltage on the motor (1.0-2.6 s when the rule needed 2 V)."""
+    log = standin(**cfg)
+    r = cli("step-p", *ON_BOARD, "--json", "--no-save", "--duration", "3s", *args)
+    assert r.code == 1, r.err
+    assert r.json["reason"].startswith("cart stalled: end stop or blocked"), r.json["reason"]
+    stopped = float(re.search(r"for ([\d.]+) s", r.json["reason"]).group(1))
+    assert stopped <= 0.5
+    report = _log(log)
+    assert report["last_volts"] == 0.0 and report["on_stop"] <= 0.5
+
+
+def test_the_check_ends_with_a_timing_test_at_the_lab_rate(cli, standin):
+    """Issue 40: the check closes with a timing test at 1 kHz, the motor at 0 V, that
+    says what the PC achieved (the tick's p99, stale ticks, the priority); a PC that
+    keeps up with fewer than 95 % of the ticks fails the check, saying how to help it."""
+    standin(hand=HAND)
+    r = cli("hardware", "check", "--yes", "--json", "--timing", "1s")
+    assert r.code == 0, r.json["problems"]
+    tm = r.json["timing"]
+    assert tm["rate"] == 1000.0 and tm["ticks"] == 1000 and tm["seconds"] == 1.0
+    assert 0 < tm["tick_p99"] <= tm["tick_max"] and tm["acted_share"] >= 0.95
+    assert tm["priority"]["raised"] in (True, False)
+    standin(hand=HAND)
+    r = cli("hardware", "check", "--yes", "--timing", "1s")
+    assert re.search(
+        r"PC timing at 1000 Hz for 1 s \(the motor at 0 V\): tick p99 \d+ us, max \d+ us; "
+        r"\d+ stale tick\(s\) of 1000 \(\d+\.\d% acted on\), worst lag [\d.e-]+ ms; "
+        r"real-time priority: ",
+        " ".join(r.out.split()),
+    ), r.out
+    # a PC that falls 10 ms behind from the 200th tick: the check fails, naming it
+    standin(hand=HAND, behind_from=200, behind_seconds=0.01)
+    r = cli("hardware", "check", "--yes", "--json", "--timing", "1s")
+    assert r.code == 1
+    (problem,) = r.json["problems"]
+    assert re.match(r"the PC kept up with only \d+% of the 1000 Hz ticks in 1 s", problem)
+    assert r.json["timing"]["acted_share"] < 0.95

@@ -39,6 +39,10 @@ MIN_COUNTS = 20
 MIN_MOVE = 2e-4
 #: the measured over the expected actuator gain a correct rig lies within
 GAIN_BAND = (0.7, 1.4)
+#: how long the check's closing timing test runs [s]
+TIMING_TEST = 10.0
+#: a PC that acts on fewer of the test's ticks than this fails the check
+TIMING_SHARE = 0.95
 RATE = 500.0
 
 
@@ -105,6 +109,8 @@ class CheckResult:
     encoders: dict[str, EncoderCheck]
     pulse: dict[str, Any] | None = None
     centre: dict[str, Any] | None = None
+    #: what the PC achieved at the lab rate (:func:`timing_test`), None when not run
+    timing: dict[str, Any] | None = None
     problems: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     fixes: dict[str, Any] = field(default_factory=dict)
@@ -123,6 +129,7 @@ class CheckResult:
             "encoders": {k: e.to_dict() for k, e in self.encoders.items()},
             "pulse": self.pulse,
             "centre": self.centre,
+            "timing": self.timing,
             "status": self.status,
             "problems": self.problems,
             "notes": self.notes,
@@ -154,6 +161,8 @@ def check_hardware(
     board_type: str | None = None,
     board_id: str | None = None,
     ask: Callable[[str], None] | None = None,
+    timing: float = TIMING_TEST,
+    rate: float = 1000.0,
 ) -> CheckResult:
     """Run the bring-up check (see the module docstring).
 
@@ -169,6 +178,10 @@ def check_hardware(
         How long the pulse lasts [s] (at most 0.2 s).
     ask
         ``ask(instruction)`` waits for the person at the rig (None: do not wait).
+    timing
+        How long the closing timing test runs at ``rate`` [s] (0: not run).
+    rate
+        The labs' loop rate [Hz] the timing test runs at.
     """
     from labcli.backends.quanser import QuanserBackend
 
@@ -219,7 +232,59 @@ def check_hardware(
             backend.close()
         if traces:  # fitted with the board closed: no watchdog waits on the search
             _judge_identified(result, traces, params, pulse_duration)
+    if timing > 0:
+        backend = QuanserBackend(
+            params, pose="absent", board_type=board_type, board_id=board_id, max_lag=0.005
+        )
+        backend.open(rate)
+        try:
+            result.timing = timing_test(backend, timing, rate)
+        finally:
+            backend.close()
+        if result.timing["acted_share"] < TIMING_SHARE:
+            result.problems.append(
+                f"the PC kept up with only {result.timing['acted_share']:.0%} of the "
+                f"{rate:g} Hz ticks in {timing:g} s (worst lag "
+                f"{result.timing['max_lag'] * 1000:.0f} ms): close other work, allow the "
+                "real-time priority (docs/hardware.md), or run the labs at a lower --rate"
+            )
     return result
+
+
+def timing_test(backend: Any, seconds: float, rate: float) -> dict[str, Any]:
+    """Run the loop at ``rate`` [Hz] for ``seconds`` on the open board, writing 0 V (the
+    motor never moves), as a lab's loop reads and writes: what the PC achieved.
+
+    Returns ``{rate, seconds, ticks, tick_p99, tick_max, late_ticks, stale_ticks,
+    acted_share, max_lag, priority}`` (times in s): the time from a sample's read to its
+    write returning, and the board's own count of how late the reads were."""
+    import time
+
+    ticks = max(1, int(round(seconds * rate)))
+    spent = np.zeros(ticks)
+    fresh = 0
+    zero = np.zeros(1)
+    for k in range(ticks):
+        backend.read_counts()
+        read = time.perf_counter()
+        _, stale = backend.sample_age()
+        fresh += not stale
+        backend.write_volts(zero)
+        spent[k] = time.perf_counter() - read
+        backend.advance()
+    report = backend.diagnostics()
+    return {
+        "rate": rate,
+        "seconds": ticks / rate,
+        "ticks": ticks,
+        "tick_p99": float(np.percentile(spent, 99)),
+        "tick_max": float(np.max(spent)),
+        "late_ticks": int(report["late_ticks"]),
+        "stale_ticks": ticks - fresh,
+        "acted_share": fresh / ticks,
+        "max_lag": float(report["max_lag"]),
+        "priority": report["priority"],
+    }
 
 
 def _watch(

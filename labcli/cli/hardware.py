@@ -62,6 +62,15 @@ def register(app: typer.Typer) -> None:
                 help="Write the parameters with every wrong sign (and amplifier gain) corrected.",
             ),
         ] = None,
+        timing: Annotated[
+            float,
+            typer.Option(
+                parser=quantity(units.TIME),
+                metavar="TIME",
+                help="How long the closing timing test runs at 1 kHz, the motor at 0 V: "
+                "what this PC achieves (p99 tick, stale ticks, priority). 0s skips it.",
+            ),
+        ] = 10.0,
         force: force_option("the --save-params file") = False,
         yes: Annotated[bool, typer.Option("--yes", "-y", help="Do not wait for Enter.")] = False,
         json_out: json_option() = False,
@@ -95,6 +104,8 @@ def register(app: typer.Typer) -> None:
 
         if not 0 < duration <= 600:
             raise UsageError(f"--duration: the check lasts (0, 600] s, got {duration:g} s")
+        if not 0 <= timing <= 600:
+            raise UsageError(f"--timing: the timing test lasts [0, 600] s, got {timing:g} s")
         p = load_params(params)
         if save_params is not None:
             from labcli.cli.options import read_by_every_command
@@ -110,6 +121,7 @@ def register(app: typer.Typer) -> None:
             board_type=board,
             board_id=board_id,
             ask=None if yes else _ask,
+            timing=timing,
         )
         if save_params is not None:
             _save(p, result, save_params, dump_params)
@@ -206,6 +218,18 @@ def _print(result: Any, saved: Path | None) -> None:
             )
     else:
         out.print("motor: not driven (--pulse 1V checks its direction)", markup=False)
+    if result.timing is not None:
+        from labcli.backends.priority import summary
+
+        tm = result.timing
+        out.print(
+            f"PC timing at {tm['rate']:g} Hz for {tm['seconds']:g} s (the motor at 0 V): tick "
+            f"p99 {tm['tick_p99'] * 1e6:.0f} us, max {tm['tick_max'] * 1e6:.0f} us; "
+            f"{tm['stale_ticks']} stale tick(s) of {tm['ticks']} ({tm['acted_share']:.1%} "
+            f"acted on), worst lag {tm['max_lag'] * 1000:.2g} ms; {summary(tm['priority'])}",
+            markup=False,
+            soft_wrap=True,
+        )
     for note in result.notes:
         out.print(f"note: {note}", markup=False)
     for problem in result.problems:

@@ -39,6 +39,9 @@ Configured with the environment variable QUANSER_STANDIN, a JSON object:
   period 1.005 of the nominal; negative: fast), as every board's is by 50-100 ppm
 - ``first_sample_after``: the first sample is taken this many periods after
   ``task_start`` (0, the default: at once; boards differ)
+- ``freeze_cart_encoder_at``: from that sample on the cart encoder counts no more (its
+  cable cut), though the cart moves; the log's ``on_stop`` is how long the cart was on
+  an end stop with a voltage on the motor [s]
 - ``reverse_motor``: the motor is wired backwards (a positive voltage moves toward -x)
 - ``reverse_cart_encoder``, ``reverse_pendulum_encoder``: that encoder counts backwards
 - ``start_x``: where the cart really is when the board opens [m from the track's centre]
@@ -285,6 +288,8 @@ class HIL(metaclass=_HILMeta):
         self.max_acted_age = 0.0
         self.acted_ages: list[float] = []
         self.pending: list[tuple[float, float]] = []  # (arrival [s], motor volts) to come
+        self.frozen_count: float | None = None  # the cart encoder's count once frozen
+        self.on_stop = 0.0  # how long the cart was on an end stop, the motor pushing [s]
         global OPEN_CARDS
         OPEN_CARDS += 1
 
@@ -387,6 +392,11 @@ class HIL(metaclass=_HILMeta):
         counts = self.sim.read_counts()[0].astype(float)
         if self.pendulum_hand is not None:
             counts[1] += self.pendulum_hand(self.sim.time) * self.counts_per_rad
+        frozen = self.cfg.get("freeze_cart_encoder_at")
+        if frozen is not None and self.samples >= int(frozen):
+            if self.frozen_count is None:
+                self.frozen_count = counts[0]
+            counts[0] = self.frozen_count  # its cable cut: it counts no more
         return counts * self.signs
 
     # -- configuration ------------------------------------------------------------------
@@ -661,6 +671,8 @@ class HIL(metaclass=_HILMeta):
 
     def _watch_track(self, now: float) -> None:
         x = abs(float(self.sim.state[0, 0]))
+        if x >= self.half_track - 1e-6 and self.volts != 0.0:
+            self.on_stop += self.sim.dt  # pinned on the stop by the motor
         self.max_abs_x = max(self.max_abs_x, x)
         if x >= self.half_track - 1e-9 and self.end_stop_at is None:
             self.end_stop_at = self.sim.time
@@ -720,6 +732,7 @@ class HIL(metaclass=_HILMeta):
                 "coast_max_abs_x": self.coast_max_abs_x,
                 "end_stop_hit": self.end_stop_at is not None,
                 "end_stop_at": self.end_stop_at,
+                "on_stop": self.on_stop,
                 "rest_x": float(self.sim.state[0, 0]),
                 "enabled_writes": self.enabled_writes,
                 "digital": {str(k): v for k, v in self.digital.items()},
