@@ -142,8 +142,8 @@ def test_a_loop_that_stops_keeping_up_acts_on_no_stale_sample_and_the_watchdog_e
     cli, standin, tmp_path
 ):
     # from sample 200 every read is 22 ms late: each sample is older than the 20 ms
-    # allowed, so none is acted on; after 80 ms of the 100 ms watchdog without a fresh
-    # sample labcli ends the run itself, at 0 V, saying it fell behind (issue 40 point 2)
+    # allowed, so none is acted on; after the watchdog's 100 ms without a fresh sample
+    # labcli ends the run itself, at 0 V, saying it fell behind (issue 40 point 2)
     log = standin(slow_from=200, slow_seconds=0.022)
     r = cli(
         "step-p", *ON_BOARD, "--json", "--out", "s.h5", "--duration", "2s",
@@ -152,7 +152,7 @@ def test_a_loop_that_stops_keeping_up_acts_on_no_stale_sample_and_the_watchdog_e
     doc = r.json
     assert r.code == 1 and doc["status"] == "aborted"
     assert re.fullmatch(
-        r"fell behind: no fresh sample for (8\d|9\d) ms at t = 0\.2\d\d s \(every sample "
+        r"fell behind: no fresh sample for 1\d\d ms at t = 0\.2\d\d s \(every sample "
         r"was older than --max-lag 20 ms; the loop was up to \d+ ms late\): 0 V written",
         doc["reason"],
     ), doc["reason"]
@@ -1334,7 +1334,7 @@ def test_a_run_that_writes_only_0_V_is_never_ended_for_lag(cli, standin, tmp_pat
     # a lab that drives the motor, as far behind, ends itself at 0 V, saying so
     log = standin(behind_from=200, behind_seconds=0.01)
     r = cli("step-p", *ON_BOARD, "--json", "--out", "s.h5", "--duration", "2s")
-    assert r.code == 1 and r.json["reason"].startswith("fell behind: no fresh sample for 8")
+    assert r.code == 1 and r.json["reason"].startswith("fell behind: no fresh sample for 1")
     assert not _log(log)["expired"] and _log(log)["last_volts"] == 0.0
 
 
@@ -1447,3 +1447,21 @@ def test_the_check_ends_with_a_timing_test_at_the_lab_rate(cli, standin):
     (problem,) = r.json["problems"]
     assert re.match(r"the PC kept up with only \d+% of the 1000 Hz ticks in 1 s", problem)
     assert r.json["timing"]["acted_share"] < 0.95
+
+
+def test_a_balancing_cart_stops_short_of_the_end_stop_with_its_pendulum_pushing(cli, standin):
+    """Issue 40 point 6: lqr on a rig whose amplifier has three times the file's gain,
+    a hand tipping the pendulum: the cart runs away, and the supervisor's coast rule,
+    which ignored the falling pendulum's push, let it hit the end stop after the stop.
+    A balancing run on the board keeps the pendulum's push (computed on the model from
+    the worst fall the supervisor allows: labcli.coasting) inside rig.coast_limit, and
+    the stand-in's cart is never on the end stop."""
+    log = standin(pose="upright", amplifier_gain=3.0, hand={"pendulum": 0.3})
+    r = cli("lqr", *ON_BOARD, "--json", "--no-save", "--duration", "3s")
+    assert r.code == 1 and r.json["status"] == "aborted"
+    assert re.search(
+        r"\(rig\.coast_limit 0\.397 m less 0\.0\d\d m for the pendulum's push\)", r.json["reason"]
+    ), r.json["reason"]
+    report = _log(log)
+    assert not report["end_stop_hit"] and report["touching"] == 0.0
+    assert report["max_abs_x"] < 0.4  # short of the end stop at 0.407 m

@@ -560,8 +560,8 @@ class QuanserBackend(CountingBackend):
         now = time.perf_counter()
         gap = now - self._safe_at if self._started else 0.0
         self._held_up = max(self._held_up, gap)
-        if not self._written and self.use_watchdog and gap > self.watchdog_timeout * 0.8:
-            # no fresh sample acted on for most of the watchdog's time: labcli ends the
+        if not self._written and self.use_watchdog and gap > self.watchdog_timeout:
+            # no fresh sample acted on for the watchdog's time: labcli ends the
             # run itself, at 0 V, and names why (the watchdog would end it blaming the
             # board)
             try:

@@ -41,7 +41,8 @@ Configured with the environment variable QUANSER_STANDIN, a JSON object:
   ``task_start`` (0, the default: at once; boards differ)
 - ``freeze_cart_encoder_at``: from that sample on the cart encoder counts no more (its
   cable cut), though the cart moves; the log's ``on_stop`` is how long the cart was on
-  an end stop with a voltage on the motor [s]
+  an end stop with a voltage on the motor [s], ``touching`` how long at all (the coast
+  after the close too)
 - ``reverse_motor``: the motor is wired backwards (a positive voltage moves toward -x)
 - ``reverse_cart_encoder``, ``reverse_pendulum_encoder``: that encoder counts backwards
 - ``start_x``: where the cart really is when the board opens [m from the track's centre]
@@ -290,6 +291,7 @@ class HIL(metaclass=_HILMeta):
         self.pending: list[tuple[float, float]] = []  # (arrival [s], motor volts) to come
         self.frozen_count: float | None = None  # the cart encoder's count once frozen
         self.on_stop = 0.0  # how long the cart was on an end stop, the motor pushing [s]
+        self.touching = 0.0  # how long the cart was on an end stop at all [s]
         global OPEN_CARDS
         OPEN_CARDS += 1
 
@@ -671,8 +673,10 @@ class HIL(metaclass=_HILMeta):
 
     def _watch_track(self, now: float) -> None:
         x = abs(float(self.sim.state[0, 0]))
-        if x >= self.half_track - 1e-6 and self.volts != 0.0:
-            self.on_stop += self.sim.dt  # pinned on the stop by the motor
+        if x >= self.half_track - 1e-6:
+            self.touching += self.sim.dt  # on the stop, after the board closed too
+            if self.volts != 0.0:
+                self.on_stop += self.sim.dt  # pinned on the stop by the motor
         self.max_abs_x = max(self.max_abs_x, x)
         if x >= self.half_track - 1e-9 and self.end_stop_at is None:
             self.end_stop_at = self.sim.time
@@ -733,6 +737,7 @@ class HIL(metaclass=_HILMeta):
                 "end_stop_hit": self.end_stop_at is not None,
                 "end_stop_at": self.end_stop_at,
                 "on_stop": self.on_stop,
+                "touching": self.touching,
                 "rest_x": float(self.sim.state[0, 0]),
                 "enabled_writes": self.enabled_writes,
                 "digital": {str(k): v for k, v in self.digital.items()},
