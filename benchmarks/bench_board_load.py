@@ -36,7 +36,7 @@ CASES = [
     ),
     ("tune-pd", "absent", ["tune-pd", "--duration", "2s"]),
     ("freq-resp sine", "absent", ["freq-resp", "--omega", "10,20", "--duration", "3s"]),
-    ("freq-resp chirp", "absent", ["freq-resp", "--chirp", "0.5:20rad/s", "--duration", "5s"]),
+    ("freq-resp chirp", "absent", ["freq-resp", "--chirp", "2:20rad/s", "--duration", "6s"]),
     ("place-poles", "upright", ["place-poles", "--duration", "3s"]),
     (
         "place-poles --ref sine",
@@ -78,6 +78,7 @@ def main() -> None:
     parser.add_argument("--hogs", type=int, default=2, help="CPU-bound processes beside it")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--centre", type=int, default=5, help="--centre runs")
+    parser.add_argument("--only", help="run only the lab of this name (e.g. 'lqr')")
     opts = parser.parse_args()
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(opts.hogs)]
     try:
@@ -86,16 +87,20 @@ def main() -> None:
             print(f"{opts.hogs} CPU-bound process(es) beside; os.getloadavg {os.getloadavg()}")
             print(f"{'lab':26} {'complete':>9} {'least acted':>12} {'worst lag':>10}")
             for name, pose, args in CASES:
+                if opts.only and name != opts.only:
+                    continue
                 cfg: dict = {"pose": pose}
                 if name == "calibrate-encoder":
                     cfg["hand"] = {"channel": "cart", "distance": 0.2794}
-                rows = [run(args, cfg, folder, f"{i}") for i in range(opts.repeat)]
+                tag = name.replace(" ", "").replace("-", "")
+                rows = [run(args, cfg, folder, f"{tag}{i}") for i in range(opts.repeat)]
                 _line(name, rows, opts.repeat)
             rows = []
-            for i in range(opts.centre):
+            for i in range(0 if opts.only else opts.centre):
                 cfg = {"start_x": 0.1 * (-1) ** i}
                 rows.append(run(["step-p", "--duration", "1s", "--centre"], cfg, folder, f"c{i}"))
-            _line("step-p --centre", rows, opts.centre)
+            if rows:
+                _line("step-p --centre", rows, opts.centre)
     finally:
         for h in hogs:
             h.kill()
