@@ -49,6 +49,23 @@ CASES = [
     ("identify --run", "absent", ["identify", "--run", "--stages", "ramp", "--duration", "1s"]),
 ]
 
+#: the same labs at their sheets' defaults (``--defaults``: about 25 minutes with three
+#: of each); only what a form needs is given
+DEFAULTS = [
+    ("calibrate-encoder", "absent", ["calibrate-encoder"]),
+    ("step-p", "absent", ["step-p"]),
+    ("step-p --run-sweep", "absent", ["step-p", "--sweep", "10,16.2", "--run-sweep"]),
+    ("tune-pd", "absent", ["tune-pd"]),
+    ("freq-resp sine", "absent", ["freq-resp"]),
+    ("freq-resp chirp", "absent", ["freq-resp", "--chirp", "0.5:20rad/s", "--duration", "15s"]),
+    ("place-poles", "upright", ["place-poles"]),
+    ("place-poles --ref sine", "upright", ["place-poles", "--ref", "sine", "--omega", "1,2"]),
+    ("observer", "upright", ["observer"]),
+    ("lqr", "upright", ["lqr"]),
+    ("swingup", "hanging", ["swingup"]),
+    ("identify --run", "absent", ["identify", "--run"]),
+]
+
 
 def run(args: list[str], cfg: dict, folder: Path, tag: str) -> dict:
     """One lab on the stand-in; its exit, status, acted share and worst lag."""
@@ -79,6 +96,9 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--centre", type=int, default=5, help="--centre runs")
     parser.add_argument("--only", help="run only the lab of this name (e.g. 'lqr')")
+    parser.add_argument(
+        "--defaults", action="store_true", help="each lab at its sheet's defaults (long)"
+    )
     opts = parser.parse_args()
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(opts.hogs)]
     try:
@@ -86,7 +106,7 @@ def main() -> None:
             folder = Path(tmp)
             print(f"{opts.hogs} CPU-bound process(es) beside; os.getloadavg {os.getloadavg()}")
             print(f"{'lab':26} {'complete':>9} {'least acted':>12} {'worst lag':>10}")
-            for name, pose, args in CASES:
+            for name, pose, args in DEFAULTS if opts.defaults else CASES:
                 if opts.only and name != opts.only:
                     continue
                 cfg: dict = {"pose": pose}

@@ -23,6 +23,8 @@ from labcli.storage import RunPlan, RunWriter, read_run
 STANDIN = Path(__file__).resolve().parent / "quanser_standin"
 #: a scripted run on the board of a cart its test put where it wants it
 ON_BOARD = ("--backend", "quanser", "--yes", "--no-centre")
+#: the bring-up check, scripted, without its closing 10 s timing test (tested on its own)
+CHECK = ("hardware", "check", "--timing", "0s", "--yes")
 
 
 @pytest.fixture
@@ -513,7 +515,7 @@ HAND = {"cart": 0.1, "pendulum": 0.3}  # toward +x, and the pendulum's top towar
 
 def test_hardware_check_passes_a_correct_rig_without_driving_the_motor(cli, standin):
     log = standin(hand=HAND)
-    r = cli("hardware", "check", "--timing", "0s", "--yes", "--json")
+    r = cli(*CHECK, "--json")
     assert r.code == 0, r.err
     doc = r.json
     assert set(doc) >= {"board", "watchdog", "encoders", "pulse", "centre", "status"}
@@ -528,7 +530,7 @@ def test_hardware_check_passes_a_correct_rig_without_driving_the_motor(cli, stan
 
 def test_hardware_check_pulse_moves_a_correct_rig_toward_plus_x(cli, standin):
     log = standin(hand=HAND, hand_sessions=[0])  # the person's hand, before the pulse
-    r = cli("hardware", "check", "--timing", "0s", "--yes", "--json", "--pulse", "1V")
+    r = cli(*CHECK, "--json", "--pulse", "1V")
     assert r.code == 0, r.err
     pulse = r.json["pulse"]
     assert pulse["volts"] == 1.0 and pulse["duration"] == 0.05 and pulse["direction_ok"]
@@ -615,11 +617,7 @@ def test_the_check_fails_a_gain_the_parameters_do_not_have(cli, standin, wrong, 
     metre off by 2 or 4 (an encoder decoded in 2X or 1X): the check fails naming the key."""
     standin(hand=HAND, hand_sessions=[0], **wrong)
     r = cli(
-        "hardware",
-        "check",
-        "--timing",
-        "0s",
-        "--yes",
+        *CHECK,
         "--json",
         "--pulse",
         "1V",
@@ -647,11 +645,7 @@ def test_the_check_pulse_stops_at_the_track_limit(cli, standin, tmp_path):
     short.write_text(params_path().read_text().replace("value = 0.37, unit", "value = 0.002, unit"))
     log = standin(hand=HAND, hand_sessions=[0], params=str(short))
     r = cli(
-        "hardware",
-        "check",
-        "--timing",
-        "0s",
-        "--yes",
+        *CHECK,
         "--json",
         "--pulse",
         "2V",
@@ -667,11 +661,7 @@ def test_hardware_check_finds_a_reversed_motor_and_names_the_key(cli, standin, t
     # two checks, each a session for the encoders (moved by hand) and one for the pulse
     standin(hand=HAND, hand_sessions=[0, 2], reverse_motor=True)
     r = cli(
-        "hardware",
-        "check",
-        "--timing",
-        "0s",
-        "--yes",
+        *CHECK,
         "--pulse",
         "1V",
         "--save-params",
@@ -681,11 +671,7 @@ def test_hardware_check_finds_a_reversed_motor_and_names_the_key(cli, standin, t
     assert "the motor is wired backwards; set rig.motor_sign = -1 in the parameters file" in r.err
     assert "check FAILED" in r.out
     r = cli(
-        "hardware",
-        "check",
-        "--timing",
-        "0s",
-        "--yes",
+        *CHECK,
         "--pulse",
         "1V",
         "--params",
@@ -704,7 +690,7 @@ def test_hardware_check_finds_a_reversed_motor_and_names_the_key(cli, standin, t
 )
 def test_hardware_check_finds_a_reversed_encoder_and_names_the_key(cli, standin, reverse, key):
     standin(hand=HAND, **{reverse: True})
-    r = cli("hardware", "check", "--timing", "0s", "--yes", "--json")
+    r = cli(*CHECK, "--json")
     assert r.code == 1 and r.json["status"] == "fail"
     (problem,) = r.json["problems"]
     assert f"set {key} in the parameters file" in problem
@@ -713,14 +699,14 @@ def test_hardware_check_finds_a_reversed_encoder_and_names_the_key(cli, standin,
 
 def test_hardware_check_names_an_encoder_that_did_not_move(cli, standin):
     standin(hand={"cart": 0.1})
-    r = cli("hardware", "check", "--timing", "0s", "--yes", "--json")
+    r = cli(*CHECK, "--json")
     assert r.code == 1
     assert "the pendulum encoder (channel 1) counted nothing" in r.json["problems"][0]
 
 
 def test_hardware_check_refuses_a_large_pulse(cli, standin):
     log = standin(hand=HAND)
-    r = cli("hardware", "check", "--timing", "0s", "--yes", "--pulse", "3V")
+    r = cli(*CHECK, "--pulse", "3V")
     assert r.code == 2 and r.err == (
         "labcli: error: --pulse: a check pulse lies in (0, 2] V, got 3 V\n"
     )
@@ -988,8 +974,8 @@ def test_the_standins_amplifier_has_the_gain_it_is_given(standin):
 
 def test_the_loop_raises_its_priority_for_the_run_and_gives_it_back(cli, standin, monkeypatch):
     """Issue 40: as QUARC runs its models: the loop's thread at SCHED_FIFO where the
-    system allows it (root, or an rtprio limit), else niced 10 lower, its memory locked;
-    said once, kept in the run's timing, and given back when the board closes."""
+    system allows it (root, or an rtprio limit), else niced 10 lower; said once, kept in
+    the run's timing, and given back when the board closes."""
     import labcli.backends.quanser as quanser
 
     monkeypatch.setattr(quanser, "_PRIORITY_SAID", False)
@@ -1004,8 +990,8 @@ def test_the_loop_raises_its_priority_for_the_run_and_gives_it_back(cli, standin
     assert got["raised"]
     if os.geteuid() == 0:  # this machine's CI runs as root: the real-time policy is allowed
         assert got["realtime"] and got["policy"] == "SCHED_FIFO" and got["priority"] == 40
-        assert got["memory_locked"]
-        assert "labcli: real-time priority: yes (SCHED_FIFO 40, memory locked)" in r.err
+        assert not got["memory_locked"]  # only with LABCLI_LOCK_MEMORY=1 (priority.py)
+        assert "labcli: real-time priority: yes (SCHED_FIFO 40)" in r.err
     else:
         assert "labcli: real-time priority: " in r.err
     assert os.sched_getscheduler(0) == policy and os.getpriority(os.PRIO_PROCESS, 0) == nice
@@ -1120,7 +1106,7 @@ def test_a_second_ctrl_c_during_the_checks_close_cannot_leave_the_board_open(
         return real(card, task)
 
     monkeypatch.setattr(quanser, "_stop_task", stop_with_a_ctrl_c)
-    r = cli("hardware", "check", "--timing", "0s", "--yes")
+    r = cli(*CHECK)
     assert stops and r.code == 130, (r.code, r.err)
     assert "Traceback" not in r.err and r.err.count("\n") == 1
     report = _log(log)  # the stand-in writes its record as the board closes
@@ -1230,7 +1216,7 @@ def test_a_long_garbage_collection_during_the_centring_and_the_check_changes_not
         assert r.json["status"] == "complete"
         assert abs(r.json["timing"]["centring"]["error"]) < 0.005
         standin(hand=HAND, hand_sessions=[board._SESSIONS])  # the hand, then the pulse
-        r = cli("hardware", "check", "--timing", "0s", "--yes", "--json", "--pulse", "1V")
+        r = cli(*CHECK, "--json", "--pulse", "1V")
         assert r.code == 0, r.out[-600:]
         assert r.json["status"] == "pass" and r.json["pulse"]["gain"]["ok"], r.out
     finally:
@@ -1249,7 +1235,7 @@ def test_the_check_pulse_is_timed_by_the_board_not_by_the_pc(cli, standin, stall
     samples; a pulse counted from the program's first write lasted 20 ms and measured
     a ratio near 0.4)."""
     standin(hand=HAND, hand_sessions=[0], stall_at=350, stall_seconds=stall)
-    r = cli("hardware", "check", "--timing", "0s", "--yes", "--json", "--pulse", "1V")
+    r = cli(*CHECK, "--json", "--pulse", "1V")
     assert r.code == 0, r.json["problems"]
     gain = r.json["pulse"]["gain"]
     assert gain["ok"] and gain["ratio"] == pytest.approx(1.0, abs=0.08)
@@ -1260,7 +1246,7 @@ def test_a_reversed_motor_is_named_by_its_sign_alone(cli, standin):
     """Issue 40 point 5: a motor wired backwards gets the rig.motor_sign fix and
     nothing else (no spurious gain: the moves per volt are the file's, reversed)."""
     standin(hand=HAND, hand_sessions=[0], reverse_motor=True)
-    r = cli("hardware", "check", "--timing", "0s", "--yes", "--json", "--pulse", "1V")
+    r = cli(*CHECK, "--json", "--pulse", "1V")
     assert r.code == 1
     assert r.json["fixes"] == {"rig.motor_sign": -1}
     (problem,) = r.json["problems"]
@@ -1278,11 +1264,7 @@ def test_save_params_writes_a_file_labcli_loads_that_never_raises_the_motor_volt
     file labcli loads, which then passes the check."""
     standin(hand=HAND, hand_sessions=[0], amplifier_gain=0.4)
     r = cli(
-        "hardware",
-        "check",
-        "--timing",
-        "0s",
-        "--yes",
+        *CHECK,
         "--json",
         "--pulse",
         "1V",
@@ -1304,18 +1286,15 @@ def test_save_params_writes_a_file_labcli_loads_that_never_raises_the_motor_volt
 
     standin(hand=HAND, hand_sessions=[board._SESSIONS], amplifier_gain=0.4)
     r = cli(
-        "hardware",
-        "check",
-        "--timing",
-        "0s",
-        "--yes",
+        *CHECK,
         "--json",
         "--pulse",
         "1V",
         "--params",
         "weak.toml",
     )
-    assert r.code == 0 and r.json["status"] == "pass", r.json["problems"]
+    assert r.code == 0, (r.err, r.out[-800:])
+    assert r.json["status"] == "pass", r.json["problems"]
 
 
 def test_a_run_that_writes_only_0_V_is_never_ended_for_lag(cli, standin, tmp_path):

@@ -3,10 +3,13 @@
 QUARC runs its models at a real-time priority; a labcli run on the board asks for the
 same, as far as the system allows, and gives it back when the board closes:
 
-- Linux: ``SCHED_FIFO`` for the loop's thread when the user's ``rtprio`` limit allows it
-  (``ulimit -r``; root always), else the lowest niceness the ``nice`` limit allows (at
-  most :data:`NICE_BOOST` below the current one); the process's memory locked
-  (``mlockall``) where the ``memlock`` limit allows, so that no page fault pauses a tick.
+- Linux: ``SCHED_FIFO`` for the loop's thread (and the process's other Python threads:
+  the run's writer) when the user's ``rtprio`` limit allows it (``ulimit -r``; root
+  always), else the lowest niceness the ``nice`` limit allows (at most
+  :data:`NICE_BOOST` below the current one). The process's memory is locked
+  (``mlockall``) only with ``LABCLI_LOCK_MEMORY=1``: measured on this project's two-core
+  machine, locking a 1-2 GB process (numba, scipy, h5py loaded) made loops beside two
+  busy processes miss 70-155 ms (3 to 5 of 99 board tests failed; none without it).
 - Windows: the process's high priority class and a 1 ms timer resolution.
 
 docs/hardware.md says how to allow it. What the run got is stored in its timing
@@ -26,9 +29,8 @@ FIFO_PRIORITY = 40
 NICE_BOOST = 10
 #: how to allow a real-time priority, said when it was not given
 HOW_TO_ALLOW = (
-    "allow it with a line '<user> - rtprio 40' and '<user> - memlock unlimited' in "
-    "/etc/security/limits.conf (then log in again), or run labcli as an administrator on "
-    "Windows (docs/hardware.md)"
+    "allow it with a line '<user> - rtprio 40' in /etc/security/limits.conf (then log in "
+    "again), or run labcli as an administrator on Windows (docs/hardware.md)"
 )
 
 
@@ -50,7 +52,8 @@ def raise_priority() -> tuple[dict[str, Any], Callable[[], None]]:
         _realtime(got, undo)
         if not got["realtime"]:
             _nice(got, undo)
-        _lock_memory(got, undo)
+        if os.environ.get("LABCLI_LOCK_MEMORY") == "1":
+            _lock_memory(got, undo)
 
     def restore() -> None:
         for step in reversed(undo):
@@ -137,14 +140,14 @@ def _nice(got: dict[str, Any], undo: list[Callable[[], None]]) -> None:
 
 
 def _lock_memory(got: dict[str, Any], undo: list[Callable[[], None]]) -> None:
-    """``mlockall(MCL_CURRENT | MCL_FUTURE)``; a refusal (the memlock limit) is no error."""
+    """``mlockall(MCL_CURRENT)``; a refusal (the memlock limit) is no error."""
     if not sys.platform.startswith("linux"):
         return
     import ctypes
 
     try:
         libc = ctypes.CDLL(None, use_errno=True)
-        if libc.mlockall(1 | 2) != 0:
+        if libc.mlockall(1) != 0:  # MCL_CURRENT
             got["memory_lock_refused"] = os.strerror(ctypes.get_errno())
             return
     except (OSError, AttributeError):
