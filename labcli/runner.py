@@ -14,7 +14,6 @@ reaches the sink.
 
 from __future__ import annotations
 
-import dataclasses
 import gc
 import math
 import time
@@ -148,11 +147,8 @@ class Supervisor:
     (:mod:`labcli.tick`) makes the same judgments.
     """
 
-    def __init__(self, rig: Rig, balancing: bool, rate: float = 500.0, push: float = 0.0) -> None:
+    def __init__(self, rig: Rig, balancing: bool, rate: float = 500.0) -> None:
         self.rig = rig
-        #: how much of ``rig.coast_limit`` it keeps for a pendulum's push [m] (already
-        #: taken off the ``rig`` it is given: said in its reason)
-        self.push = push
         self.balancing = balancing
         self.stall_ticks = stall_ticks(rig, rate)
         self._anchor: NDArray | None = None
@@ -259,14 +255,7 @@ class Supervisor:
                 f"it would coast to "
                 f"{x + coast_distance(xdot, rig.braking_time, rig.braking_friction):+.3f} m "
                 "at 0 V, past "
-                f"±{rig.coast_limit:.3f} m (rig.coast_limit"
-                + (
-                    f" {rig.coast_limit + self.push:.3f} m less {self.push:.3f} m for the "
-                    "pendulum's push"
-                    if self.push
-                    else ""
-                )
-                + ")"
+                f"±{rig.coast_limit:.3f} m (rig.coast_limit)"
             )
         if code == FALLEN:
             return (
@@ -536,17 +525,7 @@ def run_loop(
     if not paced:
         rec.hand_over = spec.hand_over
     velocity = DerivativeFilter(spec.velocity_tau, dt)
-    if spec.balancing and backend.attended and hasattr(backend, "params"):
-        # a real rig's balancing run stops sooner by the push its falling pendulum gives
-        # the coasting cart (labcli.coasting): its cart then comes to rest short of the
-        # end stop too
-        from labcli.coasting import pendulum_push
-
-        push = pendulum_push(backend.params)
-        rig = dataclasses.replace(rig, coast_limit=max(rig.coast_limit - push, rig.track_limit / 2))
-    else:
-        push = 0.0
-    supervisor = Supervisor(rig, spec.balancing, spec.rate, push)
+    supervisor = Supervisor(rig, spec.balancing, spec.rate)
     ends = [total] * n
     reasons: list[str | None] = [None] * n
     active = np.ones(n, dtype=bool)

@@ -22,7 +22,7 @@ LAYERS: list[list[str]] = [
      "design", "responses", "state_feedback"],
     ["tick", "catch_plan", "controllers", "backends", "storage", "outputs", "writer_thread",
      "records", "parallel"],
-    ["runner", "coasting"],
+    ["runner"],
     ["limited", "robust", "identification", "experiment"],
     ["labs", "plotting", "reanalysis", "exchange", "report"],
     ["api", "cli", "__main__", "__init__"],

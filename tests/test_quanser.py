@@ -1426,21 +1426,3 @@ def test_the_check_ends_with_a_timing_test_at_the_lab_rate(cli, standin):
     (problem,) = r.json["problems"]
     assert re.match(r"the PC kept up with only \d+% of the 1000 Hz ticks in 1 s", problem)
     assert r.json["timing"]["acted_share"] < 0.95
-
-
-def test_a_balancing_cart_stops_short_of_the_end_stop_with_its_pendulum_pushing(cli, standin):
-    """Issue 40 point 6: lqr on a rig whose amplifier has three times the file's gain,
-    a hand tipping the pendulum: the cart runs away, and the supervisor's coast rule,
-    which ignored the falling pendulum's push, let it hit the end stop after the stop.
-    A balancing run on the board keeps the pendulum's push (computed on the model from
-    the worst fall the supervisor allows: labcli.coasting) inside rig.coast_limit, and
-    the stand-in's cart is never on the end stop."""
-    log = standin(pose="upright", amplifier_gain=3.0, hand={"pendulum": 0.3})
-    r = cli("lqr", *ON_BOARD, "--json", "--no-save", "--duration", "3s")
-    assert r.code == 1 and r.json["status"] == "aborted"
-    assert re.search(
-        r"\(rig\.coast_limit 0\.397 m less 0\.0\d\d m for the pendulum's push\)", r.json["reason"]
-    ), r.json["reason"]
-    report = _log(log)
-    assert not report["end_stop_hit"] and report["touching"] == 0.0
-    assert report["max_abs_x"] < 0.4  # short of the end stop at 0.407 m
