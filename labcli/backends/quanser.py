@@ -523,7 +523,7 @@ class QuanserBackend(CountingBackend):
         was held up between the two: the motor keeps its voltage). Returns whether it
         was written."""
         now = time.perf_counter()
-        age = self._age + now - self._read_at
+        age = self._age_at(now)
         value = float(np.asarray(volts).reshape(-1)[0])
         fresh = not (age + self.margin > self.max_lag and self._started)
         if not fresh and value != 0.0:  # 0 V is safe whatever the sample's age
@@ -540,7 +540,7 @@ class QuanserBackend(CountingBackend):
         if fresh:
             # the age the board saw acted on: measured once the write has returned (the
             # process may be preempted between the last check and the write)
-            after = self._age + time.perf_counter() - self._read_at
+            after = self._age_at(time.perf_counter())
             self._acted_ages.append(after)
             if after > self._worst_acted:
                 self._worst_acted = after
@@ -550,7 +550,11 @@ class QuanserBackend(CountingBackend):
         """The index of the board's sample period now (the sample just read is
         ``ticks``; a program held up since its read is that many periods on), judged by
         the board's count."""
-        return self.ticks + round((self._age + time.perf_counter() - self._read_at) * self.rate)
+        return self.ticks + round(self._age_at(time.perf_counter()) * self.rate)
+
+    def _age_at(self, now: float) -> float:
+        """The age [s] at ``now`` (the PC's clock) of the sample last read."""
+        return self._age + now - self._read_at
 
     def advance(self) -> None:
         """Keep the watchdog alive once a voltage is written: on a tick not acted on it
